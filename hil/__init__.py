@@ -1,0 +1,1 @@
+"""The HIL bench: plant and controller over a bus, faults, recording, evaluation, latency."""

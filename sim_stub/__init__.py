@@ -1,0 +1,1 @@
+"""The world outside the robot: maps, obstacles, kinematics, sensors, the Gymnasium environment."""

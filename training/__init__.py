@@ -1,0 +1,1 @@
+"""Offline learning: the Algorithm 2 dataset, the perceptron, Q-learning and PQLF."""
