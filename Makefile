@@ -9,6 +9,10 @@ DEBS := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm valgrind
 BUILD := build
 ARTIFACTS := $(BUILD)/artifacts
 SEED ?= 0
+# The networks here are tiny: BLAS threads cost more than they bring on a 2-core machine.
+export OPENBLAS_NUM_THREADS := 1
+export OMP_NUM_THREADS := 1
+export MKL_NUM_THREADS := 1
 
 .PHONY: setup debs run test lint train clean help
 

@@ -27,18 +27,33 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--lr", type=float, default=defaults.learning_rate, help="learning rate")
     parser.add_argument("--batch", type=int, default=defaults.batch_size, help="minibatch size")
     parser.add_argument("--optimizer", choices=["adam", "sgd"], default=defaults.optimizer, help="optimizer")
-    parser.add_argument("--patience", type=int, default=defaults.patience,
-                        help="early-stopping patience in epochs on the validation loss (0: off)")
+    parser.add_argument(
+        "--patience",
+        type=int,
+        default=defaults.patience,
+        help="early-stopping patience in epochs on the validation loss (0: off)",
+    )
     parser.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
-    parser.add_argument("--progress", choices=["auto", "on", "off"], default="auto",
-                        help="progress bar: auto shows it only on a terminal")
+    parser.add_argument(
+        "--progress",
+        choices=["auto", "on", "off"],
+        default="auto",
+        help="progress bar: auto shows it only on a terminal",
+    )
     return parser.parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    config = replace(PerceptronConfig(), hidden=args.hidden, max_epochs=args.epochs, learning_rate=args.lr,
-                     batch_size=args.batch, optimizer=args.optimizer, patience=args.patience)
+    config = replace(
+        PerceptronConfig(),
+        hidden=args.hidden,
+        max_epochs=args.epochs,
+        learning_rate=args.lr,
+        batch_size=args.batch,
+        optimizer=args.optimizer,
+        patience=args.patience,
+    )
     show = args.progress == "on" or (args.progress == "auto" and sys.stderr.isatty())
     bar = None
     if show:
@@ -59,7 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     result.network.save(out / MODEL_FILENAME)
     write_history(result.history, out / "history.csv")
     predicted = result.network.predict(result.dataset.x_test)
-    write_text_atomic(out / "confusion.csv", confusion_csv(confusion_matrix(predicted, result.dataset.y_test)))
+    write_text_atomic(
+        out / "confusion.csv", confusion_csv(confusion_matrix(predicted, result.dataset.y_test))
+    )
     if not args.no_plot:
         plot_accuracy(result.history, out / "accuracy.png")
     summary = result.summary(config, args.seed)
@@ -75,11 +92,17 @@ def print_summary(summary: dict[str, object], out: Path) -> None:
     per_class = summary["per_class_accuracy"]
     assert isinstance(per_class, dict)
     classes = " ".join(f"{k}:{100 * v:.1f}" for k, v in per_class.items() if v is not None)
-    print(f"perceptron: test accuracy {100 * float(summary['test_accuracy']):.2f} %  "  # type: ignore[arg-type]
-          f"(train {100 * float(summary['train_accuracy']):.2f} %, "  # type: ignore[arg-type]
-          f"{summary['epochs']} epochs, best {summary['best_epoch']}, "
-          f"early stop: {'yes' if summary['stopped_early'] else 'no'}, {summary['seconds']} s)")
+    print(
+        f"perceptron: test accuracy {100 * float(summary['test_accuracy']):.2f} %  "  # type: ignore[arg-type]
+        f"(train {100 * float(summary['train_accuracy']):.2f} %, "  # type: ignore[arg-type]
+        f"{summary['epochs']} epochs, best {summary['best_epoch']}, "
+        f"early stop: {'yes' if summary['stopped_early'] else 'no'}, {summary['seconds']} s)"
+    )
     print(f"  per class (%): {classes}")
+    print(
+        f"  agreement with the table on every whole-cm reading in [0, 100)³: "
+        f"{100 * float(summary['table_agreement_on_grid']):.3f} %"
+    )  # type: ignore[arg-type]
     print(f"  model and reports in {out}/")
 
 

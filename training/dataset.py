@@ -69,7 +69,7 @@ def stratified_split(
     train_parts, test_parts = [], []
     for class_id in range(NUM_CLASSES):
         members = rng.permutation(np.flatnonzero(labels == class_id))
-        n_test = int(round(len(members) * test_fraction))
+        n_test = round(len(members) * test_fraction)
         test_parts.append(members[:n_test])
         train_parts.append(members[n_test:])
     train = rng.permutation(np.concatenate(train_parts))

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.mlp import DenseLayer, DenseReluNetwork
-from controller.steering import NUM_CLASSES, STEERING_TABLE
+from controller.steering import NUM_CLASSES, STEERING_TABLE, classify_many
 from training.dataset import SENSOR_NAMES, Dataset, DatasetConfig, make_dataset
 
 FloatArray = NDArray[np.float64]
@@ -47,8 +47,15 @@ class PerceptronConfig:
     """"balanced" (inverse class frequency) or "none"."""
     validation_fraction: float = 0.1
     """Share of the training set held back for early stopping (never the test set)."""
-    patience: int = 100
-    """Stop after this many epochs without a better validation loss; 0 disables early stopping."""
+    patience: int = 0
+    """Stop after this many epochs without a better validation loss; 0 (default) trains the full
+    budget and keeps the epoch with the lowest training loss."""
+    weight_decay: float = 0.0
+    """L2 penalty on the weights (not the biases), added to the gradient."""
+    l1_input: float = 1e-3
+    """L1 penalty on the first layer's weights. It drives each hidden unit towards one sonar, so
+    the 20 cm edge learnt where data is dense carries over to the sparse all-blocked corner
+    (class 7, 0.8 % of samples); without it that corner is where the errors are."""
     input_low_cm: float = 0.0
     input_high_cm: float = 100.0
     """The trained input range: inputs are clamped to it inside the model."""
@@ -92,8 +99,20 @@ class TrainingResult:
             "n_validation": self.n_validation,
             "n_test": len(self.dataset.y_test),
             "seconds": round(self.seconds, 3),
+            "table_agreement_on_grid": table_agreement_on_grid(self.network),
             "config": config_dict(config),
         }
+
+
+def table_agreement_on_grid(network: DenseReluNetwork, high_cm: int = 100) -> float:
+    """Share of all whole-cm readings in [0, high_cm)^3 where the network agrees with the table.
+
+    The test split has only ~20 all-blocked samples; this counts every reading the sensors
+    can send in the trained range (10^6 of them), so it is the sharper measure.
+    """
+    axis = np.arange(high_cm, dtype=np.float64)
+    grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
+    return float(np.mean(network.predict(grid) == classify_many(grid)))
 
 
 def config_dict(config: PerceptronConfig) -> dict[str, Any]:
@@ -109,7 +128,9 @@ def per_class_accuracy(predicted: NDArray[np.int64], truth: NDArray[np.int64]) -
     result: dict[str, float | None] = {}
     for row in STEERING_TABLE:
         members = truth == row.class_id
-        result[str(row.class_id)] = float(np.mean(predicted[members] == row.class_id)) if members.any() else None
+        result[str(row.class_id)] = (
+            float(np.mean(predicted[members] == row.class_id)) if members.any() else None
+        )
     return result
 
 
@@ -176,6 +197,15 @@ class Optimizer:
             p -= self.lr * (m / c1) / (np.sqrt(v / c2) + eps)
 
 
+def add_penalties(params: list[FloatArray], grads: list[FloatArray], config: PerceptronConfig) -> None:
+    """Regularisation gradients, in place: L2 on both weight matrices, L1 on the input layer."""
+    if config.weight_decay:
+        grads[0] += config.weight_decay * params[0]
+        grads[2] += config.weight_decay * params[2]
+    if config.l1_input:
+        grads[0] += config.l1_input * np.sign(params[0])
+
+
 def class_weights(labels: NDArray[np.int64], mode: str) -> FloatArray:
     if mode == "none":
         return np.ones(NUM_CLASSES)
@@ -206,7 +236,7 @@ def train(
     started = time.perf_counter()
     rng = np.random.default_rng(seed)
     data = make_dataset(config.dataset, seed=int(rng.integers(2**31)))
-    n_val = int(round(len(data.y_train) * config.validation_fraction)) if config.patience > 0 else 0
+    n_val = round(len(data.y_train) * config.validation_fraction) if config.patience > 0 else 0
     fit_x, fit_y = data.x_train[n_val:], data.y_train[n_val:]
     val_x, val_y = data.x_train[:n_val], data.y_train[:n_val]
 
@@ -224,6 +254,7 @@ def train(
         for start in range(0, len(order), config.batch_size):
             batch = order[start : start + config.batch_size]
             _, grads = softmax_cross_entropy(params, u_fit[batch], fit_y[batch], weights[fit_y[batch]])
+            add_penalties(params, grads, config)
             optimizer.step(params, grads)
         record = evaluate_epoch(epoch, params, (u_fit, fit_y), (u_val, val_y), (u_test, data.y_test), weights)
         history.append(record)

@@ -20,8 +20,15 @@ def history_csv(history: Sequence[EpochRecord]) -> str:
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(["epoch", "train_loss", "train_accuracy", "validation_loss", "test_accuracy"])
     for r in history:
-        writer.writerow([r.epoch, f"{r.train_loss:.6f}", f"{r.train_accuracy:.6f}", f"{r.validation_loss:.6f}",
-                         f"{r.test_accuracy:.6f}"])
+        writer.writerow(
+            [
+                r.epoch,
+                f"{r.train_loss:.6f}",
+                f"{r.train_accuracy:.6f}",
+                f"{r.validation_loss:.6f}",
+                f"{r.test_accuracy:.6f}",
+            ]
+        )
     return out.getvalue()
 
 
@@ -34,7 +41,9 @@ def confusion_csv(matrix: NDArray[np.int64]) -> str:
     return out.getvalue()
 
 
-def plot_accuracy(history: Sequence[EpochRecord], path: Path, title: str = "Perceptron accuracy per epoch") -> None:
+def plot_accuracy(
+    history: Sequence[EpochRecord], path: Path, title: str = "Perceptron accuracy per epoch"
+) -> None:
     """Train and test accuracy against epochs, the paper's Fig. 7, as a PNG (no timestamp in it)."""
     import matplotlib
 

@@ -1,0 +1,91 @@
+"""Perceptron training: determinism of the model file, the CLI's outputs, and the accuracy targets."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from controller.mlp import DenseReluNetwork
+from controller.steering import NUM_CLASSES
+from training.__main__ import main as training_main
+from training.perceptron import PerceptronConfig, confusion_matrix, train
+
+QUICK = replace(PerceptronConfig(), max_epochs=15, patience=0)
+
+
+def test_same_seed_gives_byte_identical_model_file(tmp_path):
+    for name in ("a", "b"):
+        assert (
+            training_main(["--out", str(tmp_path / name), "--seed", "7", "--epochs", "15", "--no-plot"]) == 0
+        )
+    first = (tmp_path / "a" / "model.json").read_bytes()
+    assert first == (tmp_path / "b" / "model.json").read_bytes()
+    assert (tmp_path / "a" / "history.csv").read_bytes() == (tmp_path / "b" / "history.csv").read_bytes()
+
+
+def test_other_seed_gives_other_model():
+    a = train(QUICK, seed=1).network
+    b = train(QUICK, seed=2).network
+    assert not np.array_equal(a.layers[0].weight, b.layers[0].weight)
+
+
+def test_cli_writes_model_history_plot_confusion_and_summary(tmp_path, capsys):
+    out, summary_file = tmp_path / "model", tmp_path / "summary.json"
+    assert (
+        training_main(["--out", str(out), "--json", str(summary_file), "--epochs", "3", "--patience", "0"])
+        == 0
+    )
+    for name in ("model.json", "history.csv", "accuracy.png", "confusion.csv", "summary.json"):
+        assert (out / name).stat().st_size > 0, name
+    summary = json.loads(summary_file.read_text())
+    for key in (
+        "test_accuracy",
+        "train_accuracy",
+        "per_class_accuracy",
+        "epochs",
+        "seed",
+        "n_train",
+        "n_test",
+        "seconds",
+        "stopped_early",
+        "config",
+    ):
+        assert key in summary, key
+    assert summary["epochs"] == 3
+    assert summary["n_train"] + summary["n_test"] == 10_000
+    assert summary["config"]["learning_rate"] == 0.01 and summary["config"]["batch_size"] == 64
+    assert len((out / "history.csv").read_text().splitlines()) == 1 + 3
+    assert (out / "accuracy.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "test accuracy" in capsys.readouterr().out
+    model = DenseReluNetwork.load(out)
+    assert model.n_inputs == 3 and model.n_outputs == NUM_CLASSES
+
+
+def test_model_clamps_inputs_to_the_trained_range():
+    network = train(QUICK, seed=3).network
+    far = network.forward([[100.0, 100.0, 100.0]])
+    assert np.array_equal(network.forward([[400.0, 65535.0, 1e9]]), far)
+    assert np.array_equal(network.forward([[-5.0, 0.0, 0.0]]), network.forward([[0.0, 0.0, 0.0]]))
+
+
+def test_paper_defaults_are_visible_in_the_config():
+    config = PerceptronConfig()
+    assert (config.learning_rate, config.batch_size, config.max_epochs) == (0.01, 64, 1000)
+    assert config.dataset.n_samples == 10_000 and config.dataset.test_fraction == 0.25
+
+
+def test_confusion_matrix_rows_are_true_classes():
+    matrix = confusion_matrix(np.array([1, 1, 2]), np.array([1, 2, 2]))
+    assert matrix[1, 1] == 1 and matrix[2, 1] == 1 and matrix[2, 2] == 1 and matrix.sum() == 3
+
+
+@pytest.mark.slow
+def test_full_training_meets_the_accuracy_targets():
+    """The default configuration (paper's hyperparameters): ≥ 99.5 % overall and ≥ 95 % on every class."""
+    result = train(PerceptronConfig(), seed=0)
+    summary = result.summary(PerceptronConfig(), 0)
+    assert summary["test_accuracy"] >= 0.995, summary
+    assert min(v for v in summary["per_class_accuracy"].values() if v is not None) >= 0.95, summary
