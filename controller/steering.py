@@ -109,9 +109,7 @@ def classify(ranges_cm: Sequence[float] | ArrayLike, threshold_cm: float = DEFAU
     return int(classify_many(values, threshold_cm)[()])
 
 
-def classify_many(
-    ranges_cm: ArrayLike, threshold_cm: float = DEFAULT_THRESHOLD_CM
-) -> NDArray[np.int64]:
+def classify_many(ranges_cm: ArrayLike, threshold_cm: float = DEFAULT_THRESHOLD_CM) -> NDArray[np.int64]:
     """Class ids for readings of shape (..., 3); the vector form of :func:`classify`."""
     threshold = _check_threshold(threshold_cm)
     values = _check_ranges(ranges_cm)
