@@ -38,7 +38,7 @@ debs:
 train: setup
 	$(PY) -m training --out $(ARTIFACTS)/perceptron --json $(ARTIFACTS)/perceptron/summary.json --seed $(SEED)
 
-run: train
+run: export
 
 lint: setup
 	$(PY) -m ruff check .
@@ -50,3 +50,29 @@ test: setup lint
 
 clean:
 	rm -rf $(BUILD)
+
+# --- export and firmware (issue 3) -------------------------------------------------------------
+EXPORT_MODEL := $(ARTIFACTS)/perceptron
+FIRMWARE := $(BUILD)/firmware
+.PHONY: export firmware
+
+$(EXPORT_MODEL)/model.json: | setup
+	$(MAKE) --no-print-directory train
+
+# ONNX, fixed_point.json, pqlf_model.h, the kernel and manifest.json into $(ARTIFACTS)/
+export: setup $(EXPORT_MODEL)/model.json
+	$(PY) -m export --model $(EXPORT_MODEL) --out $(ARTIFACTS)
+
+# host runner, Cortex-M4/M0 builds, QEMU image into $(FIRMWARE)/, checked against the Python reference
+firmware: export
+	$(PY) -m export.build --artifacts $(ARTIFACTS) --out $(FIRMWARE) \
+	  $$(test -f $(EXPORT_MODEL)/dataset.csv && echo --dataset $(EXPORT_MODEL)/dataset.csv)
+
+# --- latency benchmark (issue 7) ---------------------------------------------------------------
+BENCH := $(BUILD)/bench
+.PHONY: bench
+
+# per-step latency of every policy backend x link codec, the bare onnxruntime call, the real 100 ms
+# loop (600 ticks, ~60 s), flash/RAM and instructions per inference -> $(BENCH)/latency.json + .md
+bench: export
+	$(PY) -m hil.latency --artifacts $(ARTIFACTS) --work $(BENCH) --json $(BENCH)/latency.json

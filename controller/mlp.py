@@ -133,9 +133,7 @@ class DenseReluNetwork:
             "input_low": self.input_low.tolist(),
             "input_high": self.input_high.tolist(),
             "output_names": list(self.output_names),
-            "layers": [
-                {"weight": layer.weight.tolist(), "bias": layer.bias.tolist()} for layer in self.layers
-            ],
+            "layers": [{"weight": layer.weight.tolist(), "bias": layer.bias.tolist()} for layer in self.layers],
             "metadata": self.metadata,
         }
 
@@ -144,9 +142,7 @@ class DenseReluNetwork:
         if data.get("format") != MODEL_FORMAT:
             raise ModelError(f"not a {MODEL_FORMAT} model (format={data.get('format')!r})")
         try:
-            layers = [
-                DenseLayer(np.array(entry["weight"]), np.array(entry["bias"])) for entry in data["layers"]
-            ]
+            layers = [DenseLayer(np.array(entry["weight"]), np.array(entry["bias"])) for entry in data["layers"]]
             return cls(
                 input_low=np.array(data["input_low"]),
                 input_high=np.array(data["input_high"]),

@@ -10,7 +10,7 @@ from pathlib import Path
 from controller.files import write_json_atomic, write_text_atomic
 from controller.mlp import MODEL_FILENAME
 from training.perceptron import EpochRecord, PerceptronConfig, confusion_matrix, train
-from training.report import confusion_csv, plot_accuracy, write_history
+from training.report import confusion_csv, dataset_csv, plot_accuracy, write_history
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -72,11 +72,10 @@ def main(argv: list[str] | None = None) -> int:
 
     out: Path = args.out
     result.network.save(out / MODEL_FILENAME)
+    write_text_atomic(out / "dataset.csv", dataset_csv(result.dataset))  # export calibrates and checks on it
     write_history(result.history, out / "history.csv")
     predicted = result.network.predict(result.dataset.x_test)
-    write_text_atomic(
-        out / "confusion.csv", confusion_csv(confusion_matrix(predicted, result.dataset.y_test))
-    )
+    write_text_atomic(out / "confusion.csv", confusion_csv(confusion_matrix(predicted, result.dataset.y_test)))
     if not args.no_plot:
         plot_accuracy(result.history, out / "accuracy.png")
     summary = result.summary(config, args.seed)

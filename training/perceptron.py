@@ -128,9 +128,7 @@ def per_class_accuracy(predicted: NDArray[np.int64], truth: NDArray[np.int64]) -
     result: dict[str, float | None] = {}
     for row in STEERING_TABLE:
         members = truth == row.class_id
-        result[str(row.class_id)] = (
-            float(np.mean(predicted[members] == row.class_id)) if members.any() else None
-        )
+        result[str(row.class_id)] = float(np.mean(predicted[members] == row.class_id)) if members.any() else None
     return result
 
 

@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 
 from controller.files import write_bytes_atomic, write_text_atomic
 from controller.steering import STEERING_TABLE
+from training.dataset import SENSOR_NAMES, Dataset
 from training.perceptron import EpochRecord
 
 
@@ -41,9 +42,7 @@ def confusion_csv(matrix: NDArray[np.int64]) -> str:
     return out.getvalue()
 
 
-def plot_accuracy(
-    history: Sequence[EpochRecord], path: Path, title: str = "Perceptron accuracy per epoch"
-) -> None:
+def plot_accuracy(history: Sequence[EpochRecord], path: Path, title: str = "Perceptron accuracy per epoch") -> None:
     """Train and test accuracy against epochs, the paper's Fig. 7, as a PNG (no timestamp in it)."""
     import matplotlib
 
@@ -68,3 +67,14 @@ def plot_accuracy(
 
 def write_history(history: Sequence[EpochRecord], path: Path) -> None:
     write_text_atomic(path, history_csv(history))
+
+
+def dataset_csv(data: Dataset) -> str:
+    """The labelled split as ``split,left_cm,front_cm,right_cm,label`` (read by ``export.dataset_file``)."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(["split", *SENSOR_NAMES, "label"])
+    for split, xs, ys in (("train", data.x_train, data.y_train), ("test", data.x_test, data.y_test)):
+        for x, y in zip(xs.tolist(), ys.tolist(), strict=True):
+            writer.writerow([split, *(str(int(v)) if float(v).is_integer() else repr(float(v)) for v in x), int(y)])
+    return out.getvalue()

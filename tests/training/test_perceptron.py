@@ -18,9 +18,7 @@ QUICK = replace(PerceptronConfig(), max_epochs=15, patience=0)
 
 def test_same_seed_gives_byte_identical_model_file(tmp_path):
     for name in ("a", "b"):
-        assert (
-            training_main(["--out", str(tmp_path / name), "--seed", "7", "--epochs", "15", "--no-plot"]) == 0
-        )
+        assert training_main(["--out", str(tmp_path / name), "--seed", "7", "--epochs", "15", "--no-plot"]) == 0
     first = (tmp_path / "a" / "model.json").read_bytes()
     assert first == (tmp_path / "b" / "model.json").read_bytes()
     assert (tmp_path / "a" / "history.csv").read_bytes() == (tmp_path / "b" / "history.csv").read_bytes()
@@ -34,10 +32,7 @@ def test_other_seed_gives_other_model():
 
 def test_cli_writes_model_history_plot_confusion_and_summary(tmp_path, capsys):
     out, summary_file = tmp_path / "model", tmp_path / "summary.json"
-    assert (
-        training_main(["--out", str(out), "--json", str(summary_file), "--epochs", "3", "--patience", "0"])
-        == 0
-    )
+    assert training_main(["--out", str(out), "--json", str(summary_file), "--epochs", "3", "--patience", "0"]) == 0
     for name in ("model.json", "history.csv", "accuracy.png", "confusion.csv", "summary.json"):
         assert (out / name).stat().st_size > 0, name
     summary = json.loads(summary_file.read_text())
@@ -89,3 +84,14 @@ def test_full_training_meets_the_accuracy_targets():
     summary = result.summary(PerceptronConfig(), 0)
     assert summary["test_accuracy"] >= 0.995, summary
     assert min(v for v in summary["per_class_accuracy"].values() if v is not None) >= 0.95, summary
+
+
+def test_dataset_file_is_what_export_reads():
+    """training writes dataset.csv (it may not import export/); export's reader and writer agree with it."""
+    from export.dataset_file import format_dataset_csv
+    from training.dataset import SENSOR_NAMES, DatasetConfig, make_dataset
+    from training.report import dataset_csv
+
+    data = make_dataset(DatasetConfig(n_samples=200), seed=4)
+    expected = format_dataset_csv(list(SENSOR_NAMES), data.x_train, data.y_train, data.x_test, data.y_test)
+    assert dataset_csv(data) == expected

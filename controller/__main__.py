@@ -1,0 +1,345 @@
+"""``python -m controller``: the controller in real time against a real link.
+
+Runs the 100 ms loop on the monotonic clock, prints a one-line status each
+second, and on SIGINT/SIGTERM (or after ``--ticks``) sends a final STOP,
+flushes the trace and prints the loop statistics. Exit status 0 on a clean
+stop, 1 when the link or the model cannot be opened, 2 for bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from controller.errors import LinkError, ModelError
+from controller.link import Link
+from controller.loop import Controller, ControllerConfig, LoopStats, MonotonicClock, run_loop
+from controller.messages import SteeringCommand
+from controller.policies import DEFAULT_MODEL_DIR, DEFAULT_POLICY, POLICY_NAMES, make_policy
+from controller.replay import REPLAY_SCHEME, open_replay
+from controller.sensor_state import DEFAULT_MAX_RANGE_CM
+from controller.steering import DEFAULT_THRESHOLD_CM
+from controller.trace import Trace
+
+_EXAMPLE = "python -m controller --link can:virtual:bench --goal 5,3 --trace build/trace.jsonl"
+
+_FALLBACK_SCHEME = """\
+link URLs:
+  serial:PORT[?options]            pyserial port or URL (e.g. serial:/dev/ttyUSB0)
+  can:INTERFACE:CHANNEL[?options]  python-can (e.g. can:virtual:bench, can:socketcan:can0)
+  mavlink:CONNECTION               pymavlink (e.g. mavlink:udpin:127.0.0.1:14551)
+  (the serial, CAN and MAVLink links live in controller.links)"""
+
+_REPLAY_HELP = f"""\
+and, handled by the controller itself:
+  {REPLAY_SCHEME}FILE   replay a recorded input stream (controller.replay), one recorded tick per period"""
+
+
+def _scheme_help() -> str:
+    """The URL scheme as controller.links documents it (its ``URL_SCHEME_HELP`` or docstring)."""
+    try:
+        links = importlib.import_module("controller.links")
+    except ImportError:
+        return _FALLBACK_SCHEME + "\n\n" + _REPLAY_HELP
+    text = getattr(links, "URL_SCHEME_HELP", None) or links.__doc__ or _FALLBACK_SCHEME
+    return "link URLs (controller.links):\n\n" + str(text).strip() + "\n\n" + _REPLAY_HELP
+
+
+def _pair(text: str) -> tuple[float, float]:
+    values = _floats(text, 2)
+    return values[0], values[1]
+
+
+def _floats(text: str, count: int) -> tuple[float, ...]:
+    try:
+        values = tuple(float(part) for part in text.split(","))
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"expected {count} comma-separated numbers, got {text!r}") from error
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected {count} finite comma-separated numbers, got {text!r}")
+    return values
+
+
+def _workspace(text: str) -> tuple[float, float, float, float]:
+    n0, n1, e0, e1 = _floats(text, 4)
+    return n0, n1, e0, e1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m controller",
+        description=(
+            "The pqlf navigation controller in real time. Every period it polls the link, checks the\n"
+            "sensor data (missing / stale / implausible → STOP, counted), decides (seven-case table,\n"
+            "float MLP, fixed-point reference or ONNX), steers to the goal when no sonar is blocked,\n"
+            "and sends one steering command. SIGINT/SIGTERM: a final STOP, the trace flushed, the\n"
+            "loop statistics printed."
+        ),
+        epilog=_scheme_help() + "\n\nexample:\n  " + _EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add = parser.add_argument
+    add("--link", required=True, metavar="URL", help="the link to the robot (URL scheme below)")
+    add(
+        "--goal",
+        required=True,
+        type=_pair,
+        metavar="N,E",
+        help="goal position, metres north,east (local frame)",
+    )
+    add(
+        "--policy",
+        choices=POLICY_NAMES,
+        default=DEFAULT_POLICY,
+        help=f"decision backend (default {DEFAULT_POLICY}: the fixed-point reference the firmware runs)",
+    )
+    add(
+        "--model",
+        type=Path,
+        default=DEFAULT_MODEL_DIR,
+        metavar="DIR",
+        help=f"artefacts folder or model file for mlp/fixed/onnx (default {DEFAULT_MODEL_DIR})",
+    )
+    add("--trace", type=Path, metavar="FILE", help="write a per-tick trace (.jsonl, or .csv)")
+    add("--trace-format", choices=("jsonl", "csv"), help="trace format (default: by the file suffix)")
+    add(
+        "--deterministic-trace",
+        action="store_true",
+        help="leave compute times out of the trace (byte-identical traces for identical runs)",
+    )
+    add("--ticks", type=int, metavar="N", help="stop after N ticks (default: run until SIGINT/SIGTERM)")
+    add("--period-ms", type=float, default=100.0, metavar="MS", help="tick period (default 100 ms)")
+    add(
+        "--threshold-cm",
+        type=float,
+        metavar="CM",
+        default=DEFAULT_THRESHOLD_CM,
+        help=f"a sonar strictly below this is blocked (default {DEFAULT_THRESHOLD_CM:g})",
+    )
+    add(
+        "--arrival-radius-m",
+        type=float,
+        metavar="M",
+        default=0.25,
+        help="E_th: arrived when closer (default 0.25)",
+    )
+    add(
+        "--speed-mps",
+        type=float,
+        metavar="MPS",
+        default=0.2,
+        help="forward speed while driving (default 0.2)",
+    )
+    add(
+        "--max-steer-step-deg",
+        type=float,
+        metavar="DEG",
+        default=30.0,
+        help="largest change of the goal steering per tick, 0 = unlimited (default 30)",
+    )
+    add(
+        "--stale-ticks",
+        type=int,
+        metavar="N",
+        default=3,
+        help="a reading this many ticks old is stale (default 3)",
+    )
+    add(
+        "--max-range-cm",
+        type=int,
+        metavar="CM",
+        default=DEFAULT_MAX_RANGE_CM,
+        help=f"largest plausible sonar range; 0xFFFF is always invalid (default {DEFAULT_MAX_RANGE_CM})",
+    )
+    add(
+        "--workspace",
+        type=_workspace,
+        default=(-1000.0, 1000.0, -1000.0, 1000.0),
+        metavar="N0,N1,E0,E1",
+        help="plausible positions, metres (default -1000,1000,-1000,1000)",
+    )
+    add(
+        "--max-speed-mps",
+        type=float,
+        metavar="MPS",
+        default=2.0,
+        help="fastest plausible motion, bounds fix jumps (default 2)",
+    )
+    add(
+        "--sonar-only",
+        action="store_true",
+        help="do not require position and heading (goal steering is then 0°, no arrival)",
+    )
+    add(
+        "--status-s",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="status line every S seconds, 0 = none (default 1)",
+    )
+    add("--stats-json", type=Path, metavar="FILE", help="also write the loop statistics and counters as JSON")
+    return parser
+
+
+def open_link(url: str) -> Link[Any]:
+    """``replay:`` here; everything else through ``controller.links.open_link``. Raises :class:`LinkError`."""
+    if url.startswith(REPLAY_SCHEME):
+        try:
+            return open_replay(url)
+        except (OSError, ValueError) as error:
+            raise LinkError(f"cannot open {url}: {error}") from error
+    try:
+        links = importlib.import_module("controller.links")
+    except ModuleNotFoundError as error:
+        if error.name != "controller.links":
+            raise
+        raise LinkError("the serial/CAN/MAVLink links (controller.links) are not installed") from error
+    try:
+        link: Link[Any] = links.open_link(url, role="controller")
+    except ValueError as error:
+        raise LinkError(f"bad link URL {url!r}: {error}") from error
+    return link
+
+
+def config_from_args(args: argparse.Namespace) -> ControllerConfig:
+    """The controller config the flags describe; raises ``ValueError``."""
+    if args.period_ms <= 0 or not math.isfinite(args.period_ms):
+        raise ValueError(f"--period-ms must be positive, got {args.period_ms}")
+    return ControllerConfig(
+        goal_ne=args.goal,
+        period_ns=round(args.period_ms * 1e6),
+        stale_ticks=args.stale_ticks,
+        threshold_cm=args.threshold_cm,
+        arrival_radius_m=args.arrival_radius_m,
+        forward_speed_mps=args.speed_mps,
+        max_steering_step_deg=args.max_steer_step_deg or None,
+        max_range_cm=args.max_range_cm,
+        workspace_ne_m=args.workspace,
+        max_speed_mps=args.max_speed_mps,
+        require_position=not args.sonar_only,
+        require_heading=not args.sonar_only,
+    )
+
+
+def status_line(controller: Controller, command: SteeringCommand) -> str:
+    """One line: tick, mode, class, ranges, position, E and the counters."""
+    state = controller.state
+    ranges = "/".join("-" if r is None else str(r) for r in state.raw_ranges_cm())
+    position = "-" if state.position is None else f"{state.position[0]:.2f},{state.position[1]:.2f}"
+    distance = controller.last_distance_m
+    stops = sum(v for k, v in controller.failsafe_counts.items() if ":" not in k)
+    reasons = " ".join(f"{k}={v}" for k, v in sorted(controller.failsafe_counts.items()) if ":" not in k)
+    rejected = sum(controller.link.rejected.values())
+    return (
+        f"tick {command.tick} {command.mode.name:<7} class {command.class_id} "
+        f"steer {command.steering_deg:+.0f}° "
+        f"ranges {ranges} cm pos {position} E {'-' if distance != distance else f'{distance:.2f}'} m "
+        f"| stops {stops} rejected {rejected} {reasons}".rstrip()
+    )
+
+
+class _StopFlag:
+    """Set by SIGINT/SIGTERM; the loop checks it between ticks."""
+
+    def __init__(self) -> None:
+        self.signal_name: str | None = None
+
+    def __call__(self) -> bool:
+        return self.signal_name is not None
+
+    def handle(self, signum: int, frame: FrameType | None) -> None:
+        self.signal_name = signal.Signals(signum).name
+
+
+def _report(controller: Controller, stats: LoopStats, stopped_by: str, stop_sent: bool) -> dict[str, Any]:
+    return {
+        "stopped_by": stopped_by,
+        "final_stop_sent": stop_sent,
+        "loop": stats.to_dict(),
+        "failsafe": dict(sorted(controller.failsafe_counts.items())),
+        "decisions": dict(sorted(controller.decision_counts.items())),
+        "link_rejected": dict(sorted(controller.link.rejected.items())),
+        "last_error": controller.last_error,
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    """Open everything, loop, shut down cleanly. Returns the exit status."""
+    try:
+        config = config_from_args(args)
+        policy = make_policy(args.policy, args.model, threshold_cm=args.threshold_cm)
+    except (ValueError, ModelError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 1 if isinstance(error, ModelError) else 2
+    try:
+        link = open_link(args.link)
+    except LinkError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 1
+    try:
+        trace = None
+        if args.trace is not None:
+            trace = Trace(args.trace, fmt=args.trace_format, deterministic=args.deterministic_trace)
+    except OSError as error:
+        link.close()
+        print(f"error: cannot write the trace: {error}", file=sys.stderr)
+        return 1
+    stop = _StopFlag()
+    previous = {sig: signal.signal(sig, stop.handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        controller = Controller(link, policy, config, trace)
+        stats, stop_sent = _loop(controller, args, stop)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        link.close()
+    stopped_by = stop.signal_name or "ticks"
+    print(f"stopped by {stopped_by}; final STOP sent: {'yes' if stop_sent else 'NO'}", flush=True)
+    print(stats.format(), flush=True)
+    report = _report(controller, stats, stopped_by, stop_sent)
+    print("failsafe: " + json.dumps(report["failsafe"]), flush=True)
+    print("link rejected: " + json.dumps(report["link_rejected"]), flush=True)
+    if args.stats_json is not None:
+        args.stats_json.parent.mkdir(parents=True, exist_ok=True)
+        args.stats_json.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    return 0
+
+
+def _loop(controller: Controller, args: argparse.Namespace, stop: _StopFlag) -> tuple[LoopStats, bool]:
+    clock = MonotonicClock()
+    every = max(1, round(args.status_s * 1e9 / controller.config.period_ns)) if args.status_s > 0 else 0
+
+    def status(ctrl: Controller, command: SteeringCommand) -> None:
+        if every and command.tick % every == 0:
+            print(status_line(ctrl, command), flush=True)
+
+    try:
+        stats = run_loop(controller, clock, max_ticks=args.ticks, should_stop=stop, after_tick=status)
+    finally:
+        stop_sent = controller.shutdown(clock.now_ns())
+    return stats, stop_sent
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.ticks is not None and args.ticks < 0:
+        print("error: --ticks must not be negative", file=sys.stderr)
+        return 2
+    started = time.monotonic()
+    code = run(args)
+    if code == 0:
+        print(f"ran {time.monotonic() - started:.2f} s", flush=True)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

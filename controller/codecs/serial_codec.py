@@ -1,0 +1,484 @@
+"""Serial frames: MaxBotix-style ASCII per sonar, and the binary frame for everything else.
+
+Pure functions and stream deframers; nothing here touches a port.
+
+MaxBotix ASCII (one port per sonar, 9600 8N1)
+    ``R`` + three ASCII digits + CR, the range in whole cm (XL-MaxSonar style:
+    ``R000``..``R765``, 765 = nothing seen). :class:`MaxbotixDeframer` cuts a byte
+    stream into readings and resynchronises on the next ``R``.
+
+Binary frame (little endian)::
+
+    offset  size  field
+    0       2     sync 0xA5 0x5A
+    2       1     LEN, payload length (0..16)
+    3       1     TYPE
+    4       1     SEQ, per-type sequence number (wraps at 256)
+    5       LEN   payload
+    5+LEN   2     CRC-16/CCITT-FALSE over bytes 2 .. 4+LEN (LEN, TYPE, SEQ, payload)
+
+    TYPE  name     dir   LEN  payload
+    0x01  SONAR    R→C   6    left, front, right: uint16 cm (0xFFFF = no measurement)
+    0x02  POSE     R→C   11   flags uint8 (bit0 position, bit1 heading present),
+                              north int32 mm, east int32 mm, heading int16 (1e-4 rad, ±31416)
+    0x81  COMMAND  C→R   10   mode uint8, class uint8, steering int16 (0.01°, ±18000),
+                              speed int16 (mm/s), tick uint32; SEQ = tick mod 256
+    0x82  STATUS   C→R   10   mode uint8, faults uint8, rejected uint16, long loops uint16,
+                              tick uint32; SEQ = tick mod 256
+
+Rejection reasons (:class:`~controller.errors.FrameError` ``reason``): ``"garbage"``
+(bytes outside any frame), ``"truncated"`` (a frame cut short), ``"length"`` (LEN too
+large, wrong for its TYPE, or a MaxBotix reading with too many digits), ``"checksum"``,
+``"unknown_type"``, ``"unexpected_type"`` (a frame for the other end), ``"field"`` (an
+enumerated field outside its values), ``"range"`` (a number outside what it may be).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import struct
+from collections import Counter
+from dataclasses import dataclass
+from typing import Final
+
+from controller.codecs.common import (
+    SensorBatch,
+    check_range_cm,
+    crc16_ccitt_false,
+    sonar_readings,
+    to_fixed,
+    wrap_pi,
+)
+from controller.errors import FrameError
+from controller.link import ControllerStatus, FaultFlag
+from controller.messages import HeadingReading, Mode, PositionFix, Reading, SteeringCommand
+from controller.steering import NUM_CLASSES
+
+# --- the binary frame ---------------------------------------------------------------------------
+
+SYNC: Final = b"\xa5\x5a"
+HEADER_LEN: Final = 5
+CRC_LEN: Final = 2
+MAX_PAYLOAD: Final = 16
+MAX_FRAME: Final = HEADER_LEN + MAX_PAYLOAD + CRC_LEN
+
+HEADING_SCALE: Final = 1e-4
+"""Radians per count of the heading fields."""
+HEADING_LIMIT: Final = 31416
+"""Largest heading count (π rounded up)."""
+STEERING_LIMIT: Final = 18000
+"""Largest steering count (180.00°)."""
+_ALL_FAULTS: Final = sum(int(flag) for flag in FaultFlag)
+_MODES: Final = frozenset(int(mode) for mode in Mode)
+
+
+class FrameType(enum.IntEnum):
+    """The TYPE byte."""
+
+    SONAR = 0x01
+    POSE = 0x02
+    COMMAND = 0x81
+    STATUS = 0x82
+
+
+_SONAR: Final = struct.Struct("<HHH")
+_POSE: Final = struct.Struct("<Biih")
+_COMMAND: Final = struct.Struct("<BBhhI")
+_STATUS: Final = struct.Struct("<BBHHI")
+PAYLOAD_LEN: Final = {
+    FrameType.SONAR: _SONAR.size,
+    FrameType.POSE: _POSE.size,
+    FrameType.COMMAND: _COMMAND.size,
+    FrameType.STATUS: _STATUS.size,
+}
+POSE_POSITION: Final = 0x01
+POSE_HEADING: Final = 0x02
+
+
+@dataclass(frozen=True, slots=True)
+class BinaryFrame:
+    """A frame whose sync, length and CRC are good; the payload is not yet checked."""
+
+    type: int
+    seq: int
+    payload: bytes
+
+
+def build_frame(frame_type: int, seq: int, payload: bytes) -> bytes:
+    """The bytes of one frame; raises ``ValueError`` for a bad type, seq or payload length."""
+    if not 0 <= frame_type <= 0xFF or not 0 <= seq <= 0xFF:
+        raise ValueError(f"type and seq must be bytes, got {frame_type}, {seq}")
+    if len(payload) > MAX_PAYLOAD:
+        raise ValueError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
+    body = bytes((len(payload), frame_type, seq)) + payload
+    return SYNC + body + crc16_ccitt_false(body).to_bytes(2, "little")
+
+
+def parse_frame(data: bytes) -> BinaryFrame:
+    """Check sync, length and CRC of exactly one frame.
+
+    Raises :class:`FrameError`: ``"garbage"`` (no sync at the start), ``"truncated"``
+    (shorter than its LEN says), ``"length"`` (LEN above 16, or bytes after the CRC),
+    ``"checksum"``.
+    """
+    if not data or not SYNC.startswith(data[:2]):
+        raise FrameError("garbage", "no sync at the start of the frame")
+    if len(data) < 3:
+        raise FrameError("truncated", f"{len(data)} bytes, no length")
+    length = data[2]
+    if length > MAX_PAYLOAD:
+        raise FrameError("length", f"LEN {length} exceeds {MAX_PAYLOAD}")
+    total = HEADER_LEN + length + CRC_LEN
+    if len(data) < total:
+        raise FrameError("truncated", f"{len(data)} of {total} bytes")
+    if len(data) > total:
+        raise FrameError("length", f"{len(data)} bytes, LEN says {total}")
+    body = data[2 : total - CRC_LEN]
+    if crc16_ccitt_false(body) != int.from_bytes(data[total - CRC_LEN : total], "little"):
+        raise FrameError("checksum", "CRC-16 mismatch")
+    return BinaryFrame(data[3], data[4], bytes(data[HEADER_LEN : total - CRC_LEN]))
+
+
+def _payload(frame: BinaryFrame, expected: FrameType) -> bytes:
+    if len(frame.payload) != PAYLOAD_LEN[expected]:
+        raise FrameError("length", f"{expected.name} payload of {len(frame.payload)} bytes")
+    return frame.payload
+
+
+def _frame_type(frame: BinaryFrame) -> FrameType:
+    try:
+        return FrameType(frame.type)
+    except ValueError:
+        raise FrameError("unknown_type", f"type 0x{frame.type:02x}") from None
+
+
+# --- robot → controller: sonar ranges and pose ------------------------------------------------------
+
+
+def encode_sonar_frame(ranges_cm: tuple[int, int, int], seq: int) -> bytes:
+    """A SONAR frame; raises ``ValueError`` for a range outside 0..65535."""
+    left, front, right = (check_range_cm(r) for r in ranges_cm)
+    return build_frame(FrameType.SONAR, seq, _SONAR.pack(left, front, right))
+
+
+def encode_pose_frame(position: PositionFix | None, heading: HeadingReading | None, seq: int) -> bytes:
+    """A POSE frame with whichever of position and heading is given.
+
+    Raises ``ValueError`` when both are missing or a value is not finite or does not fit
+    (positions beyond ±2147 km). The heading is wrapped to (-π, π] first.
+    """
+    if position is None and heading is None:
+        raise ValueError("a POSE frame needs a position or a heading")
+    flags, north, east, yaw = 0, 0, 0, 0
+    if position is not None:
+        flags |= POSE_POSITION
+        north = to_fixed(position.north_m, 1e-3, -(2**31), 2**31 - 1, "north")
+        east = to_fixed(position.east_m, 1e-3, -(2**31), 2**31 - 1, "east")
+    if heading is not None:
+        flags |= POSE_HEADING
+        if not math.isfinite(heading.heading_rad):
+            raise ValueError(f"heading must be finite, got {heading.heading_rad!r}")
+        yaw = to_fixed(wrap_pi(heading.heading_rad), HEADING_SCALE, -HEADING_LIMIT, HEADING_LIMIT, "heading")
+    return build_frame(FrameType.POSE, seq, _POSE.pack(flags, north, east, yaw))
+
+
+def encode_sensor_frames(batch: SensorBatch, seq_sonar: int, seq_pose: int) -> list[bytes]:
+    """The SONAR and POSE frames for ``batch`` (a missing sonar goes as 0xFFFF); may be empty."""
+    frames = []
+    if batch.has_ranges:
+        frames.append(encode_sonar_frame(batch.ranges_or_invalid(), seq_sonar))
+    if batch.position is not None or batch.heading is not None:
+        frames.append(encode_pose_frame(batch.position, batch.heading, seq_pose))
+    return frames
+
+
+def decode_sensor_frame(frame: BinaryFrame, events: Counter[str] | None = None) -> list[Reading]:
+    """The readings of a SONAR or POSE frame.
+
+    Raises :class:`FrameError`: ``"unknown_type"``, ``"unexpected_type"`` (COMMAND or
+    STATUS), ``"length"``, ``"field"`` (unknown POSE flags), ``"range"`` (heading beyond ±π).
+    """
+    kind = _frame_type(frame)
+    if kind is FrameType.SONAR:
+        return sonar_readings(_SONAR.unpack(_payload(frame, kind)), events)
+    if kind is FrameType.POSE:
+        return _decode_pose(_payload(frame, kind))
+    raise FrameError("unexpected_type", f"{kind.name} frame sent to the controller")
+
+
+def _decode_pose(payload: bytes) -> list[Reading]:
+    flags, north, east, yaw = _POSE.unpack(payload)
+    if flags & ~(POSE_POSITION | POSE_HEADING) or not flags:
+        raise FrameError("field", f"POSE flags 0x{flags:02x}")
+    if not -HEADING_LIMIT <= yaw <= HEADING_LIMIT:
+        raise FrameError("range", f"heading count {yaw} beyond ±π")
+    readings: list[Reading] = []
+    if flags & POSE_POSITION:
+        readings.append(PositionFix(north / 1000, east / 1000))
+    if flags & POSE_HEADING:
+        readings.append(HeadingReading(yaw / 10000))
+    return readings
+
+
+def decode_sensor_bytes(data: bytes, events: Counter[str] | None = None) -> list[Reading]:
+    """:func:`parse_frame` then :func:`decode_sensor_frame`; raises :class:`FrameError`."""
+    return decode_sensor_frame(parse_frame(data), events)
+
+
+# --- controller → robot: command and status ---------------------------------------------------------
+
+
+def encode_command_frame(command: SteeringCommand) -> bytes:
+    """The COMMAND frame of ``command``; raises ``ValueError`` for a value the frame cannot carry."""
+    mode, class_id, tick = _check_header_fields(command.mode, command.class_id, command.tick)
+    steering = to_fixed(command.steering_deg, 0.01, -STEERING_LIMIT, STEERING_LIMIT, "steering")
+    speed = to_fixed(command.speed_mps, 1e-3, -(2**15), 2**15 - 1, "speed")
+    return build_frame(FrameType.COMMAND, tick & 0xFF, _COMMAND.pack(mode, class_id, steering, speed, tick))
+
+
+def encode_status_frame(status: ControllerStatus) -> bytes:
+    """The STATUS frame; counters saturate at 65535; raises ``ValueError`` for a bad mode or tick."""
+    mode, _, tick = _check_header_fields(status.mode, 0, status.tick)
+    rejected = min(max(status.rejected_frames, 0), 0xFFFF)
+    long_loops = min(max(status.long_loops, 0), 0xFFFF)
+    payload = _STATUS.pack(mode, int(status.faults) & 0xFF, rejected, long_loops, tick)
+    return build_frame(FrameType.STATUS, tick & 0xFF, payload)
+
+
+def _check_header_fields(mode: int, class_id: int, tick: int) -> tuple[int, int, int]:
+    if int(mode) not in _MODES:
+        raise ValueError(f"unknown mode {mode!r}")
+    if not 0 <= class_id < NUM_CLASSES:
+        raise ValueError(f"class id {class_id} outside 0..{NUM_CLASSES - 1}")
+    if not 0 <= tick <= 0xFFFFFFFF:
+        raise ValueError(f"tick {tick} outside uint32")
+    return int(mode), class_id, tick
+
+
+def decode_controller_frame(frame: BinaryFrame) -> SteeringCommand | ControllerStatus:
+    """The command or status in a frame sent by the controller (robot side).
+
+    Raises :class:`FrameError`: ``"unknown_type"``, ``"unexpected_type"`` (SONAR, POSE),
+    ``"length"``, ``"field"`` (mode, class, fault bits, SEQ not the tick's low byte),
+    ``"range"`` (steering beyond ±180°).
+    """
+    kind = _frame_type(frame)
+    if kind is FrameType.COMMAND:
+        mode, class_id, steering, speed, tick = _COMMAND.unpack(_payload(frame, kind))
+        _check_wire_header(frame, mode, class_id, tick)
+        if not -STEERING_LIMIT <= steering <= STEERING_LIMIT:
+            raise FrameError("range", f"steering count {steering} beyond ±180°")
+        return SteeringCommand(tick, Mode(mode), class_id, steering / 100, speed / 1000)
+    if kind is FrameType.STATUS:
+        mode, faults, rejected, long_loops, tick = _STATUS.unpack(_payload(frame, kind))
+        _check_wire_header(frame, mode, 0, tick)
+        if faults & ~_ALL_FAULTS:
+            raise FrameError("field", f"fault bits 0x{faults:02x}")
+        return ControllerStatus(tick, Mode(mode), FaultFlag(faults), rejected, long_loops)
+    raise FrameError("unexpected_type", f"{kind.name} frame sent to the robot")
+
+
+def _check_wire_header(frame: BinaryFrame, mode: int, class_id: int, tick: int) -> None:
+    if mode not in _MODES:
+        raise FrameError("field", f"mode {mode}")
+    if not 0 <= class_id < NUM_CLASSES:
+        raise FrameError("field", f"class {class_id}")
+    if frame.seq != tick & 0xFF:
+        raise FrameError("field", f"SEQ {frame.seq} is not the low byte of tick {tick}")
+
+
+def decode_controller_bytes(data: bytes) -> SteeringCommand | ControllerStatus:
+    """:func:`parse_frame` then :func:`decode_controller_frame`; raises :class:`FrameError`."""
+    return decode_controller_frame(parse_frame(data))
+
+
+# --- the binary stream ------------------------------------------------------------------------------
+
+
+class BinaryDeframer:
+    """Cuts a byte stream into frames; bytes may arrive split or merged.
+
+    :meth:`feed` returns, in stream order, good frames (as :class:`BinaryFrame`) and the
+    :class:`FrameError` of everything else: ``"garbage"`` for bytes outside any frame (one
+    error per run), ``"length"`` for a LEN above 16 (the sync is dropped and the search goes
+    on), ``"checksum"`` for a complete frame with a bad CRC, ``"truncated"`` for a frame cut
+    short — detected either because a CRC failed and a new sync starts inside it (the
+    search resumes there, so the frame after a truncated one is not lost), or because a
+    partial frame got no byte at all during one :meth:`feed` (an empty feed: one poll
+    period with nothing new). Never raises.
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+
+    @property
+    def pending(self) -> int:
+        """Bytes held back waiting for the rest of a frame."""
+        return len(self._buf)
+
+    def feed(self, data: bytes) -> list[BinaryFrame | FrameError]:
+        """Add ``data`` (possibly empty) and return what became complete; see the class docstring."""
+        if not data:
+            return self._flush()
+        self._buf += data
+        out: list[BinaryFrame | FrameError] = []
+        while self._step(out):
+            pass
+        return out
+
+    def _flush(self) -> list[BinaryFrame | FrameError]:
+        if not self._buf:
+            return []
+        size = len(self._buf)
+        self._buf.clear()
+        return [FrameError("truncated", f"{size} bytes and then silence")]
+
+    def _step(self, out: list[BinaryFrame | FrameError]) -> bool:
+        """Consume one item from the buffer into ``out``; False when more bytes are needed."""
+        buf = self._buf
+        start = buf.find(SYNC)
+        if start < 0:
+            keep = 1 if buf.endswith(SYNC[:1]) else 0
+            if len(buf) > keep:
+                out.append(FrameError("garbage", f"{len(buf) - keep} bytes without sync"))
+                del buf[: len(buf) - keep]
+            return False
+        if start > 0:
+            out.append(FrameError("garbage", f"{start} bytes before sync"))
+            del buf[:start]
+        if len(buf) < 3:
+            return False
+        if buf[2] > MAX_PAYLOAD:
+            if buf[2] == SYNC[0] and len(buf) < 4:
+                return False  # maybe a new sync: wait for its second byte
+            if buf[2:4] == SYNC:
+                out.append(FrameError("truncated", "a new sync right after the sync"))
+            else:
+                out.append(FrameError("length", f"LEN {buf[2]} exceeds {MAX_PAYLOAD}"))
+            del buf[:2]
+            return True
+        total = HEADER_LEN + buf[2] + CRC_LEN
+        if len(buf) < total:
+            return False
+        try:
+            out.append(parse_frame(bytes(buf[:total])))
+        except FrameError as error:
+            resync = buf.find(SYNC, 2, total + 1)  # a sync starting inside this frame
+            if resync > 0:
+                out.append(FrameError("truncated", f"new sync after {resync} bytes"))
+                del buf[:resync]
+                return True
+            out.append(error)
+            if buf[total - 1] == SYNC[0] and len(buf) == total:
+                del buf[: total - 1]  # its last byte may start the next sync
+                return True
+        del buf[:total]
+        return True
+
+
+# --- MaxBotix ASCII ---------------------------------------------------------------------------------
+
+MAXBOTIX_MAX_CM: Final = 765
+"""What an XL-MaxSonar reports when it sees nothing (its largest reading)."""
+_R: Final = ord("R")
+_CR: Final = 0x0D
+_TOKEN_MAX: Final = 8
+"""A reading is at most this long before its CR (``R`` + digits); longer runs are garbage."""
+
+
+def encode_maxbotix(range_cm: int, max_cm: int = MAXBOTIX_MAX_CM) -> bytes:
+    """``R`` + three digits + CR; a range above ``max_cm`` reads as ``max_cm`` (what the sensor does).
+
+    Raises ``ValueError`` for a negative range, 0xFFFF (a MaxBotix cannot say "invalid")
+    or ``max_cm`` above 999.
+    """
+    if not 0 <= max_cm <= 999:
+        raise ValueError(f"max_cm must be in 0..999, got {max_cm}")
+    value = check_range_cm(range_cm)
+    if value == 0xFFFF:
+        raise ValueError("0xFFFF cannot be said in MaxBotix ASCII")
+    return b"R%03d\r" % min(value, max_cm)
+
+
+def parse_maxbotix(token: bytes) -> int:
+    """The range of one reading ``R`` + three digits + CR.
+
+    Raises :class:`FrameError`: ``"garbage"`` (not starting with ``R``, or a non-digit),
+    ``"truncated"`` (no CR, or fewer than three digits), ``"length"`` (more than three).
+    """
+    if not token or token[0] != _R:
+        raise FrameError("garbage", "a MaxBotix reading starts with R")
+    if token[-1] != _CR:
+        raise FrameError("truncated", "no CR")
+    digits = token[1:-1]
+    if not digits.isdigit():
+        raise FrameError("garbage" if digits else "truncated", f"{digits!r} is not three digits")
+    if len(digits) != 3:
+        raise FrameError("truncated" if len(digits) < 3 else "length", f"{len(digits)} digits")
+    return int(digits)
+
+
+class MaxbotixDeframer:
+    """Cuts one sonar's ASCII stream into readings; resynchronises on the next ``R``.
+
+    :meth:`feed` returns, in stream order, the complete tokens (``R`` … CR, to be checked by
+    :func:`parse_maxbotix`) and the :class:`FrameError` of everything else: ``"garbage"``
+    (bytes before an ``R``, one error per run, or an ``R`` followed by more than 8 bytes
+    without CR), ``"truncated"`` (a reading cut by the next ``R``, or a partial reading that
+    got no byte during one :meth:`feed`). Never raises.
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+
+    @property
+    def pending(self) -> int:
+        return len(self._buf)
+
+    def feed(self, data: bytes) -> list[bytes | FrameError]:
+        """Add ``data`` (possibly empty) and return what became complete."""
+        if not data:
+            if not self._buf:
+                return []
+            self._buf.clear()
+            return [FrameError("truncated", "partial reading and then silence")]
+        self._buf += data
+        out: list[bytes | FrameError] = []
+        while self._step(out):
+            pass
+        return out
+
+    def _step(self, out: list[bytes | FrameError]) -> bool:
+        buf = self._buf
+        if not buf:
+            return False
+        if buf[0] != _R:
+            start = buf.find(b"R")
+            end = len(buf) if start < 0 else start
+            out.append(FrameError("garbage", f"{end} bytes outside a reading"))
+            del buf[:end]
+            return bool(buf)
+        end = _first_terminator(buf)
+        if end < 0:
+            if len(buf) > _TOKEN_MAX:
+                out.append(FrameError("garbage", "R without CR"))
+                start = buf.find(b"R", 1)
+                del buf[: len(buf) if start < 0 else start]
+                return True
+            return False
+        if buf[end] == _R:
+            out.append(FrameError("truncated", "reading cut by the next R"))
+            del buf[:end]
+            return True
+        out.append(bytes(buf[: end + 1]))
+        del buf[: end + 1]
+        return True
+
+
+def _first_terminator(buf: bytearray) -> int:
+    """Index of the first CR or ``R`` after the leading ``R`` (within the token limit), or -1."""
+    for index in range(1, min(len(buf), _TOKEN_MAX + 1)):
+        if buf[index] in (_CR, _R):
+            return index
+    return -1

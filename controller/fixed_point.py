@@ -1,0 +1,306 @@
+"""The fixed-point integer reference: exactly what the exported C kernel (``pqlf_infer.c``) computes.
+
+A :class:`FixedPointModel` is read from ``fixed_point.json`` (written by ``python -m export``);
+this module imports nothing from ``export`` or ``training``. The arithmetic, step by step,
+identical to the C code:
+
+1. **Inputs** are integers in the model's input units (the perceptron: whole cm, uint16 from
+   the sonar, 0 and 65535 included). Each is clamped to ``[input_low, input_high]`` (integers,
+   the trained range) before anything else, so unseen ranges saturate and never overflow.
+   The float model's scaling to [-1, 1] is folded into the first layer at export time.
+2. **Layers**: ``acc = bias[o] + Σ_i weight[o][i] · x[i]`` in int32. Weights are int16,
+   biases int32, weights are stored ``[out][in]``. The export proves that ``|acc|`` stays below
+   2**31 for *every* input inside the clamp box (:attr:`FixedLayer.acc_bound`), and
+   :meth:`FixedPointModel.from_dict` checks the proof again, so the C int32 sum never overflows.
+3. **Requantisation** (hidden layers): ``y = floor((acc · multiplier + 2**(shift-1)) / 2**shift)``
+   with a 64-bit product — rounding mode *round half up* (ties toward +∞). Then ReLU and
+   saturation in one clamp to ``[0, ACT_MAX]``: hidden activations are int16.
+4. **Output layer**: no requantisation; the raw int32 accumulators are the outputs (real value
+   = ``output · output_scale``). :meth:`FixedPointModel.predict` is their argmax, lowest index
+   winning a tie (as ``numpy.argmax`` and ``pqlf_argmax``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import operator
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+from controller.errors import ModelError
+from controller.files import canonical_json, write_text_atomic
+
+FIXED_POINT_FORMAT: Final = "pqlf-fixed/1"
+FIXED_POINT_FILENAME: Final = "fixed_point.json"
+
+WEIGHT_MIN: Final = -32768
+WEIGHT_MAX: Final = 32767
+"""Weights are int16."""
+ACT_MAX: Final = 32767
+"""Hidden activations are int16 after ReLU: 0..ACT_MAX."""
+ACT_CALIBRATED: Final = 16384
+"""The calibrated activation maximum maps here: 2x headroom before saturation."""
+ACC_LIMIT: Final = 2**31 - 1
+"""Accumulators and biases are int32."""
+ROUNDING: Final = "half-up"
+"""Requantisation rounding: floor(x + 1/2), ties toward +infinity, for negative values too."""
+
+
+def requantize(acc: int, multiplier: int, shift: int) -> int:
+    """``floor(acc · multiplier / 2**shift + 1/2)`` clamped to ``[0, ACT_MAX]`` (ReLU + saturation)."""
+    value = (acc * multiplier + (1 << (shift - 1))) >> shift
+    return 0 if value < 0 else (ACT_MAX if value > ACT_MAX else value)
+
+
+def argmax(values: Sequence[int]) -> int:
+    """Index of the largest value; the lowest index wins a tie."""
+    best = 0
+    for index in range(1, len(values)):
+        if values[index] > values[best]:
+            best = index
+    return best
+
+
+@dataclass(frozen=True)
+class FixedLayer:
+    """One integer dense layer. ``multiplier``/``shift`` are ``None`` on the output layer."""
+
+    weight: tuple[tuple[int, ...], ...]
+    """int16, ``[out][in]``."""
+    bias: tuple[int, ...]
+    """int32, in the accumulator's scale."""
+    multiplier: int | None
+    shift: int | None
+
+    @property
+    def n_in(self) -> int:
+        return len(self.weight[0])
+
+    @property
+    def n_out(self) -> int:
+        return len(self.weight)
+
+    def acc_bound(self, input_bound: Sequence[int]) -> int:
+        """Worst case ``|acc|`` over every input with ``|x[i]| <= input_bound[i]``."""
+        return max(
+            abs(b) + sum(abs(w) * a for w, a in zip(row, input_bound, strict=True))
+            for row, b in zip(self.weight, self.bias, strict=True)
+        )
+
+
+@dataclass(frozen=True)
+class FixedPointModel:
+    """The integer network; see the module docstring for the arithmetic."""
+
+    input_low: tuple[int, ...]
+    input_high: tuple[int, ...]
+    layers: tuple[FixedLayer, ...]
+    output_scale: float
+    """Real value of one output unit (for Q-values; the argmax does not need it)."""
+    input_names: tuple[str, ...] = ()
+    output_names: tuple[str, ...] = ()
+    model_sha256: str = ""
+    """sha256 of the float ``model.json`` this was quantised from."""
+    metadata: dict[str, Any] = field(default_factory=dict)
+    _hidden: tuple[tuple[tuple[tuple[int, ...], ...], tuple[int, ...], int, int, int], ...] = field(
+        init=False, repr=False, compare=False
+    )
+    _box: tuple[tuple[int, int], ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        self._validate()
+        hidden = [
+            (layer.weight, layer.bias, layer.multiplier, layer.shift, 1 << (layer.shift - 1))
+            for layer in self.layers[:-1]
+            if layer.multiplier is not None and layer.shift is not None
+        ]
+        object.__setattr__(self, "_hidden", tuple(hidden))
+        object.__setattr__(self, "_box", tuple(zip(self.input_low, self.input_high, strict=True)))
+
+    # --- validation: the C kernel relies on every one of these ------------------------------------
+
+    def _validate(self) -> None:
+        if not self.layers:
+            raise ModelError("a fixed-point model needs at least one layer")
+        n_in = self.layers[0].n_in
+        if len(self.input_low) != n_in or len(self.input_high) != n_in:
+            raise ModelError(f"input range must have {n_in} entries")
+        for low, high in zip(self.input_low, self.input_high, strict=True):
+            if not -ACC_LIMIT <= low <= high <= ACC_LIMIT:
+                raise ModelError(f"input range [{low}, {high}] is empty or outside int32")
+        bound = [max(abs(low), abs(high)) for low, high in zip(self.input_low, self.input_high, strict=True)]
+        for index, layer in enumerate(self.layers):
+            self._validate_layer(index, layer, len(bound))
+            worst = layer.acc_bound(bound)
+            if worst > ACC_LIMIT:
+                raise ModelError(f"layer {index}: worst-case accumulator {worst} overflows int32")
+            bound = [ACT_MAX] * layer.n_out
+        if self.input_names and len(self.input_names) != n_in:
+            raise ModelError("input names do not match the input count")
+        if self.output_names and len(self.output_names) != self.n_outputs:
+            raise ModelError("output names do not match the output count")
+
+    def _validate_layer(self, index: int, layer: FixedLayer, n_in: int) -> None:
+        if not layer.weight or any(len(row) != n_in for row in layer.weight):
+            raise ModelError(f"layer {index}: weight must be [out][{n_in}]")
+        if len(layer.bias) != layer.n_out:
+            raise ModelError(f"layer {index}: bias must have {layer.n_out} entries")
+        if any(not WEIGHT_MIN <= w <= WEIGHT_MAX for row in layer.weight for w in row):
+            raise ModelError(f"layer {index}: weight outside int16")
+        if any(not -ACC_LIMIT - 1 <= b <= ACC_LIMIT for b in layer.bias):
+            raise ModelError(f"layer {index}: bias outside int32")
+        last = index == len(self.layers) - 1
+        if last and (layer.multiplier is not None or layer.shift is not None):
+            raise ModelError("the output layer has no requantisation")
+        if not last:
+            if layer.multiplier is None or layer.shift is None:
+                raise ModelError(f"layer {index}: hidden layers need a multiplier and a shift")
+            if not 0 <= layer.multiplier <= ACC_LIMIT or not 1 <= layer.shift <= 62:
+                raise ModelError(f"layer {index}: multiplier must be in [0, 2**31), shift in [1, 62]")
+
+    # --- shape ------------------------------------------------------------------------------------
+
+    @property
+    def n_inputs(self) -> int:
+        return self.layers[0].n_in
+
+    @property
+    def n_outputs(self) -> int:
+        return self.layers[-1].n_out
+
+    # --- inference (pure Python ints; tens of µs on the 3→16→8 perceptron) -------------------------
+
+    def infer(self, inputs: Sequence[int]) -> list[int]:
+        """Raw output-layer integers for one input vector (integers in the model's input units).
+
+        Raises ``ValueError`` for the wrong count or a non-integer input (floats are refused:
+        the firmware sees integers).
+        """
+        if len(inputs) != len(self._box):
+            raise ValueError(f"expected {self.n_inputs} inputs, got {len(inputs)}")
+        x = []
+        for value, (low, high) in zip(inputs, self._box, strict=True):
+            if isinstance(value, bool):
+                raise ValueError("inputs must be integers, not bool")
+            try:
+                v = operator.index(value)
+            except TypeError as error:
+                raise ValueError(f"inputs must be integers, got {value!r}") from error
+            x.append(low if v < low else (high if v > high else v))
+        mul = operator.mul
+        for weight, bias, multiplier, shift, half in self._hidden:
+            h = []
+            for row, b in zip(weight, bias, strict=True):
+                q = ((b + sum(map(mul, row, x))) * multiplier + half) >> shift
+                h.append(0 if q < 0 else (ACT_MAX if q > ACT_MAX else q))
+            x = h
+        last = self.layers[-1]
+        return [b + sum(map(mul, row, x)) for row, b in zip(last.weight, last.bias, strict=True)]
+
+    def predict(self, inputs: Sequence[int]) -> int:
+        """Argmax of :meth:`infer` (the class id for a classifier); lowest index wins a tie."""
+        return argmax(self.infer(inputs))
+
+    def classify_cm(self, left: int, front: int, right: int) -> int:
+        """The class id for three sonar ranges in whole cm (the perceptron's entry point)."""
+        if self.n_inputs != 3:
+            raise ValueError(f"classify_cm needs a three-input model, this one has {self.n_inputs}")
+        return self.predict((left, front, right))
+
+    # --- storage ----------------------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "format": FIXED_POINT_FORMAT,
+            "model_sha256": self.model_sha256,
+            "input_names": list(self.input_names),
+            "input_low": list(self.input_low),
+            "input_high": list(self.input_high),
+            "output_names": list(self.output_names),
+            "output_scale": self.output_scale,
+            "number_format": {
+                "inputs": "int32 in the model's input units, clamped to [input_low, input_high]",
+                "weights": "int16 [out][in]",
+                "bias": "int32",
+                "accumulator": "int32 (worst case proven below 2**31)",
+                "hidden_activations": f"int16 0..{ACT_MAX} (ReLU + saturation)",
+                "requantisation": "floor((acc * multiplier + 2**(shift-1)) / 2**shift), 64-bit product",
+                "rounding": ROUNDING,
+                "outputs": "int32 raw accumulators; real value = output * output_scale",
+            },
+            "layers": [
+                {
+                    "weight": [list(row) for row in layer.weight],
+                    "bias": list(layer.bias),
+                    "multiplier": layer.multiplier,
+                    "shift": layer.shift,
+                }
+                for layer in self.layers
+            ],
+            "metadata": self.metadata,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> FixedPointModel:
+        """Build and validate; raises :class:`ModelError` for a malformed or unsafe model."""
+        if data.get("format") != FIXED_POINT_FORMAT:
+            raise ModelError(f"not a {FIXED_POINT_FORMAT} model (format={data.get('format')!r})")
+        try:
+            layers = tuple(
+                FixedLayer(
+                    weight=tuple(tuple(_int(w) for w in row) for row in entry["weight"]),
+                    bias=tuple(_int(b) for b in entry["bias"]),
+                    multiplier=None if entry.get("multiplier") is None else _int(entry["multiplier"]),
+                    shift=None if entry.get("shift") is None else _int(entry["shift"]),
+                )
+                for entry in data["layers"]
+            )
+            scale = float(data["output_scale"])
+            if not math.isfinite(scale) or scale <= 0:
+                raise ModelError(f"output scale must be finite and positive, got {scale}")
+            return cls(
+                input_low=tuple(_int(v) for v in data["input_low"]),
+                input_high=tuple(_int(v) for v in data["input_high"]),
+                layers=layers,
+                output_scale=scale,
+                input_names=tuple(data.get("input_names", ())),
+                output_names=tuple(data.get("output_names", ())),
+                model_sha256=str(data.get("model_sha256", "")),
+                metadata=dict(data.get("metadata", {})),
+            )
+        except (KeyError, TypeError, IndexError) as error:
+            raise ModelError(f"malformed fixed-point model: {error!r}") from error
+
+    def to_json(self) -> str:
+        return canonical_json(self.to_dict())
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write canonical JSON atomically (same model, same bytes)."""
+        return write_text_atomic(path, self.to_json())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> FixedPointModel:
+        """Read ``fixed_point.json`` (or that file inside a folder); raises :class:`ModelError`."""
+        source = Path(path)
+        if source.is_dir():
+            source = source / FIXED_POINT_FILENAME
+        try:
+            data = json.loads(source.read_text(encoding="utf-8"))
+        except FileNotFoundError as error:
+            raise ModelError(f"no fixed-point model at {source}") from error
+        except json.JSONDecodeError as error:
+            raise ModelError(f"fixed-point model {source} is not JSON: {error}") from error
+        if not isinstance(data, dict):
+            raise ModelError(f"fixed-point model {source} is not a JSON object")
+        return cls.from_dict(data)
+
+
+def _int(value: Any) -> int:
+    """A JSON integer (bool and float refused)."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ModelError(f"expected an integer, got {value!r}")
+    return value

@@ -1,0 +1,174 @@
+"""The link backends and the one URL scheme that opens them: :func:`open_link`.
+
+====================================================  =========================================
+URL                                                   link
+====================================================  =========================================
+``serial:<port-or-url>[?baud=115200]``                one serial port, binary frames (CRC-16)
+                                                      both ways; ``<port-or-url>`` is anything
+                                                      pyserial opens: ``/dev/ttyUSB0``, a pty
+                                                      path, ``loop://``, ``socket://h:p``
+``serial:maxbotix?left=P&front=P&right=P&cmd=P``      MaxBotix ASCII, one port per sonar
+``[&baud=9600][&cmd_baud=115200]``                    (9600 baud), plus a command port with
+                                                      binary frames (pose in, command out)
+``can:<interface>:<channel>[?bitrate=500000]``        python-can ``can.Bus(interface=...,
+                                                      channel=..., bitrate=...)``, frames of
+                                                      ``controller/pqlf.dbc``: ``can:virtual:
+                                                      bench``, ``can:socketcan:can0``
+``mavlink:<pymavlink-url>[?sysid=1&compid=191``       pymavlink ``mavlink_connection(url)``,
+``&peer=1&baud=115200&position=local|global``         MAVLink 2: ``mavlink:udpin:127.0.0.1:
+``&origin=LAT,LON]``                                  14551``, ``mavlink:/dev/ttyACM0?baud=
+                                                      57600``, ``mavlink:tcp:127.0.0.1:5760``
+====================================================  =========================================
+
+Examples::
+
+    serial:/dev/ttyUSB0
+    serial:/dev/pts/5?baud=57600
+    serial:maxbotix?left=/dev/ttyUSB0&front=/dev/ttyUSB1&right=/dev/ttyUSB2&cmd=/dev/ttyUSB3
+    can:virtual:bench
+    can:socketcan:can0?bitrate=250000
+    mavlink:udpin:127.0.0.1:14551?peer=1
+    mavlink:udpout:127.0.0.1:14551?sysid=1&compid=1&peer=1      (the robot end of the above)
+
+Options after the last ``?`` are pqlf's; a pyserial URL that has its own query keeps it
+when none of its keys is one of ours (``serial:loop://?logging=debug``). Keyword
+arguments of :func:`open_link` override options of the URL. ``role="robot"`` opens the
+other end of the same wire (it sends sensor frames and receives commands; the HIL bench
+and the tests use it). MAVLink ids: the controller defaults to system 1, component 191,
+the robot to system 1, component 1; each accepts messages from ``peer`` only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, Final
+from urllib.parse import parse_qsl
+
+from controller.codecs.mavlink_codec import GeoOrigin
+from controller.link import ROLES, Link, Role
+from controller.links.can_link import CanLink
+from controller.links.mavlink_link import MavlinkLink
+from controller.links.serial_link import SONAR_PORTS, SerialFormat, SerialLink, pty_pair
+
+__all__ = ["CanLink", "MavlinkLink", "SerialLink", "open_link", "parse_link_url", "pty_pair"]
+
+SCHEMES: Final = ("serial", "can", "mavlink")
+_SERIAL_KEYS: Final = frozenset({"format", "baud", "cmd_baud"})
+_MAXBOTIX_KEYS: Final = frozenset({"baud", "cmd_baud", *SONAR_PORTS, "cmd"})
+_CAN_KEYS: Final = frozenset({"bitrate"})
+_MAVLINK_KEYS: Final = frozenset({"sysid", "compid", "peer", "baud", "position", "origin", "heartbeat_every"})
+_INT_KEYS: Final = frozenset({"baud", "cmd_baud", "bitrate", "sysid", "compid", "peer", "heartbeat_every"})
+
+
+def _split_query(rest: str, known: frozenset[str], keep_foreign: bool) -> tuple[str, dict[str, str]]:
+    """``rest`` without its pqlf query, and the query; raises ``ValueError`` for unknown keys."""
+    head, sep, query = rest.rpartition("?")
+    if not sep:
+        return rest, {}
+    pairs = parse_qsl(query, keep_blank_values=True)
+    keys = {key for key, _ in pairs}
+    if keep_foreign and keys and not keys & known:
+        return rest, {}
+    unknown = keys - known
+    if unknown or (query and not pairs):
+        raise ValueError(f"unknown option(s) {sorted(unknown) or [query]} in link URL; known: {sorted(known)}")
+    return head, dict(pairs)
+
+
+def _typed(options: Mapping[str, Any]) -> dict[str, Any]:
+    """Integer options as ints; raises ``ValueError`` for one that is not."""
+    typed: dict[str, Any] = {}
+    for key, value in options.items():
+        if key in _INT_KEYS and isinstance(value, str):
+            try:
+                typed[key] = int(value, 0)
+            except ValueError:
+                raise ValueError(f"option {key}={value!r} must be an integer") from None
+        else:
+            typed[key] = value
+    return typed
+
+
+def parse_link_url(url: str) -> tuple[str, str, dict[str, Any]]:
+    """``(scheme, target, options)`` of a link URL; raises ``ValueError`` when it is malformed.
+
+    ``target`` is the serial port or pyserial URL (``"maxbotix"`` for the MaxBotix
+    wiring), ``"<interface>:<channel>"`` for CAN, the pymavlink URL for MAVLink.
+    """
+    scheme, sep, rest = url.partition(":")
+    if not sep or scheme not in SCHEMES or not rest:
+        raise ValueError(f"link URL must start with one of {', '.join(s + ':' for s in SCHEMES)}; got {url!r}")
+    if scheme == "serial":
+        maxbotix = rest == "maxbotix" or rest.startswith("maxbotix?")
+        known = _MAXBOTIX_KEYS if maxbotix else _SERIAL_KEYS
+        target, options = _split_query(rest, known, keep_foreign="://" in rest and not maxbotix)
+    elif scheme == "can":
+        target, options = _split_query(rest, _CAN_KEYS, keep_foreign=False)
+        interface, sep, channel = target.partition(":")
+        if not (sep and interface and channel):
+            raise ValueError(f"CAN URL must be can:<interface>:<channel>, got {url!r}")
+    else:
+        target, options = _split_query(rest, _MAVLINK_KEYS, keep_foreign=False)
+    if not target:
+        raise ValueError(f"link URL {url!r} names no port")
+    return scheme, target, _typed(options)
+
+
+def _origin(value: Any) -> GeoOrigin | None:
+    if value is None or isinstance(value, GeoOrigin):
+        return value
+    lat, _, lon = str(value).partition(",")
+    try:
+        return GeoOrigin(float(lat), float(lon))
+    except ValueError:
+        raise ValueError(f"origin must be LAT,LON in degrees, got {value!r}") from None
+
+
+def _open_serial(target: str, role: Role, options: dict[str, Any]) -> SerialLink:
+    baud, cmd_baud = options.pop("baud", None), options.pop("cmd_baud", 115200)
+    if target == "maxbotix":
+        ports = {name: options.pop(name, None) for name in (*SONAR_PORTS, "cmd")}
+        missing = [name for name, port in ports.items() if not port]
+        if missing:
+            raise ValueError(f"serial:maxbotix needs ports {missing}")
+        fmt: SerialFormat = "maxbotix"
+        urls = {name: str(port) for name, port in ports.items()}
+    else:
+        if options.pop("format", "binary") != "binary":
+            raise ValueError("format=maxbotix needs serial:maxbotix?left=..&front=..&right=..&cmd=..")
+        fmt = "binary"
+        urls = {"main": target}
+    if options:
+        raise ValueError(f"unknown serial option(s) {sorted(options)}")
+    return SerialLink.open(urls, fmt, role, baud=baud, cmd_baud=cmd_baud)
+
+
+def _open_can(target: str, role: Role, options: dict[str, Any]) -> CanLink:
+    interface, _, channel = target.partition(":")
+    bitrate = options.pop("bitrate", 500_000)
+    return CanLink.open(interface, channel, bitrate, role, **options)
+
+
+def _open_mavlink(target: str, role: Role, options: dict[str, Any]) -> MavlinkLink:
+    if "origin" in options:
+        options["origin"] = _origin(options["origin"])
+    return MavlinkLink.open(target, role, **options)
+
+
+def open_link(url: str, role: Role = "controller", **options: Any) -> Link[Any]:
+    """Open the link ``url`` names (see the module docstring) as ``role``.
+
+    ``options`` override the URL's query (same names; values already typed, e.g.
+    ``sysid=2``, ``bitrate=250000``; for CAN, any further ``can.Bus`` keyword).
+    Raises ``ValueError`` for a malformed URL or option and
+    :class:`~controller.errors.LinkError` when the port, bus or connection cannot be opened.
+    """
+    if role not in ROLES:
+        raise ValueError(f"role must be one of {ROLES}, got {role!r}")
+    scheme, target, parsed = parse_link_url(url)
+    merged = {**parsed, **options}
+    if scheme == "serial":
+        return _open_serial(target, role, merged)
+    if scheme == "can":
+        return _open_can(target, role, merged)
+    return _open_mavlink(target, role, merged)

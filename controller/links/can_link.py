@@ -1,0 +1,144 @@
+"""The CAN link (python-can): the frames of ``controller/pqlf.dbc`` on any python-can interface.
+
+``can.Bus(interface=..., channel=..., bitrate=...)`` exactly as python-can takes them,
+so SocketCAN, vendor interfaces and the in-process ``virtual`` bus (the default, and
+what the tests and the HIL bench use) work unchanged. Each role installs receive
+filters for the frames it expects (controller: sensor ids; robot: command and status
+ids). Every poll drains the receive queue (bounded per poll); sends never block — on
+``virtual`` a receiver whose queue is full makes the send fail, which is counted as
+``"send_error"``. Frames: :mod:`controller.codecs.can_codec`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any, Final
+
+import can
+
+from controller.codecs import can_codec as codec
+from controller.codecs.common import group_readings
+from controller.errors import LinkError
+from controller.link import ControllerStatus, Link, Role
+from controller.messages import Reading, SteeringCommand
+
+DEFAULT_INTERFACE: Final = "virtual"
+DEFAULT_BITRATE: Final = 500_000
+VIRTUAL_QUEUE: Final = 1024
+"""Receive queue of a ``virtual`` bus: large enough for many ticks, small enough to notice a dead peer."""
+MAX_FRAMES_PER_POLL: Final = 4096
+
+
+def _filters(role: Role) -> list[dict[str, Any]]:
+    names = codec.SENSOR_FRAMES if role == "controller" else codec.CONTROLLER_FRAMES
+    return [{"can_id": codec.frame_id(name), "can_mask": 0x7FF, "extended": False} for name in names]
+
+
+class CanLink(Link[can.Message]):
+    """CAN backend of :class:`~controller.link.Link` (see the module docstring)."""
+
+    name = "can"
+
+    def __init__(self, bus: can.BusABC, role: Role = "controller") -> None:
+        """Use an open ``bus`` (the link owns it and shuts it down on close)."""
+        super().__init__(role)
+        self.bus = bus
+        self._sensors = codec.CanSensorDecoder(self.events)
+        self._commands = codec.CanCommandDecoder(self.events)
+        self._encoder = codec.CanSensorEncoder()
+        self.last_status: ControllerStatus | None = None
+        """Robot role: the latest controller status received."""
+
+    @classmethod
+    def open(
+        cls,
+        interface: str = DEFAULT_INTERFACE,
+        channel: str = "bench",
+        bitrate: int | None = DEFAULT_BITRATE,
+        role: Role = "controller",
+        filtered: bool = True,
+        **bus_options: Any,
+    ) -> CanLink:
+        """Open ``can.Bus(interface=..., channel=..., bitrate=...)``; raises :class:`LinkError`.
+
+        ``filtered`` installs the role's receive filters (turn off to see every frame on a
+        shared bus counted as ``"unknown_id"``); ``bus_options`` go to ``can.Bus`` as they are.
+        """
+        if role not in ("controller", "robot"):
+            raise ValueError(f"role must be 'controller' or 'robot', got {role!r}")
+        options = dict(bus_options)
+        if interface == "virtual":
+            options.setdefault("rx_queue_size", VIRTUAL_QUEUE)
+        if bitrate is not None:
+            options["bitrate"] = bitrate
+        if filtered:
+            options.setdefault("can_filters", _filters(role))
+        try:
+            bus = can.Bus(interface=interface, channel=channel, **options)
+        except (can.CanError, OSError, ValueError, ImportError) as error:
+            raise LinkError(f"cannot open CAN {interface}:{channel}: {error}") from error
+        return cls(bus, role)
+
+    # --- transport ----------------------------------------------------------------------------
+
+    def _receive_raw(self) -> Iterable[can.Message]:
+        frames = []
+        try:
+            for _ in range(MAX_FRAMES_PER_POLL):
+                message = self.bus.recv(timeout=0)
+                if message is None:
+                    break
+                frames.append(message)
+        except can.CanError as error:
+            raise LinkError(f"CAN receive failed: {error}") from error
+        return frames
+
+    def _send_raw(self, raw: can.Message) -> None:
+        try:
+            self.bus.send(raw, timeout=0)
+        except can.CanError as error:
+            raise LinkError(f"CAN send failed: {error}") from error
+
+    def _close(self) -> None:
+        self.bus.shutdown()
+
+    @staticmethod
+    def _message(frame: tuple[int, bytes]) -> can.Message:
+        frame_id, data = frame
+        return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
+
+    # --- controller role ----------------------------------------------------------------------
+
+    def _decode(self, raw: can.Message) -> list[Reading]:
+        return self._sensors.decode(
+            raw.arbitration_id,
+            raw.data,
+            is_extended=raw.is_extended_id,
+            is_remote=raw.is_remote_frame,
+            is_error=raw.is_error_frame,
+        )
+
+    def _encode_command(self, command: SteeringCommand) -> list[can.Message]:
+        return [self._message(codec.encode_command(command))]
+
+    def _encode_status(self, status: ControllerStatus) -> list[can.Message]:
+        return [self._message(codec.encode_status(status))]
+
+    # --- robot role ---------------------------------------------------------------------------
+
+    def _decode_command(self, raw: can.Message) -> list[SteeringCommand]:
+        decoded = self._commands.decode(
+            raw.arbitration_id,
+            raw.data,
+            is_extended=raw.is_extended_id,
+            is_remote=raw.is_remote_frame,
+            is_error=raw.is_error_frame,
+        )
+        if isinstance(decoded, ControllerStatus):
+            self.last_status = decoded
+            self.events["status"] += 1
+            return []
+        return [decoded]
+
+    def _encode_readings(self, readings: Sequence[Reading]) -> list[can.Message]:
+        return [self._message(frame) for frame in self._encoder.encode(group_readings(readings))]

@@ -1,0 +1,176 @@
+"""The MAVLink link (pymavlink): any ``mavutil.mavlink_connection`` URL, MAVLink 2, ``common`` dialect.
+
+The connection is opened with ``mavutil.mavlink_connection(url, source_system=...,
+source_component=...)`` and given a MAVLink 2 ``common`` parser of its own (pymavlink's
+module-wide dialect and its protocol auto-switching are left alone, so two links in one
+process do not disturb each other). Every poll reads with ``recv_match(blocking=False)``
+until nothing is left (bounded per poll). The raw unit is one pymavlink message object,
+sent with ``connection.mav.send`` (on UDP: one datagram per message). Messages:
+:mod:`controller.codecs.mavlink_codec`.
+
+HEARTBEAT both ways: each end sends one with its first output and then every
+``heartbeat_every`` outputs (commands or reading batches; 10 = 1 Hz at 100 ms). The
+controller's heartbeat carries ``custom_mode`` = mode | class << 8 of its latest command
+and ``MAV_STATE_CRITICAL`` while the latest status has faults.
+
+Defaults: the controller is system 1, component 191 (onboard computer), the robot
+(autopilot) system 1, component 1; each accepts only the peer's system id (default 1)
+and counts everything else as ``"foreign_sysid"``. For UDP, the listening end
+(``udpin:``) can answer only after it heard from the other end (``udpout:``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any, Final
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink2
+
+from controller.codecs import mavlink_codec as codec
+from controller.codecs.common import group_readings
+from controller.errors import LinkError
+from controller.link import ControllerStatus, FaultFlag, Link, Role
+from controller.messages import Reading, SteeringCommand
+
+CONTROLLER_COMPONENT: Final = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
+ROBOT_COMPONENT: Final = mavlink2.MAV_COMP_ID_AUTOPILOT1
+DEFAULT_SYSID: Final = 1
+HEARTBEAT_EVERY: Final = 10
+MAX_MESSAGES_PER_POLL: Final = 4096
+
+
+def connect(url: str, sysid: int, compid: int, baud: int = 115200) -> Any:
+    """A pymavlink connection with its own MAVLink 2 parser; raises :class:`LinkError` when it fails."""
+    try:
+        connection = mavutil.mavlink_connection(url, baud=baud, source_system=sysid, source_component=compid)
+    except (OSError, ValueError) as error:
+        raise LinkError(f"cannot open MAVLink connection {url!r}: {error}") from error
+    connection.mav = mavlink2.MAVLink(connection, srcSystem=sysid, srcComponent=compid)
+    connection.mav.robust_parsing = True
+    connection.WIRE_PROTOCOL_VERSION = "2.0"
+    connection.first_byte = False  # no auto-switching of pymavlink's global dialect
+    return connection
+
+
+class MavlinkLink(Link[Any]):
+    """MAVLink backend of :class:`~controller.link.Link` (see the module docstring)."""
+
+    name = "mavlink"
+
+    def __init__(
+        self,
+        connection: Any,
+        role: Role = "controller",
+        peer_sysid: int | None = DEFAULT_SYSID,
+        peer_compid: int | None = None,
+        position: codec.PositionSource = "local",
+        origin: codec.GeoOrigin | None = None,
+        period_ms: int = codec.DEFAULT_PERIOD_MS,
+        heartbeat_every: int = HEARTBEAT_EVERY,
+    ) -> None:
+        """Use an open pymavlink ``connection`` (see :func:`connect`); the link closes it."""
+        super().__init__(role)
+        if heartbeat_every < 1:
+            raise ValueError(f"heartbeat_every must be at least 1, got {heartbeat_every}")
+        self.connection = connection
+        self.peer_sysid = peer_sysid
+        default_comp = ROBOT_COMPONENT if role == "controller" else CONTROLLER_COMPONENT
+        self.peer_compid = default_comp if peer_compid is None else peer_compid
+        self.position: codec.PositionSource = position
+        self.origin = origin
+        self.period_ms = period_ms
+        self.heartbeat_every = heartbeat_every
+        self._sensors = codec.MavlinkSensorDecoder(peer_sysid, position, origin, self.events)
+        own = int(connection.mav.srcSystem)
+        self._commands = codec.MavlinkCommandDecoder(peer_sysid, own, period_ms, self.events)
+        self._outputs = 0
+        self._status: ControllerStatus | None = None
+
+    @property
+    def controller_mode(self) -> int | None:
+        """Robot role: ``custom_mode`` of the controller's latest HEARTBEAT (mode | class << 8)."""
+        return self._commands.controller_mode
+
+    @classmethod
+    def open(
+        cls,
+        url: str,
+        role: Role = "controller",
+        sysid: int = DEFAULT_SYSID,
+        compid: int | None = None,
+        peer: int | None = DEFAULT_SYSID,
+        baud: int = 115200,
+        **options: Any,
+    ) -> MavlinkLink:
+        """Connect to ``url`` as (``sysid``, ``compid``); raises :class:`LinkError` or ``ValueError``."""
+        if role not in ("controller", "robot"):
+            raise ValueError(f"role must be 'controller' or 'robot', got {role!r}")
+        component = (
+            compid if compid is not None else (CONTROLLER_COMPONENT if role == "controller" else ROBOT_COMPONENT)
+        )
+        connection = connect(url, sysid, component, baud)
+        try:
+            return cls(connection, role, peer, **options)
+        except (TypeError, ValueError):
+            connection.close()
+            raise
+
+    # --- transport ----------------------------------------------------------------------------
+
+    def _receive_raw(self) -> Iterable[Any]:
+        messages = []
+        try:
+            for _ in range(MAX_MESSAGES_PER_POLL):
+                message = self.connection.recv_match(blocking=False)
+                if message is None:
+                    break
+                messages.append(message)
+        except OSError as error:
+            raise LinkError(f"MAVLink receive failed: {error}") from error
+        return messages
+
+    def _send_raw(self, raw: Any) -> None:
+        try:
+            self.connection.mav.send(raw)
+        except OSError as error:
+            raise LinkError(f"MAVLink send failed: {error}") from error
+
+    def _close(self) -> None:
+        self.connection.close()
+
+    def _heartbeat_due(self) -> bool:
+        due = self._outputs % self.heartbeat_every == 0
+        self._outputs += 1
+        return due
+
+    # --- controller role ----------------------------------------------------------------------
+
+    def _decode(self, raw: Any) -> list[Reading]:
+        return self._sensors.decode(raw)
+
+    def _encode_command(self, command: SteeringCommand) -> list[Any]:
+        messages = [codec.encode_command(command, self.peer_sysid or 0, self.peer_compid, self.period_ms)]
+        if self._heartbeat_due():
+            critical = self._status is not None and self._status.faults != FaultFlag.NONE
+            custom = int(command.mode) | command.class_id << 8
+            messages.insert(0, codec.heartbeat("controller", custom, critical))
+        return messages
+
+    def _encode_status(self, status: ControllerStatus) -> list[Any]:
+        """MAVLink has no status frame of ours: the status goes into the next HEARTBEAT."""
+        self._status = status
+        return []
+
+    # --- robot role ---------------------------------------------------------------------------
+
+    def _decode_command(self, raw: Any) -> list[SteeringCommand]:
+        return self._commands.decode(raw)
+
+    def _encode_readings(self, readings: Sequence[Reading]) -> list[Any]:
+        batch = group_readings(readings)
+        time_ms = self._outputs * self.period_ms
+        messages = codec.encode_sensor_messages(batch, time_ms, self.position, self.origin)
+        if self._heartbeat_due():
+            messages.insert(0, codec.heartbeat("robot"))
+        return messages

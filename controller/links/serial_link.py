@@ -1,0 +1,266 @@
+"""The serial link (pyserial): one port with binary frames, or MaxBotix ASCII per sonar.
+
+Two wirings (frames: :mod:`controller.codecs.serial_codec`):
+
+``binary``
+    One port (``"main"``). The robot sends SONAR and POSE frames; the controller sends
+    COMMAND and STATUS frames.
+``maxbotix``
+    One port per sonar (``"left"``, ``"front"``, ``"right"``; MaxBotix ASCII, 9600 baud,
+    sensor → controller only) and a command port (``"cmd"``) that carries binary frames
+    both ways: POSE in, COMMAND and STATUS out.
+
+Ports are opened with ``serial.serial_for_url`` (any device name or pyserial URL:
+``/dev/ttyUSB0``, a pty path, ``loop://``, ``socket://host:port``, …) with
+``timeout=0`` and ``write_timeout=0``: reads never block, and a write that cannot go
+out at once is a :class:`~controller.errors.LinkError` (counted as ``"send_error"``;
+``loop://`` excepted, see :func:`open_port`).
+Any object with ``read(n)``, ``write(data)`` and ``close()`` works as a port (e.g.
+:class:`PtyMaster`, the other end of a pty, for the robot side of a bench).
+
+A partial frame that gets no byte during one whole poll is reported as
+``"truncated"``; bytes arriving while a sonar port is otherwise silent resynchronise on
+the next ``R``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Final, Literal, Protocol
+
+import serial
+
+from controller.codecs import serial_codec as codec
+from controller.codecs.common import CounterCheck, CounterSource, group_readings
+from controller.errors import FrameError, LinkError
+from controller.link import ControllerStatus, Link, Role
+from controller.messages import Reading, Sonar, SonarReading, SteeringCommand
+
+SerialFormat = Literal["binary", "maxbotix"]
+MAIN: Final = "main"
+CMD: Final = "cmd"
+SONAR_PORTS: Final = {"left": Sonar.LEFT, "front": Sonar.FRONT, "right": Sonar.RIGHT}
+BINARY_BAUD: Final = 115200
+MAXBOTIX_BAUD: Final = 9600
+_READ_CHUNK: Final = 4096
+_MAX_READS: Final = 64
+"""Reads per port per poll (bounds a poll against a port that never runs dry)."""
+
+
+class Port(Protocol):
+    """The part of ``serial.Serial`` the link uses."""
+
+    def read(self, size: int = 1) -> bytes: ...
+
+    def write(self, data: bytes, /) -> int | None: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class Chunk:
+    """The serial link's raw unit: a frame, a reading or a framing error, with its port."""
+
+    port: str
+    data: bytes | codec.BinaryFrame | FrameError
+
+
+class PtyMaster:
+    """The master end of a pty as a :class:`Port` (non-blocking), for the robot side of a bench."""
+
+    def __init__(self, fd: int) -> None:
+        os.set_blocking(fd, False)
+        self.fd = fd
+
+    def read(self, size: int = 1) -> bytes:
+        """Up to ``size`` bytes, b"" when none are waiting; raises :class:`LinkError` on an I/O error."""
+        try:
+            return os.read(self.fd, size)
+        except BlockingIOError:
+            return b""
+        except OSError as error:
+            raise LinkError(f"pty read failed: {error}") from error
+
+    def write(self, data: bytes, /) -> int:
+        """Write everything or raise :class:`LinkError`."""
+        try:
+            written = os.write(self.fd, data)
+        except OSError as error:
+            raise LinkError(f"pty write failed: {error}") from error
+        if written != len(data):
+            raise LinkError(f"pty took {written} of {len(data)} bytes")
+        return written
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+def pty_pair() -> tuple[PtyMaster, str]:
+    """A new pty: the master as a :class:`Port` and the slave's path (for ``serial:<path>``)."""
+    master, slave = os.openpty()
+    path = os.ttyname(slave)
+    os.close(slave)
+    return PtyMaster(master), path
+
+
+def open_port(url: str, baud: int) -> serial.SerialBase:
+    """``serial.serial_for_url`` without blocking; raises :class:`LinkError` when it cannot be opened.
+
+    ``loop://`` gets no write timeout: it emulates the baud rate's transmit time and
+    would refuse every write with a timeout of 0; its buffer is in memory and never blocks.
+    """
+    write_timeout = None if url.startswith("loop://") else 0
+    try:
+        return serial.serial_for_url(url, baudrate=baud, timeout=0, write_timeout=write_timeout)
+    except (serial.SerialException, OSError, ValueError) as error:
+        raise LinkError(f"cannot open serial port {url!r}: {error}") from error
+
+
+class SerialLink(Link[Chunk]):
+    """Serial backend of :class:`~controller.link.Link` (see the module docstring)."""
+
+    name = "serial"
+
+    def __init__(
+        self,
+        ports: Mapping[str, Port],
+        fmt: SerialFormat = "binary",
+        role: Role = "controller",
+        max_range_cm: int = codec.MAXBOTIX_MAX_CM,
+    ) -> None:
+        """Use already open ``ports``; raises ``ValueError`` when they do not fit ``fmt``."""
+        super().__init__(role)
+        expected = {MAIN} if fmt == "binary" else {*SONAR_PORTS, CMD}
+        if fmt not in ("binary", "maxbotix") or set(ports) != expected:
+            raise ValueError(f"format {fmt!r} needs ports {sorted(expected)}, got {sorted(ports)}")
+        self.format: SerialFormat = fmt
+        self.ports = dict(ports)
+        self.max_range_cm = max_range_cm
+        self._frame_port = MAIN if fmt == "binary" else CMD
+        self._binary = codec.BinaryDeframer()
+        self._ascii = {name: codec.MaxbotixDeframer() for name in SONAR_PORTS if fmt == "maxbotix"}
+        self._seq_in: CounterCheck[int] = CounterCheck(256, "seq_repeat", "seq_jump", self.events)
+        self._seq_out: CounterSource[int] = CounterSource(256)
+        self.last_status: ControllerStatus | None = None
+        """Robot role: the latest controller status received."""
+
+    @classmethod
+    def open(
+        cls,
+        urls: Mapping[str, str],
+        fmt: SerialFormat = "binary",
+        role: Role = "controller",
+        baud: int | None = None,
+        cmd_baud: int = BINARY_BAUD,
+    ) -> SerialLink:
+        """Open every port of ``urls`` (names as in :meth:`__init__`); raises :class:`LinkError`.
+
+        ``baud`` defaults to 115200 for the binary port and 9600 for MaxBotix sonar ports;
+        ``cmd_baud`` is the MaxBotix wiring's command port.
+        """
+        opened: dict[str, Port] = {}
+        try:
+            for name, url in urls.items():
+                default = BINARY_BAUD if name == MAIN else MAXBOTIX_BAUD
+                rate = cmd_baud if name == CMD else (baud or default)
+                opened[name] = open_port(url, rate)
+            return cls(opened, fmt, role)
+        except (LinkError, ValueError):
+            for port in opened.values():
+                port.close()
+            raise
+
+    # --- transport ----------------------------------------------------------------------------
+
+    def _read_all(self, port: Port) -> bytes:
+        data = bytearray()
+        try:
+            for _ in range(_MAX_READS):
+                piece = port.read(_READ_CHUNK)
+                if not piece:
+                    break
+                data += piece
+        except (serial.SerialException, OSError) as error:
+            raise LinkError(f"serial read failed: {error}") from error
+        return bytes(data)
+
+    def _receive_raw(self) -> Iterable[Chunk]:
+        chunks = [Chunk(self._frame_port, item) for item in self._binary.feed(self._read_all(self._port()))]
+        if self.role == "controller":
+            for name, deframer in self._ascii.items():
+                chunks.extend(Chunk(name, item) for item in deframer.feed(self._read_all(self.ports[name])))
+        return chunks
+
+    def _port(self) -> Port:
+        return self.ports[self._frame_port]
+
+    def _send_raw(self, raw: Chunk) -> None:
+        if not isinstance(raw.data, bytes):
+            raise LinkError("only bytes can be sent")
+        try:
+            written = self.ports[raw.port].write(raw.data)
+        except (serial.SerialException, OSError) as error:
+            raise LinkError(f"serial write failed: {error}") from error
+        if written is not None and written != len(raw.data):
+            raise LinkError(f"port {raw.port} took {written} of {len(raw.data)} bytes")
+
+    def _close(self) -> None:
+        for port in self.ports.values():
+            port.close()
+
+    # --- controller role ----------------------------------------------------------------------
+
+    def _decode(self, raw: Chunk) -> list[Reading]:
+        item = raw.data
+        if isinstance(item, FrameError):
+            raise item
+        if isinstance(item, bytes):
+            return [SonarReading(SONAR_PORTS[raw.port], codec.parse_maxbotix(item))]
+        readings = codec.decode_sensor_frame(item, None)
+        self._seq_in.check(item.type, item.seq)
+        if item.type == codec.FrameType.SONAR:
+            self.events["range_invalid"] += sum(
+                1 for r in readings if isinstance(r, SonarReading) and r.range_cm == 0xFFFF
+            )
+        return readings
+
+    def _encode_command(self, command: SteeringCommand) -> list[Chunk]:
+        return [Chunk(self._frame_port, codec.encode_command_frame(command))]
+
+    def _encode_status(self, status: ControllerStatus) -> list[Chunk]:
+        return [Chunk(self._frame_port, codec.encode_status_frame(status))]
+
+    # --- robot role ---------------------------------------------------------------------------
+
+    def _decode_command(self, raw: Chunk) -> list[SteeringCommand]:
+        item = raw.data
+        if isinstance(item, FrameError):
+            raise item
+        if isinstance(item, bytes):
+            raise FrameError("unexpected_type", "MaxBotix reading sent to the robot")
+        decoded = codec.decode_controller_frame(item)
+        self._seq_in.check(item.type, item.seq)
+        if isinstance(decoded, ControllerStatus):
+            self.last_status = decoded
+            self.events["status"] += 1
+            return []
+        return [decoded]
+
+    def _encode_readings(self, readings: Sequence[Reading]) -> list[Chunk]:
+        batch = group_readings(readings)
+        if self.format == "maxbotix":
+            chunks = [
+                Chunk(name, codec.encode_maxbotix(value, self.max_range_cm))
+                for name, sonar in SONAR_PORTS.items()
+                if (value := batch.ranges_cm[int(sonar)]) is not None
+            ]
+            if batch.position is not None or batch.heading is not None:
+                seq = self._seq_out.next(codec.FrameType.POSE)
+                chunks.append(Chunk(CMD, codec.encode_pose_frame(batch.position, batch.heading, seq)))
+            return chunks
+        seq_sonar = self._seq_out.next(codec.FrameType.SONAR) if batch.has_ranges else 0
+        has_pose = batch.position is not None or batch.heading is not None
+        seq_pose = self._seq_out.next(codec.FrameType.POSE) if has_pose else 0
+        return [Chunk(MAIN, frame) for frame in codec.encode_sensor_frames(batch, seq_sonar, seq_pose)]

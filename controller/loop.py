@@ -1,0 +1,526 @@
+"""The 100 ms control loop: one tick = poll → sensor state → failsafe → decide → send → status → trace.
+
+The tick's compute time (``last_compute_ns``) covers poll + decode + decide +
+encode + send of the command; the status frame (every ``status_every_ticks``)
+and the trace record come after it, and trace flushing happens between ticks
+(:meth:`Controller.housekeeping`).
+
+:class:`Controller` is the firmware model of one tick; :func:`run_loop` drives
+it on an injected :class:`Clock` with absolute deadlines ``t0 + k·period``
+(never ``sleep(period)``, which drifts):
+
+* a tick whose work ends after the next deadline is an *overrun*; the next
+  tick then starts at once (late);
+* a tick that ends more than ``long_loop_factor × period`` (1.2) after its own
+  deadline is a *long loop*: counted, and the loop goes on at the next deadline
+  still in the future — the missed deadlines are skipped (counted), never run
+  in a burst to catch up.
+
+:meth:`Controller.tick` never raises: an unexpected exception inside it is
+caught (the one documented catch-all of the controller), counted as
+``"internal_error"``, and the tick commands STOP.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from array import array
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Final, NamedTuple, Protocol
+
+from controller import failsafe
+from controller.failsafe import Failsafe
+from controller.goal import (
+    TABLE_ANGLE_DEG,
+    GoalSeeker,
+    arbitrate,
+    goal_bearing_rad,
+    goal_distance_m,
+    relative_bearing_rad,
+    table_class,
+)
+from controller.link import ControllerStatus, FaultFlag, Link
+from controller.messages import Mode, SteeringCommand
+from controller.policies import Policy, PolicyInput
+from controller.sensor_state import DEFAULT_MAX_RANGE_CM, SensorLimits, SensorState
+from controller.steering import DEFAULT_THRESHOLD_CM, NUM_CLASSES, STEERING_TABLE
+from controller.trace import Trace
+
+POLICY_INVALID_CLASS: Final = "policy_invalid_class"
+"""The policy answered something outside 0..7; the table's class was used instead."""
+
+_perf_ns = time.perf_counter_ns
+_CLASS_NAMES: Final = tuple(row.name for row in STEERING_TABLE)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything the controller is tuned by. Raises ``ValueError`` when a value is out of range."""
+
+    goal_ne: tuple[float, float]
+    """The goal (north, east), metres, local frame."""
+    period_ns: int = 100_000_000
+    """Tick period (paper: 100 ms)."""
+    stale_ticks: int = 3
+    """A reading this many ticks old is stale (see ``controller.sensor_state``)."""
+    threshold_cm: float = DEFAULT_THRESHOLD_CM
+    """A sonar strictly below this is blocked (paper: 20 cm)."""
+    arrival_radius_m: float = 0.25
+    """E_th: arrived when the goal is closer than this."""
+    forward_speed_mps: float = 0.2
+    """Forward speed while goal seeking."""
+    avoid_speed_mps: float | None = None
+    """Forward speed during a manoeuvre; None = ``forward_speed_mps``."""
+    max_steering_step_deg: float | None = 30.0
+    """Largest change of the goal-seeking steering command per tick; None = unlimited."""
+    min_range_cm: int = 0
+    max_range_cm: int = DEFAULT_MAX_RANGE_CM
+    """Plausible sonar ranges (0xFFFF is always invalid)."""
+    workspace_ne_m: tuple[float, float, float, float] = (-1000.0, 1000.0, -1000.0, 1000.0)
+    """(north_min, north_max, east_min, east_max) of plausible positions."""
+    max_speed_mps: float = 2.0
+    """Fastest the robot can really move (bounds plausible position jumps)."""
+    position_jump_margin_m: float = 0.1
+    require_position: bool = True
+    require_heading: bool = True
+    """Stop without a usable fix / heading; False makes a sonar-only controller (goal steering 0°)."""
+    long_loop_factor: float = 1.2
+    """A tick ending later than this many periods after its deadline is a long loop."""
+    status_every_ticks: int = 1
+    """Send the controller status (``Link.send_status``) every this many ticks; 0 = never."""
+
+    def __post_init__(self) -> None:
+        if len(self.goal_ne) != 2 or not all(math.isfinite(v) for v in self.goal_ne):
+            raise ValueError(f"goal must be two finite numbers (north, east), got {self.goal_ne}")
+        if self.period_ns <= 0:
+            raise ValueError(f"period must be positive, got {self.period_ns} ns")
+        if not (math.isfinite(self.threshold_cm) and self.threshold_cm > 0):
+            raise ValueError(f"threshold must be finite and positive, got {self.threshold_cm}")
+        speeds = (self.forward_speed_mps, self.avoid_speed_mps if self.avoid_speed_mps is not None else 0.0)
+        if not all(math.isfinite(v) and v >= 0 for v in speeds):
+            raise ValueError(f"speeds must be finite and non-negative, got {speeds}")
+        if not (math.isfinite(self.long_loop_factor) and self.long_loop_factor >= 1.0):
+            raise ValueError(f"long_loop_factor must be at least 1, got {self.long_loop_factor}")
+        if self.status_every_ticks < 0:
+            raise ValueError(f"status_every_ticks must not be negative, got {self.status_every_ticks}")
+        self.sensor_limits()  # validates the sensor part
+        GoalSeeker(self.goal_ne, self.arrival_radius_m, self.max_steering_step_deg)  # validates the goal part
+
+    def sensor_limits(self) -> SensorLimits:
+        return SensorLimits(
+            stale_ticks=self.stale_ticks,
+            min_range_cm=self.min_range_cm,
+            max_range_cm=self.max_range_cm,
+            workspace_ne_m=self.workspace_ne_m,
+            max_speed_mps=self.max_speed_mps,
+            position_jump_margin_m=self.position_jump_margin_m,
+            period_s=self.period_ns / 1e9,
+            require_position=self.require_position,
+            require_heading=self.require_heading,
+        )
+
+
+class Controller:
+    """The firmware model of one tick. Owns neither the link nor the clock; owns the trace it is given."""
+
+    def __init__(self, link: Link[Any], policy: Policy, config: ControllerConfig, trace: Trace | None = None) -> None:
+        self.link = link
+        self.policy = policy
+        self.config = config
+        self.trace = trace
+        self.state = SensorState(config.sensor_limits())
+        self.failsafe = Failsafe()
+        self.seeker = GoalSeeker(config.goal_ne, config.arrival_radius_m, config.max_steering_step_deg)
+        self.overrides: Counter[str] = Counter()
+        """Arbitration overrides and invalid policy answers, by kind (see ``controller.goal``)."""
+        self.mode_ticks = [0] * len(Mode)
+        """Ticks per mode, indexed by ``Mode``."""
+        self.tick_count = 0
+        """Ticks run so far; the index of the next tick."""
+        self.last_command: SteeringCommand | None = None
+        self.last_compute_ns = 0
+        """poll + decide + send of the latest tick, ``perf_counter_ns``."""
+        self.last_error: str | None = None
+        """``repr`` of the latest internal error."""
+        self.last_reason = ""
+        self.last_distance_m = math.nan
+        """E on the latest tick (nan when unknown)."""
+        self.long_loops = 0
+        """Long loops so far (``run_loop`` counts them here; reported in the status frame)."""
+        self._reasons: tuple[str, ...] = ()
+        self._internal_tick = -1
+        self._status_every = config.status_every_ticks
+        self._status_rejected = 0
+        self._status_long_loops = 0
+        self._pose_required = config.require_position and config.require_heading
+        """When both are required, the failsafe already guarantees a usable pose."""
+        self._threshold = config.threshold_cm
+        self._speed = config.forward_speed_mps
+        self._avoid_speed = config.avoid_speed_mps if config.avoid_speed_mps is not None else self._speed
+        self._previous_steering = 0.0
+        self._policy_class = -1
+        self._bearing = math.nan
+
+    @property
+    def decision_counts(self) -> Counter[str]:
+        """Ticks by mode name plus the :attr:`overrides` (a fresh Counter)."""
+        counts = Counter({mode.name: self.mode_ticks[mode] for mode in Mode if self.mode_ticks[mode]})
+        counts.update(self.overrides)
+        return counts
+
+    @property
+    def failsafe_counts(self) -> Counter[str]:
+        """Ticks stopped by the failsafe, by reason (see ``controller.failsafe``)."""
+        return self.failsafe.counts
+
+    def set_goal(self, goal_ne: tuple[float, float]) -> None:
+        """A new goal (clears the arrival latch). Raises ``ValueError`` for a non-finite goal."""
+        self.seeker.set_goal(goal_ne)
+
+    # --- one tick ----------------------------------------------------------------------------
+
+    def tick(self, now_ns: int) -> SteeringCommand:
+        """Run one tick at clock time ``now_ns`` and return the command sent. Never raises."""
+        started = _perf_ns()
+        k = self.tick_count
+        try:
+            command = self._step(k)
+        except Exception as error:  # the documented catch-all: the tick degrades to STOP
+            command = self._internal_error(k, error)
+        try:
+            sent = self.link.send_command(command)
+        except Exception as error:  # same catch-all, for a link that raised what it should have counted
+            self._note_internal(k, error)
+            sent = False
+        self.last_compute_ns = compute_ns = _perf_ns() - started
+        if self._status_every and k % self._status_every == 0:
+            self._send_status(k, command)
+        self._finish(k, now_ns, command, sent, compute_ns)
+        return command
+
+    def _step(self, k: int) -> SteeringCommand:
+        state = self.state
+        state.update(self.link.poll(), k)
+        reasons = self._reasons = state.evaluate(k)
+        if self.failsafe.assess(reasons):
+            self.last_reason = ",".join(reasons)
+            self._policy_class, self.last_distance_m, self._bearing = -1, math.nan, math.nan
+            return self._command(k, Mode.STOP, 0, 0.0, 0.0)
+        distance, bearing, error_deg = self._goal_geometry(k)
+        self.last_distance_m, self._bearing = distance, bearing
+        if self.seeker.check_arrival(distance):  # NaN (unknown) never arrives, but keeps the latch
+            self.last_reason, self._policy_class = "arrived", -1
+            return self._command(k, Mode.ARRIVED, 0, 0.0, 0.0)
+        ranges = state.ranges_cm()
+        known = bearing == bearing
+        obs = PolicyInput(ranges, bearing if known else 0.0, distance if known else 0.0)
+        chosen = self._policy_class = int(self.policy.decide(obs))  # a numpy int would not serialise
+        table = table_class(ranges[0], ranges[1], ranges[2], self._threshold)
+        if not 0 <= chosen < NUM_CLASSES:
+            self.overrides[POLICY_INVALID_CLASS] += 1
+            chosen = table
+        class_id, override = arbitrate(table, chosen)
+        if override is not None:
+            self.overrides[override] += 1
+        if class_id:
+            self.last_reason = _CLASS_NAMES[class_id]
+            return self._command(k, Mode.AVOID, class_id, TABLE_ANGLE_DEG[class_id], self._avoid_speed)
+        self.last_reason = "goal"
+        steering = self.seeker.steer(error_deg, self._previous_steering)
+        return self._command(k, Mode.GOAL, 0, steering, self._speed)
+
+    def _goal_geometry(self, k: int) -> tuple[float, float, float]:
+        """(E, relative bearing rad, heading error deg); NaN, NaN, 0 when position or heading is unusable."""
+        state = self.state
+        position, heading = state.position, state.heading_rad
+        if position is None or heading is None:
+            return math.nan, math.nan, 0.0
+        if not self._pose_required and not (state.position_usable(k) and state.heading_usable(k)):
+            return math.nan, math.nan, 0.0
+        goal = self.seeker.goal_ne
+        north, east = position
+        bearing = relative_bearing_rad(goal_bearing_rad(north, east, goal), heading)
+        return goal_distance_m(north, east, goal), bearing, math.degrees(bearing)
+
+    def _command(self, k: int, mode: Mode, class_id: int, steering: float, speed: float) -> SteeringCommand:
+        self._previous_steering = steering
+        self.mode_ticks[mode] += 1
+        return SteeringCommand(k, mode, class_id, steering, speed)
+
+    def _internal_error(self, k: int, error: Exception) -> SteeringCommand:
+        """An exception while deciding: counted, and the tick commands STOP."""
+        self._internal_tick = k
+        self.failsafe.note(failsafe.INTERNAL_ERROR)
+        self.last_error = repr(error)
+        self.last_reason = failsafe.INTERNAL_ERROR
+        self._policy_class = -1
+        return self._command(k, Mode.STOP, 0, 0.0, 0.0)
+
+    def _note_internal(self, k: int, error: Exception) -> None:
+        """An exception after deciding (sending): counted; the next tick tries again."""
+        self._internal_tick = k
+        self.failsafe.counts[failsafe.INTERNAL_ERROR] += 1
+        self.last_error = repr(error)
+
+    def _send_status(self, k: int, command: SteeringCommand) -> None:
+        """The status frame: mode, why stopped, and whether frames were rejected or loops ran long."""
+        try:
+            rejected = sum(self.link.rejected.values())
+            faults = _faults(self._reasons) if command.mode is Mode.STOP else FaultFlag.NONE
+            if rejected > self._status_rejected:
+                faults |= FaultFlag.FRAME
+            if self.long_loops > self._status_long_loops:
+                faults |= FaultFlag.LONG_LOOP
+            if self._internal_tick == k:
+                faults |= FaultFlag.INTERNAL
+            self._status_rejected, self._status_long_loops = rejected, self.long_loops
+            self.link.send_status(ControllerStatus(k, command.mode, faults, rejected, self.long_loops))
+        except Exception as error:  # same catch-all as tick(): a status must never stop the loop
+            self._note_internal(k, error)
+
+    def _finish(self, k: int, now_ns: int, command: SteeringCommand, sent: bool, compute_ns: int) -> None:
+        self.tick_count = k + 1
+        self.last_command = command
+        trace = self.trace
+        if trace is None:
+            return
+        state = self.state
+        raw = state.raw_ranges_cm()
+        ages = state.ages(k)
+        position = state.position
+        north, east = (None, None) if position is None else position
+        trace.record(
+            (
+                k,
+                now_ns,
+                raw[0],
+                raw[1],
+                raw[2],
+                north,
+                east,
+                state.heading_rad,
+                *ages,
+                self._policy_class,
+                command.class_id,
+                int(command.mode),
+                self.last_reason,
+                self.last_distance_m,
+                self._bearing,
+                command.steering_deg,
+                command.speed_mps,
+                sent,
+                compute_ns,
+            )
+        )
+
+    # --- around the ticks ----------------------------------------------------------------
+
+    def housekeeping(self) -> None:
+        """Work that must not sit inside a tick's timing: flush the trace when due."""
+        if self.trace is not None:
+            self.trace.flush_if_due()
+
+    def shutdown(self, now_ns: int) -> bool:
+        """Send a final STOP (reason ``"shutdown"``), trace it, flush and close the trace.
+
+        Returns whether the link took the command. Never raises.
+        """
+        k = self.tick_count
+        self.last_reason, self._policy_class, self._reasons = "shutdown", -1, ()
+        self.last_distance_m = self._bearing = math.nan
+        command = self._command(k, Mode.STOP, 0, 0.0, 0.0)
+        try:
+            sent = self.link.send_command(command)
+        except Exception as error:  # same catch-all as tick(): shutting down must finish
+            self._note_internal(k, error)
+            sent = False
+        self._send_status(k, command)
+        self._finish(k, now_ns, command, sent, 0)
+        if self.trace is not None:
+            self.trace.close()
+        return sent
+
+
+def _faults(reasons: tuple[str, ...]) -> FaultFlag:
+    """The status frame's fault bits for the failsafe reasons of a tick."""
+    faults = FaultFlag.NONE
+    for reason in reasons:
+        if reason.startswith(("sonar_", "implausible_range")):
+            faults |= FaultFlag.SONAR
+        elif "position" in reason:
+            faults |= FaultFlag.POSITION
+        elif "heading" in reason:
+            faults |= FaultFlag.HEADING
+    return faults
+
+
+# --- clocks ----------------------------------------------------------------------------------
+
+
+class Clock(Protocol):
+    """Monotonic nanoseconds and sleeping to an absolute deadline."""
+
+    def now_ns(self) -> int: ...
+
+    def sleep_until(self, deadline_ns: int) -> None: ...
+
+
+class MonotonicClock:
+    """Real time: ``time.monotonic_ns`` and sleeping to absolute deadlines."""
+
+    def now_ns(self) -> int:
+        return time.monotonic_ns()
+
+    def sleep_until(self, deadline_ns: int) -> None:
+        """Sleep until ``deadline_ns``; returns at once when it has passed."""
+        while (remaining := deadline_ns - time.monotonic_ns()) > 0:
+            time.sleep(remaining / 1e9)
+
+
+class SimulatedClock:
+    """Time that moves only when someone sleeps: deterministic, instant.
+
+    ``on_advance(now_ns)`` is called after every advance, so a lockstep bench
+    can step its plant while the controller "sleeps".
+    """
+
+    def __init__(self, start_ns: int = 0, on_advance: Callable[[int], None] | None = None) -> None:
+        self._now = start_ns
+        self.on_advance = on_advance
+
+    def now_ns(self) -> int:
+        return self._now
+
+    def sleep_until(self, deadline_ns: int) -> None:
+        if deadline_ns > self._now:
+            self._now = deadline_ns
+            if self.on_advance is not None:
+                self.on_advance(deadline_ns)
+
+    def advance(self, delta_ns: int) -> None:
+        """Let ``delta_ns`` pass (for a test that makes a tick take time)."""
+        self.sleep_until(self._now + delta_ns)
+
+
+# --- the loop --------------------------------------------------------------------------------
+
+
+class Percentiles(NamedTuple):
+    """Nearest-rank p50, p99 and the maximum, in nanoseconds (0 for no samples)."""
+
+    p50: int
+    p99: int
+    max: int
+
+    @classmethod
+    def of(cls, samples: array[int] | list[int]) -> Percentiles:
+        if not samples:
+            return cls(0, 0, 0)
+        ordered = sorted(samples)
+        n = len(ordered)
+        return cls(ordered[max(0, math.ceil(0.5 * n) - 1)], ordered[max(0, math.ceil(0.99 * n) - 1)], ordered[-1])
+
+
+@dataclass(frozen=True)
+class LoopStats:
+    """What :func:`run_loop` measured."""
+
+    ticks: int
+    long_loops: int
+    """Ticks that ended more than ``long_loop_factor × period`` after their deadline."""
+    overruns: int
+    """Ticks that ended after the next deadline (long loops included)."""
+    skipped_deadlines: int
+    """Deadlines passed over after long loops (never run as a burst)."""
+    period_error_ns: Percentiles
+    """|interval between consecutive tick starts − period|."""
+    lateness_ns: Percentiles
+    """Tick start − its deadline."""
+    compute_ns: Percentiles
+    """poll + decide + send per tick (``perf_counter_ns``)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for name in ("ticks", "long_loops", "overruns", "skipped_deadlines"):
+            out[name] = getattr(self, name)
+        for name in ("period_error_ns", "lateness_ns", "compute_ns"):
+            out[name] = getattr(self, name)._asdict()
+        return out
+
+    def format(self) -> str:
+        """A few human lines (µs)."""
+
+        def us(p: Percentiles) -> str:
+            return f"p50 {p.p50 / 1e3:.1f} µs, p99 {p.p99 / 1e3:.1f} µs, max {p.max / 1e3:.1f} µs"
+
+        return (
+            f"ticks {self.ticks}, long loops {self.long_loops}, overruns {self.overruns}, "
+            f"skipped deadlines {self.skipped_deadlines}\n"
+            f"period error: {us(self.period_error_ns)}\n"
+            f"lateness:     {us(self.lateness_ns)}\n"
+            f"compute:      {us(self.compute_ns)}"
+        )
+
+
+def _never() -> bool:
+    return False
+
+
+def run_loop(
+    controller: Controller,
+    clock: Clock,
+    max_ticks: int | None = None,
+    should_stop: Callable[[], bool] = _never,
+    after_tick: Callable[[Controller, SteeringCommand], None] | None = None,
+) -> LoopStats:
+    """Tick ``controller`` on absolute deadlines of ``clock`` until ``max_ticks`` or ``should_stop()``.
+
+    ``should_stop`` is checked before sleeping and again on waking;
+    ``after_tick`` runs after each tick, outside its compute time (status
+    lines). Returns the statistics; does not send the final STOP
+    (:meth:`Controller.shutdown` does).
+    """
+    period = controller.config.period_ns
+    long_limit = int(period * controller.config.long_loop_factor)
+    deadline = clock.now_ns()
+    ticks = long_loops = overruns = skipped = 0
+    period_errors, lateness, compute = array("q"), array("q"), array("q")
+    previous_start: int | None = None
+    while (max_ticks is None or ticks < max_ticks) and not should_stop():
+        clock.sleep_until(deadline)
+        if should_stop():
+            break
+        start = clock.now_ns()
+        command = controller.tick(start)
+        ticks += 1
+        compute.append(controller.last_compute_ns)
+        lateness.append(start - deadline)
+        if previous_start is not None:
+            period_errors.append(abs(start - previous_start - period))
+        previous_start = start
+        controller.housekeeping()
+        if after_tick is not None:
+            after_tick(controller, command)
+        elapsed = clock.now_ns() - deadline
+        next_deadline = deadline + period
+        if elapsed > period:
+            overruns += 1
+            if elapsed > long_limit:
+                long_loops += 1
+                controller.long_loops += 1
+                steps = elapsed // period + 1  # the first grid deadline still in the future
+                skipped += steps - 1
+                next_deadline = deadline + steps * period
+        deadline = next_deadline
+    return LoopStats(
+        ticks,
+        long_loops,
+        overruns,
+        skipped,
+        Percentiles.of(period_errors),
+        Percentiles.of(lateness),
+        Percentiles.of(compute),
+    )

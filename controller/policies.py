@@ -1,0 +1,285 @@
+"""Policy backends behind one interface: observation in, class id (0..7) out.
+
+A policy is pure decision logic: it never touches a port, never sees a stale
+or implausible reading (the controller stops before asking), and never decides
+the mode — the controller arbitrates (see ``controller.goal``).
+
+Backends (``make_policy`` names):
+
+* ``table`` — the seven-case table itself;
+* ``mlp`` — the float model (``controller.mlp.DenseReluNetwork``, numpy);
+* ``fixed`` — the fixed-point integer reference (``controller.fixed_point``),
+  what the firmware runs; the default;
+* ``onnx`` — the exported ONNX graph on onnxruntime, one thread, sequential.
+
+Model inputs are picked by name from the observation, in raw units:
+``left_cm``, ``front_cm``, ``right_cm``, ``goal_bearing_rad``, ``goal_distance_m``
+(the perceptron uses the first three; a PQLF Q-network all five).
+"""
+
+from __future__ import annotations
+
+import abc
+import importlib
+import json
+import math
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, Final, NamedTuple, Protocol
+
+import numpy as np
+
+from controller.errors import ModelError
+from controller.goal import table_class
+from controller.mlp import MODEL_FILENAME, DenseReluNetwork
+from controller.steering import DEFAULT_THRESHOLD_CM, NUM_CLASSES
+
+DEFAULT_MODEL_DIR: Final = Path("build/artifacts")
+POLICY_NAMES: Final = ("table", "mlp", "fixed", "onnx")
+DEFAULT_POLICY: Final = "fixed"
+FIXED_POINT_FILENAME: Final = "fixed_point.json"
+
+
+class PolicyInput(NamedTuple):
+    """What a policy sees on one tick (only good data ever gets here)."""
+
+    ranges_cm: tuple[int, int, int]
+    """(left, front, right), whole cm."""
+    goal_bearing_rad: float
+    """Goal direction relative to the heading, clockwise-positive, (−π, π]; 0 when unknown."""
+    goal_distance_m: float
+    """E, metres; 0 when unknown."""
+
+
+INPUT_GETTERS: Final[dict[str, Callable[[PolicyInput], float]]] = {
+    "left_cm": lambda obs: obs.ranges_cm[0],
+    "front_cm": lambda obs: obs.ranges_cm[1],
+    "right_cm": lambda obs: obs.ranges_cm[2],
+    "goal_bearing_rad": lambda obs: obs.goal_bearing_rad,
+    "goal_distance_m": lambda obs: obs.goal_distance_m,
+}
+"""Model input name → how to read it from the observation."""
+
+RANGE_INPUTS: Final = ("left_cm", "front_cm", "right_cm")
+PQLF_INPUTS: Final = (*RANGE_INPUTS, "goal_bearing_rad", "goal_distance_m")
+
+
+def _getters(names: Sequence[str]) -> tuple[Callable[[PolicyInput], float], ...]:
+    unknown = [name for name in names if name not in INPUT_GETTERS]
+    if unknown:
+        raise ModelError(f"model inputs {unknown} are not known observations (known: {sorted(INPUT_GETTERS)})")
+    return tuple(INPUT_GETTERS[name] for name in names)
+
+
+def _check_outputs(n_outputs: int, what: str) -> None:
+    if n_outputs != NUM_CLASSES:
+        raise ModelError(f"{what} has {n_outputs} outputs, the table has {NUM_CLASSES} classes")
+
+
+class Policy(abc.ABC):
+    """One decision per tick: the class id 0..7 for an observation."""
+
+    name: str = "policy"
+
+    @abc.abstractmethod
+    def decide(self, obs: PolicyInput) -> int:
+        """The class id (0..7) for ``obs``; may raise only on a programming error."""
+
+
+class TablePolicy(Policy):
+    """The seven-case table: blocked when strictly below ``threshold_cm``."""
+
+    name = "table"
+
+    def __init__(self, threshold_cm: float = DEFAULT_THRESHOLD_CM) -> None:
+        if not (math.isfinite(threshold_cm) and threshold_cm > 0):
+            raise ValueError(f"threshold must be finite and positive, got {threshold_cm}")
+        self.threshold_cm = threshold_cm
+
+    def decide(self, obs: PolicyInput) -> int:
+        left, front, right = obs.ranges_cm
+        return table_class(left, front, right, self.threshold_cm)
+
+
+class FloatMlpPolicy(Policy):
+    """The float model on numpy; inputs chosen by the model's ``input_names``."""
+
+    name = "mlp"
+
+    def __init__(self, network: DenseReluNetwork) -> None:
+        _check_outputs(network.n_outputs, "the float model")
+        self.network = network
+        self._getters = _getters(network.input_names)
+
+    def decide(self, obs: PolicyInput) -> int:
+        x = np.array([get(obs) for get in self._getters], dtype=np.float64)
+        return int(self.network.predict(x))
+
+
+class FixedPointModelLike(Protocol):
+    """What the fixed-point reference offers (``controller.fixed_point.FixedPointModel``)."""
+
+    def classify_cm(self, left: int, front: int, right: int) -> int: ...
+
+    def predict(self, inputs: Sequence[int]) -> int: ...
+
+
+class FixedPointPolicy(Policy):
+    """The integer reference: exactly what the C kernel computes, on whole-cm ranges."""
+
+    name = "fixed"
+
+    def __init__(self, model: FixedPointModelLike) -> None:
+        names = getattr(model, "input_names", None)
+        if names and tuple(names) != RANGE_INPUTS:
+            raise ModelError(f"the fixed-point policy takes the three ranges, the model wants {list(names)}")
+        self.model = model
+        self._classify = model.classify_cm
+
+    def decide(self, obs: PolicyInput) -> int:
+        left, front, right = obs.ranges_cm
+        return self._classify(left, front, right)
+
+
+_ONNX_DTYPES: Final[dict[str, type[np.floating[Any]]]] = {
+    "tensor(float)": np.float32,
+    "tensor(double)": np.float64,
+}
+
+
+class OnnxPolicy(Policy):
+    """The exported ONNX graph on onnxruntime: one thread, sequential, ``[1, n]`` in raw units.
+
+    The input is fed in the graph's own element type (float32 or float64).
+
+    The input order is the model's metadata ``input_names`` (a JSON list or
+    comma-separated) when present, otherwise the ranges (3 inputs) or the PQLF
+    observation (5 inputs). Raises :class:`ModelError` when the file cannot be
+    loaded or its shape does not fit.
+    """
+
+    name = "onnx"
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        import onnxruntime as ort  # heavy: only when this backend is chosen
+
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = 1
+        options.inter_op_num_threads = 1
+        options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        try:
+            self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        except Exception as error:  # onnxruntime raises its own untyped errors
+            raise ModelError(f"cannot load ONNX model {path}: {error}") from error
+        graph_input = self.session.get_inputs()[0]
+        self.input_name: str = graph_input.name
+        n_inputs = graph_input.shape[-1]
+        if not isinstance(n_inputs, int):
+            raise ModelError(f"ONNX input {self.input_name} has no fixed width: shape {graph_input.shape}")
+        names = self._input_names(n_inputs)
+        self._getters = _getters(names)
+        output_shape = self.session.get_outputs()[0].shape
+        if isinstance(output_shape[-1], int):
+            _check_outputs(output_shape[-1], "the ONNX model")
+        dtype = _ONNX_DTYPES.get(graph_input.type)
+        if dtype is None:
+            raise ModelError(f"ONNX input type {graph_input.type} is not float or double")
+        self._x = np.zeros((1, n_inputs), dtype=dtype)
+        self._feed = {self.input_name: self._x}
+
+    def _input_names(self, n_inputs: int) -> tuple[str, ...]:
+        meta: dict[str, str] = dict(self.session.get_modelmeta().custom_metadata_map)
+        text = meta.get("input_names")
+        if text:
+            try:
+                parsed: Any = json.loads(text)
+            except json.JSONDecodeError:
+                parsed = [part.strip() for part in text.split(",")]
+            names = tuple(str(name) for name in parsed)
+        elif n_inputs in (len(RANGE_INPUTS), len(PQLF_INPUTS)):
+            names = RANGE_INPUTS if n_inputs == len(RANGE_INPUTS) else PQLF_INPUTS
+        else:
+            raise ModelError(f"ONNX model takes {n_inputs} inputs and names none of them")
+        if len(names) != n_inputs:
+            raise ModelError(f"ONNX metadata names {len(names)} inputs, the graph takes {n_inputs}")
+        return names
+
+    def decide(self, obs: PolicyInput) -> int:
+        row = self._x[0]
+        for index, get in enumerate(self._getters):
+            row[index] = get(obs)
+        logits = self.session.run(None, self._feed)[0]
+        return int(np.argmax(logits[0]))
+
+
+# --- choosing and loading ----------------------------------------------------------------------
+
+
+def find_float_model(model_dir: Path) -> Path:
+    """``model.json`` given directly, inside ``model_dir``, or in ``model_dir/perceptron``."""
+    for candidate in (model_dir, model_dir / MODEL_FILENAME, model_dir / "perceptron" / MODEL_FILENAME):
+        if candidate.is_file():
+            return candidate
+    raise ModelError(f"no float model ({MODEL_FILENAME}) in {model_dir} or {model_dir / 'perceptron'}")
+
+
+def find_onnx_model(model_dir: Path) -> Path:
+    """An ``.onnx`` file: given directly, named by ``manifest.json`` (role "onnx"), or the only one there."""
+    if model_dir.is_file():
+        return model_dir
+    manifest = model_dir / "manifest.json"
+    if manifest.is_file():
+        try:
+            entries = json.loads(manifest.read_text(encoding="utf-8")).get("artifacts", [])
+        except (json.JSONDecodeError, AttributeError):
+            entries = []
+        for entry in entries if isinstance(entries, list) else []:
+            if isinstance(entry, dict) and entry.get("role") == "onnx" and "path" in entry:
+                named = model_dir / str(entry["path"])
+                if named.is_file():
+                    return named
+    found = sorted(model_dir.glob("*.onnx")) + sorted(model_dir.glob("*/*.onnx"))
+    if len(found) == 1:
+        return found[0]
+    raise ModelError(f"expected one .onnx model in {model_dir}, found {[str(p) for p in found]}")
+
+
+def find_fixed_point_model(model_dir: Path) -> Path:
+    for candidate in (model_dir, model_dir / FIXED_POINT_FILENAME):
+        if candidate.is_file():
+            return candidate
+    raise ModelError(f"no fixed-point model ({FIXED_POINT_FILENAME}) in {model_dir}")
+
+
+def load_fixed_point_model(path: Path) -> FixedPointModelLike:
+    """``controller.fixed_point.FixedPointModel.load(path)``; :class:`ModelError` when it is not there."""
+    try:
+        module = importlib.import_module("controller.fixed_point")
+    except ModuleNotFoundError as error:
+        raise ModelError("the fixed-point reference (controller/fixed_point.py) is not available") from error
+    model: FixedPointModelLike = module.FixedPointModel.load(path)
+    return model
+
+
+def make_policy(
+    name: str = DEFAULT_POLICY,
+    model_dir: str | os.PathLike[str] = DEFAULT_MODEL_DIR,
+    *,
+    threshold_cm: float = DEFAULT_THRESHOLD_CM,
+) -> Policy:
+    """The policy called ``name`` (one of :data:`POLICY_NAMES`), its model read from ``model_dir``.
+
+    ``model_dir`` is the artefacts folder (or a model file). Raises ``ValueError``
+    for an unknown name and :class:`ModelError` when the model is missing or unfit.
+    """
+    folder = Path(model_dir)
+    if name == "table":
+        return TablePolicy(threshold_cm)
+    if name == "mlp":
+        return FloatMlpPolicy(DenseReluNetwork.load(find_float_model(folder)))
+    if name == "fixed":
+        return FixedPointPolicy(load_fixed_point_model(find_fixed_point_model(folder)))
+    if name == "onnx":
+        return OnnxPolicy(find_onnx_model(folder))
+    raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICY_NAMES)}")

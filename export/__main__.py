@@ -1,0 +1,197 @@
+"""``python -m export``: a trained model folder → ONNX, fixed-point parameters, C header, kernel, manifest."""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.errors import ExportError, PqlfError
+from controller.files import write_bytes_atomic, write_json_atomic, write_text_atomic
+from controller.fixed_point import FIXED_POINT_FILENAME, FixedPointModel
+from controller.mlp import MODEL_FILENAME, DenseReluNetwork, layer_sizes
+from export.build import ARM_CFLAGS, CPUS, boundary_vectors, build_cortex, prepare_sources, toolchain_version
+from export.c_codegen import KERNEL_HEADER, KERNEL_SOURCE, MODEL_HEADER, model_header, static_source
+from export.dataset_file import DATASET_FILENAME, LabelledSplit, read_dataset_csv
+from export.manifest import MANIFEST_FILENAME, build_manifest
+from export.onnx_export import onnx_bytes, parity
+from export.quantize import quantize
+
+ONNX_FILENAME: Final = "model.onnx"
+ONNX_TOLERANCE: Final = 1e-5
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    manifest: dict[str, Any]
+    files: dict[str, Path]
+
+
+def integer_rows(x: NDArray[np.float64]) -> list[list[int]]:
+    """Rows of whole numbers as Python ints; raises :class:`ExportError` for fractional inputs."""
+    if not np.all(x == np.floor(x)):
+        raise ExportError("the fixed-point path takes integer inputs; the dataset has fractional values")
+    return [[int(v) for v in row] for row in x.astype(np.int64).tolist()]
+
+
+def evaluate(network: DenseReluNetwork, fixed: FixedPointModel, data: LabelledSplit | None) -> dict[str, Any]:
+    """Float and fixed-point accuracy and their agreement on the test split, and on the boundary set."""
+    result: dict[str, Any] = {}
+    if data is not None:
+        float_pred = network.predict(data.x_test)
+        fixed_pred = np.array([fixed.predict(row) for row in integer_rows(data.x_test)], dtype=np.int64)
+        result.update(
+            n_test=len(data.y_test),
+            float_test_accuracy=float(np.mean(float_pred == data.y_test)),
+            fixed_test_accuracy=float(np.mean(fixed_pred == data.y_test)),
+            float_fixed_agreement=float(np.mean(float_pred == fixed_pred)),
+        )
+    else:
+        result.update(n_test=0, float_test_accuracy=None, fixed_test_accuracy=None, float_fixed_agreement=None)
+    if network.n_inputs <= 4:
+        boundary = boundary_vectors(network.n_inputs)
+        float_b = network.predict(np.array(boundary, dtype=np.float64))
+        fixed_b = np.array([fixed.predict(v) for v in boundary])
+        result["boundary_float_fixed_agreement"] = float(np.mean(float_b == fixed_b))
+    return result
+
+
+def onnx_check(model: bytes, network: DenseReluNetwork, data: LabelledSplit | None) -> dict[str, Any]:
+    """Parity on the test split (or on the boundary set); raises :class:`ExportError` beyond tolerance."""
+    if data is not None:
+        inputs, where = data.x_test, "test split"
+    else:
+        inputs, where = np.array(boundary_vectors(min(network.n_inputs, 4)), dtype=np.float64), "boundary set"
+        if network.n_inputs > 4:
+            inputs = np.random.default_rng(0).uniform(network.input_low, network.input_high, (2500, network.n_inputs))
+            where = "uniform sample of the trained range"
+    check = parity(model, network, inputs)
+    check["on"] = where
+    check["tolerance"] = ONNX_TOLERANCE
+    if check["max_abs_diff"] > ONNX_TOLERANCE or not check["argmax_identical"]:
+        raise ExportError(f"ONNX model disagrees with the float model: {check}")
+    return check
+
+
+def firmware_sizes(out: Path) -> dict[str, Any]:
+    """Cross-compile the exported kernel for each CPU in a scratch folder and measure it."""
+    with tempfile.TemporaryDirectory(prefix="pqlf-fw-") as scratch:
+        work = Path(scratch)
+        src = prepare_sources(out, work / "src")
+        cortex = {cpu: build_cortex(src, work, cpu) for cpu in CPUS}
+    for sizes in cortex.values():
+        sizes.pop("object", None)
+    return {"toolchain": toolchain_version(), "cflags": [*ARM_CFLAGS, "-mcpu=<cpu>"], "cortex": cortex}
+
+
+def export_model(model_dir: Path, out: Path, dataset: Path | None = None, with_firmware: bool = True) -> ExportResult:
+    """Write every artefact into ``out`` and return the manifest; raises :class:`PqlfError` subclasses."""
+    model_file = model_dir / MODEL_FILENAME if model_dir.is_dir() else model_dir
+    network = DenseReluNetwork.load(model_file)
+    model_sha = hashlib.sha256(model_file.read_bytes()).hexdigest()
+    if dataset is None and (model_file.parent / DATASET_FILENAME).is_file():
+        dataset = model_file.parent / DATASET_FILENAME
+    data = read_dataset_csv(dataset, list(network.input_names)) if dataset is not None else None
+
+    fixed, _ = quantize(network, data.x_train if data is not None else None, model_sha256=model_sha)
+    onnx_model = onnx_bytes(network, model_sha)
+    files = {"model.json": model_file}
+    if dataset is not None:
+        files["dataset.csv"] = dataset
+    files[ONNX_FILENAME] = write_bytes_atomic(out / ONNX_FILENAME, onnx_model)
+    files[FIXED_POINT_FILENAME] = fixed.save(out / FIXED_POINT_FILENAME)
+    files[MODEL_HEADER] = write_text_atomic(out / MODEL_HEADER, model_header(fixed))
+    for name in (KERNEL_HEADER, KERNEL_SOURCE):
+        files[name] = write_text_atomic(out / name, static_source(name))
+
+    accuracy = evaluate(network, fixed, data)
+    accuracy["onnx_parity"] = onnx_check(onnx_model, network, data)
+    fixed_dict = fixed.to_dict()
+    fixed_summary = {
+        "number_format": fixed_dict["number_format"],
+        "calibration": fixed.metadata["calibration"],
+        "output_scale": fixed.output_scale,
+        "input_low": list(fixed.input_low),
+        "input_high": list(fixed.input_high),
+        "layers": [
+            {"multiplier": layer.multiplier, "shift": layer.shift, **report}
+            for layer, report in zip(fixed.layers, fixed.metadata["layers"], strict=True)
+        ],
+    }
+    firmware = firmware_sizes(out) if with_firmware else None
+    manifest = build_manifest(
+        root=out,
+        files=files,
+        model_metadata=network.metadata,
+        model_sha256=model_sha,
+        layer_sizes=list(layer_sizes(network)),
+        accuracy=accuracy,
+        fixed_point=fixed_summary,
+        firmware=firmware,
+    )
+    files[MANIFEST_FILENAME] = write_json_atomic(out / MANIFEST_FILENAME, manifest)
+    return ExportResult(manifest, files)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="python -m export",
+        description="Export a trained dense ReLU model: ONNX, fixed-point parameters, C header and kernel, "
+        "manifest.json with sha256 of every artefact, accuracies and Cortex-M sizes.",
+    )
+    parser.add_argument("--model", type=Path, required=True, help="model folder (with model.json) or the file")
+    parser.add_argument("--out", type=Path, required=True, help="artefact folder, e.g. build/artifacts")
+    parser.add_argument(
+        "--dataset",
+        type=Path,
+        help="labelled dataset.csv (split,inputs…,label): calibration on train, accuracy on test; "
+        "default: dataset.csv beside model.json if present, else interval-bound calibration and no accuracy",
+    )
+    parser.add_argument(
+        "--no-firmware",
+        action="store_true",
+        help="skip the Cortex-M size measurement (no cross toolchain needed)",
+    )
+    return parser.parse_args(argv)
+
+
+def print_summary(result: ExportResult, out: Path) -> None:
+    manifest = result.manifest
+    print(f"export: {' -> '.join(map(str, manifest['model']['layer_sizes']))} model into {out}/")
+    for entry in manifest["artefacts"]:
+        print(f"  {entry['path']:<28} {entry['bytes']:>8} B  {entry['sha256'][:12]}  {entry['role']}")
+    acc = manifest["accuracy"]
+
+    def pct(value: float | None) -> str:
+        return "n/a" if value is None else f"{100 * value:.2f} %"
+
+    print(
+        f"  test accuracy: float {pct(acc['float_test_accuracy'])}, fixed {pct(acc['fixed_test_accuracy'])}; "
+        f"float/fixed agreement {pct(acc['float_fixed_agreement'])} (n={acc['n_test']}); "
+        f"ONNX max |diff| {acc['onnx_parity']['max_abs_diff']:.2e}"
+    )
+    if manifest["firmware"] is not None:
+        for cpu, sizes in manifest["firmware"]["cortex"].items():
+            print(f"  {cpu}: flash {sizes['flash_bytes']} B, RAM {sizes['ram_bytes']} B")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        result = export_model(args.model, args.out, args.dataset, with_firmware=not args.no_firmware)
+    except PqlfError as error:
+        print(f"export: {error}", file=sys.stderr)
+        return 1
+    print_summary(result, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,453 @@
+"""Compile the exported kernel: host runner, Cortex-M4/M0 builds with sizes, and the QEMU test image.
+
+``python -m export.build --artifacts build/artifacts --out build/firmware`` (``make firmware``)
+builds from the exported sources in ARTIFACTS and checks them against the Python integer
+reference (``controller.fixed_point``): the host runner, the same runner under
+``-fsanitize=undefined,address``, and the Cortex-M4 image under ``qemu-system-arm -M mps2-an386``.
+
+Sizes (per CPU, ``arm-none-eabi-gcc -mthumb -Os``):
+- ``flash_bytes`` = text + rodata of ``pqlf_infer.o`` (kernel + model tables) + the libgcc
+  helpers it pulls in (measured in a minimal linked image);
+- ``ram_bytes`` = data + bss of ``pqlf_infer.o`` + the worst-case stack of the deepest entry point,
+  from ``-fstack-usage``/``-fcallgraph-info`` (libgcc helpers: every push and ``sub sp`` counted).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import re
+import shutil
+import subprocess
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+from controller.errors import ExportError
+from controller.files import write_json_atomic, write_text_atomic
+from controller.fixed_point import FixedPointModel
+from export.c_codegen import (
+    KERNEL_HEADER,
+    KERNEL_SOURCE,
+    MODEL_HEADER,
+    VECTORS_HEADER,
+    static_source,
+    vectors_header,
+)
+
+CPUS: Final = ("cortex-m4", "cortex-m0")
+BOUNDARY_CM: Final = (0, 19, 20, 21, 99, 100, 400, 65535)
+"""Ranges around the 20 cm edge, the trained range's end, and what a sonar can send but training never saw."""
+STATIC_SOURCES: Final = ("host_runner.c", "startup.c", "semihost.h", "qemu_main.c", "size_main.c", "mps2.ld")
+EXPORTED_SOURCES: Final = (MODEL_HEADER, KERNEL_HEADER, KERNEL_SOURCE)
+HOST_CFLAGS: Final = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O2")
+SANITIZE_FLAGS: Final = (
+    "-fsanitize=undefined,address",
+    "-fno-sanitize-recover=all",
+    "-fno-omit-frame-pointer",
+    "-g",
+)
+ARM_CFLAGS: Final = (
+    "-std=c99",
+    "-Wall",
+    "-Wextra",
+    "-Werror",
+    "-mthumb",
+    "-Os",
+    "-ffreestanding",
+    "-ffunction-sections",
+    "-fdata-sections",
+    "-fno-tree-loop-distribute-patterns",
+    "-fstack-usage",
+    "-fcallgraph-info=su",
+)
+ARM_LDFLAGS: Final = ("-nostdlib", "-Wl,--gc-sections", "-Wl,--build-id=none")
+QEMU_MACHINE: Final = "mps2-an386"
+QEMU_TIMEOUT_S: Final = 120.0
+FLOAT_SYMBOL: Final = re.compile(
+    r"^(__aeabi_[fd]\w*|__(add|sub|mul|div|neg|cmp|eq|ne|lt|le|gt|ge|un|extend|trunc)[sdt]f\d\w*"
+    r"|__(fix|fixuns|float|floatun)\w*[sdt]f\w*|__aeabi_[il]2[fd]|__aeabi_ui2[fd]|__aeabi_ul2[fd]|"
+    r"__aeabi_[fd]2\w+)$"
+)
+"""Soft-float helper names of libgcc (ARM EABI and generic): none may appear in the M0 image."""
+
+
+def tool(name: str) -> str:
+    """Absolute path of a build tool; raises :class:`ExportError` naming the Debian package."""
+    path = shutil.which(name)
+    if path is None:
+        package = {"qemu-system-arm": "qemu-system-arm", "gcc": "gcc"}.get(name, "gcc-arm-none-eabi")
+        raise ExportError(f"{name} not found (Debian package {package}; `make setup` installs it)")
+    return path
+
+
+def run(command: Sequence[str], cwd: Path | None = None, stdin: str | None = None, timeout: float = 120.0) -> str:
+    """Run a command; raises :class:`ExportError` with its output when it fails."""
+    try:
+        done = subprocess.run(
+            list(command), cwd=cwd, input=stdin, capture_output=True, text=True, timeout=timeout, check=False
+        )
+    except subprocess.TimeoutExpired as error:
+        raise ExportError(f"timed out after {timeout} s: {' '.join(command)}") from error
+    if done.returncode != 0:
+        raise ExportError(f"failed ({done.returncode}): {' '.join(command)}\n{done.stdout}{done.stderr}")
+    return done.stdout
+
+
+def toolchain_version() -> str:
+    """First line of ``arm-none-eabi-gcc --version``."""
+    return run([tool("arm-none-eabi-gcc"), "--version"]).splitlines()[0]
+
+
+def prepare_sources(artifacts: Path, src: Path) -> Path:
+    """Copy the exported kernel and the static C files into ``src``; returns ``src``."""
+    src.mkdir(parents=True, exist_ok=True)
+    for name in EXPORTED_SOURCES:
+        if not (artifacts / name).is_file():
+            raise ExportError(f"{artifacts / name} is missing: run `python -m export` first")
+        shutil.copyfile(artifacts / name, src / name)
+    for name in STATIC_SOURCES:
+        write_text_atomic(src / name, static_source(name))
+    return src
+
+
+# --- host -------------------------------------------------------------------------------------------
+
+
+def build_host_runner(src: Path, out: Path, sanitize: bool = False) -> Path:
+    """The stdin/stdout test-vector runner (``-std=c99 -Wall -Wextra -Werror``)."""
+    out.mkdir(parents=True, exist_ok=True)
+    target = out / ("host_runner_sanitized" if sanitize else "host_runner")
+    flags = [*HOST_CFLAGS, *(SANITIZE_FLAGS if sanitize else ())]
+    run([tool("gcc"), *flags, "-o", str(target), str(src / "host_runner.c"), str(src / KERNEL_SOURCE)])
+    return target
+
+
+def vectors_text(vectors: Sequence[Sequence[int]]) -> str:
+    return "".join(" ".join(str(v) for v in vector) + "\n" for vector in vectors)
+
+
+def run_host(runner: Path, vectors: Sequence[Sequence[int]], raw: bool = False) -> list[list[int]]:
+    """Each vector's output line as integers: ``[id]``, or ``[id, out0, …]`` with ``raw``."""
+    env_free = [str(runner), *(["--raw"] if raw else [])]
+    out = run(env_free, stdin=vectors_text(vectors), timeout=300.0)
+    rows = [[int(v) for v in line.split()] for line in out.splitlines()]
+    if len(rows) != len(vectors):
+        raise ExportError(f"host runner printed {len(rows)} lines for {len(vectors)} vectors")
+    return rows
+
+
+# --- Cortex-M ---------------------------------------------------------------------------------------
+
+
+def arm_compile(src: Path, out: Path, cpu: str, name: str, extra: Sequence[str] = ()) -> Path:
+    obj = out / f"{Path(name).stem}.o"
+    run(
+        [
+            tool("arm-none-eabi-gcc"),
+            *ARM_CFLAGS,
+            f"-mcpu={cpu}",
+            *extra,
+            "-c",
+            str(src / name),
+            "-o",
+            str(obj),
+        ]
+    )
+    return obj
+
+
+def arm_link(src: Path, objects: Sequence[Path], elf: Path, cpu: str) -> Path:
+    command = [tool("arm-none-eabi-gcc"), "-mthumb", f"-mcpu={cpu}", *ARM_LDFLAGS, "-T", str(src / "mps2.ld")]
+    run([*command, "-o", str(elf), *map(str, objects), "-lgcc"])
+    return elf
+
+
+def section_sizes(binary: Path) -> dict[str, int]:
+    """text / rodata / data / bss bytes of an object or image (``arm-none-eabi-size -A``)."""
+    sizes = {"text": 0, "rodata": 0, "data": 0, "bss": 0}
+    for line in run([tool("arm-none-eabi-size"), "-A", str(binary)]).splitlines():
+        parts = line.split()
+        if len(parts) < 2 or not parts[1].isdigit():
+            continue
+        name = parts[0]
+        for kind in sizes:
+            if name == f".{kind}" or name.startswith(f".{kind}."):
+                sizes[kind] += int(parts[1])
+        if name.startswith(".ARM.exidx"):
+            sizes["rodata"] += int(parts[1])
+    return sizes
+
+
+def defined_symbols(binary: Path) -> dict[str, tuple[int, int]]:
+    """Symbols with a size defined in a binary: name → (address, size)."""
+    result: dict[str, tuple[int, int]] = {}
+    for line in run([tool("arm-none-eabi-nm"), "-S", "--defined-only", str(binary)]).splitlines():
+        parts = line.split()
+        if len(parts) == 4:
+            result[parts[3]] = (int(parts[0], 16), int(parts[1], 16))
+    return result
+
+
+def linked_helpers(elf: Path, ours: set[str]) -> dict[str, int]:
+    """Library functions in a linked image (not defined by our objects): first alias name → size."""
+    by_address: dict[int, tuple[str, int]] = {}
+    for name, (address, size) in sorted(defined_symbols(elf).items()):
+        if name in ours or size == 0 or "$" in name:
+            continue
+        if address not in by_address or name.startswith("__aeabi"):
+            by_address[address] = (name, size)
+    return dict(sorted(by_address.values()))
+
+
+def float_symbols(binary: Path) -> list[str]:
+    """Soft-float helpers referenced or defined in ``binary`` (``arm-none-eabi-nm``)."""
+    names = [line.split()[-1] for line in run([tool("arm-none-eabi-nm"), str(binary)]).splitlines() if line.strip()]
+    return sorted(name for name in names if FLOAT_SYMBOL.match(name))
+
+
+@dataclass
+class CallGraph:
+    """Static frame sizes and call edges from ``-fcallgraph-info=su``."""
+
+    frames: dict[str, int] = field(default_factory=dict)
+    dynamic: set[str] = field(default_factory=set)
+    edges: dict[str, set[str]] = field(default_factory=dict)
+
+    def read(self, ci_file: Path) -> None:
+        text = ci_file.read_text(encoding="utf-8")
+        for title, label in re.findall(r'node: \{ title: "([^"]+)" label: "([^"]*)"', text):
+            match = re.search(r"(\d+) bytes \(([a-z, ]+)\)", label)
+            if match:
+                self.frames[title] = int(match.group(1))
+                if "dynamic" in match.group(2) and "bounded" not in match.group(2):
+                    self.dynamic.add(title)
+        for source, target in re.findall(r'edge: \{ sourcename: "([^"]+)" targetname: "([^"]+)"', text):
+            self.edges.setdefault(source, set()).add(target)
+
+    def worst(self, root: str, external: dict[str, int], seen: tuple[str, ...] = ()) -> int:
+        """Deepest stack below and including ``root``; raises :class:`ExportError` on recursion."""
+        if root in seen:
+            raise ExportError(f"recursion through {root}: stack not bounded")
+        if root in self.dynamic:
+            raise ExportError(f"{root} has an unbounded dynamic stack")
+        if root in self.frames:
+            frame = self.frames[root]
+        elif root in external:
+            frame = external[root]
+        else:
+            raise ExportError(f"no stack figure for {root}")
+        callees = self.edges.get(root, set())
+        return frame + max((self.worst(c, external, (*seen, root)) for c in sorted(callees)), default=0)
+
+
+def helper_stack(elf: Path, names: Sequence[str]) -> dict[str, int]:
+    """Upper bound of each libgcc helper's stack: every push and ``sub sp, #n`` in its code."""
+    listing = run([tool("arm-none-eabi-objdump"), "-d", "--no-show-raw-insn", str(elf)])
+    result = {}
+    for name in names:
+        body = re.search(rf"<{re.escape(name)}>:\n(.*?)(?:\n\n|\n[0-9a-f]+ <|\Z)", listing, re.S)
+        if body is None:
+            raise ExportError(f"helper {name} not found in {elf.name}")
+        total = 0
+        for line in body.group(1).splitlines():
+            push = re.search(r"\bpush(?:\.w)?\s+\{([^}]*)\}", line)
+            if push:
+                regs = [r.strip() for r in push.group(1).split(",")]
+                total += 4 * sum(_register_count(r) for r in regs)
+            sub = re.search(r"\bsub(?:\.w)?\s+sp,\s*(?:sp,\s*)?#(\d+)", line)
+            if sub:
+                total += int(sub.group(1))
+        result[name] = total
+    return result
+
+
+def _register_count(spec: str) -> int:
+    if "-" in spec:
+        first, last = (int(r.strip().lstrip("r")) for r in spec.split("-"))
+        return last - first + 1
+    return 1
+
+
+ENTRY_POINTS: Final = ("pqlf_classify_cm", "pqlf_predict", "pqlf_infer")
+
+
+def build_cortex(src: Path, out: Path, cpu: str) -> dict[str, Any]:
+    """Cross-compile the kernel for ``cpu``, link the minimal size image, and measure it."""
+    work = out / cpu
+    work.mkdir(parents=True, exist_ok=True)
+    kernel = arm_compile(src, work, cpu, KERNEL_SOURCE)
+    startup = arm_compile(src, work, cpu, "startup.c")
+    size_main = arm_compile(src, work, cpu, "size_main.c")
+    elf = arm_link(src, [startup, kernel, size_main], work / "pqlf_size.elf", cpu)
+    ours = set(defined_symbols(kernel)) | set(defined_symbols(startup)) | set(defined_symbols(size_main))
+    helpers = linked_helpers(elf, ours)
+    graph = CallGraph()
+    graph.read(work / "pqlf_infer.ci")
+    external = helper_stack(elf, sorted(helpers))
+    entries = [name for name in ENTRY_POINTS if name in graph.frames]
+    stack = {name: graph.worst(name, external) for name in entries}
+    obj = section_sizes(kernel)
+    flash = obj["text"] + obj["rodata"] + sum(helpers.values())
+    worst_stack = max(stack.values())
+    return {
+        "cpu": cpu,
+        "object": str(kernel.relative_to(out)),
+        "kernel_text_bytes": obj["text"],
+        "kernel_rodata_bytes": obj["rodata"],
+        "kernel_data_bytes": obj["data"],
+        "kernel_bss_bytes": obj["bss"],
+        "libgcc_helpers": helpers,
+        "stack_bytes": stack,
+        "worst_stack_bytes": worst_stack,
+        "flash_bytes": flash,
+        "ram_bytes": obj["data"] + obj["bss"] + worst_stack,
+        "size_image": section_sizes(elf),
+        "float_symbols": sorted(set(float_symbols(elf)) | set(float_symbols(kernel))),
+    }
+
+
+def build_qemu_image(src: Path, out: Path, vectors_h: str, cpu: str = "cortex-m4") -> Path:
+    """The bare-metal test image with the given ``pqlf_vectors.h``."""
+    work = out / f"qemu-{cpu}"
+    work.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(src / VECTORS_HEADER, vectors_h)
+    objects = [arm_compile(src, work, cpu, name, ("-g",)) for name in ("startup.c", KERNEL_SOURCE, "qemu_main.c")]
+    return arm_link(src, objects, out / f"pqlf_qemu_{cpu.replace('-', '_')}.elf", cpu)
+
+
+@dataclass(frozen=True)
+class QemuResult:
+    returncode: int
+    ids: list[int]
+    raw: list[list[int]]
+    mismatches: int | None
+    passed: bool
+    output: str
+
+
+def run_qemu(image: Path, timeout: float = QEMU_TIMEOUT_S) -> QemuResult:
+    """Run the image on ``qemu-system-arm -M mps2-an386 -semihosting``; parse its report."""
+    command = [
+        tool("qemu-system-arm"),
+        "-M",
+        QEMU_MACHINE,
+        "-nographic",
+        "-semihosting",
+        "-kernel",
+        str(image),
+    ]
+    try:
+        done = subprocess.run(
+            [*command, "-monitor", "none", "-serial", "none"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,  # the semihosting console writes to QEMU's stderr
+            text=True,
+            timeout=timeout,
+            check=False,
+            stdin=subprocess.DEVNULL,
+        )
+    except subprocess.TimeoutExpired as error:
+        raise ExportError(f"QEMU did not finish within {timeout} s (no SYS_EXIT?)") from error
+    ids: list[int] = []
+    raw: list[list[int]] = []
+    mismatches = None
+    output = done.stdout
+    for line in output.splitlines():
+        if line.startswith("ids "):
+            ids += [int(v) for v in line.split()[1:]]
+        elif line.startswith("raw "):
+            raw.append([int(v) for v in line.split()[2:]])
+        elif line.startswith("mismatches "):
+            mismatches = int(line.split()[1])
+    passed = done.returncode == 0 and mismatches == 0 and "PASS" in output.splitlines()
+    return QemuResult(done.returncode, ids, raw, mismatches, passed, output)
+
+
+# --- vectors and verification -------------------------------------------------------------------------
+
+
+def boundary_vectors(n_inputs: int = 3) -> list[list[int]]:
+    """Every combination of :data:`BOUNDARY_CM` over ``n_inputs`` inputs (8**3 = 512 for the perceptron)."""
+    return [list(v) for v in itertools.product(BOUNDARY_CM, repeat=n_inputs)]
+
+
+def reference_vectors_header(model: FixedPointModel, vectors: Sequence[Sequence[int]], n_raw: int = 16) -> str:
+    """``pqlf_vectors.h`` with the Python reference's ids and the raw outputs of the first ``n_raw``."""
+    expected = [model.predict(v) for v in vectors]
+    raw = [model.infer(v) for v in vectors[:n_raw]]
+    return vectors_header(vectors, expected, raw)
+
+
+def build_all(artifacts: Path, out: Path, vectors: Sequence[Sequence[int]], verify: bool = True) -> dict[str, Any]:
+    """Everything ``make firmware`` builds; with ``verify`` also runs and compares it (raises on mismatch)."""
+    model = FixedPointModel.load(artifacts)
+    src = prepare_sources(artifacts, out / "src")
+    summary: dict[str, Any] = {"toolchain": toolchain_version(), "n_vectors": len(vectors)}
+    runner = build_host_runner(src, out)
+    sanitized = build_host_runner(src, out, sanitize=True)
+    summary["cortex"] = {cpu: build_cortex(src, out, cpu) for cpu in CPUS}
+    image = build_qemu_image(src, out, reference_vectors_header(model, vectors))
+    summary["qemu_image"] = image.name
+    if verify:
+        expected = [model.predict(v) for v in vectors]
+        host = [row[0] for row in run_host(runner, vectors)]
+        boundary = boundary_vectors(model.n_inputs) if model.n_inputs <= 4 else list(vectors[:64])
+        san = [row[0] for row in run_host(sanitized, boundary)]
+        qemu = run_qemu(image)
+        summary["verify"] = {
+            "host_identical": host == expected,
+            "sanitized_identical": san == [model.predict(v) for v in boundary],
+            "qemu_identical": qemu.ids == expected and qemu.passed,
+            "qemu_returncode": qemu.returncode,
+        }
+        if not all(v for k, v in summary["verify"].items() if k.endswith("identical")):
+            raise ExportError(f"firmware disagrees with the Python reference: {summary['verify']}")
+    return summary
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="python -m export.build",
+        description="Build the host runner, Cortex-M4/M0 objects and the QEMU test image from exported "
+        "artefacts, and check them against the Python integer reference.",
+    )
+    parser.add_argument("--artifacts", type=Path, required=True, help="folder written by `python -m export`")
+    parser.add_argument("--out", type=Path, required=True, help="build folder (e.g. build/firmware)")
+    parser.add_argument("--dataset", type=Path, help="dataset.csv whose rows are added to the test vectors")
+    parser.add_argument("--no-verify", action="store_true", help="build only; do not run host runner and QEMU")
+    return parser.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from export.dataset_file import read_dataset_csv
+
+    args = parse_args(argv)
+    try:
+        model = FixedPointModel.load(args.artifacts)
+        vectors = boundary_vectors(model.n_inputs) if model.n_inputs <= 4 else []
+        if args.dataset is not None:
+            data = read_dataset_csv(args.dataset, list(model.input_names))
+            vectors += [[int(v) for v in row] for row in data.x_all.tolist()]
+        if not vectors:
+            raise ExportError("no test vectors: pass --dataset")
+        summary = build_all(args.artifacts, args.out, vectors, verify=not args.no_verify)
+    except ExportError as error:
+        print(f"export.build: {error}", file=sys.stderr)
+        return 1
+    write_json_atomic(args.out / "firmware.json", summary)
+    for cpu, sizes in summary["cortex"].items():
+        print(
+            f"{cpu}: flash {sizes['flash_bytes']} B (kernel+model+libgcc), RAM {sizes['ram_bytes']} B "
+            f"(stack {sizes['worst_stack_bytes']} B), float symbols: {sizes['float_symbols'] or 'none'}"
+        )
+    if "verify" in summary:
+        print(f"{summary['n_vectors']} vectors: host, sanitized host and QEMU {QEMU_MACHINE} agree with the reference")
+    print(f"firmware in {args.out}/ (summary: firmware.json)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

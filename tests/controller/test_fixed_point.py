@@ -1,0 +1,141 @@
+"""The fixed-point integer reference: rounding, saturation, clamping, tie-break, validation, speed."""
+
+from __future__ import annotations
+
+import json
+import time
+from fractions import Fraction
+from math import floor
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from controller.errors import ModelError
+from controller.fixed_point import (
+    ACT_MAX,
+    FIXED_POINT_FILENAME,
+    FixedLayer,
+    FixedPointModel,
+    argmax,
+    requantize,
+)
+
+
+def small_model(**overrides):
+    fields = {
+        "input_low": (0, 0),
+        "input_high": (100, 50),
+        "layers": (
+            FixedLayer(((2, -3), (1, 1), (-4, 0)), (5, -7, 400), 1 << 30, 31),  # ×0.5, round half up
+            FixedLayer(((1, 0, 2), (0, 3, -1)), (0, -2), None, None),
+        ),
+        "output_scale": 0.5,
+        "input_names": ("a", "b"),
+        "output_names": ("u", "v"),
+    }
+    fields.update(overrides)
+    return FixedPointModel(**fields)
+
+
+@given(st.integers(-(2**31), 2**31 - 1), st.integers(0, 2**31 - 1), st.integers(1, 62))
+def test_requantize_is_round_half_up_then_relu_and_saturation(acc, multiplier, shift):
+    exact = Fraction(acc * multiplier, 2**shift)
+    expected = min(max(floor(exact + Fraction(1, 2)), 0), ACT_MAX)
+    assert requantize(acc, multiplier, shift) == expected
+
+
+def test_rounding_ties_go_up_for_negative_values_too():
+    half = 1 << 30  # multiplier 0.5 with shift 31
+    assert requantize(3, half, 31) == 2  # 1.5 -> 2
+    assert requantize(1, half, 31) == 1  # 0.5 -> 1
+    assert requantize(2**31 - 1, 2**31 - 1, 1) == ACT_MAX
+    assert requantize(-1, half, 31) == 0  # -0.5 -> 0 (then ReLU)
+
+
+def test_infer_by_hand():
+    model = small_model()
+    # x = (10, 4): acc0 = 5 + 20 - 12 = 13 -> 6.5 -> 7; acc1 = -7 + 14 = 7 -> 3.5 -> 4;
+    # acc2 = 400 - 40 = 360 -> 180
+    assert model.infer([10, 4]) == [7 + 2 * 180, 3 * 4 - 180 - 2]
+    assert model.predict([10, 4]) == 0
+
+
+def test_inputs_are_clamped_to_the_trained_range():
+    model = small_model()
+    assert model.infer([-5, 70]) == model.infer([0, 50])
+    assert model.infer([65535, 65535]) == model.infer([100, 50])
+    assert model.infer([10**12, -(10**12)]) == model.infer([100, 0])
+
+
+def test_argmax_lowest_index_wins_a_tie():
+    assert argmax([3, 7, 7, 1]) == 1
+    assert argmax([-5, -5]) == 0
+    tie = small_model(layers=(FixedLayer(((0, 0), (0, 0)), (4, 4), None, None),))
+    assert tie.predict([1, 1]) == 0
+
+
+def test_bad_inputs_are_refused():
+    model = small_model()
+    with pytest.raises(ValueError):
+        model.infer([1])
+    with pytest.raises(ValueError, match="integers"):
+        model.infer([1.5, 2])
+    with pytest.raises(ValueError):
+        model.infer([True, 2])
+    with pytest.raises(ValueError):
+        model.classify_cm(1, 2, 3)  # two-input model
+
+
+def test_round_trip_and_load_from_a_folder(tmp_path):
+    model = small_model()
+    model.save(tmp_path / FIXED_POINT_FILENAME)
+    loaded = FixedPointModel.load(tmp_path)
+    assert loaded == model
+    assert loaded.infer([33, 21]) == model.infer([33, 21])
+    assert (tmp_path / FIXED_POINT_FILENAME).read_text() == model.to_json()
+
+
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda d: d.update(format="other"), "not a pqlf-fixed"),
+        (lambda d: d["layers"][0]["weight"][0].__setitem__(0, 40000), "int16"),
+        (lambda d: d["layers"][0]["weight"][0].__setitem__(0, 1.5), "integer"),
+        (lambda d: d["layers"][0].update(multiplier=None), "multiplier"),
+        (lambda d: d["layers"][1].update(shift=3), "no requantisation"),
+        (lambda d: d.update(input_high=[100, 10**9]), "overflows int32"),
+        (lambda d: d.update(input_low=[5, 0], input_high=[4, 50]), "empty"),
+        (lambda d: d["layers"][1]["bias"].append(1), "bias"),
+        (lambda d: d.pop("layers"), "malformed"),
+    ],
+)
+def test_malformed_or_unsafe_models_are_refused(tmp_path, mutate, message):
+    data = small_model().to_dict()
+    mutate(data)
+    (tmp_path / "f.json").write_text(json.dumps(data))
+    with pytest.raises(ModelError, match=message):
+        FixedPointModel.load(tmp_path / "f.json")
+
+
+def test_missing_and_broken_files(tmp_path):
+    with pytest.raises(ModelError, match="no fixed-point model"):
+        FixedPointModel.load(tmp_path)
+    (tmp_path / FIXED_POINT_FILENAME).write_text("{")
+    with pytest.raises(ModelError, match="not JSON"):
+        FixedPointModel.load(tmp_path)
+
+
+def test_predict_is_fast_enough_for_the_100_ms_loop():
+    """3→16→8 in pure Python ints: tens of µs (budget here 200 µs mean, generous for a shared CI box)."""
+    layers = (
+        FixedLayer(tuple((1000 * (i + 1), -700, 300 * i) for i in range(16)), tuple(range(16)), 1 << 30, 40),
+        FixedLayer(tuple(tuple((i * j) % 97 - 40 for j in range(16)) for i in range(8)), tuple(range(8)), None, None),
+    )
+    model = FixedPointModel((0, 0, 0), (100, 100, 100), layers, 1.0)
+    vectors = [(i % 101, (7 * i) % 101, (13 * i) % 101) for i in range(2000)]
+    started = time.perf_counter()
+    for v in vectors:
+        model.classify_cm(*v)
+    mean_us = (time.perf_counter() - started) / len(vectors) * 1e6
+    assert mean_us < 200, mean_us

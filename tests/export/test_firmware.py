@@ -1,0 +1,71 @@
+"""Cortex-M4/M0 builds: flash and RAM budgets, and no soft-float in the Cortex-M0 image."""
+
+from __future__ import annotations
+
+import subprocess
+
+import pytest
+
+from export.build import CPUS, FLOAT_SYMBOL, arm_compile, arm_link, float_symbols
+
+FLASH_BUDGET = 4096
+RAM_BUDGET = 512
+
+
+@pytest.mark.parametrize("cpu", CPUS)
+def test_flash_and_ram_within_budget(default_export, cpu):
+    sizes = default_export.manifest["firmware"]["cortex"][cpu]
+    assert 0 < sizes["flash_bytes"] <= FLASH_BUDGET
+    assert 0 < sizes["ram_bytes"] <= RAM_BUDGET
+    # The figures add up: flash = kernel text + rodata + libgcc helpers; RAM = data + bss + stack.
+    assert sizes["flash_bytes"] == (
+        sizes["kernel_text_bytes"] + sizes["kernel_rodata_bytes"] + sum(sizes["libgcc_helpers"].values())
+    )
+    assert sizes["ram_bytes"] == sizes["kernel_data_bytes"] + sizes["kernel_bss_bytes"] + sizes["worst_stack_bytes"]
+    # The model tables really are in there: 176 int16 weights + 24 int32 biases.
+    assert sizes["kernel_rodata_bytes"] >= 2 * (16 * 3 + 8 * 16) + 4 * (16 + 8)
+    # The stack covers the deepest entry point, which calls the other two.
+    assert sizes["worst_stack_bytes"] == sizes["stack_bytes"]["pqlf_classify_cm"] > sizes["stack_bytes"]["pqlf_infer"]
+
+
+def _nm(path):
+    done = subprocess.run(["arm-none-eabi-nm", str(path)], capture_output=True, text=True, check=True)
+    return [line.split()[-1] for line in done.stdout.splitlines() if line.strip()]
+
+
+def test_no_floating_point_symbol_in_the_m0_image(default_export):
+    for path in (
+        default_export.firmware / "cortex-m0" / "pqlf_size.elf",
+        default_export.firmware / "cortex-m0" / "pqlf_infer.o",
+    ):
+        names = _nm(path)
+        assert names, path
+        assert not [n for n in names if FLOAT_SYMBOL.match(n)], path
+        assert not [n for n in names if n.startswith(("__aeabi_f", "__aeabi_d"))], path
+    assert default_export.manifest["firmware"]["cortex"]["cortex-m0"]["float_symbols"] == []
+
+
+def test_the_float_check_catches_soft_float(default_export, tmp_path):
+    """A kernel that divides a float pulls __aeabi_fdiv on the M0: the check must see it."""
+    src = tmp_path / "src"
+    src.mkdir()
+    for path in (default_export.firmware / "src").iterdir():
+        if path.is_file():
+            (src / path.name).write_bytes(path.read_bytes())
+    (src / "floaty.c").write_text(
+        "volatile float pqlf_f = 3.0f;\nint main(void) { pqlf_f = pqlf_f / 7.0f; return (int)pqlf_f; }\n"
+    )
+    objects = [arm_compile(src, tmp_path, "cortex-m0", name) for name in ("startup.c", "floaty.c")]
+    elf = arm_link(src, objects, tmp_path / "floaty.elf", "cortex-m0")
+    found = float_symbols(elf)
+    assert "__aeabi_fdiv" in found
+
+
+def test_m4_and_m0_objects_exist_and_are_thumb(default_export):
+    for cpu in CPUS:
+        obj = default_export.firmware / cpu / "pqlf_infer.o"
+        header = subprocess.run(
+            ["arm-none-eabi-readelf", "-A", str(obj)], capture_output=True, text=True, check=True
+        ).stdout
+        assert ("v7E-M" if cpu == "cortex-m4" else "v6S-M") in header
+        assert "THUMB" in header.upper()
