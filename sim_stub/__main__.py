@@ -1,0 +1,66 @@
+"""``python -m sim_stub``: draw a scenario, or measure the plant's speed.
+
+python -m sim_stub plot --map free --obstacles 50 --seed 3 --out build/free50-s3.png
+python -m sim_stub bench --ticks 5000
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+
+from sim_stub.maps import OBSTACLE_COUNTS, MapType, Scenario
+from sim_stub.plant import TICK_S, Plant
+from sim_stub.plot import plot_scenario
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m sim_stub", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    plot = sub.add_parser("plot", help="draw one scenario (map, obstacles, A* guidance path) to a PNG")
+    _scenario_args(plot)
+    plot.add_argument("--out", required=True, help="PNG file to write")
+    bench = sub.add_parser("bench", help="plant ticks per second (step + sonar, position, heading reads)")
+    bench.add_argument("--ticks", type=int, default=5000, help="ticks per configuration (default 5000)")
+    bench.add_argument("--seed", type=int, default=0, help="scenario seed (default 0)")
+    return parser
+
+
+def _scenario_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--map", choices=[m.value for m in MapType], default="free", help="map type")
+    parser.add_argument("--obstacles", type=int, default=50, help="obstacle elements (paper: 50/100/150)")
+    parser.add_argument("--seed", type=int, default=0, help="scenario seed (non-negative)")
+
+
+def bench_ticks_per_second(map_type: MapType, n_obstacles: int, seed: int, ticks: int) -> float:
+    """Plant ticks per second (CPU time) with a weaving command and all sensors read every tick."""
+    plant = Plant(Scenario.generate(map_type, n_obstacles, seed))
+    start = time.process_time()
+    for k in range(ticks):
+        plant.read_sonars()
+        plant.read_position()
+        plant.read_heading()
+        plant.step(TICK_S, 10.0 if k % 50 < 25 else -10.0, 0.2)
+    return ticks / max(time.process_time() - start, 1e-9)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit status."""
+    args = _parser().parse_args(argv)
+    if args.command == "plot":
+        scenario = Scenario.generate(args.map, args.obstacles, args.seed)
+        out = plot_scenario(scenario, args.out)
+        print(f"{scenario.name}: straight {scenario.straight_m:.2f} m, shortest {scenario.shortest_m:.2f} m")
+        print(f"wrote {out}")
+        return 0
+    for map_type in MapType:
+        for n in OBSTACLE_COUNTS:
+            rate = bench_ticks_per_second(map_type, n, args.seed, args.ticks)
+            print(f"{map_type.value}{n:<4d} {rate:8.0f} ticks/s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,202 @@
+"""Continuous geometry of the world: axis-aligned boxes, discs, rays.
+
+Frame: a local North-East plane in metres, ``x`` = north, ``y`` = east. Every
+array of points has shape ``(..., 2)`` ordered ``(north, east)``. Static
+obstacles and walls are axis-aligned boxes; moving obstacles are discs. All
+functions are vectorised over rays, boxes and discs so that one sonar sweep is
+a handful of numpy operations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+NO_HIT = np.inf
+"""Distance reported by the ray casts when nothing is hit."""
+
+_TINY = 1e-12
+
+
+@dataclass(frozen=True)
+class Boxes:
+    """A set of axis-aligned boxes, ``lo[i] <= p <= hi[i]`` (metres, north/east)."""
+
+    lo: FloatArray
+    """Lower corners, shape (n, 2)."""
+    hi: FloatArray
+    """Upper corners, shape (n, 2)."""
+
+    def __post_init__(self) -> None:
+        lo = np.ascontiguousarray(self.lo, dtype=np.float64).reshape(-1, 2)
+        hi = np.ascontiguousarray(self.hi, dtype=np.float64).reshape(-1, 2)
+        if lo.shape != hi.shape:
+            raise ValueError(f"lo and hi differ in shape: {lo.shape} vs {hi.shape}")
+        if np.any(hi < lo):
+            raise ValueError("every box needs hi >= lo")
+        lo.setflags(write=False)
+        hi.setflags(write=False)
+        object.__setattr__(self, "lo", lo)
+        object.__setattr__(self, "hi", hi)
+
+    def __len__(self) -> int:
+        return int(self.lo.shape[0])
+
+    @classmethod
+    def from_centres(cls, centres: FloatArray, half_sizes: FloatArray) -> Boxes:
+        """Boxes from centres (n, 2) and half sizes (n, 2) or (2,), metres."""
+        centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+        half = np.broadcast_to(np.asarray(half_sizes, dtype=np.float64), centres.shape)
+        return cls(centres - half, centres + half)
+
+    @classmethod
+    def empty(cls) -> Boxes:
+        """No boxes."""
+        return cls(np.zeros((0, 2)), np.zeros((0, 2)))
+
+    def concat(self, other: Boxes) -> Boxes:
+        """This set followed by ``other``."""
+        return Boxes(np.vstack([self.lo, other.lo]), np.vstack([self.hi, other.hi]))
+
+
+def point_box_distance(points: FloatArray, boxes: Boxes) -> FloatArray:
+    """Euclidean distance (m) from each point (p, 2) to each box: shape (p, n); 0 inside."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 1, 2)
+    gap = np.maximum(np.maximum(boxes.lo[None] - pts, pts - boxes.hi[None]), 0.0)
+    dist: FloatArray = np.hypot(gap[..., 0], gap[..., 1])
+    return dist
+
+
+def disc_hits_boxes(centre: FloatArray, radius: float, boxes: Boxes) -> bool:
+    """Whether a disc (centre (2,), radius m) overlaps any box (touching counts as no hit)."""
+    if len(boxes) == 0:
+        return False
+    gap = np.maximum(np.maximum(boxes.lo - centre, centre - boxes.hi), 0.0)
+    return bool(np.any(gap[:, 0] * gap[:, 0] + gap[:, 1] * gap[:, 1] < radius * radius))
+
+
+def disc_hits_discs(centre: FloatArray, radius: float, centres: FloatArray, radii: FloatArray) -> bool:
+    """Whether a disc overlaps any disc of ``centres`` (k, 2) and ``radii`` (k,), metres."""
+    if centres.shape[0] == 0:
+        return False
+    d = centres - centre
+    reach = radii + radius
+    return bool(np.any(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] < reach * reach))
+
+
+def ray_box_distances(origins: FloatArray, directions: FloatArray, boxes: Boxes) -> FloatArray:
+    """Distance (m) along each ray to its first box: shape (r,), :data:`NO_HIT` for a miss.
+
+    ``origins`` and unit ``directions`` have shape (r, 2). A ray starting inside
+    a box reports 0. Slab method, vectorised over rays × boxes, one coordinate
+    at a time (reductions over a length-2 axis are slow in numpy).
+    """
+    if len(boxes) == 0:
+        return np.full(origins.shape[0], NO_HIT)
+    dn = np.where(np.abs(directions[:, 0]) < _TINY, _TINY, directions[:, 0])
+    de = np.where(np.abs(directions[:, 1]) < _TINY, _TINY, directions[:, 1])
+    inv_n, inv_e = (1.0 / dn)[:, None], (1.0 / de)[:, None]
+    on, oe = origins[:, 0:1], origins[:, 1:2]
+    a = (boxes.lo[:, 0] - on) * inv_n
+    b = (boxes.hi[:, 0] - on) * inv_n
+    c = (boxes.lo[:, 1] - oe) * inv_e
+    d = (boxes.hi[:, 1] - oe) * inv_e
+    t_near = np.maximum(np.minimum(a, b), np.minimum(c, d))
+    t_far = np.minimum(np.maximum(a, b), np.maximum(c, d))
+    np.maximum(t_near, 0.0, out=t_near)
+    t_near[t_far < t_near] = NO_HIT
+    result: FloatArray = t_near.min(axis=1)
+    return result
+
+
+def ray_disc_distances(
+    origins: FloatArray, directions: FloatArray, centres: FloatArray, radii: FloatArray
+) -> FloatArray:
+    """Distance (m) along each ray to its first disc: shape (r,), :data:`NO_HIT` for a miss.
+
+    A ray starting inside a disc reports 0.
+    """
+    if centres.shape[0] == 0:
+        return np.full(origins.shape[0], NO_HIT)
+    oc = centres[None, :, :] - origins[:, None, :]  # (r, k, 2)
+    along = oc[..., 0] * directions[:, None, 0] + oc[..., 1] * directions[:, None, 1]
+    dist2 = oc[..., 0] ** 2 + oc[..., 1] ** 2
+    perp2 = dist2 - along * along
+    r2 = radii[None, :] ** 2
+    half_chord = np.sqrt(np.maximum(r2 - perp2, 0.0))
+    t_enter = along - half_chord
+    inside = dist2 <= r2
+    hit = (perp2 <= r2) & (along + half_chord >= 0.0)
+    t = np.where(inside, 0.0, np.where(hit, np.maximum(t_enter, 0.0), NO_HIT))
+    result: FloatArray = t.min(axis=1)
+    return result
+
+
+def fan_box_distances(
+    origins: FloatArray, dn: FloatArray, de: FloatArray, boxes: Boxes, *, per_ray: bool = False
+) -> FloatArray:
+    """Nearest box hit per fan of rays: origins (s, 2), direction components dn, de (s, m) → (s,) metres.
+
+    Each of the ``s`` fans shares one origin; the result is the minimum over
+    its ``m`` rays and all boxes (or, with ``per_ray``, per ray: shape
+    (s, m)), :data:`NO_HIT` when nothing is hit. Same slab method as
+    :func:`ray_box_distances`, with the origin terms computed once per fan.
+    """
+    if len(boxes) == 0:
+        return np.full(dn.shape if per_ray else origins.shape[0], NO_HIT)
+    inv_n = 1.0 / np.where(np.abs(dn) < _TINY, _TINY, dn)[:, :, None]
+    inv_e = 1.0 / np.where(np.abs(de) < _TINY, _TINY, de)[:, :, None]
+    on, oe = origins[:, 0:1], origins[:, 1:2]
+    a = (boxes.lo[:, 0] - on)[:, None, :] * inv_n
+    b = (boxes.hi[:, 0] - on)[:, None, :] * inv_n
+    c = (boxes.lo[:, 1] - oe)[:, None, :] * inv_e
+    d = (boxes.hi[:, 1] - oe)[:, None, :] * inv_e
+    t_near = np.maximum(np.minimum(a, b), np.minimum(c, d))
+    t_far = np.minimum(np.maximum(a, b), np.maximum(c, d))
+    np.maximum(t_near, 0.0, out=t_near)
+    t_near[t_far < t_near] = NO_HIT
+    result: FloatArray = t_near.min(axis=2) if per_ray else t_near.reshape(t_near.shape[0], -1).min(axis=1)
+    return result
+
+
+def fan_disc_distances(
+    origins: FloatArray,
+    dn: FloatArray,
+    de: FloatArray,
+    centres: FloatArray,
+    radii: FloatArray,
+    *,
+    per_ray: bool = False,
+) -> FloatArray:
+    """Nearest disc hit per fan of rays (see :func:`fan_box_distances`), metres; 0 from inside a disc."""
+    if centres.shape[0] == 0:
+        return np.full(dn.shape if per_ray else origins.shape[0], NO_HIT)
+    ocn = centres[:, 0] - origins[:, 0:1]  # (s, k)
+    oce = centres[:, 1] - origins[:, 1:2]
+    dist2 = ocn * ocn + oce * oce
+    r2 = radii * radii
+    along = ocn[:, None, :] * dn[:, :, None] + oce[:, None, :] * de[:, :, None]  # (s, m, k)
+    perp2 = dist2[:, None, :] - along * along
+    chord2 = r2 - perp2
+    ok = (chord2 >= 0.0) & (along > 0.0)
+    t = np.where(ok, along - np.sqrt(np.maximum(chord2, 0.0)), NO_HIT)
+    inside = (dist2 <= r2).any(axis=1)
+    result: FloatArray = t.min(axis=2) if per_ray else t.reshape(t.shape[0], -1).min(axis=1)
+    result[inside] = 0.0
+    return np.maximum(result, 0.0)
+
+
+def boxes_gap(a_lo: FloatArray, a_hi: FloatArray, boxes: Boxes) -> FloatArray:
+    """Euclidean gap (m) between one box ``[a_lo, a_hi]`` and each box of ``boxes``; 0 if they overlap."""
+    gap = np.maximum(np.maximum(boxes.lo - a_hi, a_lo - boxes.hi), 0.0)
+    result: FloatArray = np.hypot(gap[:, 0], gap[:, 1])
+    return result
+
+
+def wrap_angle(angle_rad: float) -> float:
+    """``angle_rad`` wrapped to [-π, π)."""
+    return (angle_rad + np.pi) % (2.0 * np.pi) - np.pi

@@ -1,0 +1,97 @@
+"""Ray casts and overlap tests against boxes and discs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sim_stub.geometry import (
+    NO_HIT,
+    Boxes,
+    disc_hits_boxes,
+    disc_hits_discs,
+    fan_box_distances,
+    fan_disc_distances,
+    point_box_distance,
+    ray_box_distances,
+    wrap_angle,
+)
+
+BOX = Boxes(np.array([[2.0, -1.0]]), np.array([[3.0, 1.0]]))  # 2..3 m north, -1..1 m east
+
+
+def test_ray_hits_box_face_at_its_distance():
+    d = ray_box_distances(np.array([[0.0, 0.0]]), np.array([[1.0, 0.0]]), BOX)
+    assert d[0] == 2.0
+
+
+def test_ray_misses_and_points_away():
+    origins = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 5.0]])
+    dirs = np.array([[-1.0, 0.0], [0.0, 1.0], [1.0, 0.0]])
+    assert np.all(ray_box_distances(origins, dirs, BOX) == NO_HIT)
+
+
+def test_ray_from_inside_a_box_reads_zero():
+    assert ray_box_distances(np.array([[2.5, 0.0]]), np.array([[1.0, 0.0]]), BOX)[0] == 0.0
+
+
+def test_oblique_ray():
+    d = ray_box_distances(np.array([[0.0, 0.0]]), np.array([[math.cos(0.3), math.sin(0.3)]]), BOX)
+    assert math.isclose(d[0], 2.0 / math.cos(0.3))
+
+
+def test_ray_hits_disc():
+    d = fan_disc_distances(
+        np.array([[0.0, 0.0]]), np.array([[1.0]]), np.array([[0.0]]), np.array([[5.0, 0.0]]), np.array([1.0])
+    )
+    assert math.isclose(d[0], 4.0)
+
+
+def test_disc_inside_reads_zero_and_behind_misses():
+    o = np.array([[0.0, 0.0]])
+    inside = fan_disc_distances(o, np.array([[1.0]]), np.array([[0.0]]), np.array([[0.2, 0.0]]), np.array([0.5]))
+    behind = fan_disc_distances(o, np.array([[1.0]]), np.array([[0.0]]), np.array([[-3.0, 0.0]]), np.array([1.0]))
+    assert inside[0] == 0.0
+    assert behind[0] == NO_HIT
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 10_000))
+def test_fan_cast_agrees_with_single_rays(seed):
+    rng = np.random.default_rng(seed)
+    centres = rng.uniform(-5, 5, size=(12, 2))
+    boxes = Boxes.from_centres(centres, rng.uniform(0.1, 0.6, size=(12, 2)))
+    origins = rng.uniform(-6, 6, size=(3, 2))
+    angles = rng.uniform(-math.pi, math.pi, size=(3, 5))
+    dn, de = np.cos(angles), np.sin(angles)
+    per_ray = fan_box_distances(origins, dn, de, boxes, per_ray=True)
+    for s in range(3):
+        single = ray_box_distances(np.repeat(origins[s : s + 1], 5, axis=0), np.stack([dn[s], de[s]], 1), boxes)
+        np.testing.assert_allclose(per_ray[s], single)
+    np.testing.assert_allclose(fan_box_distances(origins, dn, de, boxes), per_ray.min(axis=1))
+
+
+def test_disc_box_overlap_and_touching():
+    assert disc_hits_boxes(np.array([1.9, 0.0]), 0.2, BOX)
+    assert not disc_hits_boxes(np.array([1.7, 0.0]), 0.2, BOX)
+    assert not disc_hits_boxes(np.array([1.75, 0.0]), 0.25, BOX)  # touching is not a collision
+    assert disc_hits_boxes(np.array([1.9, 1.1]), 0.2, BOX)  # near the corner: hypot(0.1, 0.1) < 0.2
+
+
+def test_disc_disc_overlap():
+    centres, radii = np.array([[1.0, 0.0]]), np.array([0.5])
+    assert disc_hits_discs(np.array([0.0, 0.0]), 0.6, centres, radii)
+    assert not disc_hits_discs(np.array([0.0, 0.0]), 0.4, centres, radii)
+
+
+def test_point_box_distance():
+    d = point_box_distance(np.array([[0.0, 0.0], [2.5, 0.0], [4.0, 2.0]]), BOX)
+    np.testing.assert_allclose(d[:, 0], [2.0, 0.0, math.sqrt(2.0)])
+
+
+def test_wrap_angle():
+    assert math.isclose(wrap_angle(3 * math.pi / 2), -math.pi / 2)
+    assert wrap_angle(math.pi) == -math.pi
