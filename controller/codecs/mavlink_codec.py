@@ -185,10 +185,11 @@ class MavlinkSensorDecoder(_PeerFilter):
         self._handlers: dict[str, Callable[[Message], list[Reading]]] = {
             "DISTANCE_SENSOR": self._distance,
             "ATTITUDE": self._attitude,
-            "LOCAL_POSITION_NED" if position == "local" else "GLOBAL_POSITION_INT": (
-                self._local if position == "local" else self._global
-            ),
         }
+        if position == "local":
+            self._handlers["LOCAL_POSITION_NED"] = self._local
+        else:
+            self._handlers["GLOBAL_POSITION_INT"] = self._global
 
     def decode(self, msg: Message) -> list[Reading]:
         """The readings of one message (often none); raises :class:`FrameError`."""

@@ -1,24 +1,18 @@
 """The link backends and the one URL scheme that opens them: :func:`open_link`.
 
-====================================================  =========================================
-URL                                                   link
-====================================================  =========================================
-``serial:<port-or-url>[?baud=115200]``                one serial port, binary frames (CRC-16)
-                                                      both ways; ``<port-or-url>`` is anything
-                                                      pyserial opens: ``/dev/ttyUSB0``, a pty
-                                                      path, ``loop://``, ``socket://h:p``
-``serial:maxbotix?left=P&front=P&right=P&cmd=P``      MaxBotix ASCII, one port per sonar
-``[&baud=9600][&cmd_baud=115200]``                    (9600 baud), plus a command port with
-                                                      binary frames (pose in, command out)
-``can:<interface>:<channel>[?bitrate=500000]``        python-can ``can.Bus(interface=...,
-                                                      channel=..., bitrate=...)``, frames of
-                                                      ``controller/pqlf.dbc``: ``can:virtual:
-                                                      bench``, ``can:socketcan:can0``
-``mavlink:<pymavlink-url>[?sysid=1&compid=191``       pymavlink ``mavlink_connection(url)``,
-``&peer=1&baud=115200&position=local|global``         MAVLink 2: ``mavlink:udpin:127.0.0.1:
-``&origin=LAT,LON]``                                  14551``, ``mavlink:/dev/ttyACM0?baud=
-                                                      57600``, ``mavlink:tcp:127.0.0.1:5760``
-====================================================  =========================================
+Link URLs (``--link``)::
+
+    | URL                                                      | link                                                |
+    |----------------------------------------------------------|-----------------------------------------------------|
+    | serial:<port-or-url>[?baud=115200]                       | one serial port, binary frames both ways (CRC-16);  |
+    |                                                          | anything pyserial opens: /dev/ttyUSB0, a pty path,  |
+    |                                                          | loop://, socket://host:port                         |
+    | serial:maxbotix?left=<port>&front=<port>&right=<port>    | MaxBotix ASCII, one port per sonar (9600 baud),     |
+    |   &cmd=<port>[&baud=9600][&cmd_baud=115200]              | and a command port: binary pose in, command out     |
+    | can:<interface>:<channel>[?bitrate=500000]               | python-can can.Bus(interface, channel, bitrate);    |
+    |                                                          | frames of controller/pqlf.dbc (virtual by default)  |
+    | mavlink:<pymavlink-url>[?sysid=1&compid=191&peer=1       | pymavlink mavlink_connection(url), MAVLink 2;       |
+    |   &baud=115200&position={local,global}&origin=LAT,LON]   | accepts only system id <peer>                       |
 
 Examples::
 
@@ -27,15 +21,20 @@ Examples::
     serial:maxbotix?left=/dev/ttyUSB0&front=/dev/ttyUSB1&right=/dev/ttyUSB2&cmd=/dev/ttyUSB3
     can:virtual:bench
     can:socketcan:can0?bitrate=250000
-    mavlink:udpin:127.0.0.1:14551?peer=1
-    mavlink:udpout:127.0.0.1:14551?sysid=1&compid=1&peer=1      (the robot end of the above)
+    mavlink:udpin:127.0.0.1:14551
+    mavlink:udpout:127.0.0.1:14551                 (role="robot": the other end of the one above)
+    mavlink:/dev/ttyACM0?baud=57600&position=global&origin=47.397742,8.545594
 
-Options after the last ``?`` are pqlf's; a pyserial URL that has its own query keeps it
-when none of its keys is one of ours (``serial:loop://?logging=debug``). Keyword
-arguments of :func:`open_link` override options of the URL. ``role="robot"`` opens the
-other end of the same wire (it sends sensor frames and receives commands; the HIL bench
-and the tests use it). MAVLink ids: the controller defaults to system 1, component 191,
-the robot to system 1, component 1; each accepts messages from ``peer`` only.
+Options after the last ``?`` are pqlf's; a pyserial URL with a query of its own keeps
+it when none of its keys is one of ours (``serial:loop://?logging=debug``). Keyword
+arguments of :func:`open_link` override the URL's options. ``role="robot"`` opens the
+other end of the same wire: it sends sensor frames and receives commands (the HIL
+bench and the tests use it). MAVLink ids: the controller defaults to system 1,
+component 191 (onboard computer), the robot to system 1, component 1; each end accepts
+messages from system ``peer`` (default 1) only and counts the rest as
+``"foreign_sysid"``. ``position=global`` takes GLOBAL_POSITION_INT about ``origin``
+(default: the first fix) instead of LOCAL_POSITION_NED; ``heartbeat_every=10`` sets the
+HEARTBEAT rate in outputs (10 = 1 Hz at 100 ms).
 """
 
 from __future__ import annotations

@@ -112,9 +112,12 @@ class MavlinkLink(Link[Any]):
         connection = connect(url, sysid, component, baud)
         try:
             return cls(connection, role, peer, **options)
-        except (TypeError, ValueError):
+        except ValueError:
             connection.close()
             raise
+        except TypeError as error:  # an option the link does not take
+            connection.close()
+            raise ValueError(f"bad MAVLink link option: {error}") from error
 
     # --- transport ----------------------------------------------------------------------------
 

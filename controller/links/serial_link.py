@@ -18,9 +18,10 @@ out at once is a :class:`~controller.errors.LinkError` (counted as ``"send_error
 Any object with ``read(n)``, ``write(data)`` and ``close()`` works as a port (e.g.
 :class:`PtyMaster`, the other end of a pty, for the robot side of a bench).
 
-A partial frame that gets no byte during one whole poll is reported as
-``"truncated"``; bytes arriving while a sonar port is otherwise silent resynchronise on
-the next ``R``.
+Bytes may arrive split or merged: the deframers keep a partial frame for the next
+poll, and report it as ``"truncated"`` when that poll brings no byte at all. Garbage is
+counted once per run; a MaxBotix stream resynchronises on the next ``R``, a binary one
+on the next sync.
 """
 
 from __future__ import annotations
