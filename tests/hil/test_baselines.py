@@ -1,0 +1,36 @@
+"""Every navigator behind the one interface drives a short trial and returns finite commands."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from hil import baselines as bl
+from hil.evaluate import Trial, run_trial
+from sim_stub import Scenario
+
+
+@pytest.mark.parametrize("method", ["local", "global", "naive", "bug2", "table"])
+def test_navigator_gives_finite_commands(method, tmp_path):
+    scenario = Scenario.generate("free", 50, 1)
+    nav = {"local": lambda: bl.ReplanningNavigator("local"), "global": lambda: bl.ReplanningNavigator("global"),
+           "naive": lambda: bl.ReplanningNavigator("naive"), "bug2": bl.Bug2Navigator,
+           "table": bl.table_navigator}[method]()  # fmt: skip
+    nav.reset(scenario)
+    goal = (float(scenario.goal[0]), float(scenario.goal[1]))
+    for ranges in ((645.0, 645.0, 645.0), (10.0, 15.0, 300.0)):
+        obs = bl.Observation(ranges, (float(scenario.start[0]), float(scenario.start[1])), 0.3, goal)
+        cmd = nav.decide(obs)
+        assert math.isfinite(cmd.steering_deg) and -180 <= cmd.steering_deg <= 180 and cmd.speed_mps >= 0
+
+
+def test_table_navigator_turns_away_when_blocked():
+    nav = bl.table_navigator()
+    nav.reset(Scenario.generate("free", 50, 1))
+    assert nav.decide(bl.Observation((300.0, 10.0, 300.0), (1.0, 1.0), 0.0, (5.0, 5.0))).steering_deg == 90.0
+
+
+def test_global_replanning_reaches_the_goal_on_an_easy_map(tmp_path):
+    result = run_trial(Trial("global", "free", 50, 0, str(tmp_path)))
+    assert result.at_goal and not result.collision_static

@@ -1,0 +1,158 @@
+"""What tabular Q-learning and PQLF share: the training environments, episode records, curves, checkpoints.
+
+Training episodes cycle through the nine configurations (Regular / Random /
+Free × 50 / 100 / 150) on the ``sim_stub`` Gymnasium environment with the
+paper's reward (:class:`sim_stub.RewardConfig` defaults). Scenario seeds of
+training episodes start at :data:`TRAIN_SCENARIO_SEED0`, far from the
+evaluation's seeds (0, 1, 2, …), so no evaluated scenario is ever trained on.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.files import write_bytes_atomic, write_text_atomic
+from sim_stub import OBSTACLE_COUNTS, MapType, NavEnv
+
+TRAIN_SCENARIO_SEED0: Final = 1_000_000
+"""Scenario seed of training episode 0; episode k uses ``TRAIN_SCENARIO_SEED0 + k``."""
+
+CONFIGURATIONS: Final[tuple[tuple[str, int], ...]] = tuple(
+    (m.value, n) for m in (MapType.REGULAR, MapType.RANDOM, MapType.FREE) for n in OBSTACLE_COUNTS
+)
+"""The paper's nine configurations, in table order."""
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class EpisodeRecord:
+    """One training episode, one row of the reward (Fig. 5) and max-Q (Fig. 8) curves."""
+
+    episode: int
+    scenario: str
+    steps: int
+    reward: float
+    mean_max_q: float
+    success: bool
+    collision: bool
+
+
+def episode_options(episode: int) -> dict[str, Any]:
+    """Map type, obstacle count and scenario seed of training episode ``episode``."""
+    map_type, n = CONFIGURATIONS[episode % len(CONFIGURATIONS)]
+    return {"map_type": map_type, "n_obstacles": n, "scenario_seed": TRAIN_SCENARIO_SEED0 + episode}
+
+
+def make_env(max_steps: int) -> NavEnv:
+    """The training environment; the map is chosen per episode by :func:`episode_options`."""
+    return NavEnv(max_steps=max_steps)
+
+
+def history_csv(history: Sequence[EpisodeRecord]) -> str:
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(["episode", "scenario", "steps", "reward", "mean_max_q", "success", "collision"])
+    for r in history:
+        writer.writerow(
+            [
+                r.episode,
+                r.scenario,
+                r.steps,
+                f"{r.reward:.6f}",
+                f"{r.mean_max_q:.6f}",
+                int(r.success),
+                int(r.collision),
+            ]
+        )
+    return out.getvalue()
+
+
+def read_history_csv(text: str) -> list[EpisodeRecord]:
+    rows = csv.DictReader(io.StringIO(text))
+    return [
+        EpisodeRecord(
+            int(r["episode"]),
+            r["scenario"],
+            int(r["steps"]),
+            float(r["reward"]),
+            float(r["mean_max_q"]),
+            r["success"] == "1",
+            r["collision"] == "1",
+        )
+        for r in rows
+    ]
+
+
+def smoothed(values: Sequence[float], window: int = 20) -> FloatArray:
+    """Trailing moving average (the paper's red curve)."""
+    x = np.asarray(values, dtype=np.float64)
+    if len(x) == 0:
+        return x
+    c = np.cumsum(np.insert(x, 0, 0.0))
+    idx = np.arange(1, len(x) + 1)
+    lo = np.maximum(idx - window, 0)
+    result: FloatArray = (c[idx] - c[lo]) / (idx - lo)
+    return result
+
+
+def plot_curve(history: Sequence[EpisodeRecord], field: str, path: Path, title: str, ylabel: str) -> None:
+    """Raw and smoothed per-episode ``field`` against episodes as a PNG (no timestamp in it)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    episodes = [r.episode for r in history]
+    values = [float(getattr(r, field)) for r in history]
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=100)
+    ax.plot(episodes, values, color="tab:blue", alpha=0.5, label="per episode")
+    ax.plot(episodes, smoothed(values), color="tab:red", label="moving average (20)")
+    ax.set_xlabel("training episode")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", metadata={"Software": None})
+    plt.close(fig)
+    write_bytes_atomic(path, buffer.getvalue())
+
+
+def write_curves(history: Sequence[EpisodeRecord], out: Path, algo: str, plots: bool = True) -> None:
+    """``history.csv`` plus ``reward.png`` (Fig. 5) and ``max_q.png`` (Fig. 8) in ``out``."""
+    write_text_atomic(out / "history.csv", history_csv(history))
+    if plots and history:
+        plot_curve(history, "reward", out / "reward.png", f"{algo}: reward per training episode", "episode reward")
+        plot_curve(history, "mean_max_q", out / "max_q.png", f"{algo}: mean max Q per episode", "mean max_a Q(s, a)")
+
+
+def progress_bar(total: int, initial: int, desc: str, mode: str = "auto") -> Any:
+    """A tqdm bar on stderr when it is a terminal (``mode`` "auto"), always ("on") or never ("off")."""
+    if mode == "off" or (mode == "auto" and not sys.stderr.isatty()):
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="ep", desc=desc, file=sys.stderr)
+
+
+def rng_state(rng: np.random.Generator) -> dict[str, Any]:
+    """A generator's state as JSON-able data (for checkpoints)."""
+    state: dict[str, Any] = rng.bit_generator.state
+    return state
+
+
+def restore_rng(state: dict[str, Any]) -> np.random.Generator:
+    rng = np.random.default_rng()
+    rng.bit_generator.state = state
+    return rng
