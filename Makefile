@@ -72,7 +72,23 @@ firmware: export
 BENCH := $(BUILD)/bench
 .PHONY: bench
 
+# --realtime: the 100 ms loop (only the loop) under SCHED_FIFO, as deployed; without the privilege it
+# falls back to the default scheduler and says so. `make bench BENCH_FLAGS=` measures without it.
+BENCH_FLAGS ?= --realtime
+
 # per-step latency of every policy backend x link codec, the bare onnxruntime call, the real 100 ms
 # loop (600 ticks, ~60 s), flash/RAM and instructions per inference -> $(BENCH)/latency.json + .md
 bench: export
-	$(PY) -m hil.latency --artifacts $(ARTIFACTS) --work $(BENCH) --json $(BENCH)/latency.json
+	$(PY) -m hil.latency --artifacts $(ARTIFACTS) --work $(BENCH) --json $(BENCH)/latency.json $(BENCH_FLAGS)
+
+# --- HIL bench (issue 5) -----------------------------------------------------------------------
+HIL := $(BUILD)/hil
+.PHONY: hil
+
+# a short lockstep demo over virtual CAN (table, recorded), the lockstep speed of plant + CAN +
+# fixed-point controller, and a 60 s real-time run (period error, long loops) -> $(HIL)/*.json
+hil: export
+	$(PY) -m hil --world free --obstacles 50 --trials 3 --link can --json $(HIL)/demo.json \
+	  --record $(HIL)/demo.blf --plot $(HIL)/plots --no-progress
+	$(PY) -m hil.speed --ticks 5000 --model $(ARTIFACTS) --json $(HIL)/speed.json
+	$(PY) -m hil.realtime_check --ticks 600 --link can --model $(ARTIFACTS) --json $(HIL)/realtime.json

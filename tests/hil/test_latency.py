@@ -1,0 +1,126 @@
+"""The latency benchmark runs end to end in a tiny configuration and writes every promised key.
+
+A benchmark is not a test: nothing here asserts a time. What is checked is the shape of the
+report (``python -m hil.latency --json FILE``), that every cell really ran the controller
+(frames accepted, no STOP), and that the C kernel and the fixed-point reference agreed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hil.latency import BACKENDS, LINKS, PAPER_TABLE4_S
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+STEPS = 200
+TICKS = 5
+CELL_KEYS = ("p50_us", "p99_us", "max_us", "n")
+HAVE_ARM = shutil.which("arm-none-eabi-gcc") is not None
+HAVE_VALGRIND = shutil.which("valgrind") is not None
+
+
+@pytest.fixture(scope="module")
+def artifacts(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A briefly trained perceptron, exported (with the Cortex-M sizes when the cross compiler is here)."""
+    from export.__main__ import export_model
+    from training.perceptron import PerceptronConfig, train
+
+    root = tmp_path_factory.mktemp("latency") / "artifacts"
+    model_dir = root / "perceptron"
+    model_dir.mkdir(parents=True)
+    train(PerceptronConfig(max_epochs=3), seed=0).network.save(model_dir / "model.json")
+    export_model(model_dir, root, with_firmware=HAVE_ARM)
+    return root
+
+
+@pytest.fixture(scope="module")
+def report(artifacts: Path) -> tuple[dict, str]:
+    out = artifacts.parent / "bench"
+    json_path = out / "latency.json"
+    command = [
+        sys.executable,
+        "-m",
+        "hil.latency",
+        "--artifacts",
+        str(artifacts),
+        "--work",
+        str(out),
+        "--json",
+        str(json_path),
+        "--steps",
+        str(STEPS),
+        "--warmup",
+        "20",
+        "--rounds",
+        "2",
+        "--ticks",
+        str(TICKS),
+        "--period-ms",
+        "10",
+        "--callgrind-k",
+        "20",
+    ]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 0, done.stderr
+    assert "Table 4" in done.stdout
+    markdown = json_path.with_suffix(".md").read_text(encoding="utf-8")
+    return json.loads(json_path.read_text(encoding="utf-8")), markdown
+
+
+def test_every_backend_and_link_has_its_figures(report: tuple[dict, str]) -> None:
+    data, _ = report
+    absent_tools = {"firmware"} if not HAVE_ARM else set()
+    absent_tools |= {"c_kernel"} if not HAVE_VALGRIND else set()
+    assert set(data["missing"]) <= absent_tools, data["missing"]
+    for backend in BACKENDS:
+        for link in LINKS:
+            cell = data["steps"][backend][link]
+            for key in CELL_KEYS:
+                assert isinstance(cell[key], (int, float)), (backend, link, key)
+            assert cell["n"] == STEPS
+            assert cell["p50_us"] <= cell["p99_us"] <= cell["max_us"]
+            assert cell["valid"], (backend, link, cell)
+            assert cell["modes"]["STOP"] == 0 and cell["frames_rejected"] == {}
+
+
+def test_top_level_figures_are_written(report: tuple[dict, str]) -> None:
+    data, _ = report
+    assert isinstance(data["onnxruntime_call_us"], float)
+    assert data["onnxruntime"]["chosen"] in data["onnxruntime"]["methods"]
+    assert isinstance(data["loop"]["period_error_p99_ms"], float)
+    assert data["loop"]["ticks"] == TICKS
+    assert isinstance(data["loop"]["long_loops"], int)
+    assert "flash_bytes" in data["firmware"] and "ram_bytes" in data["firmware"]
+    if HAVE_ARM:
+        assert isinstance(data["firmware"]["flash_bytes"], int)
+        assert isinstance(data["firmware"]["ram_bytes"], int)
+    assert "instructions_per_inference" in data["c_kernel"]
+    if HAVE_VALGRIND:
+        assert data["c_kernel"]["instructions_per_inference"] > 0
+
+
+def test_honesty_fields(report: tuple[dict, str]) -> None:
+    data, _ = report
+    assert data["gc"]["disabled_during_windows"] and data["gc"]["collect_before_each_window"]
+    assert data["gc"]["collections_during_windows"] == 0
+    assert data["timer"]["subtracted"] is False
+    assert data["environment"]["perf_counter"]["resolution_s"] > 0
+    assert data["timer"]["empty_span"]["n"] > 0
+    assert all(value for key, value in data["consistency"].items() if key.startswith("c_equals_fixed"))
+    assert {t["target"] for t in data["targets"]}
+
+
+def test_markdown_puts_the_paper_beside_ours(report: tuple[dict, str]) -> None:
+    _, markdown = report
+    for (environment, obstacles), seconds in PAPER_TABLE4_S.items():
+        assert f"| {environment} {obstacles} | {seconds:.3f} |" in markdown
+    for backend in BACKENDS:
+        assert f"| {backend} | can |" in markdown
