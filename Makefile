@@ -38,7 +38,10 @@ debs:
 train: setup
 	$(PY) -m training --out $(ARTIFACTS)/perceptron --json $(ARTIFACTS)/perceptron/summary.json --seed $(SEED)
 
+# the main job: train, export, then a short HIL demo on the virtual CAN bus
 run: export
+	$(PY) -m hil --world free --obstacles 50 --trials 3 --link can --policy fixed --model $(ARTIFACTS) \
+	  --json $(BUILD)/hil/demo.json --no-progress
 
 lint: setup
 	$(PY) -m ruff check .

@@ -1,0 +1,101 @@
+"""``python -m hil``: the controller drives the simulated robot over a link; a table and a JSON report.
+
+Examples::
+
+    python -m hil --world free --obstacles 50 --trials 3 --link can --json build/hil/demo.json
+    python -m hil --world random --obstacles 100 --trials 5 --link serial --plot build/hil/plots
+    python -m hil --link can --record build/hil/run.blf --faults "drop=0.05,stuck.sonar=@100+10"
+    python -m hil --link mavlink --realtime --trials 1
+
+Exit status 0 when every trial ran (whatever its outcome), 1 when a model or link
+cannot be opened, 2 for bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from controller.errors import LinkError, ModelError
+from controller.policies import DEFAULT_MODEL_DIR, POLICY_NAMES, make_policy
+from hil import faults as faults_module
+from hil.bench import BenchOptions, run_bench, table
+from hil.faults import FaultConfig
+from hil.recording import check_record_path
+from hil.trial import DEFAULT_STEP_LIMIT
+from hil.wiring import LINK_KINDS
+from sim_stub.maps import OBSTACLE_COUNTS, MapType
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m hil",
+        description=__doc__.split("\n\n")[0],
+        epilog="fault spec:\n" + (faults_module.__doc__ or "").split("\n\n", 1)[1].split("\n\nSeeded")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add = parser.add_argument
+    add("--world", choices=[m.value for m in MapType], default="free", help="map type (default free)")
+    add("--obstacles", type=int, default=50, metavar="N",
+        help=f"obstacle elements, paper: {', '.join(map(str, OBSTACLE_COUNTS))} (default 50)")  # fmt: skip
+    add("--trials", type=int, default=5, metavar="N", help="trials, scenario seeds SEED..SEED+N-1 (default 5)")
+    add("--seed", type=int, default=0, metavar="N", help="first scenario seed; also seeds the faults (default 0)")
+    add("--link", choices=LINK_KINDS, default="can",
+        help="can: python-can virtual; serial: a pty pair; mavlink: UDP on 127.0.0.1 (default can)")  # fmt: skip
+    add("--policy", choices=POLICY_NAMES, default="table", help="controller policy (default table)")
+    add("--model", type=Path, default=DEFAULT_MODEL_DIR, metavar="DIR",
+        help=f"artefacts folder for mlp/fixed/onnx (default {DEFAULT_MODEL_DIR})")  # fmt: skip
+    add("--realtime", action="store_true",
+        help="real time: the controller's own 100 ms loop on the monotonic clock, the plant in a thread "
+        "(can) or a process (serial, mavlink); default lockstep on one simulated clock")  # fmt: skip
+    add("--steps", type=int, default=DEFAULT_STEP_LIMIT, metavar="N",
+        help=f"step limit per trial, ticks of 100 ms (default {DEFAULT_STEP_LIMIT})")  # fmt: skip
+    add("--faults", default="", metavar="SPEC", help="fault injection, e.g. 'drop=0.05,burst.front=@200+5'")
+    add("--json", type=Path, metavar="FILE", help="write the report (one record per trial + aggregates)")
+    add("--record", type=Path, metavar="FILE", help="record the CAN traffic (.blf or .asc; --link can only)")
+    add("--trace-dir", type=Path, metavar="DIR",
+        help="controller traces, one JSONL per trial (default: <json stem>.traces/ or build/hil/traces/)")  # fmt: skip
+    add("--plot", type=Path, metavar="DIR", help="draw each trial's map, obstacles and path as PNG")
+    add("--no-progress", action="store_true", help="no progress bar (there is one only on a terminal anyway)")
+    return parser
+
+
+def options_from_args(args: argparse.Namespace) -> BenchOptions:
+    """Raises ``ValueError`` for inconsistent arguments."""
+    if args.trials < 1 or args.obstacles < 0 or args.steps < 1 or args.seed < 0:
+        raise ValueError("--trials and --steps must be positive, --obstacles and --seed non-negative")
+    if args.record is not None:
+        check_record_path(args.record)
+        if args.link != "can":
+            raise ValueError("--record records CAN traffic: use it with --link can")
+    return BenchOptions(
+        world=args.world, obstacles=args.obstacles, trials=args.trials, link=args.link, seed=args.seed,
+        policy=args.policy, realtime=args.realtime, step_limit=args.steps,
+        faults=FaultConfig.parse(args.faults, args.seed), json_path=args.json, record_path=args.record,
+        trace_dir=args.trace_dir, plot_dir=args.plot, progress=False if args.no_progress else None,
+    )  # fmt: skip
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        options = options_from_args(args)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    try:
+        policy = make_policy(args.policy, args.model)
+        report = run_bench(options, policy)
+    except (ModelError, LinkError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 1
+    print(table(report), flush=True)
+    if args.json is not None:
+        print(f"wrote {args.json}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

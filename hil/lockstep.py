@@ -1,0 +1,122 @@
+"""Lockstep: one simulated clock for the plant and the controller, as fast as the machine goes.
+
+The controller runs its own :func:`~controller.loop.run_loop` on a
+:class:`~controller.loop.SimulatedClock`. Each time the clock advances to the next
+deadline (the controller "sleeps"), the clock's hook runs the robot side: the command
+the controller sent on the last tick drives the plant for one period, the plant's
+sensors are sampled and sent, and the CAN tap (if recording) writes what crossed the
+wire. The controller then polls those frames on its tick. The bench never calls the
+controller's decisions: it only moves frames and the plant.
+
+Tick k of the controller sees the sensors sampled at k·100 ms; its command drives the
+plant from k·100 ms to (k+1)·100 ms (one tick of latency, as on the robot). The trial
+ends when the plant is at the goal, or after ``step_limit`` ticks; the controller then
+sends its final STOP.
+"""
+
+from __future__ import annotations
+
+from array import array
+from typing import Any
+
+from controller.loop import Controller, SimulatedClock, run_loop
+from controller.messages import SteeringCommand
+from controller.policies import Policy
+from hil.faults import FaultInjector, FaultyLink
+from hil.recording import CanTap
+from hil.robot_side import RobotSide
+from hil.trial import (
+    TrialSpec,
+    controller_config,
+    controller_report,
+    fault_outcomes,
+    loop_record,
+    new_trace,
+    plant_record,
+    save_trace,
+)
+from hil.wiring import open_pair
+
+_SENSOR_STAMP_S = 1e-6
+"""Sensor frames of tick k are stamped k·period + 1 µs + i µs (see :mod:`hil.recording`)."""
+
+
+def _never() -> bool:
+    return False
+
+
+class Observer:
+    """The controller's own record of each tick, read after the tick (never inside it)."""
+
+    def __init__(self) -> None:
+        self.modes: list[int] = []
+        self.compute_ns = array("q")
+        self.commands: list[tuple[int, int, float, float]] = []
+
+    def __call__(self, controller: Controller, command: SteeringCommand) -> None:
+        self.modes.append(int(command.mode))
+        self.compute_ns.append(controller.last_compute_ns)
+        self.commands.append((int(command.mode), command.class_id, command.steering_deg, command.speed_mps))
+
+
+def run_lockstep(spec: TrialSpec, policy: Policy) -> dict[str, Any]:
+    """Run one trial in lockstep; returns its record (see :mod:`hil.metrics`)."""
+    plant = spec.make_plant()
+    config = controller_config(plant.scenario)
+    period_s = config.period_ns / 1e9
+    command_stamp_s = period_s / 2
+    injector = FaultInjector(spec.faults)
+    trace, trace_buffer = new_trace(deterministic=True)
+    with open_pair(spec.link) as pair:
+        tap = None
+        if spec.record_path is not None:
+            if spec.link != "can":
+                raise ValueError("--record needs the CAN link (python-can's logger)")
+            tap = CanTap(pair.controller_url.split(":", 2)[2], spec.record_path)
+        robot = RobotSide(plant, FaultyLink(pair.robot, injector), pair)
+        controller = Controller(pair.controller, policy, config, trace)
+        observer = Observer()
+
+        def advance(now_ns: int) -> None:
+            t_s = now_ns / 1e9
+            if tap is not None:
+                tap.drain(t_s - period_s + command_stamp_s)
+            robot.actuate()
+            robot.sense()
+            if tap is not None:
+                tap.drain(t_s + _SENSOR_STAMP_S)
+
+        clock = SimulatedClock(0, advance)
+        try:
+            robot.sense()
+            if tap is not None:
+                tap.drain(_SENSOR_STAMP_S)
+            stop = plant.at_goal if spec.stop_at_goal else _never
+            stats = run_loop(controller, clock, spec.step_limit, should_stop=stop, after_tick=observer)
+            controller.shutdown(clock.now_ns())
+            if tap is not None:
+                tap.drain(clock.now_ns() / 1e9 + command_stamp_s)
+        finally:
+            record_file = tap.close() if tap is not None else None
+            trace.close()
+        robot_report = {
+            "commands_received": robot.commands_received,
+            "watchdog_stops": robot.watchdog_stops,
+            "link_rejected": dict(sorted(robot.link.rejected.items())),
+        }
+        ctrl = controller_report(controller)
+    record = plant_record(spec, plant)
+    record.update(loop_record(stats, observer.compute_ns))
+    record.update(
+        mode="lockstep",
+        controller=ctrl,
+        robot=robot_report,
+        faults={**injector.report(), "outcomes": fault_outcomes(injector.windows, observer.modes, stats.ticks)},
+        trace=save_trace(trace_buffer, spec.trace_path),
+        record=None if record_file is None else str(record_file),
+    )
+    record["_commands"] = observer.commands
+    record["_compute_ns"] = list(observer.compute_ns)
+    record["_trajectory"] = plant.trajectory
+    record["_movers"] = plant.mover_trajectory
+    return record

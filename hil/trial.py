@@ -1,0 +1,156 @@
+"""One trial's description and its record: what both modes (lockstep, real time) share.
+
+The controller is configured the way a robot is commissioned for a mission: its goal,
+the room as its plausible workspace, 0.2 m/s. It is never told about the plant.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Final
+
+from controller.files import write_text_atomic
+from controller.loop import Controller, ControllerConfig, LoopStats
+from controller.messages import Mode
+from controller.trace import Trace
+from hil.faults import FaultConfig, FaultWindow
+from hil.metrics import percentiles_us, ratio
+from sim_stub.maps import Scenario
+from sim_stub.plant import DEFAULT_GOAL_RADIUS_M, Plant, PlantConfig
+
+DEFAULT_STEP_LIMIT: Final = 1500
+"""Ticks per trial: 150 s, 30 m at 0.2 m/s (start and goal are 5–12 m apart)."""
+STOP_WITHIN_TICKS: Final = 3
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """Everything one trial needs; the scenario is rebuilt from (world, obstacles, seed)."""
+
+    world: str
+    obstacles: int
+    seed: int
+    link: str = "can"
+    step_limit: int = DEFAULT_STEP_LIMIT
+    faults: FaultConfig = field(default_factory=FaultConfig)
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    trace_path: Path | None = None
+    record_path: Path | None = None
+    log_movers: bool = False
+    stop_at_goal: bool = True
+    """End the trial when the plant reaches the goal (off: run all ``step_limit`` ticks)."""
+
+    def scenario(self) -> Scenario:
+        return Scenario.generate(self.world, self.obstacles, self.seed)
+
+    def make_plant(self) -> Plant:
+        config = replace(self.plant, log_movers=True) if self.log_movers else self.plant
+        return Plant(self.scenario(), config)
+
+
+def controller_config(scenario: Scenario, period_ns: int = 100_000_000) -> ControllerConfig:
+    """The mission: the goal and the room (with a 1 m margin) as the plausible workspace."""
+    north, east = scenario.room_m
+    goal = (float(scenario.goal[0]), float(scenario.goal[1]))
+    return ControllerConfig(goal_ne=goal, period_ns=period_ns, workspace_ne_m=(-1.0, north + 1.0, -1.0, east + 1.0))
+
+
+def new_trace(deterministic: bool) -> tuple[Trace, io.StringIO]:
+    """A trace into memory (written atomically at the end of the trial)."""
+    buffer = io.StringIO()
+    return Trace(buffer, fmt="jsonl", deterministic=deterministic, flush_every=1000, max_buffered=100_000), buffer
+
+
+def save_trace(buffer: io.StringIO, path: Path | None) -> str | None:
+    if path is None:
+        return None
+    write_text_atomic(path, buffer.getvalue())
+    return str(path)
+
+
+def fault_outcomes(windows: Sequence[FaultWindow], modes: Sequence[int], end_tick: int) -> list[dict[str, Any]]:
+    """For each fault window: the first STOP tick after it began, and the first driving tick after it ended.
+
+    ``modes[k]`` is the controller's mode on tick k. ``stop_within_3`` holds when a STOP
+    came on one of the window's first three ticks; ``recovered`` when the controller drove
+    again after the window (or arrived).
+    """
+    stop, arrived = int(Mode.STOP), int(Mode.ARRIVED)
+    out = []
+    for window in windows:
+        begin, end = window.start, window.start + window.length
+        first_stop = next((k for k in range(begin, min(end, len(modes))) if modes[k] == stop), None)
+        resumed = next((k for k in range(end, len(modes)) if modes[k] != stop), None)
+        record = window.to_dict()
+        record.update(
+            first_stop_tick=first_stop,
+            stop_after_ticks=None if first_stop is None else first_stop - begin + 1,
+            stop_within_3=first_stop is not None and first_stop - begin < STOP_WITHIN_TICKS,
+            resumed_tick=resumed,
+            recovered=resumed is not None or (end >= end_tick) or (bool(modes) and modes[-1] == arrived),
+        )
+        out.append(record)
+    return out
+
+
+def controller_report(controller: Controller) -> dict[str, Any]:
+    """What the controller itself counted (it keeps these for its own status)."""
+    link = controller.link
+    return {
+        "failsafe": dict(sorted(controller.failsafe_counts.items())),
+        "stop_events": controller.failsafe.stop_events,
+        "resumes": controller.failsafe.resumes,
+        "decisions": dict(sorted(controller.decision_counts.items())),
+        "link_rejected": dict(sorted(link.rejected.items())),
+        "link_events": dict(sorted(link.events.items())),
+        "link_accepted": dict(sorted(link.accepted.items())),
+        "last_error": controller.last_error,
+    }
+
+
+def plant_record(spec: TrialSpec, plant: Plant) -> dict[str, Any]:
+    """The trial's outcome as the world saw it."""
+    scenario = plant.scenario
+    travelled = plant.distance_m
+    reached = plant.at_goal(DEFAULT_GOAL_RADIUS_M)
+    shortest = scenario.shortest_m
+    # the run ends on entering the goal circle: compare with the shortest path to that circle
+    to_circle = shortest - DEFAULT_GOAL_RADIUS_M
+    detour = None if to_circle <= 0 else (travelled - to_circle) / to_circle * 100.0
+    return {
+        "scenario": scenario.name,
+        "world": scenario.map_type.value,
+        "obstacles": scenario.n_obstacles,
+        "seed": scenario.seed,
+        "link": spec.link,
+        "reached_goal": reached,
+        "success": reached and plant.collisions == 0,
+        "collisions": {
+            "total": plant.collisions,
+            "static": plant.collisions_static,
+            "dynamic": plant.collisions_dynamic,
+            "contact_ticks": plant.contact_ticks,
+        },
+        "steps": plant.ticks,
+        "travelled_m": travelled,
+        "straight_m": scenario.straight_m,
+        "manhattan_m": scenario.manhattan_m,
+        "shortest_m": shortest,
+        "shortest_to_goal_circle_m": to_circle,
+        "moving_cost_manhattan": ratio(travelled, scenario.manhattan_m),
+        "moving_cost_straight": ratio(travelled, scenario.straight_m),
+        "detour_pct": detour,
+        "final_goal_distance_m": plant.goal_distance(),
+    }
+
+
+def loop_record(stats: LoopStats, compute_ns: Sequence[int]) -> dict[str, Any]:
+    return {"loop": stats.to_dict(), "compute_us": percentiles_us(compute_ns)}
+
+
+def finite_or_none(value: float | None) -> float | None:
+    return None if value is None or not math.isfinite(value) else value
