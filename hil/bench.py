@@ -9,6 +9,7 @@ recording path, each trial's CAN log goes to ``FILE`` (one trial) or
 
 from __future__ import annotations
 
+import os
 import sys
 from array import array
 from collections.abc import Callable
@@ -85,15 +86,18 @@ def plot_trial(record: dict[str, Any], spec: TrialSpec, plot_dir: Path) -> str:
     outcome = "success" if record["success"] else ("collision" if record["collisions"]["total"] else "failed")
     title = f"{record['scenario']} over {record['link']}: {outcome}, {record['steps']} steps"
     movers = record.get("_movers")
-    path = plot_scenario(
+    target = plot_dir / f"{record['scenario']}.png"
+    tmp = plot_dir / f".{target.name}.tmp.png"  # drawn aside, then renamed: never half a PNG
+    plot_scenario(
         spec.scenario(),
-        plot_dir / f"{record['scenario']}.png",
+        tmp,
         trajectory=record.get("_trajectory"),
         mover_trajectory=movers,
         mover_positions=movers[-1] if movers is not None and len(movers) else None,
         title=title,
     )
-    return str(path)
+    os.replace(tmp, target)
+    return str(target)
 
 
 def _progress(options: BenchOptions) -> Callable[[int], Any]:

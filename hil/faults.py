@@ -30,6 +30,11 @@ frame); the default target is ``all`` (``sonar`` for ``stuck`` and ``burst``).
 Examples: ``drop=0.05``, ``corrupt=@100+5``, ``delay=@100+6/4``, ``stuck.sonar=@120+10``,
 ``burst.front=@200+5``, ``burst.position=0.01/4``, ``disconnect=@300+10``.
 
+What the controller can notice depends on the link: CAN and serial frames carry an
+alive counter / sequence number, so a stuck node and a duplicate are rejected as
+repeats (``alive_repeat``, ``seq_repeat``); MAVLink sensor messages carry none the
+controller checks, so there a stuck node goes unnoticed and a duplicate is accepted.
+
 Seeded: every kind draws from its own generator seeded by ``(seed, kind)``, so the same
 spec and seed inject the same faults on the same frames. :class:`FaultInjector` counts
 what it injected per kind (frames, ticks) and lists every window it opened.

@@ -74,3 +74,12 @@ def test_help_explains_every_flag(capsys: pytest.CaptureFixture[str]) -> None:
     for flag in ("--world", "--obstacles", "--trials", "--link", "--json", "--record", "--realtime", "--plot",
                  "--policy", "--faults", "--seed", "stuck", "disconnect"):  # fmt: skip
         assert flag in text
+
+
+def test_a_collision_is_counted_in_the_trial_and_the_aggregate_and_fails_the_trial() -> None:
+    """random100-s1: the table-only robot meets a moving obstacle (the plant counts every contact start)."""
+    report = run_bench(BenchOptions("random", 100, 1, "can", seed=1, progress=False), TablePolicy())
+    [trial] = report["trials"]
+    assert trial["collisions"]["total"] >= 1 and not trial["success"]
+    assert report["aggregate"]["collisions"] == trial["collisions"]["total"]
+    assert report["aggregate"]["trials_with_collision"] == 1
