@@ -39,3 +39,24 @@ def canonical_json(value: Any) -> str:
 def write_json_atomic(path: str | os.PathLike[str], value: Any) -> Path:
     """Write ``value`` as canonical JSON, atomically."""
     return write_text_atomic(path, canonical_json(value))
+
+
+def read_model_json(path: str | os.PathLike[str], default_name: str, what: str) -> dict[str, Any]:
+    """The JSON object in ``path`` (or ``default_name`` inside that folder).
+
+    Raises :class:`controller.errors.ModelError` when it is missing, not JSON, or not an object.
+    """
+    from controller.errors import ModelError
+
+    source = Path(path)
+    if source.is_dir():
+        source = source / default_name
+    try:
+        data = json.loads(source.read_text(encoding="utf-8"))
+    except FileNotFoundError as error:
+        raise ModelError(f"no {what} at {source}") from error
+    except json.JSONDecodeError as error:
+        raise ModelError(f"{what} {source} is not JSON: {error}") from error
+    if not isinstance(data, dict):
+        raise ModelError(f"{what} {source} is not a JSON object")
+    return data

@@ -22,7 +22,6 @@ identical to the C code:
 
 from __future__ import annotations
 
-import json
 import math
 import operator
 import os
@@ -32,7 +31,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from controller.errors import ModelError
-from controller.files import canonical_json, write_text_atomic
+from controller.files import canonical_json, read_model_json, write_text_atomic
 
 FIXED_POINT_FORMAT: Final = "pqlf-fixed/1"
 FIXED_POINT_FILENAME: Final = "fixed_point.json"
@@ -285,18 +284,7 @@ class FixedPointModel:
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> FixedPointModel:
         """Read ``fixed_point.json`` (or that file inside a folder); raises :class:`ModelError`."""
-        source = Path(path)
-        if source.is_dir():
-            source = source / FIXED_POINT_FILENAME
-        try:
-            data = json.loads(source.read_text(encoding="utf-8"))
-        except FileNotFoundError as error:
-            raise ModelError(f"no fixed-point model at {source}") from error
-        except json.JSONDecodeError as error:
-            raise ModelError(f"fixed-point model {source} is not JSON: {error}") from error
-        if not isinstance(data, dict):
-            raise ModelError(f"fixed-point model {source} is not a JSON object")
-        return cls.from_dict(data)
+        return cls.from_dict(read_model_json(path, FIXED_POINT_FILENAME, "fixed-point model"))
 
 
 def _int(value: Any) -> int:

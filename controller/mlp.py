@@ -7,7 +7,6 @@ last layer is linear (logits or Q-values). Weights are stored ``[out][in]``.
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -18,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from controller.errors import ModelError
-from controller.files import canonical_json, write_text_atomic
+from controller.files import canonical_json, read_model_json, write_text_atomic
 
 MODEL_FORMAT: Final = "pqlf-mlp/1"
 MODEL_FILENAME: Final = "model.json"
@@ -166,16 +165,7 @@ class DenseReluNetwork:
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> DenseReluNetwork:
         """Read a model file, or ``model.json`` inside a folder; raises :class:`ModelError`."""
-        source = Path(path)
-        if source.is_dir():
-            source = source / MODEL_FILENAME
-        try:
-            data = json.loads(source.read_text(encoding="utf-8"))
-        except FileNotFoundError as error:
-            raise ModelError(f"no model at {source}") from error
-        except json.JSONDecodeError as error:
-            raise ModelError(f"model file {source} is not JSON: {error}") from error
-        return cls.from_dict(data)
+        return cls.from_dict(read_model_json(path, MODEL_FILENAME, "model"))
 
 
 def layer_sizes(network: DenseReluNetwork) -> Sequence[int]:

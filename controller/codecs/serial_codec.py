@@ -334,6 +334,26 @@ class BinaryDeframer:
         self._buf.clear()
         return [FrameError("truncated", f"{size} bytes and then silence")]
 
+    def _resync_on_complete_frame(self, out: list[BinaryFrame | FrameError]) -> bool:
+        """While waiting for a long frame: a cut header whose LEN came from garbage must not swallow
+        a complete, valid frame that starts after it. True when it resynchronised there."""
+        buf = self._buf
+        resync = buf.find(SYNC, 2)
+        while resync > 0:
+            if len(buf) - resync >= HEADER_LEN + CRC_LEN and buf[resync + 2] <= MAX_PAYLOAD:
+                end = resync + HEADER_LEN + buf[resync + 2] + CRC_LEN
+                if end <= len(buf):
+                    try:
+                        parse_frame(bytes(buf[resync:end]))
+                    except FrameError:
+                        pass
+                    else:
+                        out.append(FrameError("truncated", f"new sync after {resync} bytes"))
+                        del buf[:resync]
+                        return True
+            resync = buf.find(SYNC, resync + 1)
+        return False
+
     def _step(self, out: list[BinaryFrame | FrameError]) -> bool:
         """Consume one item from the buffer into ``out``; False when more bytes are needed."""
         buf = self._buf
@@ -360,7 +380,7 @@ class BinaryDeframer:
             return True
         total = HEADER_LEN + buf[2] + CRC_LEN
         if len(buf) < total:
-            return False
+            return self._resync_on_complete_frame(out)
         try:
             out.append(parse_frame(bytes(buf[:total])))
         except FrameError as error:

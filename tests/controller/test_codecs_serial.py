@@ -12,7 +12,7 @@ import math
 import struct
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from controller.codecs import serial_codec as sc
@@ -184,6 +184,7 @@ def test_any_single_corrupted_byte_is_rejected(ranges, index, flip):
 def test_after_a_truncated_frame_or_garbage_the_next_frame_is_found(first, second, cut, garbage):
     good = sc.encode_sonar_frame(second, 1)
     stream = sc.encode_sonar_frame(first, 0)[:cut] + garbage.replace(b"\xa5", b"") + good
+    assume(not stream.startswith(sc.encode_sonar_frame(first, 0)))  # garbage that completes the cut frame
     deframer = sc.BinaryDeframer()
     out = deframer.feed(stream)
     assert out[-1] == sc.parse_frame(good)
