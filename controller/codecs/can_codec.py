@@ -1,6 +1,13 @@
-"""CAN frames, defined only by ``controller/pqlf.dbc`` and encoded and decoded with cantools.
+"""CAN frames, defined only by ``controller/pqlf.dbc``.
 
 Pure code: frames are ``(arbitration id, data)`` pairs; nothing here touches a bus.
+
+cantools parses the DBC once; from each message this module compiles a
+:class:`FrameLayout` (every signal's start bit, length, sign, scale and raw limits), and
+frames are packed and unpacked through that layout with integer shifts on the 64-bit
+payload. cantools' own ``encode``/``decode`` validate and re-derive all of that on every
+call (~50 µs of a 100 ms tick's compute); the layout does it once, and a test checks
+it against cantools on every frame of the DBC. The DBC stays the only definition.
 
 The DBC (loaded once) holds five 11-bit frames, all DLC 8, all with the same tail:
 byte 6 ``AliveCounter`` and byte 7 ``Checksum``.
@@ -40,18 +47,20 @@ import functools
 import math
 from collections import Counter
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
 import cantools
 
 from controller.codecs.common import (
+    CRC8_INIT,
     UINT16_MAX,
     CounterCheck,
     CounterSource,
     SensorBatch,
     crc8_sae_j1850,
+    crc8_sae_j1850_update,
     sonar_readings,
     to_fixed,
     wrap_pi,
@@ -93,33 +102,112 @@ def database() -> cantools.database.can.Database:
     return db
 
 
-@dataclass(frozen=True)
-class _Frame:
-    """What the codec needs of one DBC message, looked up once."""
+# --- layouts compiled from the DBC --------------------------------------------------------------
 
-    message: Any
-    frame_id: int
-    checksum_byte: int
+
+@dataclass(frozen=True)
+class SignalLayout:
+    """One DBC signal as the codec uses it: bit position, sign, scaling and raw limits."""
+
+    name: str
+    start: int
+    """Start bit (little endian: the least significant bit, counted from bit 0 of byte 0)."""
+    length: int
+    signed: bool
+    scale: float
+    offset: float
+    raw_min: int
+    """The DBC's physical minimum in raw counts (or the type's minimum when the DBC has none)."""
+    raw_max: int
+    choices: frozenset[int] | None
+    """The signal's value table (``VAL_``), if it has one."""
 
     @classmethod
-    def of(cls, name: str) -> _Frame:
-        message = database().get_message_by_name(name)
-        checksum = message.get_signal_by_name(CHECKSUM)
-        return cls(message, message.frame_id, checksum.start // 8)
+    def of(cls, message_name: str, signal: Any) -> SignalLayout:
+        """Raises ``ValueError`` for what the layout cannot carry (big endian, float, multiplexed)."""
+        what = f"{message_name}.{signal.name}"
+        if signal.byte_order != "little_endian" or signal.is_float or signal.is_multiplexer or signal.multiplexer_ids:
+            raise ValueError(f"{what}: only plain little-endian integer signals are supported")
+        length, signed = int(signal.length), bool(signal.is_signed)
+        type_min, type_max = (-(1 << (length - 1)), (1 << (length - 1)) - 1) if signed else (0, (1 << length) - 1)
+        scale, offset = float(signal.scale), float(signal.offset)
+        raw_min, raw_max = type_min, type_max
+        if signal.minimum is not None:
+            raw_min = max(type_min, math.ceil((float(signal.minimum) - offset) / scale - 1e-9))
+        if signal.maximum is not None:
+            raw_max = min(type_max, math.floor((float(signal.maximum) - offset) / scale + 1e-9))
+        choices = frozenset(int(key) for key in signal.choices) if signal.choices else None
+        return cls(signal.name, int(signal.start), length, signed, scale, offset, raw_min, raw_max, choices)
+
+    def to_raw(self, value: float, frame_name: str) -> int:
+        """The raw count of a physical ``value``, rounded; raises ``ValueError`` outside the DBC's limits."""
+        return to_fixed(value - self.offset, self.scale, self.raw_min, self.raw_max, f"{frame_name}.{self.name}")
+
+    def to_physical(self, raw: int) -> float:
+        """``raw × scale + offset``; ``raw / (1/scale)`` for decimal scales (1.234, not 1.2340000000000002)."""
+        inverse = 1.0 / self.scale
+        if abs(inverse - round(inverse)) < 1e-9:
+            return raw / round(inverse) + self.offset
+        return raw * self.scale + self.offset
+
+
+@dataclass(frozen=True)
+class FrameLayout:
+    """One DBC message, compiled: its id, DLC, checksum byte and signals, packed and unpacked by shifts."""
+
+    name: str
+    frame_id: int
+    length: int
+    checksum_byte: int
+    signals: Mapping[str, SignalLayout]
+    _fields: tuple[tuple[str, int, int, int], ...] = field(repr=False, compare=False)
+    """Per signal: name, start bit, mask, and the sign bit (0 when unsigned)."""
+    _id_crc: int = field(repr=False, compare=False)
+    """CRC-8 state after the two id bytes, which every frame of this id starts with."""
+
+    @classmethod
+    def of(cls, message: Any) -> FrameLayout:
+        """Raises ``ValueError`` when a signal cannot be carried (see :meth:`SignalLayout.of`)."""
+        signals = {signal.name: SignalLayout.of(message.name, signal) for signal in message.signals}
+        fields = tuple(
+            (s.name, s.start, (1 << s.length) - 1, (1 << (s.length - 1)) if s.signed else 0) for s in signals.values()
+        )
+        id_crc = crc8_sae_j1850_update(CRC8_INIT, int(message.frame_id).to_bytes(2, "little"))
+        checksum_byte = signals[CHECKSUM].start // 8
+        return cls(message.name, int(message.frame_id), int(message.length), checksum_byte, signals, fields, id_crc)
+
+    def unpack(self, data: bytes | bytearray) -> dict[str, int]:
+        """Every signal's raw value (sign-extended) from a payload of :attr:`length` bytes."""
+        word = int.from_bytes(data, "little")
+        raw = {}
+        for name, start, mask, sign in self._fields:
+            value = (word >> start) & mask
+            raw[name] = value - (sign << 1) if value & sign else value
+        return raw
+
+    def pack(self, raw: Mapping[str, int]) -> bytearray:
+        """The payload for raw signal values already within their limits (checksum byte as given)."""
+        word = 0
+        for name, start, mask, _sign in self._fields:
+            word |= (raw[name] & mask) << start
+        return bytearray(word.to_bytes(self.length, "little"))
+
+    def checksum(self, data: bytes | bytearray) -> int:
+        """CRC-8/SAE-J1850 over the id (2 bytes LE) and every data byte but the checksum byte."""
+        cut = self.checksum_byte
+        crc = crc8_sae_j1850_update(self._id_crc, data[:cut])
+        return crc8_sae_j1850_update(crc, data[cut + 1 :]) ^ 0xFF
 
 
 @functools.cache
-def frame(name: str) -> _Frame:
-    """The DBC message ``name`` with its id and checksum position; raises ``KeyError`` if unknown."""
-    return _Frame.of(name)
+def frame(name: str) -> FrameLayout:
+    """The compiled layout of DBC message ``name``; raises ``KeyError`` if unknown."""
+    return FrameLayout.of(database().get_message_by_name(name))
 
 
 @functools.cache
-def _frame_by_id(frame_id: int) -> _Frame | None:
-    for message in database().messages:
-        if message.frame_id == frame_id and not message.is_extended_frame:
-            return frame(message.name)
-    return None
+def _frames_by_id() -> dict[int, FrameLayout]:
+    return {m.frame_id: frame(m.name) for m in database().messages if not m.is_extended_frame}
 
 
 def frame_id(name: str) -> int:
@@ -136,29 +224,22 @@ def checksum(frame_id: int, data: bytes | bytearray, checksum_byte: int = 7) -> 
 # --- encoding -----------------------------------------------------------------------------------
 
 
-def _raw(message: Any, name: str, value: float) -> int:
-    """The raw count of a physical ``value``, rounded; raises ``ValueError`` outside the DBC's limits."""
-    signal = message.get_signal_by_name(name)
-    scale, offset = float(signal.scale), float(signal.offset)
-    lo = math.ceil((signal.minimum - offset) / scale - 1e-9)
-    hi = math.floor((signal.maximum - offset) / scale + 1e-9)
-    return to_fixed(value - offset, scale, lo, hi, f"{message.name}.{name}")
-
-
 def encode(name: str, physical: Mapping[str, float], alive: int) -> tuple[int, bytes]:
     """Frame ``name`` with ``physical`` signal values, the alive counter, and its checksum.
 
-    Raises ``ValueError`` for a value outside its DBC limits or a missing signal.
+    Raises ``ValueError`` for a value outside its DBC limits or a missing or unknown signal.
     """
     spec = frame(name)
-    raw = {signal: _raw(spec.message, signal, value) for signal, value in physical.items()}
+    if len(physical) != len(spec.signals) - 2 or ALIVE in physical or CHECKSUM in physical:
+        raise ValueError(f"{name} carries {sorted(set(spec.signals) - {ALIVE, CHECKSUM})}, got {sorted(physical)}")
+    try:
+        raw = {signal: spec.signals[signal].to_raw(value, name) for signal, value in physical.items()}
+    except KeyError as error:
+        raise ValueError(f"{name} has no signal {error}") from None
     raw[ALIVE] = alive & 0xFF
     raw[CHECKSUM] = 0
-    try:
-        data = bytearray(spec.message.encode(raw, scaling=False, strict=True))
-    except cantools.database.errors.EncodeError as error:
-        raise ValueError(str(error)) from error
-    data[spec.checksum_byte] = checksum(spec.frame_id, data, spec.checksum_byte)
+    data = spec.pack(raw)
+    data[spec.checksum_byte] = spec.checksum(data)
     return spec.frame_id, bytes(data)
 
 
@@ -225,8 +306,8 @@ def check_frame(
     is_extended: bool = False,
     is_remote: bool = False,
     is_error: bool = False,
-) -> tuple[_Frame, dict[str, int]]:
-    """The DBC frame and raw signal values of a frame that passes id, DLC and checksum checks.
+) -> tuple[FrameLayout, dict[str, int]]:
+    """The frame layout and raw signal values of a frame that passes id, DLC and checksum checks.
 
     Raises :class:`FrameError`: ``"error_frame"``, ``"remote"``, ``"unknown_id"``, ``"dlc"``,
     ``"checksum"``.
@@ -235,24 +316,23 @@ def check_frame(
         raise FrameError("error_frame", "CAN error frame")
     if is_remote:
         raise FrameError("remote", f"remote frame 0x{arbitration_id:x}")
-    spec = None if is_extended else _frame_by_id(arbitration_id)
+    spec = None if is_extended else _frames_by_id().get(arbitration_id)
     if spec is None:
         raise FrameError("unknown_id", f"id 0x{arbitration_id:x}{' (29-bit)' if is_extended else ''}")
-    if len(data) != spec.message.length:
-        raise FrameError("dlc", f"{spec.message.name}: DLC {len(data)}, expected {spec.message.length}")
-    if data[spec.checksum_byte] != checksum(spec.frame_id, data, spec.checksum_byte):
-        raise FrameError("checksum", f"{spec.message.name}: CRC-8 mismatch")
-    raw = spec.message.decode(bytes(data), decode_choices=False, scaling=False)
-    return spec, {name: int(value) for name, value in raw.items()}
+    if len(data) != spec.length:
+        raise FrameError("dlc", f"{spec.name}: DLC {len(data)}, expected {spec.length}")
+    if data[spec.checksum_byte] != spec.checksum(data):
+        raise FrameError("checksum", f"{spec.name}: CRC-8 mismatch")
+    return spec, spec.unpack(data)
 
 
-def _physical(spec: _Frame, raw: Mapping[str, int], name: str) -> float:
-    """``raw × scale + offset``; ``raw / (1/scale)`` for decimal scales (1.234, not 1.2340000000000002)."""
-    signal = spec.message.get_signal_by_name(name)
-    inverse = 1.0 / float(signal.scale)
-    if abs(inverse - round(inverse)) < 1e-9:
-        return raw[name] / round(inverse) + float(signal.offset)
-    return float(raw[name] * signal.scale + signal.offset)
+def _checked(spec: FrameLayout, raw: Mapping[str, int], name: str) -> int:
+    """``raw[name]``; raises :class:`FrameError` ``"range"`` outside the DBC's limits."""
+    signal = spec.signals[name]
+    value = raw[name]
+    if not signal.raw_min <= value <= signal.raw_max:
+        raise FrameError("range", f"{spec.name}.{name} count {value} outside [{signal.raw_min}, {signal.raw_max}]")
+    return value
 
 
 class CanSensorDecoder:
@@ -273,16 +353,15 @@ class CanSensorDecoder:
     ) -> list[Reading]:
         """The readings of one frame; raises :class:`FrameError` (see the module docstring)."""
         spec, raw = check_frame(arbitration_id, data, is_extended=is_extended, is_remote=is_remote, is_error=is_error)
-        name = spec.message.name
+        name = spec.name
         readings: list[Reading]
         if name == SONAR_RANGES:
             readings = sonar_readings((raw["Left"], raw["Front"], raw["Right"]), None)
         elif name == POSITION:
-            readings = [PositionFix(_physical(spec, raw, "North"), _physical(spec, raw, "East"))]
+            north, east = spec.signals["North"], spec.signals["East"]
+            readings = [PositionFix(north.to_physical(raw["North"]), east.to_physical(raw["East"]))]
         elif name == HEADING:
-            if abs(raw["Heading"]) > 31416:
-                raise FrameError("range", f"heading count {raw['Heading']} beyond ±π")
-            readings = [HeadingReading(_physical(spec, raw, "Heading"))]
+            readings = [HeadingReading(spec.signals["Heading"].to_physical(_checked(spec, raw, "Heading")))]
         else:
             raise FrameError("unexpected_type", f"{name} sent to the controller")
         self._alive.check(spec.frame_id, raw[ALIVE])
@@ -309,7 +388,7 @@ class CanCommandDecoder:
     ) -> SteeringCommand | ControllerStatus:
         """The command or status of one frame; raises :class:`FrameError` (see the module docstring)."""
         spec, raw = check_frame(arbitration_id, data, is_extended=is_extended, is_remote=is_remote, is_error=is_error)
-        name = spec.message.name
+        name = spec.name
         if name not in CONTROLLER_FRAMES:
             raise FrameError("unexpected_type", f"{name} sent to the robot")
         if raw["Mode"] not in _MODES:
@@ -326,12 +405,9 @@ class CanCommandDecoder:
         return result
 
     @staticmethod
-    def _command(spec: _Frame, raw: Mapping[str, int]) -> SteeringCommand:
-        choices = spec.message.get_signal_by_name("Case").choices or {}
-        if raw["Case"] not in choices:
+    def _command(spec: FrameLayout, raw: Mapping[str, int]) -> SteeringCommand:
+        if raw["Case"] not in (spec.signals["Case"].choices or ()):
             raise FrameError("field", f"case {raw['Case']}")
-        if abs(raw["Steering"]) > 18000:
-            raise FrameError("range", f"steering count {raw['Steering']} beyond ±180°")
-        steering = raw["Steering"] / 100
-        speed = raw["Speed"] / 1000
+        steering = spec.signals["Steering"].to_physical(_checked(spec, raw, "Steering"))
+        speed = spec.signals["Speed"].to_physical(raw["Speed"])
         return SteeringCommand(raw[ALIVE], Mode(raw["Mode"]), raw["Case"], steering, speed)

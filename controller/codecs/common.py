@@ -46,13 +46,21 @@ def _crc8_j1850_table() -> tuple[int, ...]:
 _CRC8_TABLE: Final = _crc8_j1850_table()
 
 
-def crc8_sae_j1850(data: bytes | bytearray | memoryview) -> int:
-    """CRC-8/SAE-J1850 of ``data`` (see the module docstring)."""
-    crc = 0xFF
+CRC8_INIT: Final = 0xFF
+"""CRC-8/SAE-J1850's initial register."""
+
+
+def crc8_sae_j1850_update(crc: int, data: bytes | bytearray | memoryview) -> int:
+    """The CRC-8/SAE-J1850 register after ``data``, from register ``crc`` (no final XOR yet)."""
     table = _CRC8_TABLE
     for byte in data:
         crc = table[crc ^ byte]
-    return crc ^ 0xFF
+    return crc
+
+
+def crc8_sae_j1850(data: bytes | bytearray | memoryview) -> int:
+    """CRC-8/SAE-J1850 of ``data`` (see the module docstring)."""
+    return crc8_sae_j1850_update(CRC8_INIT, data) ^ 0xFF
 
 
 class CounterCheck(Generic[KeyT]):

@@ -234,3 +234,66 @@ def test_encoder_refuses_what_the_dbc_cannot_carry():
         cc.encode_command(SteeringCommand(0, Mode.GOAL, 0, float("nan"), 0.2))
     with pytest.raises(ValueError):
         cc.CanSensorEncoder().encode(group_readings([PositionFix(9000.0, 0.0)]))
+
+
+# --- the compiled layouts agree with cantools on every frame of the DBC -----------------------
+
+
+def _raw_values(message) -> st.SearchStrategy[dict[str, int]]:
+    """Any raw value each signal's type can hold (not only those inside the DBC limits)."""
+    fields = {}
+    for signal in message.signals:
+        lo, hi = (
+            (-(1 << (signal.length - 1)), (1 << (signal.length - 1)) - 1)
+            if signal.is_signed
+            else (0, (1 << signal.length) - 1)
+        )
+        fields[signal.name] = st.integers(lo, hi)
+    return st.fixed_dictionaries(fields)
+
+
+@pytest.mark.parametrize("name", [*cc.SENSOR_FRAMES, *cc.CONTROLLER_FRAMES])
+@BOUNDED
+@given(data=st.data())
+def test_layout_packs_and_unpacks_as_cantools(name, data):
+    message = _fresh_db().get_message_by_name(name)
+    raw = data.draw(_raw_values(message))
+    layout = cc.frame(name)
+    packed = bytes(layout.pack(raw))
+    assert packed == message.encode(raw, scaling=False, strict=False)
+    assert layout.unpack(packed) == message.decode(packed, scaling=False, decode_choices=False)
+    payload = data.draw(st.binary(min_size=8, max_size=8))
+    assert layout.unpack(payload) == message.decode(payload, scaling=False, decode_choices=False)
+
+
+def test_layout_limits_and_value_tables_are_the_dbc_s():
+    for message in _fresh_db().messages:
+        layout = cc.frame(message.name)
+        assert layout.frame_id == message.frame_id and layout.length == message.length
+        for signal in message.signals:
+            compiled = layout.signals[signal.name]
+            if signal.minimum is not None:
+                assert compiled.to_physical(compiled.raw_min) >= signal.minimum - 1e-9
+                assert compiled.to_physical(compiled.raw_min - 1) < signal.minimum
+            if signal.maximum is not None:
+                assert compiled.to_physical(compiled.raw_max) <= signal.maximum + 1e-9
+                assert compiled.to_physical(compiled.raw_max + 1) > signal.maximum
+            assert compiled.choices == (frozenset(int(k) for k in signal.choices) if signal.choices else None)
+
+
+@pytest.mark.parametrize(
+    ("name", "signals", "signal", "count", "decoder"),
+    [
+        ("HEADING", {"Heading": 0}, "Heading", 31417, cc.CanSensorDecoder),
+        ("HEADING", {"Heading": 0}, "Heading", -31417, cc.CanSensorDecoder),
+        ("STEERING_CMD", {"Mode": 1, "Case": 1, "Steering": 0, "Speed": 0}, "Steering", 18001, cc.CanCommandDecoder),
+    ],
+)
+def test_counts_beyond_the_dbc_limits_are_rejected_as_range(name, signals, signal, count, decoder):
+    message = _fresh_db().get_message_by_name(name)
+    raw = {**signals, signal: count, "AliveCounter": 0, "Checksum": 0}
+    data = bytearray(message.encode(raw, scaling=False, strict=False))
+    data[7] = cc.checksum(message.frame_id, data)
+    with pytest.raises(FrameError) as caught:
+        decoder().decode(message.frame_id, bytes(data))
+    assert caught.value.reason == "range"
