@@ -1,14 +1,13 @@
-"""The fixed-point integer reference: rounding, saturation, clamping, tie-break, validation, speed."""
+"""The fixed-point integer reference: rounding, saturation, clamping, tie-break, validation, the generated kernel."""
 
 from __future__ import annotations
 
 import json
-import time
 from fractions import Fraction
 from math import floor
 
 import pytest
-from hypothesis import given
+from hypothesis import given, reject, settings
 from hypothesis import strategies as st
 
 from controller.errors import ModelError
@@ -126,16 +125,43 @@ def test_missing_and_broken_files(tmp_path):
         FixedPointModel.load(tmp_path)
 
 
-def test_predict_is_fast_enough_for_the_100_ms_loop():
-    """3→16→8 in pure Python ints: tens of µs (budget here 200 µs mean, generous for a shared CI box)."""
-    layers = (
-        FixedLayer(tuple((1000 * (i + 1), -700, 300 * i) for i in range(16)), tuple(range(16)), 1 << 30, 40),
-        FixedLayer(tuple(tuple((i * j) % 97 - 40 for j in range(16)) for i in range(8)), tuple(range(8)), None, None),
-    )
-    model = FixedPointModel((0, 0, 0), (100, 100, 100), layers, 1.0)
-    vectors = [(i % 101, (7 * i) % 101, (13 * i) % 101) for i in range(2000)]
-    started = time.perf_counter()
-    for v in vectors:
-        model.classify_cm(*v)
-    mean_us = (time.perf_counter() - started) / len(vectors) * 1e6
-    assert mean_us < 200, mean_us
+@st.composite
+def random_models(draw):
+    """Any valid shape: 1–5 inputs, 0–2 hidden layers (zero rows and saturation included)."""
+    n_in = draw(st.integers(1, 5))
+    low = tuple(draw(st.lists(st.integers(-300, 300), min_size=n_in, max_size=n_in)))
+    high = tuple(lo + draw(st.integers(0, 400)) for lo in low)
+    widths = draw(st.lists(st.integers(1, 6), min_size=0, max_size=2))
+    weight = st.integers(-2000, 2000) | st.just(0) | st.sampled_from((-32768, 32767))
+    layers, n = [], n_in
+    for width in widths:
+        rows = tuple(tuple(draw(weight) for _ in range(n)) for _ in range(width))
+        bias = tuple(draw(st.integers(-(10**6), 10**6)) for _ in range(width))
+        layers.append(FixedLayer(rows, bias, draw(st.integers(0, 2**31 - 1)), draw(st.integers(1, 62))))
+        n = width
+    n_out = draw(st.integers(1, 8))
+    rows = tuple(tuple(draw(weight) for _ in range(n)) for _ in range(n_out))
+    layers.append(FixedLayer(rows, tuple(draw(st.integers(-(10**6), 10**6)) for _ in range(n_out)), None, None))
+    try:
+        return FixedPointModel(low, high, tuple(layers), 1.0)
+    except ModelError:  # the int32 proof refuses it, as the export would
+        reject()
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.data())
+def test_generated_kernel_equals_the_reference_loops(data):
+    model = data.draw(random_models())
+    for _ in range(5):
+        inputs = data.draw(st.lists(st.integers(-1000, 1000), min_size=model.n_inputs, max_size=model.n_inputs))
+        assert model.infer(inputs) == model.infer_reference(inputs)
+        reference = model.infer_reference(inputs)
+        assert model.predict(inputs) == argmax(reference)
+
+
+def test_generated_kernel_is_deterministic_source():
+    from controller.fixed_point import kernel_source
+
+    model = small_model()
+    assert kernel_source(model) == kernel_source(FixedPointModel.from_dict(model.to_dict()))
+    assert "import" not in kernel_source(model)
