@@ -62,7 +62,6 @@ from controller.codecs.common import (
     crc8_sae_j1850,
     crc8_sae_j1850_update,
     sonar_readings,
-    to_fixed,
     wrap_pi,
 )
 from controller.errors import FrameError
@@ -121,6 +120,8 @@ class SignalLayout:
     raw_max: int
     choices: frozenset[int] | None
     """The signal's value table (``VAL_``), if it has one."""
+    divisor: int
+    """``1/scale`` when that is a whole number (0.001 → 1000), else 0."""
 
     @classmethod
     def of(cls, message_name: str, signal: Any) -> SignalLayout:
@@ -137,17 +138,24 @@ class SignalLayout:
         if signal.maximum is not None:
             raw_max = min(type_max, math.floor((float(signal.maximum) - offset) / scale + 1e-9))
         choices = frozenset(int(key) for key in signal.choices) if signal.choices else None
-        return cls(signal.name, int(signal.start), length, signed, scale, offset, raw_min, raw_max, choices)
+        inverse = 1.0 / scale
+        divisor = round(inverse) if abs(inverse - round(inverse)) < 1e-9 else 0
+        return cls(signal.name, int(signal.start), length, signed, scale, offset, raw_min, raw_max, choices, divisor)
 
     def to_raw(self, value: float, frame_name: str) -> int:
         """The raw count of a physical ``value``, rounded; raises ``ValueError`` outside the DBC's limits."""
-        return to_fixed(value - self.offset, self.scale, self.raw_min, self.raw_max, f"{frame_name}.{self.name}")
+        if not math.isfinite(value):
+            raise ValueError(f"{frame_name}.{self.name} must be finite, got {value!r}")
+        raw = round((value - self.offset) / self.scale)
+        if not self.raw_min <= raw <= self.raw_max:
+            lo, hi = self.to_physical(self.raw_min), self.to_physical(self.raw_max)
+            raise ValueError(f"{frame_name}.{self.name} {value!r} outside the DBC's range [{lo}, {hi}]")
+        return raw
 
     def to_physical(self, raw: int) -> float:
         """``raw × scale + offset``; ``raw / (1/scale)`` for decimal scales (1.234, not 1.2340000000000002)."""
-        inverse = 1.0 / self.scale
-        if abs(inverse - round(inverse)) < 1e-9:
-            return raw / round(inverse) + self.offset
+        if self.divisor:
+            return raw / self.divisor + self.offset
         return raw * self.scale + self.offset
 
 
@@ -356,7 +364,8 @@ class CanSensorDecoder:
         name = spec.name
         readings: list[Reading]
         if name == SONAR_RANGES:
-            readings = sonar_readings((raw["Left"], raw["Front"], raw["Right"]), None)
+            ranges = (raw["Left"], raw["Front"], raw["Right"])
+            readings = sonar_readings(ranges, None)
         elif name == POSITION:
             north, east = spec.signals["North"], spec.signals["East"]
             readings = [PositionFix(north.to_physical(raw["North"]), east.to_physical(raw["East"]))]
@@ -365,8 +374,8 @@ class CanSensorDecoder:
         else:
             raise FrameError("unexpected_type", f"{name} sent to the controller")
         self._alive.check(spec.frame_id, raw[ALIVE])
-        if name == SONAR_RANGES:
-            self.events["range_invalid"] += sum(1 for key in ("Left", "Front", "Right") if raw[key] == UINT16_MAX)
+        if name == SONAR_RANGES and UINT16_MAX in ranges:  # counted only once the frame is accepted
+            self.events["range_invalid"] += ranges.count(UINT16_MAX)
         return readings
 
 

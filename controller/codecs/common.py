@@ -26,6 +26,8 @@ UINT16_MAX: Final = 0xFFFF
 """The "no measurement" range on every link (``controller.messages.RANGE_MAX_CM``)."""
 
 KeyT = TypeVar("KeyT", bound=Hashable)
+_SONARS_IN_ORDER: Final = tuple(sorted(Sonar))
+"""Left, front, right: the order of every link's three ranges."""
 
 
 def crc16_ccitt_false(data: bytes | bytearray | memoryview) -> int:
@@ -152,9 +154,9 @@ def sonar_readings(ranges_cm: Sequence[int], events: Counter[str] | None = None)
     A 0xFFFF range is the sensor's own "no measurement" and is passed on as such: the
     sensor state finds it implausible and the controller stops on that very tick.
     """
-    if events is not None:
+    if events is not None and UINT16_MAX in ranges_cm:
         events["range_invalid"] += sum(1 for r in ranges_cm if r == UINT16_MAX)
-    return [SonarReading(sonar, int(ranges_cm[int(sonar)])) for sonar in Sonar]
+    return [SonarReading(sonar, int(r)) for sonar, r in zip(_SONARS_IN_ORDER, ranges_cm, strict=True)]
 
 
 def check_range_cm(value: int) -> int:
