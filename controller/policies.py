@@ -14,7 +14,9 @@ Backends (``make_policy`` names):
 
 Model inputs are picked by name from the observation, in raw units:
 ``left_cm``, ``front_cm``, ``right_cm``, ``goal_bearing_rad``, ``goal_distance_m``
-(the perceptron uses the first three; a PQLF Q-network all five).
+(the perceptron uses the first three; a PQLF Q-network all five). The fixed-point
+model names its inputs in integer units instead (``goal_bearing_mrad``,
+``goal_distance_cm``; see ``controller.units``), and its policy converts them.
 """
 
 from __future__ import annotations
@@ -34,11 +36,15 @@ from controller.errors import ModelError
 from controller.goal import table_class
 from controller.mlp import MODEL_FILENAME, DenseReluNetwork
 from controller.steering import DEFAULT_THRESHOLD_CM, NUM_CLASSES
+from controller.units import from_integer_name, to_integer
 
 DEFAULT_MODEL_DIR: Final = Path("build/artifacts")
 POLICY_NAMES: Final = ("table", "mlp", "fixed", "onnx")
 DEFAULT_POLICY: Final = "fixed"
 FIXED_POINT_FILENAME: Final = "fixed_point.json"
+MANIFEST_FILENAME: Final = "manifest.json"
+MANIFEST_ARTEFACTS: Final = "artefacts"
+"""Key of the artefact list in ``manifest.json``; ``export.manifest`` writes it under this name."""
 
 
 class PolicyInput(NamedTuple):
@@ -120,26 +126,73 @@ class FloatMlpPolicy(Policy):
 class FixedPointModelLike(Protocol):
     """What the fixed-point reference offers (``controller.fixed_point.FixedPointModel``)."""
 
+    @property
+    def input_names(self) -> tuple[str, ...]: ...
+
+    @property
+    def input_low(self) -> tuple[int, ...]: ...
+
+    @property
+    def input_high(self) -> tuple[int, ...]: ...
+
+    @property
+    def n_inputs(self) -> int: ...
+
+    @property
+    def n_outputs(self) -> int: ...
+
     def classify_cm(self, left: int, front: int, right: int) -> int: ...
 
     def predict(self, inputs: Sequence[int]) -> int: ...
 
 
+IntGetter = Callable[[PolicyInput], int]
+"""Reads one integer model input from the observation."""
+
+
+def _integer_getter(get: Callable[[PolicyInput], float], per_unit: int, low: int, high: int) -> IntGetter:
+    return lambda obs: to_integer(get(obs), per_unit, low, high)
+
+
+def _integer_getters(model: FixedPointModelLike) -> tuple[IntGetter, ...]:
+    """One converter per fixed-point input: observation → integer unit, clamped to the model's box."""
+    getters = []
+    for name, low, high in zip(model.input_names, model.input_low, model.input_high, strict=True):
+        entry = from_integer_name(name)
+        if entry is None:
+            raise ModelError(f"fixed-point input {name!r} has no integer unit (see controller.units); re-export it")
+        getters.append(_integer_getter(INPUT_GETTERS[entry.float_name], entry.per_unit, low, high))
+    return tuple(getters)
+
+
 class FixedPointPolicy(Policy):
-    """The integer reference: exactly what the C kernel computes, on whole-cm ranges."""
+    """The integer reference: exactly what the C kernel computes.
+
+    A model of the three ranges (the perceptron; also one without input names) is asked through
+    ``classify_cm``, as the firmware's ``pqlf_classify_cm``. Any other model (the PQLF Q-network)
+    takes its inputs by their integer names: bearing and distance become mrad and cm, rounded half
+    away from zero and clamped to the model's box (``controller.units.to_integer``), which is what
+    the firmware does before ``pqlf_classify_goal``. Raises :class:`ModelError` for a model whose
+    inputs or outputs do not fit.
+    """
 
     name = "fixed"
 
     def __init__(self, model: FixedPointModelLike) -> None:
-        names = getattr(model, "input_names", None)
-        if names and tuple(names) != RANGE_INPUTS:
-            raise ModelError(f"the fixed-point policy takes the three ranges, the model wants {list(names)}")
+        _check_outputs(model.n_outputs, "the fixed-point model")
         self.model = model
         self._classify = model.classify_cm
+        self._predict = model.predict
+        ranges_only = tuple(model.input_names) in (RANGE_INPUTS, ()) and model.n_inputs == len(RANGE_INPUTS)
+        if not (ranges_only or model.input_names):
+            raise ModelError(f"the fixed-point model has {model.n_inputs} inputs and names none of them")
+        self._getters: tuple[IntGetter, ...] | None = None if ranges_only else _integer_getters(model)
 
     def decide(self, obs: PolicyInput) -> int:
-        left, front, right = obs.ranges_cm
-        return self._classify(left, front, right)
+        if self._getters is None:
+            left, front, right = obs.ranges_cm
+            return self._classify(left, front, right)
+        return self._predict([get(obs) for get in self._getters])
 
 
 _ONNX_DTYPES: Final[dict[str, type[np.floating[Any]]]] = {
@@ -216,29 +269,35 @@ class OnnxPolicy(Policy):
 # --- choosing and loading ----------------------------------------------------------------------
 
 
+def manifest_artefacts(folder: Path) -> list[Path]:
+    """The existing files that ``folder/manifest.json`` lists (empty without a readable manifest)."""
+    try:
+        manifest = json.loads((folder / MANIFEST_FILENAME).read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return []
+    entries = manifest.get(MANIFEST_ARTEFACTS) if isinstance(manifest, dict) else None
+    paths = [folder / str(e["path"]) for e in entries or () if isinstance(e, dict) and "path" in e]
+    return [path for path in paths if path.is_file()]
+
+
 def find_float_model(model_dir: Path) -> Path:
-    """``model.json`` given directly, inside ``model_dir``, or in ``model_dir/perceptron``."""
+    """``model.json``: given directly, inside ``model_dir`` or ``model_dir/perceptron``, or named by the manifest."""
     for candidate in (model_dir, model_dir / MODEL_FILENAME, model_dir / "perceptron" / MODEL_FILENAME):
         if candidate.is_file():
             return candidate
+    listed = [path for path in manifest_artefacts(model_dir) if path.name == MODEL_FILENAME]
+    if listed:
+        return listed[0]
     raise ModelError(f"no float model ({MODEL_FILENAME}) in {model_dir} or {model_dir / 'perceptron'}")
 
 
 def find_onnx_model(model_dir: Path) -> Path:
-    """An ``.onnx`` file: given directly, named by ``manifest.json`` (role "onnx"), or the only one there."""
+    """An ``.onnx`` file: given directly, named by ``manifest.json``, or the only one there."""
     if model_dir.is_file():
         return model_dir
-    manifest = model_dir / "manifest.json"
-    if manifest.is_file():
-        try:
-            entries = json.loads(manifest.read_text(encoding="utf-8")).get("artifacts", [])
-        except (json.JSONDecodeError, AttributeError):
-            entries = []
-        for entry in entries if isinstance(entries, list) else []:
-            if isinstance(entry, dict) and entry.get("role") == "onnx" and "path" in entry:
-                named = model_dir / str(entry["path"])
-                if named.is_file():
-                    return named
+    listed = [path for path in manifest_artefacts(model_dir) if path.suffix == ".onnx"]
+    if listed:
+        return listed[0]
     found = sorted(model_dir.glob("*.onnx")) + sorted(model_dir.glob("*/*.onnx"))
     if len(found) == 1:
         return found[0]

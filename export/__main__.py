@@ -17,15 +17,30 @@ from controller.errors import ExportError, PqlfError
 from controller.files import write_bytes_atomic, write_json_atomic, write_text_atomic
 from controller.fixed_point import FIXED_POINT_FILENAME, FixedPointModel
 from controller.mlp import MODEL_FILENAME, DenseReluNetwork, layer_sizes
-from export.build import ARM_CFLAGS, CPUS, boundary_vectors, build_cortex, prepare_sources, toolchain_version
+from controller.units import round_half_away
+from export.build import (
+    ARM_CFLAGS,
+    CPUS,
+    boundary_vectors,
+    build_cortex,
+    clamp_edge_vectors,
+    prepare_sources,
+    toolchain_version,
+)
 from export.c_codegen import KERNEL_HEADER, KERNEL_SOURCE, MODEL_HEADER, model_header, static_source
 from export.dataset_file import DATASET_FILENAME, LabelledSplit, read_dataset_csv
 from export.manifest import MANIFEST_FILENAME, build_manifest
 from export.onnx_export import onnx_bytes, parity
-from export.quantize import quantize
+from export.quantize import quantize, units_per_input
 
 ONNX_FILENAME: Final = "model.onnx"
 ONNX_TOLERANCE: Final = 1e-5
+CALIBRATION_SAMPLES: Final = 20_000
+"""Without a dataset (the Q-network) the activations are calibrated on this many uniform states."""
+CALIBRATION_SEED: Final = 0
+AGREEMENT_SAMPLES: Final = 5_000
+AGREEMENT_SEED: Final = 1
+FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -34,19 +49,58 @@ class ExportResult:
     files: dict[str, Path]
 
 
-def integer_rows(x: NDArray[np.float64]) -> list[list[int]]:
-    """Rows of whole numbers as Python ints; raises :class:`ExportError` for fractional inputs."""
-    if not np.all(x == np.floor(x)):
-        raise ExportError("the fixed-point path takes integer inputs; the dataset has fractional values")
-    return [[int(v) for v in row] for row in x.astype(np.int64).tolist()]
+def integer_rows(network: DenseReluNetwork, x: FloatArray) -> list[list[int]]:
+    """Float-unit rows in the fixed-point model's integer units (``controller.units``, ties away from zero).
+
+    Raises :class:`ExportError` when an input that is already integral in the firmware (a whole-cm
+    range) is fractional: its float and fixed-point results would not be comparable.
+    """
+    per_unit = units_per_input(network)
+    whole = per_unit == 1.0
+    if not np.all(x[:, whole] == np.floor(x[:, whole])):
+        raise ExportError("the fixed-point path takes whole-number ranges; the dataset has fractional values")
+    return [[round_half_away(v) for v in row] for row in (x * per_unit).tolist()]
+
+
+def uniform_inputs(network: DenseReluNetwork, n: int, seed: int) -> FloatArray:
+    """A seeded uniform sample of the trained input box, in the float model's units."""
+    sample: FloatArray = np.random.default_rng(seed).uniform(
+        network.input_low, network.input_high, (n, network.n_inputs)
+    )
+    return sample
+
+
+def sample_agreement(network: DenseReluNetwork, fixed: FixedPointModel) -> dict[str, Any]:
+    """Float vs fixed point on a seeded uniform sample of the integer box: argmax agreement and output error.
+
+    Where the float top-two margin exceeds twice the largest output error, the argmax cannot flip:
+    ``agreement_beyond_margin`` checks that.
+    """
+    rng = np.random.default_rng(AGREEMENT_SEED)
+    low, high = np.array(fixed.input_low), np.array(fixed.input_high)
+    ints = rng.integers(low, high + 1, size=(AGREEMENT_SAMPLES, len(low)))
+    expected = network.forward(ints / units_per_input(network))
+    got = np.array([fixed.infer(row) for row in ints.tolist()], dtype=np.float64) * fixed.output_scale
+    error = float(np.max(np.abs(got - expected)))
+    top2 = np.sort(expected, axis=1)[:, -2:]
+    clear = top2[:, 1] - top2[:, 0] > 2 * error
+    same = got.argmax(axis=1) == expected.argmax(axis=1)
+    return {
+        "n": AGREEMENT_SAMPLES,
+        "seed": AGREEMENT_SEED,
+        "float_fixed_agreement": float(np.mean(same)),
+        "max_abs_output_diff": error,
+        "n_beyond_margin": int(clear.sum()),
+        "agreement_beyond_margin": float(np.mean(same[clear])) if clear.any() else None,
+    }
 
 
 def evaluate(network: DenseReluNetwork, fixed: FixedPointModel, data: LabelledSplit | None) -> dict[str, Any]:
-    """Float and fixed-point accuracy and their agreement on the test split, and on the boundary set."""
+    """Float and fixed-point accuracy and agreement on the test split, the boundary set and a uniform sample."""
     result: dict[str, Any] = {}
     if data is not None:
         float_pred = network.predict(data.x_test)
-        fixed_pred = np.array([fixed.predict(row) for row in integer_rows(data.x_test)], dtype=np.int64)
+        fixed_pred = np.array([fixed.predict(row) for row in integer_rows(network, data.x_test)], dtype=np.int64)
         result.update(
             n_test=len(data.y_test),
             float_test_accuracy=float(np.mean(float_pred == data.y_test)),
@@ -60,18 +114,25 @@ def evaluate(network: DenseReluNetwork, fixed: FixedPointModel, data: LabelledSp
         float_b = network.predict(np.array(boundary, dtype=np.float64))
         fixed_b = np.array([fixed.predict(v) for v in boundary])
         result["boundary_float_fixed_agreement"] = float(np.mean(float_b == fixed_b))
+    result["uniform_sample"] = sample_agreement(network, fixed)
     return result
 
 
-def onnx_check(model: bytes, network: DenseReluNetwork, data: LabelledSplit | None) -> dict[str, Any]:
-    """Parity on the test split (or on the boundary set); raises :class:`ExportError` beyond tolerance."""
+def onnx_check(
+    model: bytes, network: DenseReluNetwork, fixed: FixedPointModel, data: LabelledSplit | None
+) -> dict[str, Any]:
+    """Parity on the test split, or on the boundary set / a uniform sample plus the clamp edges.
+
+    Raises :class:`ExportError` beyond tolerance.
+    """
     if data is not None:
         inputs, where = data.x_test, "test split"
+    elif network.n_inputs <= 4:
+        inputs, where = np.array(boundary_vectors(network.n_inputs), dtype=np.float64), "boundary set"
     else:
-        inputs, where = np.array(boundary_vectors(min(network.n_inputs, 4)), dtype=np.float64), "boundary set"
-        if network.n_inputs > 4:
-            inputs = np.random.default_rng(0).uniform(network.input_low, network.input_high, (2500, network.n_inputs))
-            where = "uniform sample of the trained range"
+        edges = np.array(clamp_edge_vectors(fixed, n_random=0), dtype=np.float64) / units_per_input(network)
+        inputs = np.concatenate([uniform_inputs(network, 2500, seed=0), edges])
+        where = "uniform sample of the trained range (2500) and the clamp edges"
     check = parity(model, network, inputs)
     check["on"] = where
     check["tolerance"] = ONNX_TOLERANCE
@@ -91,6 +152,17 @@ def firmware_sizes(out: Path) -> dict[str, Any]:
     return {"toolchain": toolchain_version(), "cflags": [*ARM_CFLAGS, "-mcpu=<cpu>"], "cortex": cortex}
 
 
+def quantize_for_export(network: DenseReluNetwork, data: LabelledSplit | None, model_sha: str) -> FixedPointModel:
+    """Calibrate on the training split, or (no dataset: the Q-network) on a seeded uniform sample of the box."""
+    if data is not None:
+        fixed, _ = quantize(network, data.x_train, model_sha256=model_sha)
+        return fixed
+    sample = uniform_inputs(network, CALIBRATION_SAMPLES, CALIBRATION_SEED)
+    source = f"uniform sample of the input box, n={CALIBRATION_SAMPLES}, seed {CALIBRATION_SEED}"
+    fixed, _ = quantize(network, sample, model_sha256=model_sha, calibration=source)
+    return fixed
+
+
 def export_model(model_dir: Path, out: Path, dataset: Path | None = None, with_firmware: bool = True) -> ExportResult:
     """Write every artefact into ``out`` and return the manifest; raises :class:`PqlfError` subclasses."""
     model_file = model_dir / MODEL_FILENAME if model_dir.is_dir() else model_dir
@@ -100,7 +172,7 @@ def export_model(model_dir: Path, out: Path, dataset: Path | None = None, with_f
         dataset = model_file.parent / DATASET_FILENAME
     data = read_dataset_csv(dataset, list(network.input_names)) if dataset is not None else None
 
-    fixed, _ = quantize(network, data.x_train if data is not None else None, model_sha256=model_sha)
+    fixed = quantize_for_export(network, data, model_sha)
     onnx_model = onnx_bytes(network, model_sha)
     files = {"model.json": model_file}
     if dataset is not None:
@@ -112,12 +184,14 @@ def export_model(model_dir: Path, out: Path, dataset: Path | None = None, with_f
         files[name] = write_text_atomic(out / name, static_source(name))
 
     accuracy = evaluate(network, fixed, data)
-    accuracy["onnx_parity"] = onnx_check(onnx_model, network, data)
+    accuracy["onnx_parity"] = onnx_check(onnx_model, network, fixed, data)
     fixed_dict = fixed.to_dict()
     fixed_summary = {
         "number_format": fixed_dict["number_format"],
         "calibration": fixed.metadata["calibration"],
         "output_scale": fixed.output_scale,
+        "input_names": list(fixed.input_names),
+        "inputs": fixed.metadata["inputs"],
         "input_low": list(fixed.input_low),
         "input_high": list(fixed.input_high),
         "layers": [
@@ -176,6 +250,12 @@ def print_summary(result: ExportResult, out: Path) -> None:
         f"  test accuracy: float {pct(acc['float_test_accuracy'])}, fixed {pct(acc['fixed_test_accuracy'])}; "
         f"float/fixed agreement {pct(acc['float_fixed_agreement'])} (n={acc['n_test']}); "
         f"ONNX max |diff| {acc['onnx_parity']['max_abs_diff']:.2e}"
+    )
+    sample = acc["uniform_sample"]
+    print(
+        f"  uniform sample (n={sample['n']}): float/fixed agreement {pct(sample['float_fixed_agreement'])}, "
+        f"max |output diff| {sample['max_abs_output_diff']:.2e}; beyond twice that margin "
+        f"{pct(sample['agreement_beyond_margin'])} (n={sample['n_beyond_margin']})"
     )
     if manifest["firmware"] is not None:
         for cpu, sizes in manifest["firmware"]["cortex"].items():

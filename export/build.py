@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import random
 import re
 import shutil
 import subprocess
@@ -40,6 +41,9 @@ from export.c_codegen import (
 CPUS: Final = ("cortex-m4", "cortex-m0")
 BOUNDARY_CM: Final = (0, 19, 20, 21, 99, 100, 400, 65535)
 """Ranges around the 20 cm edge, the trained range's end, and what a sonar can send but training never saw."""
+EDGE_RANDOM_VECTORS: Final = 2000
+_INT32_MIN: Final = -(2**31)
+_INT32_MAX: Final = 2**31 - 1
 STATIC_SOURCES: Final = ("host_runner.c", "startup.c", "semihost.h", "qemu_main.c", "size_main.c", "mps2.ld")
 EXPORTED_SOURCES: Final = (MODEL_HEADER, KERNEL_HEADER, KERNEL_SOURCE)
 HOST_CFLAGS: Final = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O2")
@@ -271,7 +275,7 @@ def _register_count(spec: str) -> int:
     return 1
 
 
-ENTRY_POINTS: Final = ("pqlf_classify_cm", "pqlf_predict", "pqlf_infer")
+ENTRY_POINTS: Final = ("pqlf_classify_cm", "pqlf_classify_goal", "pqlf_predict", "pqlf_infer")
 
 
 def build_cortex(src: Path, out: Path, cpu: str) -> dict[str, Any]:
@@ -374,6 +378,33 @@ def boundary_vectors(n_inputs: int = 3) -> list[list[int]]:
     return [list(v) for v in itertools.product(BOUNDARY_CM, repeat=n_inputs)]
 
 
+def clamp_edge_vectors(model: FixedPointModel, n_random: int = EDGE_RANDOM_VECTORS, seed: int = 0) -> list[list[int]]:
+    """Vectors for a model of more than four inputs (the Q-network: 5**5 + 17 + 2000 = 5142).
+
+    Every combination of each input's clamp edges ``{low-1, low, mid, high, high+1}``; each input
+    alone at INT32_MIN, INT32_MAX and 65535 (uint16's end) with the others mid-range; all inputs at
+    either int32 extreme; then a seeded uniform sample reaching 10 % beyond the box.
+    """
+    box = list(zip(model.input_low, model.input_high, strict=True))
+    edges = [(lo - 1, lo, (lo + hi) // 2, hi, hi + 1) for lo, hi in box]
+    vectors = [list(v) for v in itertools.product(*edges)]
+    middle = [(lo + hi) // 2 for lo, hi in box]
+    for index in range(len(box)):
+        for extreme in (_INT32_MIN, _INT32_MAX, 65535):
+            vectors.append([extreme if i == index else m for i, m in enumerate(middle)])
+    vectors += [[_INT32_MIN] * len(box), [_INT32_MAX] * len(box)]
+    rng = random.Random(seed)
+    margin = [max(1, (hi - lo) // 10) for lo, hi in box]
+    for _ in range(n_random):
+        vectors.append([rng.randint(lo - m, hi + m) for (lo, hi), m in zip(box, margin, strict=True)])
+    return vectors
+
+
+def check_vectors(model: FixedPointModel) -> list[list[int]]:
+    """The vectors every build is checked on: :func:`boundary_vectors` up to four inputs, else the clamp edges."""
+    return boundary_vectors(model.n_inputs) if model.n_inputs <= 4 else clamp_edge_vectors(model)
+
+
 def reference_vectors_header(model: FixedPointModel, vectors: Sequence[Sequence[int]], n_raw: int = 16) -> str:
     """``pqlf_vectors.h`` with the Python reference's ids and the raw outputs of the first ``n_raw``."""
     expected = [model.predict(v) for v in vectors]
@@ -394,7 +425,7 @@ def build_all(artifacts: Path, out: Path, vectors: Sequence[Sequence[int]], veri
     if verify:
         expected = [model.predict(v) for v in vectors]
         host = [row[0] for row in run_host(runner, vectors)]
-        boundary = boundary_vectors(model.n_inputs) if model.n_inputs <= 4 else list(vectors[:64])
+        boundary = check_vectors(model)
         san = [row[0] for row in run_host(sanitized, boundary)]
         qemu = run_qemu(image)
         summary["verify"] = {
@@ -416,7 +447,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     parser.add_argument("--artifacts", type=Path, required=True, help="folder written by `python -m export`")
     parser.add_argument("--out", type=Path, required=True, help="build folder (e.g. build/firmware)")
-    parser.add_argument("--dataset", type=Path, help="dataset.csv whose rows are added to the test vectors")
+    parser.add_argument(
+        "--dataset",
+        type=Path,
+        help="dataset.csv (whole-number inputs) whose rows are added to the test vectors; without it the "
+        "boundary set (up to four inputs) or the clamp-edge set (the Q-network) is used alone",
+    )
     parser.add_argument("--no-verify", action="store_true", help="build only; do not run host runner and QEMU")
     return parser.parse_args(argv)
 
@@ -427,12 +463,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
         model = FixedPointModel.load(args.artifacts)
-        vectors = boundary_vectors(model.n_inputs) if model.n_inputs <= 4 else []
+        vectors = check_vectors(model)
         if args.dataset is not None:
             data = read_dataset_csv(args.dataset, list(model.input_names))
             vectors += [[int(v) for v in row] for row in data.x_all.tolist()]
-        if not vectors:
-            raise ExportError("no test vectors: pass --dataset")
         summary = build_all(args.artifacts, args.out, vectors, verify=not args.no_verify)
     except ExportError as error:
         print(f"export.build: {error}", file=sys.stderr)

@@ -16,7 +16,9 @@ from typing import Final
 
 from controller.errors import ExportError
 from controller.fixed_point import ACT_CALIBRATED, ACT_MAX, ROUNDING, FixedPointModel
+from controller.policies import PQLF_INPUTS
 from controller.steering import NUM_CLASSES, STEERING_TABLE
+from controller.units import from_integer_name, integer_names
 
 MODEL_HEADER: Final = "pqlf_model.h"
 KERNEL_HEADER: Final = "pqlf_infer.h"
@@ -25,6 +27,8 @@ VECTORS_HEADER: Final = "pqlf_vectors.h"
 STEER_TO_GOAL: Final = -32768
 """Steering value of class 0 in the C table (``INT16_MIN``): no fixed angle, steer to the goal."""
 
+GOAL_INPUTS: Final = integer_names(PQLF_INPUTS)
+"""The Q-network's inputs in integer units: what ``pqlf_classify_goal`` takes."""
 _INT32_MIN: Final = -(2**31)
 _WRAP: Final = 100
 
@@ -83,6 +87,17 @@ def has_class_table(model: FixedPointModel) -> bool:
     return model.n_outputs == NUM_CLASSES
 
 
+def has_goal_inputs(model: FixedPointModel) -> bool:
+    """The PQLF entry point applies when the inputs are the Q-network's, in their integer units."""
+    return tuple(model.input_names) == GOAL_INPUTS
+
+
+def _input_line(index: int, name: str, low: int, high: int) -> str:
+    entry = from_integer_name(name)
+    meaning = f"  {entry.meaning}" if entry is not None else ""
+    return f" *      input {index} {name}: [{low}, {high}]{meaning}"
+
+
 def _layout_comment(model: FixedPointModel) -> list[str]:
     sizes = " -> ".join(str(n) for n in [model.n_inputs, *(layer.n_out for layer in model.layers)])
     bound = [max(abs(lo), abs(hi)) for lo, hi in zip(model.input_low, model.input_high, strict=True)]
@@ -97,15 +112,19 @@ def _layout_comment(model: FixedPointModel) -> list[str]:
         f" * outputs: {', '.join(model.output_names)}",
         " *",
         " * Fixed-point format (symmetric, zero point 0, one scale per layer):",
-        " *  - inputs: int32 integers in the model's input units (the perceptron: whole cm as the",
-        " *    sonar sends them, uint16, 0 and 65535 included). Each input i is first clamped to",
-        " *    [pqlf_input_low[i], pqlf_input_high[i]], the trained range in integers",
+        " *  - inputs: int32 integers in the unit each name ends with: sonar ranges in whole cm as the",
+        " *    sonar sends them (uint16, 0 and 65535 included); the goal's bearing in mrad and distance",
+        " *    in cm, converted from rad and m by the caller with C99 lround (ties away from zero).",
+        " *    Each input i is first clamped to [pqlf_input_low[i], pqlf_input_high[i]], the trained",
+        " *    range in integers",
     ]
-    for index, (name, lo, hi) in enumerate(zip(model.input_names, model.input_low, model.input_high, strict=True)):
-        lines.append(f" *      input {index} {name}: [{lo}, {hi}]")
+    names = model.input_names or tuple(f"x{i}" for i in range(model.n_inputs))
+    for index, (name, lo, hi) in enumerate(zip(names, model.input_low, model.input_high, strict=True)):
+        lines.append(_input_line(index, name, lo, hi))
     lines += [
-        " *    so ranges training never saw saturate instead of overflowing. The float model's",
-        " *    scaling to [-1, 1] is folded into layer 0: it takes the clamped raw integers.",
+        " *    so values training never saw saturate instead of overflowing. The float model's",
+        " *    input units and its scaling to [-1, 1] are folded into layer 0: it takes the clamped",
+        " *    integers.",
         " *  - weights: int16, stored [out][in]: pqlf_wL[o][i] multiplies input i of output o.",
         " *  - bias: int32, in the scale of the accumulator.",
         " *  - accumulators: int32; acc[o] = bias[o] + sum_i w[o][i] * x[i]. The worst case over every",
@@ -184,6 +203,8 @@ def model_header(model: FixedPointModel) -> str:
         f"#define PQLF_ACT_BUFFERS {2 if n_hidden >= 2 else 1}",
         f"#define PQLF_ACT_BUFFER_LEN {max(widths, default=1)}",
         "#define PQLF_STACK_BUFFER_BYTES (4 * PQLF_N_INPUTS + 2 * PQLF_ACT_BUFFERS * PQLF_ACT_BUFFER_LEN)",
+        "/* 1: pqlf_classify_goal(left_cm, front_cm, right_cm, goal_bearing_mrad, goal_distance_cm) */",
+        f"#define PQLF_HAS_GOAL_INPUTS {int(has_goal_inputs(model))}",
         "",
         *class_macros,
         "",

@@ -11,8 +11,18 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Final
 
+from controller.policies import MANIFEST_ARTEFACTS, MANIFEST_FILENAME
+
 MANIFEST_FORMAT: Final = "pqlf-manifest/1"
-MANIFEST_FILENAME: Final = "manifest.json"
+__all__ = [
+    "MANIFEST_ARTEFACTS",
+    "MANIFEST_FILENAME",
+    "MANIFEST_FORMAT",
+    "ROLES",
+    "artefact_entry",
+    "build_manifest",
+    "sha256_file",
+]
 
 ROLES: Final = {
     "model.json": "float model (input of the export)",
@@ -62,7 +72,7 @@ def build_manifest(
             "seed": model_metadata.get("seed"),
             "config": model_metadata.get("config"),
         },
-        "artefacts": sorted(artefacts, key=lambda entry: str(entry["path"])),
+        MANIFEST_ARTEFACTS: sorted(artefacts, key=lambda entry: str(entry["path"])),  # the controller reads it
         "accuracy": dict(accuracy),
         "fixed_point": dict(fixed_point),
         "firmware": None if firmware is None else dict(firmware),

@@ -9,8 +9,14 @@ Choices, and why:
 - **One scale per layer** for weights and activations (symmetric, zero point 0): the kernel
   stays one loop, and int16 leaves enough resolution that per-channel scales are not needed.
 - **Calibration**: each hidden layer's float activation maximum over the calibration set
-  (the training split) maps to :data:`ACT_CALIBRATED` = 2**14, leaving 2x headroom before
-  saturation at 32767. Without a calibration set the interval bound over the clamp box is used.
+  (the training split; for the Q-network, which has no dataset, ``python -m export`` passes a
+  seeded uniform sample of its input box) maps to :data:`ACT_CALIBRATED` = 2**14, leaving 2x
+  headroom before saturation at 32767. Without a calibration set the interval bound over the
+  clamp box is used.
+- **Integer input units** (``controller.units``): the goal's bearing and distance reach the kernel
+  as mrad and cm. :func:`in_integer_units` rescales the trained range (``x = n / k`` turns
+  ``(x − c)/h`` into ``(n − k·c)/(k·h)``), so :func:`folded_layers` folds the unit and the [-1, 1]
+  scaling into layer 0 together; the inputs are renamed with their unit.
 - **No overflow by construction**: the weight scale of a layer is the smallest one for which
   the worst-case accumulator over *every* input in the clamp box (hidden inputs at their
   saturation limit) stays below 2**31; the result is checked exactly in integers.
@@ -35,6 +41,8 @@ from controller.fixed_point import (
     FixedPointModel,
 )
 from controller.mlp import DenseReluNetwork
+from controller.units import ROUNDING as INPUT_ROUNDING
+from controller.units import integer_input
 
 FloatArray = NDArray[np.float64]
 
@@ -52,6 +60,43 @@ class LayerReport:
     calibrated_max: float | None
     acc_bound: int
     max_abs_weight: int
+
+
+def units_per_input(network: DenseReluNetwork) -> FloatArray:
+    """Integer steps per float unit of every input (1 for whole-cm ranges, 1000 for rad → mrad, …)."""
+    return np.array([integer_input(name).per_unit for name in network.input_names], dtype=np.float64)
+
+
+def in_integer_units(network: DenseReluNetwork) -> DenseReluNetwork:
+    """The same function of the inputs in their integer units, inputs renamed (``goal_bearing_mrad``)."""
+    per_unit = units_per_input(network)
+    if np.all(per_unit == 1.0):
+        return network
+    return DenseReluNetwork(
+        input_low=network.input_low * per_unit,
+        input_high=network.input_high * per_unit,
+        layers=list(network.layers),
+        input_names=[integer_input(name).name for name in network.input_names],
+        output_names=list(network.output_names),
+        metadata=dict(network.metadata),
+    )
+
+
+def input_units(network: DenseReluNetwork) -> list[dict[str, Any]]:
+    """What ``fixed_point.json`` records about each integer input (its source, unit and rounding)."""
+    result = []
+    for name in network.input_names:
+        entry = integer_input(name)
+        result.append(
+            {
+                "name": entry.name,
+                "from": entry.float_name,
+                "per_unit": entry.per_unit,
+                "rounding": INPUT_ROUNDING,
+                "meaning": entry.meaning,
+            }
+        )
+    return result
 
 
 def integer_input_range(network: DenseReluNetwork) -> tuple[list[int], list[int]]:
@@ -102,6 +147,20 @@ def interval_maxima(network: DenseReluNetwork, low: list[int], high: list[int]) 
     return maxima
 
 
+def activation_maxima(
+    network: DenseReluNetwork, calibration_inputs: FloatArray | None, calibration: str
+) -> tuple[list[float], str]:
+    """Each hidden layer's activation maximum, and its source: the calibration set or the interval bound.
+
+    Activations do not depend on the input unit, so the float network sees the float inputs.
+    """
+    if calibration_inputs is None or len(calibration_inputs) == 0:
+        integer_network = in_integer_units(network)
+        low, high = integer_input_range(integer_network)
+        return interval_maxima(integer_network, low, high), "interval bound"
+    return [float(h.max()) for h in hidden_activations(network, calibration_inputs)], calibration
+
+
 def requant_parameters(real_multiplier: float) -> tuple[int, int]:
     """``(multiplier, shift)``, ``multiplier · 2**-shift ≈ real_multiplier``, multiplier in [2**30, 2**31)."""
     if not math.isfinite(real_multiplier) or real_multiplier <= 0:
@@ -143,17 +202,19 @@ def quantize(
     network: DenseReluNetwork,
     calibration_inputs: FloatArray | None = None,
     model_sha256: str = "",
+    calibration: str = "training set",
 ) -> tuple[FixedPointModel, list[LayerReport]]:
-    """Quantise ``network``; ``calibration_inputs`` (raw, shape (n, n_inputs)) set the activation scales.
+    """Quantise ``network`` with its inputs in integer units (:func:`in_integer_units`).
 
-    Raises :class:`ExportError` when the network cannot be represented safely.
+    ``calibration_inputs`` (the float model's units, shape (n, n_inputs)) set the activation
+    scales; ``calibration`` names where they come from (recorded in the metadata). Raises
+    :class:`ExportError` when the network cannot be represented safely.
     """
+    units = input_units(network)
+    maxima, source = activation_maxima(network, calibration_inputs, calibration)
+    network = in_integer_units(network)
     low, high = integer_input_range(network)
     n_hidden = len(network.layers) - 1
-    if calibration_inputs is not None and len(calibration_inputs) > 0:
-        maxima = [float(h.max()) for h in hidden_activations(network, calibration_inputs)]
-    else:
-        maxima = interval_maxima(network, low, high)
     input_scale = 1.0
     input_bound = [max(abs(lo), abs(hi)) for lo, hi in zip(low, high, strict=True)]
     layers: list[FixedLayer] = []
@@ -185,7 +246,8 @@ def quantize(
         output_names=tuple(network.output_names),
         model_sha256=model_sha256,
         metadata={
-            "calibration": "training set" if calibration_inputs is not None else "interval bound",
+            "calibration": source,
+            "inputs": units,
             "layers": [report_dict(r) for r in reports],
         },
     )

@@ -2,7 +2,8 @@
  * host_runner.c - host test-vector runner for the pqlf kernel.
  *
  * Reads one vector per line on stdin: PQLF_N_INPUTS integers separated by blanks (for the
- * perceptron: "left front right" in whole cm, 0..65535) and prints one class id per line.
+ * perceptron: "left front right" in whole cm, 0..65535; for the Q-network also the goal's bearing
+ * in mrad and distance in cm) and prints one class id per line.
  * With --raw, each line is "id out0 out1 ...", the raw output-layer integers.
  * Exit status: 0 on success, 2 on a malformed line (reported on stderr).
  */
@@ -35,17 +36,30 @@ static int parse_line(const char *line, int32_t *values)
     return *cursor == '\0';
 }
 
-static uint16_t classify(const int32_t *values)
+#if PQLF_N_INPUTS == 3 || PQLF_HAS_GOAL_INPUTS
+/* The first three inputs fit the sonar's uint16 ranges. */
+static int ranges_fit(const int32_t *values)
 {
-#if PQLF_N_INPUTS == 3
-    /* The perceptron entry point, exercised whenever the vector fits the sonar's uint16. */
     int fits = 1;
     int i;
     for (i = 0; i < 3; ++i) {
         fits = fits && values[i] >= 0 && values[i] <= 65535;
     }
-    if (fits) {
+    return fits;
+}
+#endif
+
+/* The typed entry point (pqlf_classify_cm or pqlf_classify_goal) whenever the ranges fit it. */
+static uint16_t classify(const int32_t *values)
+{
+#if PQLF_N_INPUTS == 3
+    if (ranges_fit(values)) {
         return pqlf_classify_cm((uint16_t)values[0], (uint16_t)values[1], (uint16_t)values[2]);
+    }
+#elif PQLF_HAS_GOAL_INPUTS
+    if (ranges_fit(values)) {
+        return pqlf_classify_goal((uint16_t)values[0], (uint16_t)values[1], (uint16_t)values[2], values[3],
+                                  values[4]);
     }
 #endif
     return pqlf_predict(values);

@@ -111,6 +111,20 @@ uint8_t pqlf_classify_cm(uint16_t left_cm, uint16_t front_cm, uint16_t right_cm)
 }
 #endif
 
+#if PQLF_HAS_GOAL_INPUTS
+uint8_t pqlf_classify_goal(uint16_t left_cm, uint16_t front_cm, uint16_t right_cm, int32_t goal_bearing_mrad,
+                           int32_t goal_distance_cm)
+{
+    int32_t inputs[5];
+    inputs[0] = left_cm;
+    inputs[1] = front_cm;
+    inputs[2] = right_cm;
+    inputs[3] = goal_bearing_mrad;
+    inputs[4] = goal_distance_cm;
+    return (uint8_t)pqlf_predict(inputs);
+}
+#endif
+
 #if PQLF_HAS_CLASS_TABLE
 const char *pqlf_class_name(uint8_t class_id)
 {

@@ -38,6 +38,15 @@ uint16_t pqlf_predict(const int32_t *inputs);
 uint8_t pqlf_classify_cm(uint16_t left_cm, uint16_t front_cm, uint16_t right_cm);
 #endif
 
+#if PQLF_HAS_GOAL_INPUTS
+/* The PQLF Q-network's entry point -> class id (the greedy action). Ranges in whole cm as the sonar
+ * sends them; the goal's bearing relative to the heading in milliradians, clockwise positive, and
+ * its distance in whole cm, converted by the caller as lround(rad * 1000) and lround(m * 100)
+ * (C99 lround: ties away from zero) and saturated to int32. Every input is clamped to its range. */
+uint8_t pqlf_classify_goal(uint16_t left_cm, uint16_t front_cm, uint16_t right_cm, int32_t goal_bearing_mrad,
+                           int32_t goal_distance_cm);
+#endif
+
 #if PQLF_HAS_CLASS_TABLE
 /* Name of a class ("CLEAR", "FRONT", ...), or "?" for an unknown id. */
 const char *pqlf_class_name(uint8_t class_id);

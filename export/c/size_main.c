@@ -18,6 +18,9 @@ int main(void)
     }
 #if PQLF_N_INPUTS == 3
     pqlf_size_result = pqlf_classify_cm((uint16_t)inputs[0], (uint16_t)inputs[1], (uint16_t)inputs[2]);
+#elif PQLF_HAS_GOAL_INPUTS
+    pqlf_size_result =
+        pqlf_classify_goal((uint16_t)inputs[0], (uint16_t)inputs[1], (uint16_t)inputs[2], inputs[3], inputs[4]);
 #endif
     pqlf_size_result = (uint16_t)(pqlf_size_result + pqlf_predict(inputs));
     return 0;

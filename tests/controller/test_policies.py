@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib.util
 import itertools
+import json
 import math
 
 import numpy as np
@@ -185,3 +186,133 @@ def test_unknown_policy_and_missing_models(tmp_path):
     (tmp_path / "broken.onnx").write_bytes(b"not onnx")
     with pytest.raises(ModelError):
         make_policy("onnx", tmp_path)
+
+
+# --- the fixed-point policy on the PQLF Q-network's five inputs --------------------------------------
+
+
+class RecordingModel:
+    """A fixed-point model double that records the integers the policy hands it."""
+
+    input_names = ("left_cm", "front_cm", "right_cm", "goal_bearing_mrad", "goal_distance_cm")
+    input_low = (0, 0, 0, -3141, 0)
+    input_high = (200, 200, 200, 3141, 3000)
+    n_inputs = 5
+    n_outputs = NUM_CLASSES
+
+    def __init__(self):
+        self.seen = []
+
+    def classify_cm(self, left, front, right):
+        raise AssertionError("a five-input model is not asked through classify_cm")
+
+    def predict(self, inputs):
+        self.seen.append(list(inputs))
+        return 3
+
+
+@pytest.mark.parametrize(
+    "bearing, distance, expected",
+    [
+        (0.0625, 0.125, [63, 13]),  # 62.5 mrad and 12.5 cm (exact in binary): ties away from zero
+        (-0.0625, 0.125, [-63, 13]),  # a mirrored bearing gives the mirrored integer
+        (0.0004, 0.004, [0, 0]),
+        (-0.0006, 29.996, [-1, 3000]),
+        (math.pi, 1e12, [3141, 3000]),  # clamped to the box
+        (-math.inf, math.inf, [-3141, 3000]),
+    ],
+)
+def test_fixed_point_policy_converts_bearing_to_mrad_and_distance_to_cm(bearing, distance, expected):
+    model = RecordingModel()
+    policy = FixedPointPolicy(model)
+    assert policy.decide(obs((12, 250, 0), bearing, distance)) == 3
+    assert model.seen == [[12, 200, 0, *expected]]
+
+
+def test_fixed_point_policy_refuses_inputs_without_an_integer_unit():
+    model = RecordingModel()
+    model.input_names = (*RecordingModel.input_names[:3], "goal_bearing_rad", "goal_distance_m")
+    with pytest.raises(ModelError, match="goal_bearing_rad"):
+        FixedPointPolicy(model)
+    model.input_names = ()
+    with pytest.raises(ModelError, match="names none"):
+        FixedPointPolicy(model)
+    model = RecordingModel()
+    model.n_outputs = 4
+    with pytest.raises(ModelError, match="outputs"):
+        FixedPointPolicy(model)
+
+
+def five_input_network(seed: int) -> DenseReluNetwork:
+    rng = np.random.default_rng(seed)
+    return DenseReluNetwork(
+        input_low=np.array([0.0, 0.0, 0.0, -math.pi, 0.0]),
+        input_high=np.array([200.0, 200.0, 200.0, math.pi, 30.0]),
+        layers=[
+            DenseLayer(rng.normal(size=(12, 5)), rng.normal(0, 0.3, 12)),
+            DenseLayer(rng.normal(size=(NUM_CLASSES, 12)), np.zeros(NUM_CLASSES)),
+        ],
+        input_names=list(PQLF_INPUTS),
+    )
+
+
+@pytest.mark.skipif(not (HAVE_FIXED and HAVE_QUANTIZE), reason="controller.fixed_point or export.quantize absent")
+def test_fixed_point_policy_runs_a_five_input_model_like_the_float_one(tmp_path):
+    from export.quantize import quantize
+
+    network = five_input_network(3)
+    fixed, _ = quantize(network)
+    assert fixed.input_names[3:] == ("goal_bearing_mrad", "goal_distance_cm")
+    fixed.save(tmp_path / "fixed_point.json")
+    policy, float_policy = make_policy("fixed", tmp_path), FloatMlpPolicy(network)
+    rng = np.random.default_rng(4)
+    compared = 0
+    for _ in range(400):
+        o = obs(tuple(int(v) for v in rng.integers(0, 250, 3)), float(rng.uniform(-4, 4)), float(rng.uniform(0, 35)))
+        q = np.sort(network.forward(np.array([*o.ranges_cm, o.goal_bearing_rad, o.goal_distance_m])))
+        if q[-1] - q[-2] > 0.05 * (q[-1] - q[0]):
+            compared += 1
+            assert policy.decide(o) == float_policy.decide(o), o
+    assert compared >= 300
+
+
+# --- finding models through the manifest -------------------------------------------------------------
+
+
+def test_the_manifest_key_is_the_one_export_writes(tmp_path):
+    from controller.policies import MANIFEST_ARTEFACTS, MANIFEST_FILENAME
+    from export.manifest import MANIFEST_FILENAME as EXPORT_MANIFEST_FILENAME
+    from export.manifest import build_manifest
+
+    (tmp_path / "model.onnx").write_bytes(b"x")
+    manifest = build_manifest(
+        root=tmp_path,
+        files={"model.onnx": tmp_path / "model.onnx"},
+        model_metadata={},
+        model_sha256="",
+        layer_sizes=[],
+        accuracy={},
+        fixed_point={},
+        firmware=None,
+    )
+    assert EXPORT_MANIFEST_FILENAME == MANIFEST_FILENAME
+    assert [entry["path"] for entry in manifest[MANIFEST_ARTEFACTS]] == ["model.onnx"]
+
+
+def test_onnx_and_float_models_are_found_through_the_manifest(tmp_path):
+    from controller.policies import find_float_model, find_onnx_model
+
+    for name in ("old.onnx", "pqlf/model.onnx", "pqlf/model.json"):
+        (tmp_path / name).parent.mkdir(exist_ok=True)
+        (tmp_path / name).write_text("{}")
+    with pytest.raises(ModelError, match="expected one"):
+        find_onnx_model(tmp_path)  # two candidates and no manifest
+    with pytest.raises(ModelError):
+        find_float_model(tmp_path)
+    listed = [{"path": "pqlf/model.json", "role": "float model"}, {"path": "pqlf/model.onnx", "role": "ONNX"}]
+    (tmp_path / "manifest.json").write_text(json.dumps({"artefacts": listed}))
+    assert find_onnx_model(tmp_path) == tmp_path / "pqlf" / "model.onnx"
+    assert find_float_model(tmp_path) == tmp_path / "pqlf" / "model.json"
+    (tmp_path / "manifest.json").write_text(json.dumps({"artifacts": listed}))  # the old misspelt key
+    with pytest.raises(ModelError, match="expected one"):
+        find_onnx_model(tmp_path)

@@ -7,13 +7,16 @@
  * outputs: u, v
  *
  * Fixed-point format (symmetric, zero point 0, one scale per layer):
- *  - inputs: int32 integers in the model's input units (the perceptron: whole cm as the
- *    sonar sends them, uint16, 0 and 65535 included). Each input i is first clamped to
- *    [pqlf_input_low[i], pqlf_input_high[i]], the trained range in integers
+ *  - inputs: int32 integers in the unit each name ends with: sonar ranges in whole cm as the
+ *    sonar sends them (uint16, 0 and 65535 included); the goal's bearing in mrad and distance
+ *    in cm, converted from rad and m by the caller with C99 lround (ties away from zero).
+ *    Each input i is first clamped to [pqlf_input_low[i], pqlf_input_high[i]], the trained
+ *    range in integers
  *      input 0 a: [0, 100]
  *      input 1 b: [-5, 5]
- *    so ranges training never saw saturate instead of overflowing. The float model's
- *    scaling to [-1, 1] is folded into layer 0: it takes the clamped raw integers.
+ *    so values training never saw saturate instead of overflowing. The float model's
+ *    input units and its scaling to [-1, 1] are folded into layer 0: it takes the clamped
+ *    integers.
  *  - weights: int16, stored [out][in]: pqlf_wL[o][i] multiplies input i of output o.
  *  - bias: int32, in the scale of the accumulator.
  *  - accumulators: int32; acc[o] = bias[o] + sum_i w[o][i] * x[i]. The worst case over every
@@ -45,6 +48,8 @@
 #define PQLF_ACT_BUFFERS 1
 #define PQLF_ACT_BUFFER_LEN 3
 #define PQLF_STACK_BUFFER_BYTES (4 * PQLF_N_INPUTS + 2 * PQLF_ACT_BUFFERS * PQLF_ACT_BUFFER_LEN)
+/* 1: pqlf_classify_goal(left_cm, front_cm, right_cm, goal_bearing_mrad, goal_distance_cm) */
+#define PQLF_HAS_GOAL_INPUTS 0
 
 #define PQLF_HAS_CLASS_TABLE 0
 
