@@ -120,6 +120,8 @@ TARGETS: Final = {
 }
 
 _perf = time.perf_counter_ns
+JITTER_WORK_ITERATIONS: Final = 600
+"""About 20 µs of CPython arithmetic on a current x86 core: the size of a controller step."""
 _HZ: Final = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 
@@ -189,6 +191,31 @@ class _Window:
         self.watch._armed = False
         if self._was_enabled:
             gc.enable()
+
+
+def _fixed_work(iterations: int) -> int:
+    total = 0
+    for i in range(iterations):
+        total += i * i
+    return total
+
+
+def jitter_reference(n: int, iterations: int = JITTER_WORK_ITERATIONS) -> dict[str, Any]:
+    """The machine's own noise: the same pure-arithmetic work (no allocation, no I/O) timed ``n`` times.
+
+    Its p99 / p50 is what this machine does to *any* span of a few tens of µs (interrupts,
+    a hypervisor's steal, frequency changes); a step's p99 cannot be read without it.
+    """
+    perf = _perf
+    samples = array("q", bytes(8 * n))
+    for i in range(n):
+        t0 = perf()
+        _fixed_work(iterations)
+        samples[i] = perf() - t0
+    report = summarize_ns(samples)
+    report["work"] = f"sum of i*i for i < {iterations}"
+    report["p99_over_p50"] = round(report["p99_us"] / report["p50_us"], 2) if report["p50_us"] else None
+    return report
 
 
 def timer_overhead(n: int) -> dict[str, Any]:
@@ -963,6 +990,8 @@ def run_bench(options: Options, log: Callable[[str], None] = print) -> dict[str,
     with GcWatch() as watch:
         with watch.window():
             result["timer"] = {"empty_span": timer_overhead(max(options.steps, 1000)), "subtracted": False}
+        with watch.window():
+            result["timer"]["jitter_reference"] = jitter_reference(max(options.steps, 1000))
         policies = _load_backends(options, result)
         stream = input_stream(options.warmup + options.steps * (2 if options.profile else 1), options.seed)
         cells = _build_cells(options, policies, stream, missing)
@@ -1340,6 +1369,18 @@ def markdown(result: dict[str, Any]) -> str:
         f"| empty timing span | {empty['p50_us']:.3f} | {empty['p99_us']:.3f} | {empty['max_us']:.1f} | "
         f"{empty['mean_us']:.3f} | {empty['n']} | — |"
     )
+    jitter = result["timer"].get("jitter_reference")
+    if jitter:
+        lines.append(
+            f"| machine jitter reference ({jitter['work']}) | {jitter['p50_us']:.2f} | {jitter['p99_us']:.2f} | "
+            f"{jitter['max_us']:.1f} | {jitter['mean_us']:.2f} | {jitter['n']} | — |"
+        )
+        lines.append("")
+        lines.append(
+            f"The jitter reference is fixed arithmetic, no allocation and no I/O: its p99 is "
+            f"{jitter['p99_over_p50']}× its p50 on this machine, and every span here, a step's too, "
+            "carries the same noise."
+        )
     loop = result.get("loop", {})
     if loop.get("ticks"):
         lines.append("")

@@ -114,6 +114,7 @@ def test_honesty_fields(report: tuple[dict, str]) -> None:
     assert data["timer"]["subtracted"] is False
     assert data["environment"]["perf_counter"]["resolution_s"] > 0
     assert data["timer"]["empty_span"]["n"] > 0
+    assert data["timer"]["jitter_reference"]["n"] > 0 and data["timer"]["jitter_reference"]["p99_over_p50"] >= 1
     assert all(value for key, value in data["consistency"].items() if key.startswith("c_equals_fixed"))
     assert {t["target"] for t in data["targets"]}
 
