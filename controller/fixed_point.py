@@ -225,7 +225,7 @@ class FixedPointModel:
     def predict(self, inputs: Sequence[int]) -> int:
         """Argmax of :meth:`infer` (the class id for a classifier); lowest index wins a tie."""
         outputs = self._kernel(*self._checked_inputs(inputs))
-        return max(range(len(outputs)), key=outputs.__getitem__)  # max() keeps the first of equals
+        return outputs.index(max(outputs))  # the first of equal maxima
 
     def classify_cm(self, left: int, front: int, right: int) -> int:
         """The class id for three sonar ranges in whole cm (the perceptron's entry point)."""

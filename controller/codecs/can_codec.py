@@ -204,7 +204,9 @@ class FrameLayout:
         """CRC-8/SAE-J1850 over the id (2 bytes LE) and every data byte but the checksum byte."""
         cut = self.checksum_byte
         crc = crc8_sae_j1850_update(self._id_crc, data[:cut])
-        return crc8_sae_j1850_update(crc, data[cut + 1 :]) ^ 0xFF
+        if cut + 1 < len(data):  # a checksum byte that is not the last one
+            crc = crc8_sae_j1850_update(crc, data[cut + 1 :])
+        return crc ^ 0xFF
 
 
 @functools.cache

@@ -110,6 +110,8 @@ class CanLink(Link[can.Message]):
     # --- controller role ----------------------------------------------------------------------
 
     def _decode(self, raw: can.Message) -> list[Reading]:
+        if not (raw.is_extended_id or raw.is_remote_frame or raw.is_error_frame):  # the usual data frame
+            return self._sensors.decode(raw.arbitration_id, raw.data)
         return self._sensors.decode(
             raw.arbitration_id,
             raw.data,
