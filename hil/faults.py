@@ -30,10 +30,10 @@ frame); the default target is ``all`` (``sonar`` for ``stuck`` and ``burst``).
 Examples: ``drop=0.05``, ``corrupt=@100+5``, ``delay=@100+6/4``, ``stuck.sonar=@120+10``,
 ``burst.front=@200+5``, ``burst.position=0.01/4``, ``disconnect=@300+10``.
 
-What the controller can notice depends on the link: CAN and serial frames carry an
-alive counter / sequence number, so a stuck node and a duplicate are rejected as
-repeats (``alive_repeat``, ``seq_repeat``); MAVLink sensor messages carry none the
-controller checks, so there a stuck node goes unnoticed and a duplicate is accepted.
+Every link lets the controller notice a stuck node and a duplicate, each its own way:
+CAN and serial frames carry an alive counter / sequence number (``alive_repeat``,
+``seq_repeat``); a MAVLink sensor message repeats its sensor's ``time_boot_ms``
+(``time_repeat``).
 
 Seeded: every kind draws from its own generator seeded by ``(seed, kind)``, so the same
 spec and seed inject the same faults on the same frames. :class:`FaultInjector` counts

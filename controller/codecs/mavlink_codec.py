@@ -33,6 +33,9 @@ message has no room for the mode and class: the robot side decodes them as STOP/
 Rejection reasons: ``"foreign_sysid"`` (from a system other than the peer: ignored and
 counted), ``"non_finite"`` (a NaN or infinite float field), ``"checksum"``, ``"garbage"``,
 ``"length"``, ``"signature"``, ``"bad_data"`` (pymavlink's BAD_DATA, by its reason),
+``"time_repeat"`` (a sensor message with the same ``time_boot_ms`` as the last accepted one
+of its sensor: a frozen node or a duplicate; a timestamp going backwards is accepted and
+counted as the event ``"time_backwards"``),
 ``"range"`` (latitude or longitude out of range), ``"field"`` (inconsistent limits, the
 wrong frame or type mask in a command), ``"unexpected_type"``.
 """
@@ -41,7 +44,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from typing import Any, Final, Literal
 
@@ -190,6 +193,7 @@ class MavlinkSensorDecoder(_PeerFilter):
             self._handlers["LOCAL_POSITION_NED"] = self._local
         else:
             self._handlers["GLOBAL_POSITION_INT"] = self._global
+        self._last_time_ms: dict[Hashable, int] = {}
 
     def decode(self, msg: Message) -> list[Reading]:
         """The readings of one message (often none); raises :class:`FrameError`."""
@@ -201,7 +205,26 @@ class MavlinkSensorDecoder(_PeerFilter):
             if kind != "HEARTBEAT":
                 self.events["ignored_message"] += 1
             return []
-        return handler(msg)
+        readings = handler(msg)
+        if readings:  # only a message that passed every check moves the reference
+            self._check_fresh(kind if kind != "DISTANCE_SENSOR" else int(msg.orientation), msg)
+        return readings
+
+    def _check_fresh(self, source: Hashable, msg: Message) -> None:
+        """Reject a sensor message whose ``time_boot_ms`` equals the last accepted one of its source.
+
+        A frozen node (or a duplicate) repeats its last message verbatim, timestamp included;
+        a sensor that measured again has a new timestamp. A timestamp going backwards (the robot
+        rebooted, a reordered datagram) is accepted and counted as ``"time_backwards"``.
+        """
+        now = int(msg.time_boot_ms)
+        last = self._last_time_ms.get(source)
+        if last is not None:
+            if now == last:
+                raise FrameError("time_repeat", f"{msg.get_type()} time_boot_ms {now} repeated")
+            if now < last:
+                self.events["time_backwards"] += 1
+        self._last_time_ms[source] = now
 
     def _distance(self, msg: Message) -> list[Reading]:
         sonar = SONAR_OF.get(msg.orientation)

@@ -8,6 +8,7 @@ mask, yaw and vx, and arbitrary bytes through pymavlink's parser into our decode
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 from collections import Counter
 
@@ -30,8 +31,13 @@ def _wire(msg, sysid=1, compid=1):
     return parsed
 
 
-def _distance(orientation, current, low=2, high=700):
-    return mavlink2.MAVLink_distance_sensor_message(0, low, high, current, 1, 0, orientation, 255)
+_BOOT_MS = itertools.count(100, 100)
+"""A sensor's clock: every message a new time_boot_ms, as a live sensor sends them."""
+
+
+def _distance(orientation, current, low=2, high=700, ms=None):
+    ms = next(_BOOT_MS) if ms is None else ms
+    return mavlink2.MAVLink_distance_sensor_message(ms, low, high, current, 1, 0, orientation, 255)
 
 
 @pytest.mark.parametrize(
@@ -97,7 +103,7 @@ def test_global_position_about_the_first_fix_and_a_configured_origin():
     lat, lon = 473_977_420, 85_455_940  # 47.397742 N, 8.545594 E
     first = mavlink2.MAVLink_global_position_int_message(0, lat, lon, 0, 0, 0, 0, 0, 0)
     assert decoder.decode(_wire(first)) == [PositionFix(0.0, 0.0)]
-    north = mavlink2.MAVLink_global_position_int_message(0, lat + 1000, lon, 0, 0, 0, 0, 0, 0)
+    north = mavlink2.MAVLink_global_position_int_message(100, lat + 1000, lon, 0, 0, 0, 0, 0, 0)
     (fix,) = decoder.decode(_wire(north))
     assert fix.north_m == pytest.approx(11.131884502145034) and fix.east_m == 0.0
     origin = mc.GeoOrigin(47.397742, 8.545594)
@@ -195,3 +201,29 @@ def test_bad_data_reasons():
         except FrameError as error:
             reasons.append(error.reason)
     assert reasons == ["garbage", "checksum"]
+
+
+def test_a_repeated_timestamp_is_a_frozen_node_and_is_rejected():
+    events = Counter()
+    decoder = mc.MavlinkSensorDecoder(events=events)
+    front, left = mavlink2.MAV_SENSOR_ROTATION_NONE, mavlink2.MAV_SENSOR_ROTATION_YAW_270
+    assert decoder.decode(_wire(_distance(front, 40, ms=1000)))
+    assert decoder.decode(_wire(_distance(left, 40, ms=1000)))  # each sensor has its own clock
+    with pytest.raises(FrameError) as caught:
+        decoder.decode(_wire(_distance(front, 41, ms=1000)))
+    assert caught.value.reason == "time_repeat"
+    assert decoder.decode(_wire(_distance(front, 42, ms=1100))) == [SonarReading(Sonar.FRONT, 42)]
+    attitude = mavlink2.MAVLink_attitude_message(500, 0, 0, 0.5, 0, 0, 0)
+    assert decoder.decode(_wire(attitude))
+    with pytest.raises(FrameError):
+        decoder.decode(_wire(attitude))
+    assert decoder.decode(_wire(_distance(front, 43, ms=50))) == [SonarReading(Sonar.FRONT, 43)]  # a reboot
+    assert events["time_backwards"] == 1
+
+
+def test_a_rejected_message_does_not_move_the_time_reference():
+    decoder = mc.MavlinkSensorDecoder()
+    front = mavlink2.MAV_SENSOR_ROTATION_NONE
+    with pytest.raises(FrameError):
+        decoder.decode(_wire(_distance(front, 10, low=50, high=20, ms=700)))
+    assert decoder.decode(_wire(_distance(front, 10, ms=700))) == [SonarReading(Sonar.FRONT, 10)]

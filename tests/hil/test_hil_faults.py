@@ -73,7 +73,7 @@ def test_duplicates_are_rejected_and_need_no_stop() -> None:
 
 @pytest.mark.parametrize("link", ["serial", "mavlink"])
 def test_faults_over_the_other_links_stop_and_recover(link: str) -> None:
-    for spec in ("drop=@100+6", "corrupt=@100+6", "burst.sonar=@100+6", "disconnect=@100+6"):
+    for spec in ("drop=@100+6", "corrupt=@100+6", "burst.sonar=@100+6", "stuck.sonar=@100+6", "disconnect=@100+6"):
         [outcome] = _run(spec, link)["faults"]["outcomes"]
         assert outcome["stop_within_3"] and outcome["recovered"], (spec, outcome)
 
