@@ -95,3 +95,12 @@ hil: export
 	  --record $(HIL)/demo.blf --plot $(HIL)/plots --no-progress
 	$(PY) -m hil.speed --ticks 5000 --model $(ARTIFACTS) --json $(HIL)/speed.json
 	$(PY) -m hil.realtime_check --ticks 600 --link can --model $(ARTIFACTS) --json $(HIL)/realtime.json
+
+# --- the paper's evaluation (issue 6) ----------------------------------------------------------
+PAPER := $(BUILD)/paper
+.PHONY: paper
+
+# train perceptron, Q-learning, PQLF (+ the six Table 12 variants), run every method on the nine
+# configurations x 30 trials, write Tables 2-6, 11, 12, Figs. 5, 7-13 and report.md into $(PAPER)/
+paper: setup
+	$(PY) -m hil.evaluate --trials 30 --workers 2 --out $(PAPER)

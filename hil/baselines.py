@@ -8,13 +8,19 @@ way for all of them.
 
 - Class-based (sensors + goal, no map): ``table`` (the seven-case table),
   ``mlp`` (the supervised perceptron), ``ql`` (tabular Q-learning), ``pqlf``.
-  Their class goes through the controller's rules (``controller.goal``): a
-  "clear" answer while a sonar is blocked is replaced by the table's class;
-  class 0 steers to the goal rate-limited to 30° per tick (the controller's
-  default). Learned Q policies may start a manoeuvre before a sonar is blocked
-  (``controller.goal.arbitrate`` would overrule that; see the report).
+  Their class goes through the controller's rules (``controller.goal.arbitrate``):
+  a "clear" answer while a sonar is blocked is replaced by the table's class,
+  a manoeuvre while nothing is blocked by goal seeking; class 0 steers to the
+  goal rate-limited to 30° per tick (the controller's default) at 0.2 m/s;
+  a manoeuvre that turns does so on the spot, the corridor class (0°) drives
+  on at 0.2 m/s. ``sim_stub.NavEnv`` executes a
+  class exactly so (a test drives both side by side), so training and
+  evaluation see one plant. Each class navigator counts the ticks on which a
+  sonar was blocked and those on which it acted otherwise than the table
+  would have (where a learned policy's gain or loss comes from).
 - Map-based (the static map, A* from ``sim_stub.grid``; moving obstacles seen
-  by the sonars are marked on an overlay for a few seconds): ``global``
+  by the sonars are marked on an overlay for a few seconds; a sonar guard turns
+  the robot on the spot when the front is blocked or a side is very near): ``global``
   (re-plan the whole path when the path ahead is blocked), ``local`` (re-plan
   only a detour to a point of the path past the blockage), ``naive`` (stop
   and wait; re-plan the whole path after waiting ``wait_ticks``).
@@ -33,14 +39,16 @@ from typing import Final, NamedTuple
 
 import numpy as np
 
-from controller.goal import TABLE_ANGLE_DEG, limit_step, table_class, wrap_deg
-from controller.steering import CLEAR_CLASS, DEFAULT_THRESHOLD_CM
+from controller.goal import TABLE_ANGLE_DEG, arbitrate, limit_step, table_class, wrap_deg
+from controller.steering import CLEAR_CLASS, DEFAULT_THRESHOLD_CM, NUM_CLASSES
 from sim_stub import ROBOT_RADIUS_M, Scenario
 from sim_stub.grid import IntArray, astar
 
 SPEED_MPS: Final = 0.2
 GOAL_STEP_DEG: Final = 30.0
 """The controller's default goal-seeking rate limit (``ControllerConfig.max_steering_step_deg``)."""
+TURN_SPEED_MPS: Final = 0.0
+"""Forward speed while a manoeuvre turns: on the spot (``sim_stub.NavEnv``'s ``turn_speed_mps``)."""
 
 
 class Observation(NamedTuple):
@@ -97,22 +105,32 @@ class ClassNavigator(Navigator):
         self._decide_class = decide_class
         self.threshold_cm = threshold_cm
         self._previous = 0.0
+        self.blocked_ticks = 0
+        self.deviating_ticks = 0
+        self.class_pairs = np.zeros((NUM_CLASSES, NUM_CLASSES), dtype=np.int64)
+        """Ticks per (table class, executed class)."""
 
     def reset(self, scenario: Scenario) -> None:
         super().reset(scenario)
         self._previous = 0.0
+        self.blocked_ticks = 0
+        self.deviating_ticks = 0
+        self.class_pairs[:] = 0
 
     def decide(self, obs: Observation) -> Command:
         table = table_class(*obs.ranges_cm, self.threshold_cm)
-        chosen = self._decide_class(obs)
-        if chosen == CLEAR_CLASS and table != CLEAR_CLASS:
-            chosen = table
+        chosen, _ = arbitrate(table, self._decide_class(obs))
+        self.blocked_ticks += table != CLEAR_CLASS
+        self.deviating_ticks += chosen != table
+        self.class_pairs[table, chosen] += 1
         if chosen == CLEAR_CLASS:
             steering = limit_step(math.degrees(obs.goal_bearing_rad), self._previous, GOAL_STEP_DEG)
+            speed = SPEED_MPS
         else:
             steering = TABLE_ANGLE_DEG[chosen]
+            speed = SPEED_MPS if steering == 0.0 else TURN_SPEED_MPS
         self._previous = steering
-        return Command(steering, SPEED_MPS)
+        return Command(steering, speed)
 
 
 def table_navigator() -> ClassNavigator:
@@ -151,9 +169,12 @@ def qtable_navigator(table: object) -> ClassNavigator:
 
 @dataclass
 class PlannerConfig:
-    inflate_m: float = ROBOT_RADIUS_M + 0.07
-    """Static map inflation for planning (robot radius plus a margin)."""
-    lookahead_m: float = 0.35
+    inflate_m: float = ROBOT_RADIUS_M + 0.15
+    """Static map inflation for planning (robot radius plus a margin: pure pursuit cuts the bends)."""
+    lookahead_m: float = 0.25
+    guard_cm: float = DEFAULT_THRESHOLD_CM
+    """Sonar guard: with the front nearer than this, or a side nearer than half of it while the command does
+    not turn away from it, the robot turns on the spot (the sonars see what the map and overlay miss)."""
     seen_range_cm: float = 60.0
     """Sonar echoes nearer than this are marked on the overlay ..."""
     seen_ttl_ticks: int = 30
@@ -259,7 +280,19 @@ class ReplanningNavigator(Navigator):
             k = self._nearest_index(pos)
         else:
             self.waiting = 0
-        return self._pursue(obs, pos, k)
+        return self._guard(obs, self._pursue(obs, pos, k))
+
+    def _guard(self, obs: Observation, command: Command) -> Command:
+        """The sonar guard of :class:`PlannerConfig`."""
+        left, front, right = obs.ranges_cm
+        limit, steering = self.config.guard_cm, command.steering_deg
+        if front < limit:
+            return Command(steering if steering else 45.0, 0.0)
+        if left < limit / 2 and steering <= 0.0:
+            return Command(45.0, 0.0)
+        if right < limit / 2 and steering >= 0.0:
+            return Command(-45.0, 0.0)
+        return command
 
     def _local_detour(self, cell: tuple[int, int], k: int, blocked: int) -> None:
         """Replace the path from here to a point past the blockage with a detour inside a window."""

@@ -1,13 +1,20 @@
 """``python -m hil.evaluate --trials 30 --out DIR``: every method on the nine configurations, beside the paper.
 
-For speed each method drives the ``sim_stub`` plant in-process (the bus is
+Steps: (1) train what is learned — the perceptron (if ``--models`` does not
+hold one), tabular Q-learning, PQLF and the PQLF variants of the sensitivity
+table — in parallel jobs; (2) run every trial through ``concurrent.futures``
+(a process pool by default; any ``Executor`` can be passed to
+:func:`run_trials`); (3) write the tables (Markdown in ``report.md``, CSV
+beside it), the figures (``figures/``), ``trials.csv``, ``done_when.json``
+and ``summary.json``.
+
+A trial: each method drives the ``sim_stub`` plant in-process (the bus is
 the HIL bench's business, ``hil/bench.py``): per tick the plant's sensors are
 read, the navigator decides (timed with ``perf_counter_ns``), and the command
 is applied for one 100 ms tick. A trial ends at the goal (success), at the
-first collision (failure) or after ``max_ticks``. Trial ``k`` of a
-configuration uses scenario seed ``k`` (training never sees seeds below
-1 000 000). Trials run through ``concurrent.futures`` (a process pool by
-default; any ``Executor`` can be passed to :func:`run_trials`).
+first collision (failure) or after ``max_ticks`` (a timeout, failure). Trial
+``k`` of a configuration uses scenario seed ``k`` (training never sees seeds
+below 1 000 000).
 """
 
 from __future__ import annotations
@@ -15,27 +22,53 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import math
+import json
 import os
+import shutil
 import subprocess
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Final
 
 import numpy as np
-from scipy import stats
 
 from controller.files import write_json_atomic, write_text_atomic
+from controller.steering import NUM_CLASSES
 from hil import baselines as bl
+from hil import figures
+from hil import paper_tables as pt
+from hil.paper_tables import BASELINES, CONFIGS, METHODS, done_when, metric_table
 from hil.paper_values import TABLE2_MOVING_COST, TABLE3_DETOUR_PCT, TABLE4_TIME_S, TABLE5_SUCCESS_PCT
 from sim_stub import Plant, Scenario
 
-CONFIGS: Final = tuple((m, n) for m in ("regular", "random", "free") for n in (50, 100, 150))
-METHODS: Final = ("local", "global", "naive", "bug2", "table", "mlp", "ql", "pqlf")
-BASELINES: Final = ("local", "global", "naive", "bug2", "table", "mlp", "ql")
+__all__ = ["BASELINES", "CONFIGS", "METHODS", "Trial", "TrialResult", "done_when", "drive", "metric_table",
+           "run_trial", "run_trials"]  # fmt: skip
+
+UNSEEN: Final = ("random", 125)
+"""Fig. 12's unseen environment: an obstacle count no method was trained on."""
+SENSITIVITY_CONFIG: Final = ("regular", 100)
+"""The paper's Table 12 environment."""
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How much is trained and run: the full evaluation or ``--quick``."""
+
+    trials: int
+    max_ticks: int
+    perceptron_epochs: int
+    ql_episodes: int
+    pqlf_episodes: int
+    train_max_steps: int
+
+
+FULL: Final = Budget(trials=30, max_ticks=3000, perceptron_epochs=1000, ql_episodes=600, pqlf_episodes=400,
+                     train_max_steps=1000)  # fmt: skip
+QUICK: Final = Budget(trials=1, max_ticks=500, perceptron_epochs=20, ql_episodes=9, pqlf_episodes=2,
+                      train_max_steps=150)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -47,6 +80,8 @@ class Trial:
     models: str
     """Folder with perceptron/model.json, ql/qtable.json, pqlf/model.json."""
     max_ticks: int = 3000
+    variant: str = ""
+    """A sensitivity variant's name ("" for the main models)."""
 
 
 @dataclass
@@ -64,6 +99,13 @@ class TrialResult:
     straight_m: float
     shortest_m: float
     mean_decide_s: float
+    variant: str = ""
+    blocked_ticks: int = 0
+    """Class methods: ticks on which a sonar was blocked ..."""
+    deviating_ticks: int = 0
+    """... and on which the executed class differed from the table's."""
+    class_pairs: tuple[int, ...] = field(default=(), repr=False)
+    """Class methods: 8 × 8 counts (table class, executed class), row-major."""
 
     @property
     def moving_cost(self) -> float:
@@ -95,16 +137,14 @@ def make_navigator(method: str, models: Path) -> bl.Navigator:
     raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
 
 
-def run_trial(trial: Trial) -> TrialResult:
-    """One seeded trial (see the module docstring)."""
-    scenario = Scenario.generate(trial.map_type, trial.n_obstacles, trial.seed)
-    plant = Plant(scenario)
-    nav = make_navigator(trial.method, Path(trial.models))
+def drive(scenario: Scenario, nav: bl.Navigator, max_ticks: int, plant: Plant | None = None) -> tuple[Plant, int]:
+    """Run ``nav`` on a fresh plant of ``scenario`` until goal, collision or ``max_ticks``; (plant, decide ns)."""
+    plant = plant or Plant(scenario)
     nav.reset(scenario)
     goal = (float(scenario.goal[0]), float(scenario.goal[1]))
     held = [float(plant.config.sonar.max_range_cm)] * 3
     spent_ns = 0
-    while plant.ticks < trial.max_ticks and not plant.at_goal() and not plant.collided:
+    while plant.ticks < max_ticks and not plant.at_goal() and not plant.collided:
         for k, value in enumerate(plant.read_sonars()):
             if value is not None:
                 held[k] = float(value)
@@ -113,11 +153,21 @@ def run_trial(trial: Trial) -> TrialResult:
         command = nav.decide(obs)
         spent_ns += time.perf_counter_ns() - t0
         plant.step(0.1, command.steering_deg, command.speed_mps)
+    return plant, spent_ns
+
+
+def run_trial(trial: Trial) -> TrialResult:
+    """One seeded trial (see the module docstring)."""
+    scenario = Scenario.generate(trial.map_type, trial.n_obstacles, trial.seed)
+    nav = make_navigator(trial.method, Path(trial.models))
+    plant, spent_ns = drive(scenario, nav, trial.max_ticks)
     at_goal = plant.at_goal()
+    pairs = tuple(int(v) for v in nav.class_pairs.ravel()) if isinstance(nav, bl.ClassNavigator) else ()
     return TrialResult(trial.method, f"{trial.map_type}{trial.n_obstacles}", trial.seed, at_goal and not plant.collided,
                        at_goal, plant.collisions_static > 0, plant.collisions_dynamic > 0, plant.ticks,
                        plant.distance_m, scenario.manhattan_m, scenario.straight_m, scenario.shortest_m,
-                       spent_ns / 1e9 / max(plant.ticks, 1))  # fmt: skip
+                       spent_ns / 1e9 / max(plant.ticks, 1), trial.variant, getattr(nav, "blocked_ticks", 0),
+                       getattr(nav, "deviating_ticks", 0), pairs)  # fmt: skip
 
 
 def run_trials(trials: Sequence[Trial], executor: Executor | None = None, workers: int = 2) -> list[TrialResult]:
@@ -130,82 +180,113 @@ def run_trials(trials: Sequence[Trial], executor: Executor | None = None, worker
         return list(pool.map(run_trial, trials, chunksize=4))
 
 
-# --- tables ------------------------------------------------------------------------------------
-
-
-def _mean(values: Iterable[float]) -> float:
-    v = list(values)
-    return float(np.mean(v)) if v else math.nan
-
-
-def metric_table(results: Sequence[TrialResult], metric: str) -> dict[str, dict[str, float]]:
-    """config → method → mean of ``metric`` (path metrics over successful trials only)."""
-    out: dict[str, dict[str, float]] = {}
-    for m, n in CONFIGS:
-        cfg = f"{m}{n}"
-        out[cfg] = {}
-        for method in METHODS:
-            rows = [r for r in results if r.config == cfg and r.method == method]
-            if metric in ("moving_cost", "detour_pct"):
-                rows = [r for r in rows if r.success]
-            out[cfg][method] = _mean(100.0 * r.success if metric == "success" else getattr(r, metric) for r in rows)
-    return out
-
-
-def markdown_table(title: str, ours: dict[str, dict[str, float]], paper: dict[str, dict[str, float | None]] | None,
-                   fmt: str, note: str = "") -> str:  # fmt: skip
-    methods = [m for m in METHODS if any(not math.isnan(ours[c].get(m, math.nan)) for c in ours)]
-    paper_cols = list(next(iter(paper.values())).keys()) if paper else []
-    head = ["config", *methods, *(f"paper {p}" for p in paper_cols)]
-    lines = [f"### {title}", "", note, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for cfg, row in ours.items():
-        cells = [cfg, *(format(row[m], fmt) for m in methods)]
-        if paper:
-            cells += ["—" if paper[cfg][p] is None else f"{paper[cfg][p]}" for p in paper_cols]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def table_csv(ours: dict[str, dict[str, float]]) -> str:
-    out = io.StringIO()
-    w = csv.writer(out, lineterminator="\n")
-    w.writerow(["config", *METHODS])
-    for cfg, row in ours.items():
-        w.writerow([cfg, *(f"{row.get(m, math.nan):.6g}" for m in METHODS)])
-    return out.getvalue()
-
-
 def results_csv(results: Sequence[TrialResult]) -> str:
     out = io.StringIO()
     w = csv.writer(out, lineterminator="\n")
-    names = list(asdict(results[0]).keys()) if results else []
+    names = [k for k in (asdict(results[0]) if results else {}) if k != "class_pairs"]
     w.writerow([*names, "moving_cost", "detour_pct"])
     for r in results:
-        w.writerow([*asdict(r).values(), f"{r.moving_cost:.6f}", f"{r.detour_pct:.6f}"])
+        row = asdict(r)
+        w.writerow([*(row[k] for k in names), f"{r.moving_cost:.6f}", f"{r.detour_pct:.6f}"])
     return out.getvalue()
 
 
-def success_test(results: Sequence[TrialResult], a: str, b: str) -> dict[str, float]:
-    """Success rate of ``a`` and ``b`` over all trials and Welch's two-sample t-test on the 0/1 outcomes."""
-    xa = np.array([r.success for r in results if r.method == a], dtype=float)
-    xb = np.array([r.success for r in results if r.method == b], dtype=float)
-    t, p = stats.ttest_ind(xa, xb, equal_var=False)
-    return {"a": a, "b": b, "rate_a": float(xa.mean()), "rate_b": float(xb.mean()), "n_a": len(xa),
-            "n_b": len(xb), "t": float(t), "p": float(p)}  # fmt: skip
+# --- training the learned methods ----------------------------------------------------------------
 
 
-def done_when(results: Sequence[TrialResult]) -> dict[str, Any]:
-    tests = [success_test(results, "pqlf", other) for other in ("table", "ql")]
-    free_static = {
-        f"{method}@{cfg}": _mean(r.collision_static for r in results if r.method == method and r.config == cfg)
-        for method in METHODS for cfg in ("free50", "free100", "free150")
-    }  # fmt: skip
-    return {
-        "pqlf_beats_table_and_ql": all(t["rate_a"] > t["rate_b"] for t in tests),
-        "success_tests": tests,
-        "free_static_collision_rate": free_static,
-        "free_static_collisions_within_5pct": all(v <= 0.05 for v in free_static.values() if not math.isnan(v)),
-    }
+@dataclass(frozen=True)
+class TrainJob:
+    algo: str
+    """"ql" or "pqlf"."""
+    out: str
+    """Folder the model (and its curves) go to."""
+    seed: int
+    episodes: int
+    max_steps: int
+    perceptron: str = ""
+    overrides: tuple[tuple[str, float], ...] = ()
+    """PQLF hyperparameters changed from the defaults (sensitivity variants)."""
+
+
+def train_job(job: TrainJob) -> dict[str, Any]:
+    """Train one model into ``job.out``; returns its summary (wall seconds included)."""
+    from controller.mlp import DenseReluNetwork
+    from training import pqlf, qlearning
+    from training.rl_common import write_curves
+
+    started = time.perf_counter()
+    out = Path(job.out)
+    if job.algo == "ql":
+        ql_cfg = replace(qlearning.QLearningConfig(), episodes=job.episodes, max_steps=job.max_steps)
+        ql_state = qlearning.train(ql_cfg, job.seed)
+        ql_state.table.save(out / "qtable.json")
+        write_curves(ql_state.history, out, "Q-learning")
+        history = ql_state.history
+    else:
+        pq_cfg = replace(pqlf.PqlfConfig(), episodes=job.episodes, max_steps=job.max_steps, **dict(job.overrides))
+        pq_state = pqlf.train(pq_cfg, job.seed, DenseReluNetwork.load(Path(job.perceptron)))
+        network = pqlf.to_network(pq_state.params, pq_state.prior, pq_cfg, job.seed, pq_state.episodes_done)
+        network.save(out / "model.json")
+        write_curves(pq_state.history, out, "PQLF")
+        history = pq_state.history
+    last = history[-50:]
+    return {"algo": job.algo, "out": job.out, "overrides": dict(job.overrides), "episodes": len(history),
+            "seconds": round(time.perf_counter() - started, 1),
+            "last50_success": float(np.mean([r.success for r in last])) if last else None}  # fmt: skip
+
+
+def sensitivity_variants() -> list[tuple[str, tuple[tuple[str, float], ...]]]:
+    """(name, overrides) of every Table 12 value that is not already our default."""
+    from training.pqlf import PqlfConfig
+
+    defaults = sensitivity_defaults()
+    field_of = {"alpha": "learning_rate", "gamma": "gamma", "epsilon": "epsilon"}
+    assert set(field_of) == set(pt.TABLE12_SENSITIVITY) and PqlfConfig
+    return [(pt.variant_name(param, value), ((field_of[param], value),))
+            for param, values in pt.TABLE12_SENSITIVITY.items() for value in values
+            if not np.isclose(value, defaults[param])]  # fmt: skip
+
+
+def sensitivity_defaults() -> dict[str, float]:
+    from training.pqlf import PqlfConfig
+
+    c = PqlfConfig()
+    return {"alpha": c.learning_rate, "gamma": c.gamma, "epsilon": c.epsilon}
+
+
+def train_perceptron_into(folder: Path, epochs: int, seed: int) -> None:
+    """The supervised perceptron with its accuracy history (Fig. 7's data) and plot."""
+    from training.perceptron import PerceptronConfig
+    from training.perceptron import train as train_perceptron
+    from training.report import plot_accuracy, write_history
+
+    result = train_perceptron(replace(PerceptronConfig(), max_epochs=epochs), seed)
+    result.network.save(folder / "model.json")
+    write_history(result.history, folder / "history.csv")
+    plot_accuracy(result.history, folder / "accuracy.png")
+
+
+def train_models(models: Path, budget: Budget, seed: int, workers: int, sensitivity: bool) -> list[dict[str, Any]]:
+    """Perceptron (if missing), then Q-learning, PQLF and the sensitivity variants in parallel jobs."""
+    started = time.perf_counter()
+    perceptron_dir = models / "perceptron"
+    if not (perceptron_dir / "model.json").is_file():
+        train_perceptron_into(perceptron_dir, budget.perceptron_epochs, seed)
+    summaries = [{"algo": "perceptron", "seconds": round(time.perf_counter() - started, 1)}]
+    common = {"seed": seed, "max_steps": budget.train_max_steps, "perceptron": str(perceptron_dir)}
+    jobs = [TrainJob("pqlf", str(models / "pqlf"), episodes=budget.pqlf_episodes, **common)]  # type: ignore[arg-type]
+    if sensitivity:
+        jobs += [TrainJob("pqlf", str(models / "sensitivity" / name / "pqlf"), episodes=budget.pqlf_episodes,
+                          overrides=overrides, **common)  # type: ignore[arg-type]
+                 for name, overrides in sensitivity_variants()]  # fmt: skip
+    jobs.append(TrainJob("ql", str(models / "ql"), episodes=budget.ql_episodes, **common))  # type: ignore[arg-type]
+    if workers <= 1:
+        return summaries + [train_job(j) for j in jobs]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return summaries + list(pool.map(train_job, jobs))
+
+
+# --- the run ---------------------------------------------------------------------------------------
 
 
 def git_commit() -> str:
@@ -217,38 +298,136 @@ def git_commit() -> str:
         return "unknown"
 
 
-# --- training the learned methods ----------------------------------------------------------------
+def build_trials(methods: Sequence[str], models: Path, budget: Budget, sensitivity: bool) -> list[Trial]:
+    """Main trials (methods × nine configurations), the unseen configuration, the sensitivity variants."""
+    seeds = range(budget.trials)
+    trials = [Trial(meth, m, n, s, str(models), budget.max_ticks) for meth in methods for m, n in CONFIGS
+              for s in seeds]  # fmt: skip
+    trials += [Trial(meth, *UNSEEN, s, str(models), budget.max_ticks) for meth in methods for s in seeds]
+    if sensitivity:
+        trials += [Trial("pqlf", *SENSITIVITY_CONFIG, s, str(models / "sensitivity" / name), budget.max_ticks, name)
+                   for name, _ in sensitivity_variants() for s in seeds]  # fmt: skip
+    return trials
 
 
-def train_models(models: Path, quick: bool, seed: int) -> None:
-    """Perceptron (if missing), Q-learning and PQLF into ``models``; small budgets with ``quick``."""
-    from controller.mlp import DenseReluNetwork
-    from training import pqlf, qlearning
-    from training.perceptron import PerceptronConfig
-    from training.perceptron import train as train_perceptron
+def paper_tables(results: Sequence[TrialResult], out: Path, sensitivity: bool) -> list[str]:
+    """Tables 2–6, 11, 12 and the outcome breakdown: Markdown sections, CSVs written into ``out``."""
+    sections = [pt.failure_table(results)]
+    for name, metric, paper, fmt, note in (
+        ("Table 2 — moving cost (travelled / Manhattan)", "moving_cost", TABLE2_MOVING_COST, ".2f",
+         "Mean over successful trials. In continuous space travelled / Manhattan can fall below 1."),
+        ("Table 3 — detour % (vs the shortest collision-free path)", "detour_pct", TABLE3_DETOUR_PCT, ".1f",
+         "Mean over successful trials."),
+        ("Table 4 — computation time per step (s)", "mean_decide_s", TABLE4_TIME_S, ".2e",
+         "Mean decision time per 100 ms tick, Python on this machine (the paper: MATLAB)."),
+        ("Table 5 — success rate (%) per configuration", "success", None, ".1f",
+         f"The paper reports success per map type only: {TABLE5_SUCCESS_PCT}."),
+    ):  # fmt: skip
+        table = metric_table(results, metric)
+        write_text_atomic(out / f"{metric}.csv", pt.table_csv(table))
+        sections.append(pt.markdown_table(name, table, paper, fmt, note))
+    text6, rows6 = pt.table6(results)
+    write_text_atomic(out / "table6.json", json.dumps(rows6, indent=1, default=float) + "\n")
+    text11, rows11 = pt.table11(results)
+    write_text_atomic(out / "table11.csv", pt.table_csv(rows11))
+    sections += [text6, text11]
+    if sensitivity:
+        text12, rows12 = pt.table12(results, "".join(map(str, SENSITIVITY_CONFIG)), sensitivity_defaults())
+        write_text_atomic(out / "table12.json", json.dumps(rows12, indent=1, default=float) + "\n")
+        sections.append(text12)
+    return sections
 
-    perceptron_dir = models / "perceptron"
-    if not (perceptron_dir / "model.json").is_file():
-        config = replace(PerceptronConfig(), max_epochs=30 if quick else 1000)
-        train_perceptron(config, seed).network.save(perceptron_dir / "model.json")
-    perceptron = DenseReluNetwork.load(perceptron_dir)
-    ql_cfg = replace(qlearning.QLearningConfig(), episodes=9 if quick else 600, max_steps=300 if quick else 1000)
-    qlearning.train(ql_cfg, seed).table.save(models / "ql" / "qtable.json")
-    pq_cfg = replace(pqlf.PqlfConfig(), episodes=3 if quick else 300, max_steps=300 if quick else 1000,
-                     prior_samples=2000 if quick else 20_000)  # fmt: skip
-    state = pqlf.train(pq_cfg, seed, perceptron)
-    pqlf.to_network(state.params, pq_cfg, seed, state.episodes_done).save(models / "pqlf" / "model.json")
+
+def write_figures(results: Sequence[TrialResult], models: Path, out: Path) -> list[str]:
+    """Figs. 5, 7, 8 (copied from training) and 9–13 (from the trials) into ``out``; returns the file names."""
+    out.mkdir(parents=True, exist_ok=True)
+    for src, name in ((models / "pqlf" / "reward.png", "fig5_reward.png"),
+                      (models / "perceptron" / "accuracy.png", "fig7_accuracy.png"),
+                      (models / "pqlf" / "max_q.png", "fig8_max_q.png")):  # fmt: skip
+        if src.is_file():
+            shutil.copyfile(src, out / name)
+    methods = [m for m in METHODS if pt.select(results, m)]
+    figures.grouped_bars(metric_table(results, "moving_cost", methods=methods), methods, out / "fig9_moving_cost.png",
+                         "Fig. 9 — moving cost (travelled / Manhattan)", "moving cost")  # fmt: skip
+    figures.grouped_bars(metric_table(results, "detour_pct", methods=methods), methods, out / "fig10_detour.png",
+                         "Fig. 10 — detour %", "detour %")  # fmt: skip
+    figures.grouped_bars(metric_table(results, "mean_decide_s", methods=methods), methods, out / "fig11_time.png",
+                         "Fig. 11 — computation time per step (s)", "seconds", log=True)  # fmt: skip
+    unseen = f"{UNSEEN[0]}{UNSEEN[1]}"
+    cost = {m: pt.metric_value(pt.select(results, m, [unseen]), "moving_cost") for m in methods}
+    detour = {m: pt.metric_value(pt.select(results, m, [unseen]), "detour_pct") for m in methods}
+    figures.unseen_bars(cost, detour, out / "fig12_unseen.png", f"Fig. 12 — unseen environment ({unseen})")
+    by_map = {kind: {m: pt.metric_value(pt.select(results, m, [f"{kind}{n}" for n in (50, 100, 150)]), "success")
+                     for m in methods} for kind in ("regular", "random", "free")}  # fmt: skip
+    figures.success_by_map(by_map, TABLE5_SUCCESS_PCT, out / "fig13_success.png")
+    return sorted(p.name for p in out.glob("*.png"))
+
+
+def deviation_section(results: Sequence[TrialResult], method: str) -> str:
+    """Where ``method`` acted otherwise than the table: executed class per table class, over the main trials."""
+    rows = [r for r in pt.select(results, method, pt.CONFIG_NAMES) if r.class_pairs]
+    if not rows:
+        return ""
+    counts = np.sum([np.reshape(r.class_pairs, (NUM_CLASSES, NUM_CLASSES)) for r in rows], axis=0)
+    head = "| table class | ticks | " + " | ".join(f"→ {c}" for c in range(NUM_CLASSES)) + " |"
+    lines = [f"### Where {method} departs from the table", "",
+             "Share of ticks (%) on which each class was executed, per class the table would have taken "
+             "(row 0: nothing blocked — the controller steers to the goal whatever the policy says).", "",
+             head, "|" + "---|" * (NUM_CLASSES + 2)]  # fmt: skip
+    for t in range(1, NUM_CLASSES):
+        total = int(counts[t].sum())
+        cells = [f"{100 * v / total:.0f}" if total else "—" for v in counts[t]]
+        lines.append(f"| {t} | {total} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+SETTING_NOTES: Final = """## Where our setting differs from the paper's
+
+- World: our own `sim_stub` plant (Regular / Random / Free rooms, 10 % moving obstacles, sonar noise and
+  dropouts), not CoppeliaSim; the paper's baseline numbers come from G2RL's grid world [25]. The paper's
+  columns are printed beside ours for orientation, not as a like-for-like comparison.
+- Kinematics: 0.2 m/s, yaw rate limited to 90°/s. Manoeuvres that turn do so on the spot and the corridor
+  class drives on; goal steering is rate-limited to 30° per tick (the controller's rule). At 0.2 m/s a
+  manoeuvre turning at 90°/s sweeps a circle of 0.36 m radius around its centre and grazes what the sonars
+  saw at 20 cm.
+- Execution: the class-based methods (table, MLP, Q-learning, PQLF) go through the controller's arbitration:
+  they choose the manoeuvre while a sonar is blocked (< 20 cm); while nothing is blocked the controller steers
+  to the goal. Training (`sim_stub.NavEnv`) executes classes exactly so (a test drives both side by side).
+- Reward (paper's G2RL form): k1 = −0.01 per step, +0.1 per guidance cell advanced, collision k1 + k2 with
+  k2 = −1 (the paper's R_obs is "a large negative reward"; a collision ends the episode), goal +1.
+- Tables 9–10 (energy in kWh and energy cost) are **not reproduced**: they do not belong to a
+  robot-navigation task (the figures match an energy-management paper's), and nothing in this plant consumes
+  or prices energy. Table 7 (vision comparison) and Table 8 / Fig. 14 (other DRL agents) are not reproduced
+  either: they compare against agents we do not have.
+"""
+
+
+def report(header: dict[str, Any], sections: Sequence[str], checks: dict[str, Any]) -> str:
+    lines = ["# Evaluation", "", f"commit: {header['commit']}", "",
+             f"trials per configuration: {header['trials']}; wall time {header['seconds']:.0f} s "
+             f"(training {header['train_seconds']:.0f} s, trials {header['trial_seconds']:.0f} s) on "
+             f"{header['workers']} worker(s)", "",
+             "Methods run in-process on the sim_stub plant (not over the bus).", ""]  # fmt: skip
+    for t in checks.get("success_tests", []):
+        lines.append(f"- success {t['a']} {100 * t['rate_a']:.1f} % vs {t['b']} {100 * t['rate_b']:.1f} % "
+                     f"(n {t['n_a']}/{t['n_b']}): Welch t = {t['t']:.3f}, p = {t['p']:.3g}")  # fmt: skip
+    if checks:
+        lines += [f"- PQLF beats table and Q-learning on success: {checks['pqlf_beats_table_and_ql']}",
+                  f"- static collisions ≤ 5 % in every Free configuration: "
+                  f"{checks['free_static_collisions_within_5pct']}", ""]  # fmt: skip
+    return "\n".join(lines) + "\n" + SETTING_NOTES + "\n" + "\n".join(sections)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m hil.evaluate", description=__doc__.splitlines()[0])
-    p.add_argument("--trials", type=int, default=30, help="seeded trials per configuration and method")
-    p.add_argument("--out", type=Path, required=True, help="folder for the tables, CSVs and report")
+    p.add_argument("--trials", type=int, help="seeded trials per configuration and method (default 30; quick 1)")
+    p.add_argument("--out", type=Path, required=True, help="folder for the tables, CSVs, figures and report")
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes")
-    p.add_argument("--quick", action="store_true", help="few trials, small budgets (a smoke run, < 2 min)")
+    p.add_argument("--quick", action="store_true", help="few trials, small training budgets (a smoke run, < 2 min)")
     p.add_argument("--models", type=Path, help="use trained models from here instead of training them")
     p.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of methods")
     p.add_argument("--seed", type=int, default=0, help="training seed of the learned methods")
+    p.add_argument("--no-sensitivity", action="store_true", help="skip Table 12 (its six PQLF trainings)")
     return p.parse_args(argv)
 
 
@@ -256,39 +435,38 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     started = time.perf_counter()
     out: Path = args.out
-    models = args.models or out / "models"
-    if args.models is None:
-        train_models(models, args.quick, args.seed)
-    trials_per = 2 if args.quick else args.trials
-    max_ticks = 1500 if args.quick else 3000
+    budget = QUICK if args.quick else FULL
+    budget = replace(budget, trials=args.trials or budget.trials)
     methods = [m for m in args.methods.split(",") if m]
-    trials = [Trial(meth, m, n, s, str(models), max_ticks) for meth in methods for m, n in CONFIGS
-              for s in range(trials_per)]  # fmt: skip
-    results = run_trials(trials, workers=args.workers)
+    unknown = sorted(set(methods) - set(METHODS))
+    if unknown:
+        raise SystemExit(f"unknown methods {unknown}; choose from {', '.join(METHODS)}")
+    models = args.models or out / "models"
+    sensitivity = "pqlf" in methods and not args.no_sensitivity
+    if args.models is not None and sensitivity and not (models / "sensitivity").is_dir():
+        sensitivity = False
+    training = [] if args.models is not None else train_models(models, budget, args.seed, args.workers, sensitivity)
+    trained = time.perf_counter()
+    results = run_trials(build_trials(methods, models, budget, sensitivity), workers=args.workers)
+    ran = time.perf_counter()
     write_text_atomic(out / "trials.csv", results_csv(results))
-    sections = []
-    for name, metric, paper, fmt in (
-        ("Table 2 — moving cost (travelled / Manhattan, successful trials)", "moving_cost", TABLE2_MOVING_COST, ".2f"),
-        ("Table 3 — detour % (successful trials)", "detour_pct", TABLE3_DETOUR_PCT, ".1f"),
-        ("Table 4 — computation time per step (s)", "mean_decide_s", TABLE4_TIME_S, ".2e"),
-        ("Table 5 — success rate (%)", "success", None, ".1f"),
-    ):
-        table = metric_table(results, metric)
-        write_text_atomic(out / f"{metric}.csv", table_csv(table))
-        sections.append(markdown_table(name, table, paper, fmt))
-    sections.append(f"Paper Table 5 (per map type): {TABLE5_SUCCESS_PCT}\n")
-    checks = done_when(results) if {"pqlf", "table", "ql"} <= set(methods) else {}
-    seconds = time.perf_counter() - started
-    header = (f"# Evaluation\n\ncommit: {git_commit()}\n\ntrials per configuration: {trials_per}; "
-              f"wall time {seconds:.0f} s on {args.workers} worker(s)\n\n"
-              "Methods run in-process on the sim_stub plant (not over the bus). Tables 9–10 (energy in kWh) "
-              "are not reproduced: they do not belong to a robot-navigation task.\n\n")  # fmt: skip
-    write_text_atomic(out / "report.md", header + "\n".join(sections))
+    sections = paper_tables(results, out, sensitivity)
+    sections += [deviation_section(results, m) for m in ("pqlf", "ql", "mlp") if m in methods]
+    pngs = write_figures(results, models, out / "figures")
+    checks = done_when(results)
+    header = {"commit": git_commit(), "trials": budget.trials, "workers": args.workers,
+              "seconds": time.perf_counter() - started, "train_seconds": trained - started,
+              "trial_seconds": ran - trained}  # fmt: skip
+    write_text_atomic(out / "report.md", report(header, sections, checks))
     write_json_atomic(out / "done_when.json", checks)
+    write_json_atomic(out / "summary.json", {**header, "budget": asdict(budget), "methods": methods,
+                                             "training": training, "figures": pngs, "n_results": len(results),
+                                             "time_note": "wall time; not part of any artefact hash"})  # fmt: skip
     for t in checks.get("success_tests", []):
         print(f"success {t['a']} {100 * t['rate_a']:.1f} % vs {t['b']} {100 * t['rate_b']:.1f} % "
               f"(n {t['n_a']}/{t['n_b']}): Welch t = {t['t']:.3f}, p = {t['p']:.3g}")  # fmt: skip
-    print(f"evaluation: {len(results)} trials in {seconds:.0f} s; report in {out}/report.md")
+    print(f"evaluation: {len(results)} trials, {header['seconds']:.0f} s in all "
+          f"(training {header['train_seconds']:.0f} s); report in {out}/report.md")  # fmt: skip
     return 0
 
 

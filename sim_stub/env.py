@@ -7,11 +7,22 @@
   metres. Bearing and distance come from the (optionally noisy) position and
   heading sensors, as the controller would compute them.
 - **Actions** (``Discrete(8)``): the classes of the steering table
-  (:data:`~sim_stub.actions.STEERING_ANGLES_DEG`); class 0 steers by the
-  observed goal bearing, classes 1–7 by their fixed angle. The forward speed
-  is ``speed_mps`` (0.2 m/s). One action lasts ``ticks_per_action`` ticks of
-  100 ms (default 1); with more, the command is sent on the first tick and
-  held (its remaining turn continues) on the others.
+  (:data:`~sim_stub.actions.STEERING_ANGLES_DEG`), executed exactly as the
+  evaluation's class-based navigators (``hil.baselines``) and the controller
+  execute them, so that training and evaluation see one plant:
+
+  - class 0 steers by the observed goal bearing, moved from the previous
+    command by at most ``goal_step_deg`` per tick (30°, the controller's
+    ``max_steering_step_deg``), at ``speed_mps`` (0.2 m/s, the paper's);
+  - classes 1–7 command their fixed angle; the ones that turn do so on the
+    spot (``turn_speed_mps`` 0: at 0.2 m/s and 90°/s a turn sweeps a circle
+    of 0.36 m radius around its centre and grazes what the sonars saw at
+    20 cm), the corridor class (0°) drives on at ``speed_mps``;
+  - every command, a manoeuvre's too, is the "previous" of the next goal step.
+
+  One action lasts ``ticks_per_action`` ticks of 100 ms (default 1); with
+  more, the command is sent on the first tick and held (its remaining turn
+  continues) on the others.
 - **Reward** (the paper's, after G2RL), with the guidance path = A* on the
   static map from start to goal (cells of :attr:`Scenario.guidance_cells`):
   ``goal`` on reaching the goal; ``k1 + k2`` on a step that ends in contact
@@ -24,7 +35,9 @@
 - ``reset(seed=…)`` seeds the environment's generator, which draws the
   scenario seed (unless fixed by ``scenario_seed``) and the sensor seed.
   ``options`` may set ``map_type``, ``n_obstacles`` and ``scenario_seed`` for
-  one episode, or hand over a ready ``scenario`` (a :class:`Scenario`).
+  one episode, or hand over a ready ``scenario`` (a :class:`Scenario`), and
+  ``sensor_seed`` (the plant's sensor noise; the evaluation uses the scenario
+  seed).
 """
 
 from __future__ import annotations
@@ -38,7 +51,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from sim_stub.actions import NUM_ACTIONS, action_steering_deg
+from sim_stub.actions import NUM_ACTIONS, STEERING_ANGLES_DEG
 from sim_stub.geometry import wrap_angle
 from sim_stub.grid import IntArray
 from sim_stub.maps import ROOM_SIZE_M, MapConfig, MapType, Scenario
@@ -53,11 +66,12 @@ class RewardConfig:
 
     k1: float = -0.01
     """Every step (a free cell off the guidance path)."""
-    k2: float = -0.1
-    """Added on a step ending in contact with an obstacle."""
+    k2: float = -1.0
+    """Added on a step ending in contact with an obstacle. The paper's R_obs is "a large negative reward";
+    G2RL's −0.1 is for a grid move that bumps and stays, while here a collision ends the episode."""
     k3: float = 0.1
     """Per guidance cell advanced (times ``Me``)."""
-    goal: float = 10.0
+    goal: float = 1.0
     """On reaching the goal."""
 
 
@@ -78,11 +92,15 @@ class NavEnv(gym.Env[Observation, int]):
         max_steps: int = 1500,
         ticks_per_action: int = 1,
         speed_mps: float = 0.2,
+        turn_speed_mps: float = 0.0,
+        goal_step_deg: float | None = 30.0,
         goal_radius_m: float = DEFAULT_GOAL_RADIUS_M,
         terminate_on_collision: bool = True,
     ) -> None:
         if max_steps < 1 or ticks_per_action < 1:
             raise ValueError("max_steps and ticks_per_action must be at least 1")
+        if goal_step_deg is not None and not goal_step_deg > 0:
+            raise ValueError(f"goal_step_deg must be positive (or None), got {goal_step_deg}")
         self.map_type = MapType.parse(map_type)
         self.n_obstacles = n_obstacles
         self.scenario_seed = scenario_seed
@@ -92,6 +110,8 @@ class NavEnv(gym.Env[Observation, int]):
         self.max_steps = max_steps
         self.ticks_per_action = ticks_per_action
         self.speed_mps = speed_mps
+        self.turn_speed_mps = turn_speed_mps
+        self.goal_step_deg = goal_step_deg
         self.goal_radius_m = goal_radius_m
         self.terminate_on_collision = terminate_on_collision
         self._box = _observation_space(self.plant_config.sonar.max_range_cm)
@@ -105,6 +125,7 @@ class NavEnv(gym.Env[Observation, int]):
         self._steps = 0
         self._held = np.zeros(3)
         self._bearing = 0.0
+        self._previous_deg = 0.0
 
     @property
     def scenario(self) -> Scenario:
@@ -126,13 +147,15 @@ class NavEnv(gym.Env[Observation, int]):
         n = int(opts.get("n_obstacles", self.n_obstacles))
         fixed = opts.get("scenario_seed", self.scenario_seed)
         scenario_seed = int(self.np_random.integers(2**31 - 1)) if fixed is None else int(fixed)
-        sensor_seed = int(self.np_random.integers(2**31 - 1))
+        drawn = int(self.np_random.integers(2**31 - 1))
+        sensor_seed = int(opts.get("sensor_seed", drawn))
         scenario = opts.get("scenario") or Scenario.generate(map_type, n, scenario_seed, self.map_config)
         self.plant = Plant(scenario, self.plant_config, seed=sensor_seed)
         self._guide = _guidance_index(scenario.guidance_cells, scenario.grid.shape)
         self._cell = scenario.grid.cell_of(scenario.start)
         self._progress = 0
         self._steps = 0
+        self._previous_deg = 0.0
         self._held = np.full(3, float(self.plant_config.sonar.max_range_cm))
         return self._observe(), self._info(False)
 
@@ -141,10 +164,10 @@ class NavEnv(gym.Env[Observation, int]):
         plant = self._plant()
         if not self.action_space.contains(action):
             raise ValueError(f"invalid action {action!r}")
-        steering = action_steering_deg(int(action), self._bearing)
+        steering, speed = self._command(int(action))
         for tick in range(self.ticks_per_action):
             if tick == 0:
-                plant.step(TICK_S, steering, self.speed_mps)
+                plant.step(TICK_S, steering, speed)
             else:
                 plant.step(TICK_S)
             if plant.at_goal(self.goal_radius_m) or self._in_contact():
@@ -153,6 +176,19 @@ class NavEnv(gym.Env[Observation, int]):
         reward, terminated = self._reward()
         truncated = not terminated and self._steps >= self.max_steps
         return self._observe(), reward, terminated, truncated, self._info(self._in_contact())
+
+    def _command(self, action: int) -> tuple[float, float]:
+        """(steering deg, speed m/s) of ``action`` on this tick (module docstring); remembers it as the previous."""
+        angle = STEERING_ANGLES_DEG[action]
+        if angle is None:
+            target, step = math.degrees(self._bearing), self.goal_step_deg
+            previous = self._previous_deg
+            steering = target if step is None else min(max(target, previous - step), previous + step)
+            speed = self.speed_mps
+        else:
+            steering, speed = angle, (self.speed_mps if angle == 0.0 else self.turn_speed_mps)
+        self._previous_deg = steering
+        return steering, speed
 
     def _in_contact(self) -> bool:
         plant = self._plant()

@@ -1,32 +1,50 @@
-"""PQLF: an MLP Q-function fused with the perceptron, trained by Q-learning (Eq. 5), read top to bottom.
+"""PQLF: a Q-function that is the perceptron's prior plus a learned Q-network (Eq. 5), read top to bottom.
 
-The Q-network is a :class:`controller.mlp.DenseReluNetwork` (5 inputs: left,
-front, right cm, goal bearing rad, goal distance m; one hidden ReLU layer;
-8 linear outputs = Q-values of the table classes), so the export path takes it
-to ONNX and C like the perceptron.
+Fusion (our reading; the paper does not say how): the Q-function is
 
-Fusion with the perceptron (our choice; the paper does not say how):
+    Q(s, a) = P(s, a) + Q_θ(s, a)
 
-1. **Initialisation** — before any interaction the network is regressed onto
-   the prior ``Q₀(s, a) = prior_q · [a = perceptron(s)]`` on states drawn
-   uniformly from the input box, so its greedy policy starts as the
-   perceptron's (obstacle avoidance by the table) with goal seeking when clear.
-2. **Regularisation** — during Q-learning, on every sampled state where a
-   sonar is blocked (< 20 cm), a large-margin term (as in DQfD)
-   ``λ · (max_a [Q(s,a) + m·(a ≠ a_p)] − Q(s, a_p))`` keeps the perceptron's
-   manoeuvre ``a_p`` ahead by ``m``: the agent never has to rediscover obstacle
-   avoidance; what it learns is everything else (when to start a manoeuvre
-   before a sonar is blocked, when to keep turning, when to head for the goal).
-3. **Safety at run time** (:func:`decide`): a "steer to goal" answer while a
-   sonar is blocked is replaced by the perceptron's class — the controller's
-   own arbitration rule (``controller.goal.arbitrate``).
+- ``P`` is the prior: the perceptron's decision rule with a fixed margin. Each
+  class ``a`` has the (left, front, right) blocked pattern ``v_a`` on which the
+  perceptron answers ``a``; ``P(s, a) = m · (2 v_a·b(s) − |v_a|²)`` (centred over
+  the classes), with ``b(s)`` the three blocked indicators, each two ReLU units
+  that are exact on whole-cm readings. On every state the perceptron's class
+  leads by ``m`` (``prior_margin``) per differing sonar. (A smooth regression
+  of the perceptron blurs exactly where the robot spends its blocked ticks,
+  ranges just under 20 cm; its raw logits span ±15 between best and worst
+  class, which the learned part would have to undo first.)
+- ``Q_θ`` is a one-hidden-layer ReLU network on the five inputs (left, front,
+  right cm, goal bearing rad, goal distance m) whose output layer starts at
+  zero: the greedy policy starts as the perceptron's exactly.
+- The loss is the TD mean-squared error (Eq. 5) plus ``advantage_shrink`` ×
+  the mean squared *learned advantage* (``Q_θ`` minus its mean over classes):
+  where the replay data says nothing, the learned part does not reorder the
+  classes and the perceptron decides (the principled "fall back where the Q
+  values are not confident"); where TD targets keep disagreeing with the prior
+  by more than its margin (a collision costs 1, the margin is 0.1), they win.
 
-Q-learning: replay buffer, minibatch 64, targets ``r + γ·max_a′ Q_target(s′, a′)``
-(0 after a terminal step) from a target network synchronised every
-``target_sync`` updates, mean-squared error (Eq. 5), Adam at lr 0.01, γ 0.9,
-ε-greedy with ε 0.01 (the paper's values). All randomness comes from
-``(seed, episode)``; a checkpoint holds the parameters, optimiser moments,
-target network, replay buffer and history, so a resumed run continues exactly.
+Both parts are one-hidden-layer ReLU networks on the same inputs, so their sum
+is one too (hidden units side by side, output layers added): :func:`to_network`
+returns a :class:`controller.mlp.DenseReluNetwork` whose argmax is the policy
+and that the export path takes like the perceptron.
+
+Execution: the chosen class goes through the controller's arbitration
+(``controller.goal.arbitrate``) before the environment executes it, in
+training as in evaluation, and the transition stores the class executed.
+What the agent can change is which manoeuvre is taken while a sonar is blocked
+(turn left or right, drive on along a wall, leave a corridor that closes in);
+while nothing is blocked the controller steers to the goal.
+
+Q-learning: replay buffer, minibatch 64, targets ``r + γ·Q_target(s′, a′)`` with
+``a′`` the class the controller would execute for the greedy answer in ``s′``
+(in a clear state only goal seeking can happen), 0 after a terminal step, from
+a target network synchronised every ``target_sync`` updates, Adam.
+Exploration: with probability ε (0.01, the paper's) a random class is started
+and held for 1 … ``explore_hold`` ticks (temporally extended ε-greedy): a
+single random 100 ms tick turns the robot 9° and teaches nothing. All
+randomness comes from ``(seed, episode)``; a checkpoint holds the parameters,
+optimiser moments, target network, prior, replay buffer and history, so a
+resumed run continues exactly.
 """
 
 from __future__ import annotations
@@ -43,114 +61,160 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.files import write_bytes_atomic
+from controller.goal import arbitrate, table_class
 from controller.mlp import DenseLayer, DenseReluNetwork
 from controller.policies import PQLF_INPUTS
-from controller.steering import DEFAULT_THRESHOLD_CM, STEERING_TABLE, classify_many
+from controller.steering import CLEAR_CLASS, DEFAULT_THRESHOLD_CM, STEERING_TABLE, classify_many
 from sim_stub import NUM_ACTIONS
 from training.perceptron import Optimizer, init_params
 from training.qlearning import episode_seed
 from training.rl_common import EpisodeRecord, episode_options, history_csv, make_env, read_history_csv
 
 FloatArray = NDArray[np.float64]
+Params = list[FloatArray]
 INPUT_LOW: Final = (0.0, 0.0, 0.0, -math.pi, 0.0)
-INPUT_HIGH: Final = (200.0, 200.0, 200.0, math.pi, 30.0)
-"""The Q-network's input box: ranges beyond 2 m all look alike (clamped), distance up to the Free room's diagonal."""
+INPUT_HIGH: Final = (100.0, 100.0, 100.0, math.pi, 30.0)
+"""The Q-network's input box: the perceptron's range box (beyond 1 m all ranges look alike), distance up to the
+Free room's diagonal."""
 
 
 @dataclass(frozen=True)
 class PqlfConfig:
-    """Hyperparameters. Paper: γ 0.9, ε 0.01, lr 0.01, batch 64, MSE loss (Eq. 5)."""
+    """Hyperparameters. Paper: γ 0.9, ε 0.01, lr 0.01, batch 64, MSE loss (Eq. 5); our γ and lr differ (below)."""
 
-    episodes: int = 300
+    episodes: int = 400
     """Training episodes (cycling through the nine configurations)."""
     max_steps: int = 1000
     """Decisions (100 ms ticks) per episode before truncation."""
     hidden: int = 32
-    """Units in the single hidden layer."""
-    learning_rate: float = 0.01
-    """Adam step size (paper: 0.01)."""
-    gamma: float = 0.9
-    """Discount factor (paper: 0.9)."""
+    """Units in the learned network's hidden layer (the exported network adds the perceptron's)."""
+    learning_rate: float = 0.001
+    """Adam step size (paper: 0.01; at 0.01 the learned part's noise outgrows the prior's margin within
+    a few dozen episodes)."""
+    gamma: float = 0.99
+    """Discount factor per 100 ms tick (paper: 0.9; at 0.9 the horizon is 1 s, 20 cm of travel — shorter
+    than any manoeuvre's consequence; 0.99 sees 10 s, and Table 12 shows both)."""
     epsilon: float = 0.01
-    """Exploration rate (paper: 0.01)."""
+    """Probability of starting an exploratory class on a tick (paper: 0.01)."""
+    explore_hold: int = 30
+    """An exploratory class is held for 1 … this many ticks (uniform)."""
     batch_size: int = 64
     """Minibatch size (paper: 64)."""
-    buffer_size: int = 50_000
-    warmup_steps: int = 1_000
+    buffer_size: int = 100_000
+    warmup_steps: int = 2_000
     """Transitions collected before the first update."""
-    train_every: int = 1
+    train_every: int = 2
+    """Ticks between updates."""
     target_sync: int = 500
     """Updates between target-network synchronisations."""
     grad_clip: float = 10.0
     """Largest gradient norm per update."""
-    prior_q: float = 0.5
-    """Q₀ of the perceptron's class in the initialisation (others 0)."""
-    prior_samples: int = 20_000
-    prior_epochs: int = 30
-    margin: float = 0.2
-    """m: how far the perceptron's manoeuvre is kept ahead on blocked states."""
-    margin_weight: float = 1.0
-    """λ of the large-margin term (0 switches the regularisation off)."""
+    advantage_shrink: float = 1.0
+    """Weight of the squared learned advantage in the loss: the learned part departs from the prior's
+    ranking only as far as the TD targets keep pushing it (where data is thin, the prior decides)."""
+    prior_margin: float = 0.1
+    """How far the perceptron's class is ahead of the others in the prior (per differing sonar), in Q units."""
     threshold_cm: float = DEFAULT_THRESHOLD_CM
 
 
-# --- the network as plain arrays during training ------------------------------------------------
+# --- the two parts and their sum ------------------------------------------------------------------
 
 
 def condition(x: FloatArray) -> FloatArray:
+    """Raw observations (n, 5) → the network's inputs in [-1, 1] (clamped to the input box)."""
     low, high = np.asarray(INPUT_LOW), np.asarray(INPUT_HIGH)
     result: FloatArray = (np.clip(x, low, high) - (high + low) / 2) / ((high - low) / 2)
     return result
 
 
-def q_values(params: list[FloatArray], u: FloatArray) -> FloatArray:
+def q_values(params: Params, u: FloatArray) -> FloatArray:
+    """A one-hidden-layer ReLU network on conditioned inputs: the learned part, the prior or their sum."""
     w1, b1, w2, b2 = params
     result: FloatArray = np.maximum(u @ w1.T + b1, 0.0) @ w2.T + b2
     return result
 
 
-def loss_and_grads(
-    params: list[FloatArray],
-    u: FloatArray,
-    actions: NDArray[np.int64],
-    targets: FloatArray,
-    prior_actions: NDArray[np.int64],
-    blocked: NDArray[np.bool_],
-    config: PqlfConfig,
-) -> tuple[float, list[FloatArray]]:
-    """MSE on the taken actions' Q-values plus the large-margin term on blocked states."""
+def perceptron_patterns(perceptron: DenseReluNetwork, threshold_cm: float) -> FloatArray:
+    """The (L, F, R) blocked pattern (8, 3) of each class, read from the perceptron's answers.
+
+    The perceptron is asked once per pattern (a blocked sonar at a quarter of the threshold, a clear one at
+    four times it); raises ``ValueError`` unless the eight answers are the eight classes.
+    """
+    bits = np.array([[(p >> 2) & 1, (p >> 1) & 1, p & 1] for p in range(8)], dtype=np.float64)
+    ranges = np.where(bits > 0, 0.25 * threshold_cm, 4.0 * threshold_cm)
+    classes = perceptron.predict(ranges)
+    if sorted(classes.tolist()) != list(range(NUM_ACTIONS)):
+        raise ValueError(f"the perceptron answers {classes.tolist()} on the eight blocked patterns, not each class")
+    patterns = np.zeros((NUM_ACTIONS, 3))
+    patterns[classes] = bits
+    return patterns
+
+
+def table_patterns() -> FloatArray:
+    """The (L, F, R) blocked pattern (8, 3) of each class of the seven-case table itself."""
+    return np.array([[float(b) for b in row.blocked] for row in STEERING_TABLE])
+
+
+def prior_params(perceptron: DenseReluNetwork | None, config: PqlfConfig) -> Params:
+    """The prior network: ``prior_margin`` · (2 v_a·b − |v_a|²), centred over the classes (module docstring).
+
+    ``b`` are the three blocked indicators, each two ReLU units (``relu(T − r) − relu(T − 1 − r)``: 1 at
+    ``T − 1`` cm and below, 0 from ``T`` up — exact on whole-cm readings); ``v_a`` is class a's pattern.
+    At every pattern the class whose pattern it is leads by ``prior_margin`` times the Hamming distance.
+    ``perceptron=None`` takes the patterns from the table (what the perceptron learns; for tests and exports).
+    """
+    patterns = table_patterns() if perceptron is None else perceptron_patterns(perceptron, config.threshold_cm)
+    centre, half = (INPUT_HIGH[0] + INPUT_LOW[0]) / 2, (INPUT_HIGH[0] - INPUT_LOW[0]) / 2
+    t, m = config.threshold_cm, config.prior_margin
+    w1, b1 = np.zeros((6, 5)), np.zeros(6)
+    for k in range(3):
+        w1[2 * k, k] = w1[2 * k + 1, k] = -half  # r = centre + half · u
+        b1[2 * k], b1[2 * k + 1] = t - centre, t - 1.0 - centre
+    w2 = np.zeros((NUM_ACTIONS, 6))
+    w2[:, 0::2], w2[:, 1::2] = 2.0 * m * patterns, -2.0 * m * patterns
+    b2 = -m * np.sum(patterns, axis=1)
+    w2 -= w2.mean(axis=0)
+    b2 -= b2.mean()
+    return [w1, b1, w2, b2]
+
+
+def total_q(params: Params, prior: Params, u: FloatArray) -> FloatArray:
+    result: FloatArray = q_values(params, u) + q_values(prior, u)
+    return result
+
+
+def td_loss_and_grads(params: Params, u: FloatArray, actions: NDArray[np.int64], targets: FloatArray,
+                      prior_taken: FloatArray, shrink: float) -> tuple[float, Params]:  # fmt: skip
+    """MSE between Q(s, a) = prior + Q_θ and the targets (Eq. 5) plus ``shrink`` · mean squared learned
+    advantage (Q_θ minus its mean over the classes); gradients for θ only."""
     w1, b1, w2, b2 = params
     n = len(actions)
     z = u @ w1.T + b1
     h = np.maximum(z, 0.0)
     q = h @ w2.T + b2
     rows = np.arange(n)
-    err = q[rows, actions] - targets
-    loss = float(np.mean(err**2))
-    grad_q = np.zeros_like(q)
-    grad_q[rows, actions] = 2.0 * err / n
-    if config.margin_weight and blocked.any():
-        lifted = q + config.margin * (np.arange(q.shape[1])[None, :] != prior_actions[:, None])
-        best = lifted.argmax(axis=1)
-        active = blocked & (lifted[rows, best] > q[rows, prior_actions])
-        k = config.margin_weight / n
-        loss += float(k * n * np.mean(np.where(active, lifted[rows, best] - q[rows, prior_actions], 0.0)))
-        np.add.at(grad_q, (rows[active], best[active]), k)
-        np.add.at(grad_q, (rows[active], prior_actions[active]), -k)
-    grad_h = grad_q @ w2
-    grad_z = grad_h * (z > 0)
+    err = q[rows, actions] + prior_taken - targets
+    advantage = q - q.mean(axis=1, keepdims=True)
+    grad_q = (2.0 * shrink / q.size) * advantage
+    grad_q[rows, actions] += 2.0 * err / n
+    grad_z = (grad_q @ w2) * (z > 0)
+    loss = float(np.mean(err**2) + shrink * np.mean(advantage**2))
     return loss, [grad_z.T @ u, grad_z.sum(0), grad_q.T @ h, grad_q.sum(0)]
 
 
-def clip_grads(grads: list[FloatArray], limit: float) -> None:
+def clip_grads(grads: Params, limit: float) -> None:
     norm = math.sqrt(sum(float(np.sum(g * g)) for g in grads))
     if norm > limit:
         for g in grads:
             g *= limit / norm
 
 
-def to_network(params: list[FloatArray], config: PqlfConfig, seed: int, episodes: int) -> DenseReluNetwork:
-    w1, b1, w2, b2 = (p.copy() for p in params)
+def to_network(params: Params, prior: Params, config: PqlfConfig, seed: int, episodes: int) -> DenseReluNetwork:
+    """The fused Q-function as one network: hidden units side by side, output layers added."""
+    w1 = np.vstack([params[0], prior[0]])
+    b1 = np.concatenate([params[1], prior[1]])
+    w2 = np.hstack([params[2], prior[2]])
+    b2 = params[3] + prior[3]
     return DenseReluNetwork(
         input_low=np.asarray(INPUT_LOW),
         input_high=np.asarray(INPUT_HIGH),
@@ -162,54 +226,25 @@ def to_network(params: list[FloatArray], config: PqlfConfig, seed: int, episodes
             "outputs": "q_values",
             "seed": seed,
             "episodes": episodes,
+            "learned_hidden": int(params[0].shape[0]),
+            "prior_hidden": int(prior[0].shape[0]),
             "config": asdict(config),
         },
     )
 
 
-# --- the perceptron prior -------------------------------------------------------------------------
-
-
-def prior_actions(perceptron: DenseReluNetwork | None, x: FloatArray, threshold_cm: float) -> NDArray[np.int64]:
-    """The perceptron's class for raw observations (n, 5); the table's when no perceptron is given."""
-    if perceptron is None:
-        return classify_many(x[:, :3], threshold_cm)
-    result: NDArray[np.int64] = perceptron.predict(x[:, :3])
-    return result
-
-
-def fit_prior(params: list[FloatArray], perceptron: DenseReluNetwork | None, config: PqlfConfig,
-              rng: np.random.Generator) -> None:  # fmt: skip
-    """Regress the network onto Q₀ (see the module docstring), in place."""
-    low, high = np.asarray(INPUT_LOW), np.asarray(INPUT_HIGH)
-    x = rng.uniform(low, high, size=(config.prior_samples, 5))
-    x[: config.prior_samples // 2, :3] = rng.uniform(0.0, 60.0, size=(config.prior_samples // 2, 3))
-    a_p = prior_actions(perceptron, x, config.threshold_cm)
-    target = np.zeros((len(x), NUM_ACTIONS))
-    target[np.arange(len(x)), a_p] = config.prior_q
-    u = condition(x)
-    opt = Optimizer("adam", config.learning_rate, params)
-    for _ in range(config.prior_epochs):
-        order = rng.permutation(len(x))
-        for start in range(0, len(x), config.batch_size):
-            b = order[start : start + config.batch_size]
-            w1, b1, w2, b2 = params
-            z = u[b] @ w1.T + b1
-            h = np.maximum(z, 0.0)
-            grad_q = 2.0 * (h @ w2.T + b2 - target[b]) / (len(b) * NUM_ACTIONS)
-            grad_z = (grad_q @ w2) * (z > 0)
-            opt.step(params, [grad_z.T @ u[b], grad_z.sum(0), grad_q.T @ h, grad_q.sum(0)])
-
-
 # --- training state -------------------------------------------------------------------------------
+
+BUFFER_FIELDS: Final = ("obs", "action", "reward", "next_obs", "done")
 
 
 @dataclass
 class PqlfState:
     """Everything a checkpoint holds."""
 
-    params: list[FloatArray]
-    target: list[FloatArray]
+    params: Params
+    target: Params
+    prior: Params
     optimizer: Optimizer
     buffer: dict[str, FloatArray]
     """Replay buffer arrays: obs (N, 5), action, reward, next_obs (N, 5), done."""
@@ -224,42 +259,36 @@ class PqlfState:
 
 
 def new_state(config: PqlfConfig, seed: int, perceptron: DenseReluNetwork | None) -> PqlfState:
+    """Random hidden layer, zero output layer: Q starts as the prior."""
     rng = np.random.default_rng([seed, 0xF05E])
     params = init_params(5, config.hidden, NUM_ACTIONS, rng)
-    fit_prior(params, perceptron, config, rng)
+    params[2][:] = 0.0
+    prior = prior_params(perceptron, config)
     n = config.buffer_size
     buffer = {"obs": np.zeros((n, 5)), "action": np.zeros(n), "reward": np.zeros(n),
               "next_obs": np.zeros((n, 5)), "done": np.zeros(n)}  # fmt: skip
-    return PqlfState(params, [p.copy() for p in params], Optimizer("adam", config.learning_rate, params),
+    return PqlfState(params, [p.copy() for p in params], prior, Optimizer("adam", config.learning_rate, params),
                      buffer, 0, 0, 0, [])  # fmt: skip
 
 
 def _store(state: PqlfState, obs: FloatArray, a: int, r: float, obs2: FloatArray, done: bool) -> None:
-    i = state.cursor
-    buf = state.buffer
-    buf["obs"][i], buf["action"][i], buf["reward"][i], buf["next_obs"][i], buf["done"][i] = (
-        obs,
-        a,
-        r,
-        obs2,
-        done,
-    )
+    i, buf = state.cursor, state.buffer
+    buf["obs"][i], buf["action"][i], buf["reward"][i], buf["next_obs"][i], buf["done"][i] = obs, a, r, obs2, done
     state.cursor = (i + 1) % len(buf["action"])
     state.size = min(state.size + 1, len(buf["action"]))
 
 
-def _update(
-    state: PqlfState, config: PqlfConfig, perceptron: DenseReluNetwork | None, rng: np.random.Generator
-) -> None:
+def _update(state: PqlfState, config: PqlfConfig, rng: np.random.Generator) -> None:
     idx = rng.integers(state.size, size=config.batch_size)
     buf = state.buffer
-    x, x2 = buf["obs"][idx], buf["next_obs"][idx]
+    u, u2 = condition(buf["obs"][idx]), condition(buf["next_obs"][idx])
     actions = buf["action"][idx].astype(np.int64)
-    next_q = q_values(state.target, condition(x2)).max(axis=1)
+    q2 = total_q(state.target, state.prior, u2)
+    a2 = executed_many(buf["next_obs"][idx], q2.argmax(axis=1), config.threshold_cm)
+    next_q = q2[np.arange(len(idx)), a2]
     targets = buf["reward"][idx] + config.gamma * (1.0 - buf["done"][idx]) * next_q
-    blocked = np.any(x[:, :3] < config.threshold_cm, axis=1)
-    a_p = prior_actions(perceptron, x, config.threshold_cm)
-    _, grads = loss_and_grads(state.params, condition(x), actions, targets, a_p, blocked, config)
+    prior_taken = q_values(state.prior, u)[np.arange(len(idx)), actions]
+    _, grads = td_loss_and_grads(state.params, u, actions, targets, prior_taken, config.advantage_shrink)
     clip_grads(grads, config.grad_clip)
     state.optimizer.step(state.params, grads)
     state.updates += 1
@@ -267,31 +296,42 @@ def _update(
         state.target = [p.copy() for p in state.params]
 
 
-def greedy(params: list[FloatArray], obs: FloatArray, perceptron: DenseReluNetwork | None, config: PqlfConfig) -> int:
-    """The greedy class with the run-time safety rule (module docstring, point 3)."""
-    a = int(np.argmax(q_values(params, condition(obs[None, :]))[0]))
-    if a == 0 and np.any(obs[:3] < config.threshold_cm):
-        a = int(prior_actions(perceptron, obs[None, :], config.threshold_cm)[0])
-    return a
+def executed(obs: FloatArray, chosen: int, threshold_cm: float) -> int:
+    """The class the controller acts on for ``chosen`` (``controller.goal.arbitrate``)."""
+    return arbitrate(table_class(float(obs[0]), float(obs[1]), float(obs[2]), threshold_cm), chosen)[0]
 
 
-def run_episode(state: PqlfState, config: PqlfConfig, perceptron: DenseReluNetwork | None, seed: int,
-                episode: int, env: Any) -> EpisodeRecord:  # fmt: skip
+def executed_many(x: FloatArray, chosen: NDArray[np.int64], threshold_cm: float) -> NDArray[np.int64]:
+    """:func:`executed` for observations (n, 5) and answers (n,)."""
+    table = classify_many(x[:, :3], threshold_cm)
+    answer = np.where(chosen == CLEAR_CLASS, table, chosen)
+    result: NDArray[np.int64] = np.where(table == CLEAR_CLASS, CLEAR_CLASS, answer)
+    return result
+
+
+def greedy(state: PqlfState, obs: FloatArray) -> int:
+    """The argmax of the fused Q-function (what the exported network answers)."""
+    return int(np.argmax(total_q(state.params, state.prior, condition(obs[None, :]))[0]))
+
+
+def run_episode(state: PqlfState, config: PqlfConfig, seed: int, episode: int, env: Any) -> EpisodeRecord:
     rng = np.random.default_rng([seed, episode, 2])
     obs32, info = env.reset(seed=episode_seed(seed, episode), options=episode_options(episode))
     obs = obs32.astype(np.float64)
-    total, max_q_sum, steps = 0.0, 0.0, 0
+    total, max_q_sum, steps, hold, held_class = 0.0, 0.0, 0, 0, 0
     while True:
-        max_q_sum += float(q_values(state.params, condition(obs[None, :])).max())
-        if rng.random() < config.epsilon:
-            a = int(rng.integers(NUM_ACTIONS))
-        else:
-            a = greedy(state.params, obs, perceptron, config)
+        q = total_q(state.params, state.prior, condition(obs[None, :]))[0]
+        max_q_sum += float(q[executed(obs, int(np.argmax(q)), config.threshold_cm)])
+        if hold == 0 and rng.random() < config.epsilon:
+            hold, held_class = int(rng.integers(1, config.explore_hold + 1)), int(rng.integers(NUM_ACTIONS))
+        chosen = held_class if hold > 0 else int(np.argmax(q))
+        hold = max(hold - 1, 0)
+        a = executed(obs, chosen, config.threshold_cm)
         obs2_32, reward, terminated, truncated, info = env.step(a)
         obs2 = obs2_32.astype(np.float64)
         _store(state, obs, a, float(reward), obs2, bool(terminated))
         if state.size >= config.warmup_steps and steps % config.train_every == 0:
-            _update(state, config, perceptron, rng)
+            _update(state, config, rng)
         total += float(reward)
         steps += 1
         obs = obs2
@@ -309,15 +349,17 @@ def train(
     on_episode: Callable[[PqlfState], None] | None = None,
     until: int | None = None,
 ) -> PqlfState:
-    """Initialise from the perceptron (or continue ``state``) and train up to ``config.episodes``.
+    """Start from the perceptron (or continue ``state``) and train up to ``config.episodes``.
 
-    ``perceptron`` is the supervised model (3 range inputs); ``None`` uses the
-    seven-case table itself as the prior.
+    Raises ``ValueError`` without a perceptron and without a state to continue.
     """
-    state = state or new_state(config, seed, perceptron)
+    if state is None:
+        if perceptron is None:
+            raise ValueError("PQLF needs the supervised perceptron (or a checkpoint state) to start from")
+        state = new_state(config, seed, perceptron)
     env = make_env(config.max_steps)
     for episode in range(state.episodes_done, config.episodes if until is None else min(until, config.episodes)):
-        state.history.append(run_episode(state, config, perceptron, seed, episode, env))
+        state.history.append(run_episode(state, config, seed, episode, env))
         if on_episode is not None:
             on_episode(state)
     return state
@@ -333,10 +375,10 @@ def save_checkpoint(state: PqlfState, config: PqlfConfig, seed: int, path: Path)
               "history_csv": history_csv(state.history)}  # fmt: skip
     arrays: dict[str, Any] = {"header": np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)}
     for k in range(4):
-        arrays[f"p{k}"], arrays[f"t{k}"] = state.params[k], state.target[k]
+        arrays[f"p{k}"], arrays[f"t{k}"], arrays[f"q{k}"] = state.params[k], state.target[k], state.prior[k]
         arrays[f"m{k}"], arrays[f"v{k}"] = state.optimizer.m[k], state.optimizer.v[k]
     for name, values in state.buffer.items():
-        arrays[f"buf_{name}"] = values
+        arrays[f"buf_{name}"] = values[: state.size]
     out = io.BytesIO()
     np.savez_compressed(out, **arrays)
     write_bytes_atomic(path, out.getvalue())
@@ -348,20 +390,19 @@ def load_checkpoint(path: Path) -> tuple[PqlfState, dict[str, Any]]:
         header = json.loads(bytes(data["header"]).decode())
         if header.get("algo") != "pqlf":
             raise ValueError(f"{path} is not a PQLF checkpoint")
+        config = header["config"]
         params = [data[f"p{k}"].copy() for k in range(4)]
-        optimizer = Optimizer("adam", float(header["config"]["learning_rate"]), params)
+        optimizer = Optimizer("adam", float(config["learning_rate"]), params)
         optimizer.m = [data[f"m{k}"].copy() for k in range(4)]
         optimizer.v = [data[f"v{k}"].copy() for k in range(4)]
         optimizer.step_count = int(header["adam_steps"])
-        buffer = {name: data[f"buf_{name}"].copy() for name in ("obs", "action", "reward", "next_obs", "done")}
-        state = PqlfState(
-            params,
-            [data[f"t{k}"].copy() for k in range(4)],
-            optimizer,
-            buffer,
-            int(header["size"]),
-            int(header["cursor"]),
-            int(header["updates"]),
-            read_history_csv(header["history_csv"]),
-        )
+        buffer = {}
+        for name in BUFFER_FIELDS:
+            stored = data[f"buf_{name}"]
+            full = np.zeros((int(config["buffer_size"]), *stored.shape[1:]))
+            full[: len(stored)] = stored
+            buffer[name] = full
+        state = PqlfState(params, [data[f"t{k}"].copy() for k in range(4)], [data[f"q{k}"].copy() for k in range(4)],
+                          optimizer, buffer, int(header["size"]), int(header["cursor"]), int(header["updates"]),
+                          read_history_csv(header["history_csv"]))  # fmt: skip
     return state, header

@@ -3,7 +3,9 @@
 State: each sonar range bucketed near / mid / far (below 20 cm = the table's
 "blocked", below 50 cm, beyond) and the goal bearing in eight 45° sectors
 (sector 0 straight ahead): 3³ · 8 = 216 states. Actions: the eight table
-classes of the environment. One-step Q-learning,
+classes of the environment, through the controller's arbitration
+(``controller.goal.arbitrate``: it only picks the manoeuvre while a sonar is
+blocked), as in the evaluation. One-step Q-learning on the class executed,
 ``Q(s,a) += α (r + γ max Q(s′,·) − Q(s,a))``, ε-greedy; no perceptron, no
 table prior. Everything is seeded from ``(seed, episode)``, so a run resumed
 from a checkpoint continues exactly as if it had never stopped.
@@ -22,6 +24,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from controller.files import write_json_atomic
+from controller.goal import arbitrate, table_class
+from controller.steering import DEFAULT_THRESHOLD_CM
 from sim_stub import NUM_ACTIONS
 from training.rl_common import EpisodeRecord, episode_options, history_csv, make_env, read_history_csv
 
@@ -42,8 +46,8 @@ class QLearningConfig:
     """Decisions (100 ms ticks) per episode before truncation."""
     alpha: float = 0.1
     """Learning rate of the table update."""
-    gamma: float = 0.9
-    """Discount factor (paper: 0.9)."""
+    gamma: float = 0.99
+    """Discount factor per 100 ms tick (paper: 0.9; the same as PQLF's, see ``training.pqlf``)."""
     epsilon_start: float = 0.2
     """Exploration rate at episode 0, decaying linearly ..."""
     epsilon_end: float = 0.01
@@ -123,7 +127,8 @@ def run_episode(config: QLearningConfig, table: QTable, seed: int, episode: int,
     total, max_q_sum, steps = 0.0, 0.0, 0
     q = table.q
     while True:
-        a = int(rng.integers(NUM_ACTIONS)) if rng.random() < eps else int(np.argmax(q[s]))
+        chosen = int(rng.integers(NUM_ACTIONS)) if rng.random() < eps else int(np.argmax(q[s]))
+        a = arbitrate(table_class(float(obs[0]), float(obs[1]), float(obs[2]), DEFAULT_THRESHOLD_CM), chosen)[0]
         obs, reward, terminated, truncated, info = env.step(a)
         s2 = state_index(obs, table.range_edges_cm)
         target = reward + (0.0 if terminated else config.gamma * float(q[s2].max()))

@@ -39,7 +39,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--perceptron",
         type=Path,
         default=DEFAULT_PERCEPTRON,
-        help="PQLF: folder or file of the trained perceptron (model.json); 'table' uses the table as prior",
+        help="PQLF: folder or file of the trained perceptron (model.json), the prior PQLF starts from",
     )
     parser.add_argument("--resume", action="store_true", help="continue from OUT's checkpoint")
     parser.add_argument("--checkpoint-every", type=int, default=25, help="episodes between checkpoints")
@@ -63,9 +63,8 @@ def pqlf_config(args: argparse.Namespace) -> pqlf.PqlfConfig:
     return replace(c, **{k: v for k, v in overrides.items() if v is not None})
 
 
-def load_perceptron(path: Path) -> DenseReluNetwork | None:
-    """The perceptron, or ``None`` for the literal ``table``."""
-    return None if str(path) == "table" else DenseReluNetwork.load(path)
+def load_perceptron(path: Path) -> DenseReluNetwork:
+    return DenseReluNetwork.load(path)
 
 
 def train_ql(args: argparse.Namespace) -> dict[str, Any]:
@@ -95,11 +94,12 @@ def train_ql(args: argparse.Namespace) -> dict[str, Any]:
 def train_pqlf(args: argparse.Namespace) -> dict[str, Any]:
     config, out = pqlf_config(args), args.out
     ckpt = out / "checkpoint.npz"
-    perceptron = load_perceptron(args.perceptron)
-    state = None
+    state, perceptron = None, None
     if args.resume and ckpt.is_file():
         state, header = pqlf.load_checkpoint(ckpt)
         config = replace(pqlf.PqlfConfig(**header["config"]), episodes=config.episodes)
+    else:
+        perceptron = load_perceptron(args.perceptron)
     started = time.perf_counter()
     bar = progress_bar(config.episodes, state.episodes_done if state else 0, "pqlf", args.progress)
 
@@ -112,8 +112,8 @@ def train_pqlf(args: argparse.Namespace) -> dict[str, Any]:
     if bar is not None:
         bar.close()
     pqlf.save_checkpoint(state, config, args.seed, ckpt)
-    network = pqlf.to_network(state.params, config, args.seed, state.episodes_done)
-    network.metadata["perceptron"] = "table" if perceptron is None else str(args.perceptron)
+    network = pqlf.to_network(state.params, state.prior, config, args.seed, state.episodes_done)
+    network.metadata["perceptron"] = str(args.perceptron)
     network.save(out / MODEL_FILENAME)
     write_curves(state.history, out, "PQLF", plots=not args.no_plot)
     last = state.history[-50:]

@@ -34,3 +34,17 @@ def test_table_navigator_turns_away_when_blocked():
 def test_global_replanning_reaches_the_goal_on_an_easy_map(tmp_path):
     result = run_trial(Trial("global", "free", 50, 0, str(tmp_path)))
     assert result.at_goal and not result.collision_static
+
+
+def test_class_navigators_follow_the_controllers_rules():
+    scenario = Scenario.generate("free", 50, 1)
+    straight = bl.ClassNavigator("straight", lambda obs: 2)
+    straight.reset(scenario)
+    behind = bl.Observation((300.0, 300.0, 300.0), (1.0, 1.0), 0.0, (-5.0, 3.0))  # goal behind, to the right
+    assert straight.decide(behind) == (30.0, 0.2)  # manoeuvre while clear: goal seeking, 30° per tick at most
+    assert straight.decide(bl.Observation((10.0, 300.0, 12.0), (1.0, 1.0), 0.0, (5.0, 5.0))) == (0.0, 0.2)
+    assert straight.decide(bl.Observation((10.0, 300.0, 300.0), (1.0, 1.0), 0.0, (5.0, 5.0))) == (0.0, 0.2)
+    clear = bl.ClassNavigator("clear", lambda obs: 0)
+    clear.reset(scenario)
+    assert clear.decide(bl.Observation((300.0, 10.0, 300.0), (1.0, 1.0), 0.0, (5.0, 5.0))) == (90.0, 0.0)
+    assert (clear.blocked_ticks, clear.deviating_ticks, straight.deviating_ticks) == (1, 0, 1)

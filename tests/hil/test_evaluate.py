@@ -1,16 +1,23 @@
-"""The evaluation: seeded trials are reproducible, any Executor works, tables and checks have their shape."""
+"""The evaluation: seeded trials are reproducible, any Executor works, the statistics, the --quick run's files."""
 
 from __future__ import annotations
 
+import json
+import math
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
-from hil.evaluate import CONFIGS, Trial, done_when, metric_table, run_trial, run_trials
+from hil import paper_tables as pt
+from hil.evaluate import CONFIGS, Trial, TrialResult, done_when, main, metric_table, run_trial, run_trials
 
 
 def untimed(results):
     """Results without the per-step decision time (the one measured, not simulated, figure)."""
     return [replace(r, mean_decide_s=0.0) for r in results]
+
+
+def outcome(method: str, config: str, success: bool, static: bool = False) -> TrialResult:
+    return TrialResult(method, config, 0, success, success, static, False, 100, 5.0, 6.0, 5.0, 5.0, 0.001)
 
 
 def test_trial_is_reproducible(tmp_path):
@@ -25,5 +32,34 @@ def test_any_executor_and_tables(tmp_path):
     assert untimed(results) == untimed(run_trials(trials, workers=1))
     table = metric_table(results, "success")
     assert set(table) == {f"{m}{n}" for m, n in CONFIGS}
-    checks = done_when(results)
-    assert "free_static_collisions_within_5pct" in checks
+    assert "free_static_collisions_within_5pct" in done_when(results)
+
+
+def test_success_statistics_and_welch():
+    ours = [outcome("pqlf", "free50", k < 27) for k in range(30)]
+    theirs = [outcome("table", "free50", k < 18) for k in range(30)]
+    s = pt.success_stats(ours)
+    assert s["n"] == 30 and math.isclose(s["mean"], 90.0) and s["ci_low"] < 90.0 < s["ci_high"] <= 100.0
+    t, p = pt.welch(ours, theirs)
+    assert t > 0 and 0 < p < 0.05
+    assert pt.welch(ours[:27], theirs[:18]) == (0.0, 1.0)  # both all-successful: no difference
+    checks = done_when([*ours, *theirs, *(outcome("ql", "free50", False, static=k < 3) for k in range(30))])
+    assert checks["pqlf_beats_table_and_ql"] and not checks["free_static_collisions_within_5pct"]
+    assert pt.strongest_baseline([*ours, *theirs]) == "table"
+
+
+def test_quick_run_writes_every_table_figure_and_check(tmp_path):
+    assert main(["--quick", "--out", str(tmp_path), "--workers", "1"]) == 0
+    for name in ("report.md", "trials.csv", "moving_cost.csv", "detour_pct.csv", "mean_decide_s.csv", "success.csv",
+                 "table6.json", "table11.csv", "table12.json", "done_when.json", "summary.json"):  # fmt: skip
+        assert (tmp_path / name).stat().st_size > 0, name
+    figures = {p.name for p in (tmp_path / "figures").glob("*.png")}
+    assert {f"fig{k}" for k in (5, 7, 8, 9, 10, 11, 12, 13)} == {name.split("_")[0] for name in figures}
+    checks = json.loads((tmp_path / "done_when.json").read_text())
+    assert {"pqlf_beats_table_and_ql", "success_tests", "free_static_collisions_within_5pct"} <= set(checks)
+    assert [t["b"] for t in checks["success_tests"]] == ["table", "ql"]
+    report = (tmp_path / "report.md").read_text()
+    for heading in ("Table 2", "Table 3", "Table 4", "Table 5", "Table 6", "Table 11", "Table 12", "Tables 9–10"):
+        assert heading in report, heading
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["seconds"] > 0 and summary["commit"]
