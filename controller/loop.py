@@ -73,7 +73,11 @@ class ControllerConfig:
     forward_speed_mps: float = 0.2
     """Forward speed while goal seeking."""
     avoid_speed_mps: float | None = None
-    """Forward speed during a manoeuvre; None = ``forward_speed_mps``."""
+    """Forward speed of a manoeuvre that drives straight on (the corridor class); None = ``forward_speed_mps``."""
+    turn_speed_mps: float = 0.0
+    """Forward speed of a manoeuvre that turns (steering ≠ 0°): 0 turns on the spot, as the evaluation and
+    ``sim_stub.NavEnv`` execute a class. At 0.2 m/s a 90° turn would sweep a 0.36 m circle into what the
+    sonars saw at 20 cm."""
     max_steering_step_deg: float | None = 30.0
     """Largest change of the goal-seeking steering command per tick; None = unlimited."""
     min_range_cm: int = 0
@@ -99,7 +103,8 @@ class ControllerConfig:
             raise ValueError(f"period must be positive, got {self.period_ns} ns")
         if not (math.isfinite(self.threshold_cm) and self.threshold_cm > 0):
             raise ValueError(f"threshold must be finite and positive, got {self.threshold_cm}")
-        speeds = (self.forward_speed_mps, self.avoid_speed_mps if self.avoid_speed_mps is not None else 0.0)
+        avoid = self.avoid_speed_mps if self.avoid_speed_mps is not None else 0.0
+        speeds = (self.forward_speed_mps, avoid, self.turn_speed_mps)
         if not all(math.isfinite(v) and v >= 0 for v in speeds):
             raise ValueError(f"speeds must be finite and non-negative, got {speeds}")
         if not (math.isfinite(self.long_loop_factor) and self.long_loop_factor >= 1.0):
@@ -160,6 +165,7 @@ class Controller:
         self._threshold = config.threshold_cm
         self._speed = config.forward_speed_mps
         self._avoid_speed = config.avoid_speed_mps if config.avoid_speed_mps is not None else self._speed
+        self._turn_speed = config.turn_speed_mps
         self._previous_steering = 0.0
         self._policy_class = -1
         self._bearing = math.nan
@@ -227,7 +233,8 @@ class Controller:
             self.overrides[override] += 1
         if class_id:
             self.last_reason = _CLASS_NAMES[class_id]
-            return self._command(k, Mode.AVOID, class_id, TABLE_ANGLE_DEG[class_id], self._avoid_speed)
+            angle = TABLE_ANGLE_DEG[class_id]
+            return self._command(k, Mode.AVOID, class_id, angle, self._turn_speed if angle else self._avoid_speed)
         self.last_reason = "goal"
         steering = self.seeker.steer(error_deg, self._previous_steering)
         return self._command(k, Mode.GOAL, 0, steering, self._speed)

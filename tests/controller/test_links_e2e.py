@@ -348,7 +348,7 @@ def test_every_row_of_the_table(bench):
                 row.class_id,
                 row.steering_deg,
             )
-        assert command.speed_mps > 0
+        assert command.speed_mps > 0 if not row.steering_deg else command.speed_mps == 0.0  # turns on the spot
     assert bench.link.rejected == {}
     assert driver.controller.failsafe_counts == {}
 

@@ -106,7 +106,7 @@ def test_every_blocked_pattern_is_the_tables_manoeuvre(row):
         row.class_id,
         row.steering_deg,
     )
-    assert command.speed_mps == 0.2
+    assert command.speed_mps == (0.2 if row.steering_deg == 0 else 0.0)  # turns on the spot, the corridor drives on
 
 
 def test_the_policy_picks_the_manoeuvre_when_blocked():

@@ -11,6 +11,8 @@ from controller.policies import TablePolicy
 from hil.__main__ import main
 from hil.bench import BenchOptions, run_bench
 from hil.recording import read_log
+from sim_stub.plant import PlantConfig
+from sim_stub.sensors import SonarConfig
 
 pytestmark = pytest.mark.usefixtures("no_leaks")
 
@@ -77,8 +79,9 @@ def test_help_explains_every_flag(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_a_collision_is_counted_in_the_trial_and_the_aggregate_and_fails_the_trial() -> None:
-    """random100-s1: the table-only robot meets a moving obstacle (the plant counts every contact start)."""
-    report = run_bench(BenchOptions("random", 100, 1, "can", seed=1, progress=False), TablePolicy())
+    """Sonars with a 1° beam leave the robot blind to what it grazes: the plant counts every contact start."""
+    narrow = PlantConfig(sonar=SonarConfig(half_angle_deg=1.0, side_half_angle_deg=1.0, rays_per_sonar=1))
+    report = run_bench(BenchOptions("random", 100, 1, "can", seed=1, plant=narrow, progress=False), TablePolicy())
     [trial] = report["trials"]
     assert trial["collisions"]["total"] >= 1 and not trial["success"]
     assert report["aggregate"]["collisions"] == trial["collisions"]["total"]
