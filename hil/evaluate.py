@@ -412,7 +412,10 @@ def report(header: dict[str, Any], sections: Sequence[str], checks: dict[str, An
         lines.append(f"- success {t['a']} {100 * t['rate_a']:.1f} % vs {t['b']} {100 * t['rate_b']:.1f} % "
                      f"(n {t['n_a']}/{t['n_b']}): Welch t = {t['t']:.3f}, p = {t['p']:.3g}")  # fmt: skip
     if checks:
-        lines += [f"- PQLF beats table and Q-learning on success: {checks['pqlf_beats_table_and_ql']}",
+        tests = checks.get("success_tests", [])
+        significant = bool(tests) and all(t["p"] < 0.05 for t in tests)
+        lines += [f"- PQLF's success rate higher than table's and Q-learning's: {checks['pqlf_beats_table_and_ql']}"
+                  f" ({'significant' if significant else 'not significant'} at the 5 % level)",
                   f"- static collisions ≤ 5 % in every Free configuration: "
                   f"{checks['free_static_collisions_within_5pct']}", ""]  # fmt: skip
     return "\n".join(lines) + "\n" + SETTING_NOTES + "\n" + "\n".join(sections)
