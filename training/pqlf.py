@@ -35,16 +35,35 @@ What the agent can change is which manoeuvre is taken while a sonar is blocked
 (turn left or right, drive on along a wall, leave a corridor that closes in);
 while nothing is blocked the controller steers to the goal.
 
-Q-learning: replay buffer, minibatch 64, targets ``r + γ·Q_target(s′, a′)`` with
-``a′`` the class the controller would execute for the greedy answer in ``s′``
-(in a clear state only goal seeking can happen), 0 after a terminal step, from
-a target network synchronised every ``target_sync`` updates, Adam.
-Exploration: with probability ε (0.01, the paper's) a random class is started
-and held for 1 … ``explore_hold`` ticks (temporally extended ε-greedy): a
-single random 100 ms tick turns the robot 9° and teaches nothing. All
-randomness comes from ``(seed, episode)``; a checkpoint holds the parameters,
-optimiser moments, target network, prior, replay buffer and history, so a
-resumed run continues exactly.
+Decisions (semi-Markov, our choice): the payoff of a manoeuvre (drive on along a
+wall instead of turning away, leave a corridor that closes in) shows tens of
+ticks later, far below what one 100 ms tick changes. So a class chosen while a
+sonar is blocked is kept while the same sonars stay blocked, up to
+``decision_hold`` ticks, and Q(s, a) is the value of keeping ``a`` that long and
+then acting greedily. The evaluated network still answers every tick (as a
+receding-horizon use of these values); where its answer stays the same within
+a blocked pattern, that is the held decision.
+
+Q-learning: replay buffer, minibatch 64, ``n_step``-tick returns: each tick's
+target is ``Σ_{i<k} γ^i r_i + γ^k · Q_target(s_k, a′)``, where the return runs
+``k ≤ n_step`` ticks and stops early at the next free decision (a tick where a
+class is chosen while a sonar is blocked, greedy or exploratory: Watkins' cut,
+so a return does not run on past a new choice; an exploratory class started on
+a clear tick is not cut when it acts), at a terminal step (then no bootstrap)
+or at truncation; ``a′`` is the class the controller would execute for the
+greedy answer in ``s_k`` (in a clear state only goal seeking can happen). Ticks
+without a free choice (clear ticks, ticks inside a held decision) do not cut
+the return. Target network synchronised every ``target_sync`` updates, Adam.
+Exploration: on a tick without a decision in force, a random class is started
+with probability ``blocked_epsilon`` (0.2) if a sonar is blocked and ε (0.01, the
+paper's) otherwise, and held for 1 … ``explore_hold`` ticks (temporally
+extended ε-greedy): exploration goes where the class matters, since on a clear
+tick the controller steers to the goal whatever is chosen. Because a blocked
+decision lasts up to ``decision_hold`` ticks, 0.2 per decision is of the order
+of the paper's 0.01 per tick. All randomness comes from ``(seed, episode)``; a
+checkpoint holds the parameters, optimiser moments, target network, prior,
+replay buffer (with each transition's return and discount γ^k) and history;
+episodes end with no open returns, so a resumed run continues exactly.
 """
 
 from __future__ import annotations
@@ -95,9 +114,17 @@ class PqlfConfig:
     """Discount factor per 100 ms tick (paper: 0.9; at 0.9 the horizon is 1 s, 20 cm of travel — shorter
     than any manoeuvre's consequence; 0.99 sees 10 s, and Table 12 shows both)."""
     epsilon: float = 0.01
-    """Probability of starting an exploratory class on a tick (paper: 0.01)."""
+    """Probability of starting an exploratory class on a clear tick (paper: 0.01)."""
     explore_hold: int = 30
     """An exploratory class is held for 1 … this many ticks (uniform)."""
+    blocked_epsilon: float = 0.2
+    """Probability of starting an exploratory class at a decision while a sonar is blocked (the only ticks
+    where the class matters; a decision lasts up to ``decision_hold`` ticks)."""
+    decision_hold: int = 20
+    """A greedy class chosen while a sonar is blocked is kept while the same sonars stay blocked, up to this
+    many ticks (1: a decision every tick)."""
+    n_step: int = 30
+    """Ticks of reward in a TD target before bootstrapping (cut at the next free decision; 1: one-step)."""
     batch_size: int = 64
     """Minibatch size (paper: 64)."""
     buffer_size: int = 100_000
@@ -235,7 +262,7 @@ def to_network(params: Params, prior: Params, config: PqlfConfig, seed: int, epi
 
 # --- training state -------------------------------------------------------------------------------
 
-BUFFER_FIELDS: Final = ("obs", "action", "reward", "next_obs", "done")
+BUFFER_FIELDS: Final = ("obs", "action", "reward", "next_obs", "done", "discount")
 
 
 @dataclass
@@ -247,7 +274,8 @@ class PqlfState:
     prior: Params
     optimizer: Optimizer
     buffer: dict[str, FloatArray]
-    """Replay buffer arrays: obs (N, 5), action, reward, next_obs (N, 5), done."""
+    """Replay buffer arrays: obs (N, 5), action, reward (the n-step return), next_obs (N, 5) (the state k ticks
+    later), done, discount (γ^k, k ≤ n the ticks the return covers)."""
     size: int
     cursor: int
     updates: int
@@ -266,14 +294,15 @@ def new_state(config: PqlfConfig, seed: int, perceptron: DenseReluNetwork | None
     prior = prior_params(perceptron, config)
     n = config.buffer_size
     buffer = {"obs": np.zeros((n, 5)), "action": np.zeros(n), "reward": np.zeros(n),
-              "next_obs": np.zeros((n, 5)), "done": np.zeros(n)}  # fmt: skip
+              "next_obs": np.zeros((n, 5)), "done": np.zeros(n), "discount": np.zeros(n)}  # fmt: skip
     return PqlfState(params, [p.copy() for p in params], prior, Optimizer("adam", config.learning_rate, params),
                      buffer, 0, 0, 0, [])  # fmt: skip
 
 
-def _store(state: PqlfState, obs: FloatArray, a: int, r: float, obs2: FloatArray, done: bool) -> None:
+def _store(state: PqlfState, obs: FloatArray, a: int, r: float, obs2: FloatArray, done: bool, discount: float) -> None:
     i, buf = state.cursor, state.buffer
     buf["obs"][i], buf["action"][i], buf["reward"][i], buf["next_obs"][i], buf["done"][i] = obs, a, r, obs2, done
+    buf["discount"][i] = discount
     state.cursor = (i + 1) % len(buf["action"])
     state.size = min(state.size + 1, len(buf["action"]))
 
@@ -286,7 +315,7 @@ def _update(state: PqlfState, config: PqlfConfig, rng: np.random.Generator) -> N
     q2 = total_q(state.target, state.prior, u2)
     a2 = executed_many(buf["next_obs"][idx], q2.argmax(axis=1), config.threshold_cm)
     next_q = q2[np.arange(len(idx)), a2]
-    targets = buf["reward"][idx] + config.gamma * (1.0 - buf["done"][idx]) * next_q
+    targets = buf["reward"][idx] + buf["discount"][idx] * (1.0 - buf["done"][idx]) * next_q
     prior_taken = q_values(state.prior, u)[np.arange(len(idx)), actions]
     _, grads = td_loss_and_grads(state.params, u, actions, targets, prior_taken, config.advantage_shrink)
     clip_grads(grads, config.grad_clip)
@@ -314,22 +343,47 @@ def greedy(state: PqlfState, obs: FloatArray) -> int:
     return int(np.argmax(total_q(state.params, state.prior, condition(obs[None, :]))[0]))
 
 
+def _flush(state: PqlfState, pending: list[tuple[FloatArray, int, float]], gamma: float, boot_obs: FloatArray,
+           done: bool, count: int) -> None:  # fmt: skip
+    """Store the first ``count`` open ticks with their returns up to now, bootstrapping on ``boot_obs``."""
+    for _ in range(count):
+        ret = sum(gamma**i * r for i, (_, _, r) in enumerate(pending))
+        _store(state, pending[0][0], pending[0][1], ret, boot_obs, done, gamma ** len(pending))
+        pending.pop(0)
+
+
 def run_episode(state: PqlfState, config: PqlfConfig, seed: int, episode: int, env: Any) -> EpisodeRecord:
     rng = np.random.default_rng([seed, episode, 2])
     obs32, info = env.reset(seed=episode_seed(seed, episode), options=episode_options(episode))
     obs = obs32.astype(np.float64)
-    total, max_q_sum, steps, hold, held_class = 0.0, 0.0, 0, 0, 0
+    total, max_q_sum, steps, hold, held_class, held_table, exploring = 0.0, 0.0, 0, 0, 0, CLEAR_CLASS, False
+    pending: list[tuple[FloatArray, int, float]] = []  # ticks whose return is still open
     while True:
         q = total_q(state.params, state.prior, condition(obs[None, :]))[0]
         max_q_sum += float(q[executed(obs, int(np.argmax(q)), config.threshold_cm)])
-        if hold == 0 and rng.random() < config.epsilon:
-            hold, held_class = int(rng.integers(1, config.explore_hold + 1)), int(rng.integers(NUM_ACTIONS))
-        chosen = held_class if hold > 0 else int(np.argmax(q))
-        hold = max(hold - 1, 0)
-        a = executed(obs, chosen, config.threshold_cm)
+        table = table_class(float(obs[0]), float(obs[1]), float(obs[2]), config.threshold_cm)
+        blocked = table != CLEAR_CLASS
+        if table != held_table and not exploring:
+            hold = 0  # a greedy decision lasts while the same sonars stay blocked
+        held_table = table
+        decision = hold == 0 and blocked  # a tick where the class is chosen freely
+        if hold == 0:
+            exploring = bool(rng.random() < (config.blocked_epsilon if blocked else config.epsilon))
+            if exploring:
+                hold, held_class = int(rng.integers(1, config.explore_hold + 1)), int(rng.integers(NUM_ACTIONS))
+            else:
+                hold, held_class = (config.decision_hold if blocked else 1), int(np.argmax(q))
+        hold -= 1
+        a = executed(obs, held_class, config.threshold_cm)
+        if decision:  # open returns stop here and bootstrap on the greedy value of this state
+            _flush(state, pending, config.gamma, obs, False, len(pending))
         obs2_32, reward, terminated, truncated, info = env.step(a)
         obs2 = obs2_32.astype(np.float64)
-        _store(state, obs, a, float(reward), obs2, bool(terminated))
+        pending.append((obs, a, float(reward)))
+        if terminated or truncated:
+            _flush(state, pending, config.gamma, obs2, bool(terminated), len(pending))
+        elif len(pending) == config.n_step:
+            _flush(state, pending, config.gamma, obs2, False, 1)
         if state.size >= config.warmup_steps and steps % config.train_every == 0:
             _update(state, config, rng)
         total += float(reward)

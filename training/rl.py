@@ -33,8 +33,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--episodes", type=int, help="training episodes (default: the config's)")
     parser.add_argument("--max-steps", type=int, help="decisions per episode before truncation")
     parser.add_argument("--lr", type=float, help="learning rate (α for Q-learning, Adam step for PQLF)")
-    parser.add_argument("--gamma", type=float, help="discount factor (default 0.9)")
-    parser.add_argument("--epsilon", type=float, help="exploration rate (PQLF; Q-learning's final ε)")
+    parser.add_argument("--gamma", type=float, help="discount factor per tick (default: the config's)")
+    parser.add_argument("--epsilon", type=float, help="exploration rate (PQLF: on clear ticks; Q-learning's final ε)")
+    parser.add_argument("--n-step", type=int, help="PQLF: ticks per TD target (n-step return)")
+    parser.add_argument("--decision-hold", type=int, help="PQLF: ticks a class chosen while blocked is kept")
+    parser.add_argument("--blocked-epsilon", type=float, help="PQLF: exploration rate on ticks with a sonar blocked")
     parser.add_argument(
         "--perceptron",
         type=Path,
@@ -59,7 +62,8 @@ def ql_config(args: argparse.Namespace) -> qlearning.QLearningConfig:
 def pqlf_config(args: argparse.Namespace) -> pqlf.PqlfConfig:
     c = pqlf.PqlfConfig()
     overrides = {"episodes": args.episodes, "max_steps": args.max_steps, "learning_rate": args.lr,
-                 "gamma": args.gamma, "epsilon": args.epsilon}  # fmt: skip
+                 "gamma": args.gamma, "epsilon": args.epsilon, "n_step": args.n_step,
+                 "blocked_epsilon": args.blocked_epsilon, "decision_hold": args.decision_hold}  # fmt: skip
     return replace(c, **{k: v for k, v in overrides.items() if v is not None})
 
 

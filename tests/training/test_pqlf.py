@@ -100,3 +100,14 @@ def test_cli_writes_a_five_input_q_network(tmp_path, perceptron):
         assert (out / name).stat().st_size > 0, name
     assert rl_main([*args[:5], "2", *args[6:], "--resume"]) == 0
     assert len((out / "history.csv").read_text().splitlines()) == 1 + 2
+
+
+def test_n_step_returns_bootstrap_with_the_discount_of_the_ticks_covered():
+    state = pqlf.new_state(replace(TINY, buffer_size=8), seed=0, perceptron=None)
+    obs = [np.full(5, float(k)) for k in range(3)]
+    pending = [(obs[0], 1, 1.0), (obs[1], 2, 2.0)]
+    pqlf._flush(state, pending, 0.5, obs[2], False, 2)
+    buf = state.buffer
+    assert pending == [] and state.size == 2
+    assert buf["reward"][:2].tolist() == [2.0, 2.0] and buf["discount"][:2].tolist() == [0.25, 0.5]
+    assert buf["action"][:2].tolist() == [1, 2] and np.array_equal(buf["next_obs"][1], obs[2])
