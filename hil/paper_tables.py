@@ -219,8 +219,10 @@ def table12(results: Sequence[Result], config: str, defaults: Mapping[str, float
             rows.append({"param": param, "value": value, "success": s["mean"], "n": s["n"], "paper": paper_pct})
     lines = [f"### Table 12 — sensitivity of PQLF ({config}, success %)", "",
              "One hyperparameter varied at a time, the others at our defaults "
-             f"({', '.join(f'{k} {v:g}' for k, v in defaults.items())}); every variant trained from scratch.", "",
-             "| parameter | value | success % | n | paper success % |", "|---|---|---|---|---|"]  # fmt: skip
+             f"({', '.join(f'{k} {v:g}' for k, v in defaults.items())}); every variant trained from scratch. "
+             "ε is the exploration rate on clear ticks (the paper's); on blocked ticks PQLF explores at its own "
+             "per-decision rate (`blocked_epsilon`), so the ε rows say little about exploration where it matters.",
+             "", "| parameter | value | success % | n | paper success % |", "|---|---|---|---|---|"]  # fmt: skip
     for row in rows:
         lines.append(f"| {row['param']} | {row['value']:g} | {_fmt(row['success'], '.1f')} | {row['n']} | "
                      f"{row['paper']} |")  # fmt: skip
