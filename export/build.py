@@ -44,7 +44,15 @@ BOUNDARY_CM: Final = (0, 19, 20, 21, 99, 100, 400, 65535)
 EDGE_RANDOM_VECTORS: Final = 2000
 _INT32_MIN: Final = -(2**31)
 _INT32_MAX: Final = 2**31 - 1
-STATIC_SOURCES: Final = ("host_runner.c", "startup.c", "semihost.h", "qemu_main.c", "size_main.c", "mps2.ld")
+STATIC_SOURCES: Final = (
+    "host_runner.c",
+    "classify_dispatch.h",
+    "startup.c",
+    "semihost.h",
+    "qemu_main.c",
+    "size_main.c",
+    "mps2.ld",
+)
 EXPORTED_SOURCES: Final = (MODEL_HEADER, KERNEL_HEADER, KERNEL_SOURCE)
 HOST_CFLAGS: Final = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O2")
 SANITIZE_FLAGS: Final = (

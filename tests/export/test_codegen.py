@@ -91,7 +91,7 @@ def test_generation_is_deterministic(default_export):
 def test_tiny_model_compiles_and_matches_the_reference(tmp_path):
     from export.build import build_host_runner, run_host, static_source
 
-    for name in ("pqlf_infer.h", "pqlf_infer.c", "host_runner.c"):
+    for name in ("pqlf_infer.h", "pqlf_infer.c", "host_runner.c", "classify_dispatch.h"):
         (tmp_path / name).write_text(static_source(name))
     (tmp_path / "pqlf_model.h").write_text(model_header(tiny_model()))
     runner = build_host_runner(tmp_path, tmp_path / "bin")
