@@ -16,15 +16,10 @@ export MKL_NUM_THREADS := 1
 
 .PHONY: setup debs run test lint train clean help
 
-help:
-	@echo "make setup   virtual environment in $(VENV) and the Debian packages (as root)"
-	@echo "make run     the main job on the simulated default (train, export, HIL demo)"
-	@echo "make test    lint + the whole test suite"
-	@echo "make lint    ruff on everything, mypy on controller/ and export/"
-	@echo "make train   train the perceptron into $(ARTIFACTS)/perceptron"
-	@echo "make clean   remove $(BUILD)/"
+help: ## this list: every target, what it does
+	@grep -E '^[a-z][a-z-]*:.*## ' $(MAKEFILE_LIST) | sed -E 's/^([a-z-]+):.*## (.*)/  make \1\t\2/' | expand -t 18
 
-setup: $(STAMP) debs
+setup: $(STAMP) debs ## the virtual environment in .venv and the Debian packages (as root)
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -32,29 +27,29 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[dev]'
 	@touch $(STAMP)
 
-debs:
+debs: ## the Debian packages (cross gcc, QEMU, valgrind) when root; otherwise says what is missing
 	@scripts/ensure-debs.sh $(DEBS)
 
-train: setup
+train: setup ## train the perceptron into build/artifacts/perceptron (SEED=N)
 	$(PY) -m training --out $(ARTIFACTS)/perceptron --json $(ARTIFACTS)/perceptron/summary.json --seed $(SEED)
 
 # the main job: train, export, then a short HIL demo on the virtual CAN bus
-run: export
+run: export ## the main job on the simulated default: train, export, a 3-trial HIL demo on virtual CAN
 	$(PY) -m hil --world free --obstacles 50 --trials 3 --link can --policy fixed --model $(ARTIFACTS) \
 	  --json $(BUILD)/hil/demo.json --no-progress
 
-lint: setup
+lint: setup ## ruff on everything, mypy on controller/ and export/
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 	$(PY) -m mypy controller export
 
-test: setup lint
+test: setup lint ## lint + the whole test suite (what CI runs)
 	$(PY) -m pytest -q
 
-clean:
+clean: ## remove build/
 	rm -rf $(BUILD)
 
-# --- export and firmware (issue 3) -------------------------------------------------------------
+# --- export and firmware -------------------------------------------------------------
 EXPORT_MODEL := $(ARTIFACTS)/perceptron
 FIRMWARE := $(BUILD)/firmware
 .PHONY: export firmware
@@ -63,15 +58,15 @@ $(EXPORT_MODEL)/model.json: | setup
 	$(MAKE) --no-print-directory train
 
 # ONNX, fixed_point.json, pqlf_model.h, the kernel and manifest.json into $(ARTIFACTS)/
-export: setup $(EXPORT_MODEL)/model.json
+export: setup $(EXPORT_MODEL)/model.json ## ONNX, fixed-point JSON, C header + kernel, manifest into build/artifacts/
 	$(PY) -m export --model $(EXPORT_MODEL) --out $(ARTIFACTS)
 
 # host runner, Cortex-M4/M0 builds, QEMU image into $(FIRMWARE)/, checked against the Python reference
-firmware: export
+firmware: export ## host runner, Cortex-M4/M0 builds, QEMU image; all checked against the Python reference
 	$(PY) -m export.build --artifacts $(ARTIFACTS) --out $(FIRMWARE) \
 	  $$(test -f $(EXPORT_MODEL)/dataset.csv && echo --dataset $(EXPORT_MODEL)/dataset.csv)
 
-# --- latency benchmark (issue 7) ---------------------------------------------------------------
+# --- latency benchmark ---------------------------------------------------------------
 BENCH := $(BUILD)/bench
 .PHONY: bench
 
@@ -81,29 +76,29 @@ BENCH_FLAGS ?= --realtime
 
 # per-step latency of every policy backend x link codec, the bare onnxruntime call, the real 100 ms
 # loop (600 ticks, ~60 s), flash/RAM and instructions per inference -> $(BENCH)/latency.json + .md
-bench: export
+bench: export ## the latency benchmark into build/bench/ (latency.json, latency.md)
 	$(PY) -m hil.latency --artifacts $(ARTIFACTS) --work $(BENCH) --json $(BENCH)/latency.json $(BENCH_FLAGS)
 
-# --- HIL bench (issue 5) -----------------------------------------------------------------------
+# --- HIL bench -----------------------------------------------------------------------
 HIL := $(BUILD)/hil
 .PHONY: hil
 
 # a short lockstep demo over virtual CAN (table, recorded), the lockstep speed of plant + CAN +
 # fixed-point controller, and a 60 s real-time run (period error, long loops) -> $(HIL)/*.json
-hil: export
+hil: export ## HIL demo over virtual CAN (recorded, plotted), lockstep speed, 60 s real-time check
 	$(PY) -m hil --world free --obstacles 50 --trials 3 --link can --json $(HIL)/demo.json \
 	  --record $(HIL)/demo.blf --plot $(HIL)/plots --no-progress
 	$(PY) -m hil.speed --ticks 5000 --model $(ARTIFACTS) --json $(HIL)/speed.json
 	$(PY) -m hil.realtime_check --ticks 600 --link can --model $(ARTIFACTS) --json $(HIL)/realtime.json
 
-# --- the paper's evaluation (issue 6) ----------------------------------------------------------
+# --- the paper's evaluation ----------------------------------------------------------
 PAPER := $(BUILD)/paper
 .PHONY: paper
 
 # train perceptron, Q-learning, PQLF (+ the six Table 12 variants), run every method on the nine
 # configurations x 30 trials, write Tables 2-6, 11, 12, Figs. 5, 7-13 and report.md into $(PAPER)/;
 # then the trained PQLF network through the export path and its checks (ONNX parity, host C, QEMU M4)
-paper: setup
+paper: setup ## the paper's evaluation: train QL/PQLF, every method x 9 configurations, report into build/paper/
 	$(PY) -m hil.evaluate --trials 30 --workers 2 --out $(PAPER)
 	$(PY) -m export --model $(PAPER)/models/pqlf --out $(PAPER)/pqlf_artefacts
 	$(PY) -m export.build --artifacts $(PAPER)/pqlf_artefacts --out $(PAPER)/pqlf_firmware
