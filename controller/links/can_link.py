@@ -4,7 +4,9 @@
 so SocketCAN, vendor interfaces and the in-process ``virtual`` bus (the default, and
 what the tests and the HIL bench use) work unchanged. Each role installs receive
 filters for the frames it expects (controller: sensor ids; robot: command and status
-ids). Every poll drains the receive queue (bounded per poll); sends never block — on
+ids). Every poll drains the receive queue until it is empty (bounded per poll); frames
+another node sends, which the filters drop, are counted as the event ``"foreign_id"`` and
+never end the drain early (see :meth:`CanLink._read_one`). Sends never block — on
 ``virtual`` a receiver whose queue is full makes the send fail, which is counted as
 ``"send_error"``. Frames: :mod:`controller.codecs.can_codec`.
 """
@@ -85,13 +87,29 @@ class CanLink(Link[can.Message]):
         frames = []
         try:
             for _ in range(MAX_FRAMES_PER_POLL):
-                message = self.bus.recv(timeout=0)
+                message, passed = self._read_one()
                 if message is None:
                     break
-                frames.append(message)
+                if passed:
+                    frames.append(message)
+                else:
+                    self.events["foreign_id"] += 1
         except can.CanError as error:
             raise LinkError(f"CAN receive failed: {error}") from error
         return frames
+
+    def _read_one(self) -> tuple[can.Message | None, bool]:
+        """The next waiting frame (None: the queue is empty) and whether it passes the bus's filters.
+
+        ``bus.recv(timeout=0)`` cannot be used to drain: it answers None both for an empty queue
+        and for a frame its software filter dropped (``virtual`` and other interfaces without
+        hardware filters), so another node's traffic would end the drain early and leave our
+        frames queued for later ticks. python-can's own primitives tell the two apart: this is
+        ``BusABC.recv`` without its retry loop. Interfaces that filter in the kernel or the
+        adapter (SocketCAN) report ``already_filtered`` and never show us foreign frames.
+        """
+        message, already_filtered = self.bus._recv_internal(timeout=0)
+        return message, message is not None and (already_filtered or self.bus._matches_filters(message))
 
     def _send_raw(self, raw: can.Message) -> None:
         try:

@@ -106,3 +106,34 @@ def test_bus_open_failure_is_a_link_error():
 
     with pytest.raises(LinkError):
         open_link("can:no_such_interface_pqlf:x")
+
+
+def test_foreign_traffic_never_delays_our_frames(buses):
+    """Another node's frames (2 of id 0x123 per tick) must not leave our frames queued (issue 15, item 1).
+
+    python-can's ``recv(timeout=0)`` answers None also when its software filter drops a frame; a drain
+    that stopped there read half a tick's frames per tick and drove on a growing backlog.
+    """
+    from controller.loop import Controller, ControllerConfig
+    from controller.policies import TablePolicy
+
+    with buses("link") as link, buses("link", "robot") as robot:
+        other = buses("bus")
+        controller = Controller(link, TablePolicy(), ControllerConfig(goal_ne=(10.0, 0.0)))
+        foreign = can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False)
+        for k in range(60):
+            other.send(foreign)
+            robot.send_readings([SonarReading(s, 100 + k) for s in Sonar] + [PositionFix(0.0, 0.0), HeadingReading(0)])
+            other.send(foreign)
+            assert controller.tick(k * 100_000_000).mode is Mode.GOAL
+            assert controller.state.raw_ranges_cm() == (100 + k,) * 3, f"tick {k} acted on an old frame"
+            assert all(age is not None and age <= 1 for age in controller.state.ages(k))
+        silent = []
+        for k in range(60, 66):
+            other.send(foreign)
+            other.send(foreign)
+            silent.append(controller.tick(k * 100_000_000).mode)
+        assert Mode.STOP in silent[:3] and all(mode is Mode.STOP for mode in silent[silent.index(Mode.STOP) :])
+        assert link.events["foreign_id"] == 132
+        assert link.rejected == {}
+        other.shutdown()
