@@ -31,8 +31,11 @@ message has no room for the mode and class: the robot side decodes them as STOP/
 ``custom_mode`` = mode | class << 8).
 
 Rejection reasons: ``"foreign_sysid"`` (from a system other than the peer: ignored and
-counted), ``"non_finite"`` (a NaN or infinite float field), ``"checksum"``, ``"garbage"``,
-``"length"``, ``"signature"``, ``"bad_data"`` (pymavlink's BAD_DATA, by its reason),
+counted), ``"bad_msgid"`` (a message id the ``common`` dialect does not have: a corrupted id,
+whose checksum cannot be checked without the id's CRC extra), ``"non_finite"`` (a NaN or
+infinite float field), ``"checksum"``, ``"garbage"``, ``"length"``, ``"truncated"`` (a frame
+cut off by the end of its datagram), ``"signature"``, ``"bad_data"`` (pymavlink's BAD_DATA,
+by its reason),
 ``"time_repeat"`` (a sensor message with the same ``time_boot_ms`` as the last accepted one
 of its sensor: a frozen node or a duplicate; a timestamp going backwards is accepted and
 counted as the event ``"time_backwards"``),
@@ -142,6 +145,7 @@ def check_bad_data(msg: Message) -> None:
     reason = str(getattr(msg, "reason", ""))
     lowered = reason.lower()
     for needle, key in (
+        ("truncat", "truncated"),
         ("crc", "checksum"),
         ("prefix", "garbage"),
         ("length", "length"),
@@ -162,6 +166,8 @@ class _PeerFilter:
     def _admit(self, msg: Message) -> str:
         """The message type of an admissible message; raises :class:`FrameError` otherwise."""
         check_bad_data(msg)
+        if isinstance(msg, mavlink2.MAVLink_unknown):  # a corrupted id, or a dialect we do not speak
+            raise FrameError("bad_msgid", f"{msg.get_type()}: not a message of the common dialect")
         if self.peer_sysid is not None and msg.get_srcSystem() != self.peer_sysid:
             raise FrameError("foreign_sysid", f"system {msg.get_srcSystem()}, peer is {self.peer_sysid}")
         kind = str(msg.get_type())

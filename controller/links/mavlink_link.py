@@ -21,6 +21,7 @@ and counts everything else as ``"foreign_sysid"``. For UDP, the listening end
 
 from __future__ import annotations
 
+import socket
 from collections.abc import Iterable, Sequence
 from typing import Any, Final
 
@@ -31,13 +32,19 @@ from controller.codecs import mavlink_codec as codec
 from controller.codecs.common import group_readings
 from controller.errors import LinkError
 from controller.link import ControllerStatus, FaultFlag, Link, Role
+from controller.links.mavlink_framing import MavlinkFramer
+from controller.links.udp_peer import UdpPeer
 from controller.messages import Reading, SteeringCommand
 
 CONTROLLER_COMPONENT: Final = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
 ROBOT_COMPONENT: Final = mavlink2.MAV_COMP_ID_AUTOPILOT1
 DEFAULT_SYSID: Final = 1
 HEARTBEAT_EVERY: Final = 10
-MAX_MESSAGES_PER_POLL: Final = 4096
+MAX_DATAGRAMS_PER_POLL: Final = 4096
+UDP_MAX_DATAGRAM: Final = 65535
+MAX_READS_PER_POLL: Final = 64
+STREAM_READ: Final = 4096
+"""Bytes per read of a stream connection (serial, TCP); at most this many reads per poll."""
 
 
 def connect(url: str, sysid: int, compid: int, baud: int = 115200) -> Any:
@@ -51,6 +58,19 @@ def connect(url: str, sysid: int, compid: int, baud: int = 115200) -> Any:
     connection.WIRE_PROTOCOL_VERSION = "2.0"
     connection.first_byte = False  # no auto-switching of pymavlink's global dialect
     return connection
+
+
+def _udp_peer(connection: Any) -> UdpPeer | None:
+    """For a UDP connection, the peer that replaces pymavlink's client list (and writes to it only)."""
+    if not isinstance(connection, mavutil.mavudp):
+        return None
+    fixed = None
+    if not (connection.udp_server or connection.broadcast):
+        host, port = connection.destination_addr
+        fixed = (socket.gethostbyname(host), int(port))
+    peer = UdpPeer(connection.port, fixed)
+    connection.mav.file = peer  # MAVLink.send writes through the peer, not through mavudp.write
+    return peer
 
 
 class MavlinkLink(Link[Any]):
@@ -86,6 +106,13 @@ class MavlinkLink(Link[Any]):
         self._commands = codec.MavlinkCommandDecoder(peer_sysid, own, period_ms, self.events)
         self._outputs = 0
         self._status: ControllerStatus | None = None
+        self._framer = MavlinkFramer(connection.mav)
+        self._udp = _udp_peer(connection)
+
+    @property
+    def peer_address(self) -> tuple[str, int] | None:
+        """UDP: the one address outputs go to and datagrams are taken from (None: not known yet, or no UDP)."""
+        return None if self._udp is None else self._udp.address
 
     @property
     def controller_mode(self) -> int | None:
@@ -122,16 +149,51 @@ class MavlinkLink(Link[Any]):
     # --- transport ----------------------------------------------------------------------------
 
     def _receive_raw(self) -> Iterable[Any]:
-        messages = []
         try:
-            for _ in range(MAX_MESSAGES_PER_POLL):
-                message = self.connection.recv_match(blocking=False)
-                if message is None:
-                    break
-                messages.append(message)
+            messages = self._receive_datagrams(self._udp) if self._udp is not None else self._receive_stream()
         except OSError as error:
             raise LinkError(f"MAVLink receive failed: {error}") from error
+        for message in messages:
+            if isinstance(message, mavlink2.MAVLink_bad_data):
+                self.events["dropped_bytes"] += len(message.data)
         return messages
+
+    def _receive_datagrams(self, peer: UdpPeer) -> list[Any]:
+        """Every datagram waiting, each parsed on its own; the foreign addresses' ones dropped and counted."""
+        messages: list[Any] = []
+        sock = self.connection.port
+        for _ in range(MAX_DATAGRAMS_PER_POLL):
+            try:
+                data, address = sock.recvfrom(UDP_MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:  # ICMP for an earlier send; more datagrams may be waiting
+                continue
+            if not peer.admits(address):
+                self.events["foreign_address"] += 1
+                continue
+            found = self._framer.datagram(data)
+            if any(self._from_peer(message) for message in found) and peer.heard(address):
+                self.events["peer_address"] += 1
+            messages += found
+        peer.end_poll()
+        return messages
+
+    def _receive_stream(self) -> list[Any]:
+        """What a serial or TCP connection has waiting, framed with a bounded resync."""
+        messages: list[Any] = []
+        for _ in range(MAX_READS_PER_POLL):
+            data = self.connection.recv(STREAM_READ)
+            if not data:
+                break
+            messages += self._framer.feed(bytes(data))
+        return messages
+
+    def _from_peer(self, message: Any) -> bool:
+        """A decoded message from the peer's system (what lets a UDP address become the peer)."""
+        if isinstance(message, mavlink2.MAVLink_bad_data | mavlink2.MAVLink_unknown):
+            return False
+        return self.peer_sysid is None or message.get_srcSystem() == self.peer_sysid
 
     def _send_raw(self, raw: Any) -> None:
         try:

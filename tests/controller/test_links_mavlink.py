@@ -6,7 +6,9 @@ any stranger send to it with ``udpout``.
 
 from __future__ import annotations
 
+import random
 import select
+import socket
 import time
 
 import pytest
@@ -14,6 +16,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from controller.link import ControllerStatus, FaultFlag
 from controller.links import open_link
+from controller.links.serial_link import pty_pair
 from controller.messages import HeadingReading, Mode, PositionFix, Sonar, SonarReading, SteeringCommand
 
 LOCALHOST = "127.0.0.1"
@@ -21,6 +24,11 @@ LOCALHOST = "127.0.0.1"
 
 def port_of(link) -> int:
     return link.connection.port.getsockname()[1]
+
+
+def robot_address(link) -> tuple[str, int]:
+    """Where the controller sees ``link``'s datagrams come from."""
+    return LOCALHOST, link.connection.port.getsockname()[1]
 
 
 def poll_until(poll, count: int, sock, timeout_s: float = 2.0) -> list:
@@ -106,3 +114,75 @@ def test_url_options_reach_the_link():
         assert link.origin is not None and link.origin.lat_deg == 47.1
     finally:
         link.close()
+
+
+def _garbage_datagrams(rng: random.Random, mav) -> list[bytes]:
+    """One tick of hostile datagrams: noise full of frame markers with bogus lengths, and truncated frames."""
+    good = bytes(mavlink2.MAVLink_distance_sensor_message(0, 2, 765, 765, 1, 0, 0, 255).pack(mav))  # 765 = 0x02FD
+    noise = bytearray(rng.randbytes(rng.randrange(8, 200)))
+    for index in rng.sample(range(len(noise)), 4):
+        noise[index] = 0xFD
+    return [bytes(noise), b"\xfd\xff\x00", good[: rng.randrange(1, len(good) - 1)], good[:-1] + b"\x00" + good[-1:]]
+
+
+def test_a_garbage_burst_never_blinds_the_link(udp_pair):
+    """Issue 15, item 2: every datagram is parsed on its own, so garbage never swallows good traffic.
+
+    The garbage comes from the robot's own address (a corrupting radio) and from a stranger.
+    """
+    controller, robot = udp_pair
+    rng = random.Random(15)
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    target = (LOCALHOST, port_of(controller))
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    try:
+        for tick in range(25):
+            reading = SonarReading(Sonar.FRONT, 100 + tick)
+            if tick < 20:
+                for data in _garbage_datagrams(rng, mav):
+                    robot.connection.write(data)
+                    stranger.sendto(data, target)
+            robot.send_readings([reading])
+            if tick < 20:
+                robot.connection.write(_garbage_datagrams(rng, mav)[0])
+            select.select([controller.connection.port], [], [], 1.0)
+            assert controller.poll() == [reading], f"tick {tick}: the robot's reading was not decoded"
+        lost = controller.rejected
+        assert lost["garbage"] >= 20 and lost["truncated"] >= 20 and lost["length"] + lost["checksum"] >= 20
+        assert controller.events["dropped_bytes"] > 0
+        assert controller.events["foreign_address"] == 76  # tick 0's 4 came before the robot was heard
+        assert controller.peer_address == robot_address(robot)
+    finally:
+        stranger.close()
+
+
+def test_a_serial_stream_resyncs_inside_a_bogus_frame():
+    """A start marker with a bogus length (255) in front of good frames costs one rejection, not the frames."""
+    master, path = pty_pair()
+    link = open_link(f"mavlink:{path}")
+    try:
+        mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        sent = [SonarReading(Sonar.RIGHT, 30 + i) for i in range(12)]
+        frames = [
+            bytes(mavlink2.MAVLink_distance_sensor_message(i, 2, 765, r.range_cm, 1, 0, 2, 255).pack(mav))
+            for i, r in enumerate(sent)
+        ]
+        assert sum(map(len, frames)) > 3 + 267  # the good frames fill the bogus one and more
+        master.write(b"\xfd\xff\x00" + b"".join(frames))
+        got = poll_until(link.poll, len(sent), link.connection.port)
+        assert got == sent
+        assert sum(link.rejected.values()) == 1
+    finally:
+        link.close()
+        master.close()
+
+
+def test_a_corrupted_message_id_is_bad_msgid_not_foreign_sysid(udp_pair):
+    controller, robot = udp_pair
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    frame = bytearray(mavlink2.MAVLink_attitude_message(0, 0, 0, 0.5, 0, 0, 0).pack(mav))
+    frame[9] = 0x7F  # the message id's high byte: an id no dialect has
+    robot.connection.write(bytes(frame))
+    robot.send_readings([SonarReading(Sonar.FRONT, 100)])
+    assert poll_until(controller.poll, 1, controller.connection.port) == [SonarReading(Sonar.FRONT, 100)]
+    assert controller.rejected == {"bad_msgid": 1}
