@@ -284,7 +284,7 @@ def run(args: argparse.Namespace) -> int:
         link = open_link(args.link)
     except LinkError as error:
         print(f"error: {error}", file=sys.stderr)
-        return 1
+        return 2 if isinstance(error.__cause__, ValueError) else 1  # a bad URL is a usage error
     try:
         trace = None
         if args.trace is not None:

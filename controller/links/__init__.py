@@ -35,6 +35,14 @@ messages from system ``peer`` (default 1) only and counts the rest as
 ``"foreign_sysid"``. ``position=global`` takes GLOBAL_POSITION_INT about ``origin``
 (default: the first fix) instead of LOCAL_POSITION_NED; ``heartbeat_every=10`` sets the
 HEARTBEAT rate in outputs (10 = 1 Hz at 100 ms).
+
+MAVLink over UDP talks to one address (:mod:`controller.links.udp_peer`): ``udpout`` to its
+destination; ``udpin`` to the first address a message from system ``peer`` came from, until
+that address has been silent for 30 polls (3 s). Datagrams from any other address are
+dropped unparsed and counted as the event ``"foreign_address"``; nothing is sent to them.
+
+Ranges (``ValueError`` outside them): ``sysid``, ``compid``, ``peer`` 1..255; ``baud``,
+``cmd_baud``, ``bitrate`` positive; ``heartbeat_every`` ≥ 1; a UDP/TCP port 0..65535.
 """
 
 from __future__ import annotations
@@ -57,6 +65,18 @@ _MAXBOTIX_KEYS: Final = frozenset({"baud", "cmd_baud", *SONAR_PORTS, "cmd"})
 _CAN_KEYS: Final = frozenset({"bitrate"})
 _MAVLINK_KEYS: Final = frozenset({"sysid", "compid", "peer", "baud", "position", "origin", "heartbeat_every"})
 _INT_KEYS: Final = frozenset({"baud", "cmd_baud", "bitrate", "sysid", "compid", "peer", "heartbeat_every"})
+_INT_RANGES: Final = {
+    "baud": (1, 100_000_000),
+    "cmd_baud": (1, 100_000_000),
+    "bitrate": (1, 10_000_000),
+    "sysid": (1, 255),
+    "compid": (1, 255),
+    "peer": (1, 255),
+    "heartbeat_every": (1, 1_000_000),
+}
+"""Inclusive ranges of the integer options (MAVLink ids are one byte, 0 meaning "all" is not an id)."""
+_MAVLINK_NET: Final = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:")
+"""pymavlink URL prefixes followed by HOST:PORT."""
 
 
 def _split_query(rest: str, known: frozenset[str], keep_foreign: bool) -> tuple[str, dict[str, str]]:
@@ -88,6 +108,24 @@ def _typed(options: Mapping[str, Any]) -> dict[str, Any]:
     return typed
 
 
+def _check_ranges(options: Mapping[str, Any]) -> None:
+    """Raise ``ValueError`` for an integer option outside its range (see :data:`_INT_RANGES`)."""
+    for key, (low, high) in _INT_RANGES.items():
+        value = options.get(key)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high):
+            raise ValueError(f"option {key}={value!r} must be an integer in {low}..{high}")
+
+
+def _check_mavlink_target(target: str) -> None:
+    """Raise ``ValueError`` when a network pymavlink URL has no HOST:PORT with a port in 0..65535."""
+    prefix = next((p for p in _MAVLINK_NET if target.startswith(p)), None)
+    if prefix is None:
+        return
+    host, sep, port = target[len(prefix) :].rpartition(":")
+    if not (sep and host and port.isdigit() and int(port) <= 65535):
+        raise ValueError(f"MAVLink URL {target!r} needs {prefix}HOST:PORT with a port in 0..65535")
+
+
 def parse_link_url(url: str) -> tuple[str, str, dict[str, Any]]:
     """``(scheme, target, options)`` of a link URL; raises ``ValueError`` when it is malformed.
 
@@ -108,9 +146,12 @@ def parse_link_url(url: str) -> tuple[str, str, dict[str, Any]]:
             raise ValueError(f"CAN URL must be can:<interface>:<channel>, got {url!r}")
     else:
         target, options = _split_query(rest, _MAVLINK_KEYS, keep_foreign=False)
+        _check_mavlink_target(target)
     if not target:
         raise ValueError(f"link URL {url!r} names no port")
-    return scheme, target, _typed(options)
+    typed = _typed(options)
+    _check_ranges(typed)
+    return scheme, target, typed
 
 
 def _origin(value: Any) -> GeoOrigin | None:
@@ -166,6 +207,7 @@ def open_link(url: str, role: Role = "controller", **options: Any) -> Link[Any]:
         raise ValueError(f"role must be one of {ROLES}, got {role!r}")
     scheme, target, parsed = parse_link_url(url)
     merged = {**parsed, **options}
+    _check_ranges(merged)
     if scheme == "serial":
         return _open_serial(target, role, merged)
     if scheme == "can":

@@ -46,6 +46,17 @@ def test_documented_urls_parse(url, expected):
         "can:virtual",
         "can:virtual:bench?bogus=1",
         "mavlink:udpin:127.0.0.1:14551?sysid=x",
+        "mavlink:udpin:127.0.0.1:70000",
+        "mavlink:udpout:127.0.0.1",
+        "mavlink:tcp:localhost:-1",
+        "mavlink:udpin:127.0.0.1:14551?sysid=300",
+        "mavlink:udpin:127.0.0.1:14551?sysid=0",
+        "mavlink:udpin:127.0.0.1:14551?peer=256",
+        "mavlink:udpin:127.0.0.1:14551?compid=-1",
+        "mavlink:udpin:127.0.0.1:14551?heartbeat_every=0",
+        "mavlink:/dev/ttyACM0?baud=0",
+        "serial:/dev/ttyUSB0?baud=-9600",
+        "can:socketcan:can0?bitrate=0",
     ],
 )
 def test_malformed_urls_are_value_errors(url):
@@ -67,3 +78,25 @@ def test_keyword_options_override_the_url():
         assert link.role == "controller"
     with open_link("serial:loop://", "robot") as link:
         assert link.role == "robot"
+
+
+def test_keyword_options_are_range_checked_too():
+    with pytest.raises(ValueError, match="sysid"):
+        open_link("mavlink:udpin:127.0.0.1:0", sysid=300)
+
+
+def test_a_bad_link_url_is_one_line_and_exit_2(tmp_path):
+    import subprocess
+    import sys
+
+    for url in ("mavlink:udpin:127.0.0.1:70000", "mavlink:udpin:127.0.0.1:0?sysid=300"):
+        done = subprocess.run(
+            [sys.executable, "-m", "controller", "--link", url, "--goal", "1,1", "--policy", "table"],
+            capture_output=True,
+            text=True,
+            timeout=20,
+            cwd=tmp_path,
+        )
+        assert done.returncode == 2, done.stderr
+        assert "Traceback" not in done.stderr and len(done.stderr.strip().splitlines()) == 1, done.stderr
+        assert ("70000" if "70000" in url else "sysid") in done.stderr
