@@ -37,11 +37,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
+from controller.artifacts import FIXED_POINT_FILENAME as FIXED_POINT_FILENAME
 from controller.errors import ModelError
 from controller.files import canonical_json, read_model_json, write_text_atomic
 
 FIXED_POINT_FORMAT: Final = "pqlf-fixed/1"
-FIXED_POINT_FILENAME: Final = "fixed_point.json"
 
 WEIGHT_MIN: Final = -32768
 WEIGHT_MAX: Final = 32767

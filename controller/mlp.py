@@ -16,11 +16,11 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from controller.artifacts import MODEL_FILENAME as MODEL_FILENAME
 from controller.errors import ModelError
 from controller.files import canonical_json, read_model_json, write_text_atomic
 
 MODEL_FORMAT: Final = "pqlf-mlp/1"
-MODEL_FILENAME: Final = "model.json"
 
 FloatArray = NDArray[np.float64]
 

@@ -22,29 +22,28 @@ model names its inputs in integer units instead (``goal_bearing_mrad``,
 from __future__ import annotations
 
 import abc
-import importlib
 import json
 import math
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Final, NamedTuple, Protocol
+from typing import Any, Final, NamedTuple
 
 import numpy as np
 
+from controller.artifacts import FIXED_POINT_FILENAME, MODEL_FILENAME, PERCEPTRON_DIR, read_manifest, verify_artefact
+from controller.artifacts import PQLF_INPUTS as PQLF_INPUTS
+from controller.artifacts import RANGE_INPUTS as RANGE_INPUTS
 from controller.errors import ModelError
+from controller.fixed_point import FixedPointModel
 from controller.goal import table_class
-from controller.mlp import MODEL_FILENAME, DenseReluNetwork
+from controller.mlp import DenseReluNetwork
 from controller.steering import DEFAULT_THRESHOLD_CM, NUM_CLASSES
 from controller.units import from_integer_name, to_integer
 
 DEFAULT_MODEL_DIR: Final = Path("build/artifacts")
 POLICY_NAMES: Final = ("table", "mlp", "fixed", "onnx")
 DEFAULT_POLICY: Final = "fixed"
-FIXED_POINT_FILENAME: Final = "fixed_point.json"
-MANIFEST_FILENAME: Final = "manifest.json"
-MANIFEST_ARTEFACTS: Final = "artefacts"
-"""Key of the artefact list in ``manifest.json``; ``export.manifest`` writes it under this name."""
 
 
 class PolicyInput(NamedTuple):
@@ -65,10 +64,7 @@ INPUT_GETTERS: Final[dict[str, Callable[[PolicyInput], float]]] = {
     "goal_bearing_rad": lambda obs: obs.goal_bearing_rad,
     "goal_distance_m": lambda obs: obs.goal_distance_m,
 }
-"""Model input name → how to read it from the observation."""
-
-RANGE_INPUTS: Final = ("left_cm", "front_cm", "right_cm")
-PQLF_INPUTS: Final = (*RANGE_INPUTS, "goal_bearing_rad", "goal_distance_m")
+"""Model input name → how to read it from the observation (names: ``controller.artifacts``)."""
 
 
 def _getters(names: Sequence[str]) -> tuple[Callable[[PolicyInput], float], ...]:
@@ -123,29 +119,6 @@ class FloatMlpPolicy(Policy):
         return int(self.network.predict(x))
 
 
-class FixedPointModelLike(Protocol):
-    """What the fixed-point reference offers (``controller.fixed_point.FixedPointModel``)."""
-
-    @property
-    def input_names(self) -> tuple[str, ...]: ...
-
-    @property
-    def input_low(self) -> tuple[int, ...]: ...
-
-    @property
-    def input_high(self) -> tuple[int, ...]: ...
-
-    @property
-    def n_inputs(self) -> int: ...
-
-    @property
-    def n_outputs(self) -> int: ...
-
-    def classify_cm(self, left: int, front: int, right: int) -> int: ...
-
-    def predict(self, inputs: Sequence[int]) -> int: ...
-
-
 IntGetter = Callable[[PolicyInput], int]
 """Reads one integer model input from the observation."""
 
@@ -154,7 +127,7 @@ def _integer_getter(get: Callable[[PolicyInput], float], per_unit: int, low: int
     return lambda obs: to_integer(get(obs), per_unit, low, high)
 
 
-def _integer_getters(model: FixedPointModelLike) -> tuple[IntGetter, ...]:
+def _integer_getters(model: FixedPointModel) -> tuple[IntGetter, ...]:
     """One converter per fixed-point input: observation → integer unit, clamped to the model's box."""
     getters = []
     for name, low, high in zip(model.input_names, model.input_low, model.input_high, strict=True):
@@ -178,7 +151,7 @@ class FixedPointPolicy(Policy):
 
     name = "fixed"
 
-    def __init__(self, model: FixedPointModelLike) -> None:
+    def __init__(self, model: FixedPointModel) -> None:
         _check_outputs(model.n_outputs, "the fixed-point model")
         self.model = model
         self._classify = model.classify_cm
@@ -270,25 +243,23 @@ class OnnxPolicy(Policy):
 
 
 def manifest_artefacts(folder: Path) -> list[Path]:
-    """The existing files that ``folder/manifest.json`` lists (empty without a readable manifest)."""
-    try:
-        manifest = json.loads((folder / MANIFEST_FILENAME).read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError):
-        return []
-    entries = manifest.get(MANIFEST_ARTEFACTS) if isinstance(manifest, dict) else None
-    paths = [folder / str(e["path"]) for e in entries or () if isinstance(e, dict) and "path" in e]
-    return [path for path in paths if path.is_file()]
+    """The existing files that ``folder/manifest.json`` lists (empty without a manifest).
+
+    Raises :class:`ModelError` when the manifest exists but is unreadable or malformed.
+    """
+    manifest = read_manifest(folder) if folder.is_dir() else None
+    return [] if manifest is None else manifest.files(folder)
 
 
 def find_float_model(model_dir: Path) -> Path:
     """``model.json``: given directly, inside ``model_dir`` or ``model_dir/perceptron``, or named by the manifest."""
-    for candidate in (model_dir, model_dir / MODEL_FILENAME, model_dir / "perceptron" / MODEL_FILENAME):
+    for candidate in (model_dir, model_dir / MODEL_FILENAME, model_dir / PERCEPTRON_DIR / MODEL_FILENAME):
         if candidate.is_file():
             return candidate
     listed = [path for path in manifest_artefacts(model_dir) if path.name == MODEL_FILENAME]
     if listed:
         return listed[0]
-    raise ModelError(f"no float model ({MODEL_FILENAME}) in {model_dir} or {model_dir / 'perceptron'}")
+    raise ModelError(f"no float model ({MODEL_FILENAME}) in {model_dir} or {model_dir / PERCEPTRON_DIR}")
 
 
 def find_onnx_model(model_dir: Path) -> Path:
@@ -311,16 +282,6 @@ def find_fixed_point_model(model_dir: Path) -> Path:
     raise ModelError(f"no fixed-point model ({FIXED_POINT_FILENAME}) in {model_dir}")
 
 
-def load_fixed_point_model(path: Path) -> FixedPointModelLike:
-    """``controller.fixed_point.FixedPointModel.load(path)``; :class:`ModelError` when it is not there."""
-    try:
-        module = importlib.import_module("controller.fixed_point")
-    except ModuleNotFoundError as error:
-        raise ModelError("the fixed-point reference (controller/fixed_point.py) is not available") from error
-    model: FixedPointModelLike = module.FixedPointModel.load(path)
-    return model
-
-
 def make_policy(
     name: str = DEFAULT_POLICY,
     model_dir: str | os.PathLike[str] = DEFAULT_MODEL_DIR,
@@ -329,16 +290,18 @@ def make_policy(
 ) -> Policy:
     """The policy called ``name`` (one of :data:`POLICY_NAMES`), its model read from ``model_dir``.
 
-    ``model_dir`` is the artefacts folder (or a model file). Raises ``ValueError``
-    for an unknown name and :class:`ModelError` when the model is missing or unfit.
+    ``model_dir`` is the artefacts folder (or a model file). When its folder has a ``manifest.json``
+    that lists the model file, the file's sha256 must be the listed one. Raises ``ValueError``
+    for an unknown name and :class:`ModelError` when the model is missing, unfit, or not the
+    file the manifest lists (the error names the file).
     """
     folder = Path(model_dir)
     if name == "table":
         return TablePolicy(threshold_cm)
     if name == "mlp":
-        return FloatMlpPolicy(DenseReluNetwork.load(find_float_model(folder)))
+        return FloatMlpPolicy(DenseReluNetwork.load(verify_artefact(find_float_model(folder), folder)))
     if name == "fixed":
-        return FixedPointPolicy(load_fixed_point_model(find_fixed_point_model(folder)))
+        return FixedPointPolicy(FixedPointModel.load(verify_artefact(find_fixed_point_model(folder), folder)))
     if name == "onnx":
-        return OnnxPolicy(find_onnx_model(folder))
+        return OnnxPolicy(verify_artefact(find_onnx_model(folder), folder))
     raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICY_NAMES)}")

@@ -14,16 +14,16 @@ from collections.abc import Iterable, Sequence
 from importlib import resources
 from typing import Final
 
+from controller.artifacts import KERNEL_HEADER as KERNEL_HEADER
+from controller.artifacts import KERNEL_SOURCE as KERNEL_SOURCE
+from controller.artifacts import MODEL_HEADER as MODEL_HEADER
+from controller.artifacts import PQLF_INPUTS
+from controller.artifacts import VECTORS_HEADER as VECTORS_HEADER
 from controller.errors import ExportError
 from controller.fixed_point import ACT_CALIBRATED, ACT_MAX, ROUNDING, FixedPointModel
-from controller.policies import PQLF_INPUTS
 from controller.steering import NUM_CLASSES, STEERING_TABLE
 from controller.units import from_integer_name, integer_names
 
-MODEL_HEADER: Final = "pqlf_model.h"
-KERNEL_HEADER: Final = "pqlf_infer.h"
-KERNEL_SOURCE: Final = "pqlf_infer.c"
-VECTORS_HEADER: Final = "pqlf_vectors.h"
 STEER_TO_GOAL: Final = -32768
 """Steering value of class 0 in the C table (``INT16_MIN``): no fixed angle, steer to the goal."""
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.artifacts import format_dataset_csv
 from controller.files import write_bytes_atomic, write_text_atomic
 from controller.steering import STEERING_TABLE
 from training.dataset import SENSOR_NAMES, Dataset
@@ -70,11 +71,5 @@ def write_history(history: Sequence[EpochRecord], path: Path) -> None:
 
 
 def dataset_csv(data: Dataset) -> str:
-    """The labelled split as ``split,left_cm,front_cm,right_cm,label`` (read by ``export.dataset_file``)."""
-    out = io.StringIO()
-    writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(["split", *SENSOR_NAMES, "label"])
-    for split, xs, ys in (("train", data.x_train, data.y_train), ("test", data.x_test, data.y_test)):
-        for x, y in zip(xs.tolist(), ys.tolist(), strict=True):
-            writer.writerow([split, *(str(int(v)) if float(v).is_integer() else repr(float(v)) for v in x), int(y)])
-    return out.getvalue()
+    """The labelled split as ``dataset.csv`` (the format of ``controller.artifacts``, which export reads)."""
+    return format_dataset_csv(SENSOR_NAMES, data.x_train, data.y_train, data.x_test, data.y_test)

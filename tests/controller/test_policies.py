@@ -279,24 +279,34 @@ def test_fixed_point_policy_runs_a_five_input_model_like_the_float_one(tmp_path)
 # --- finding models through the manifest -------------------------------------------------------------
 
 
-def test_the_manifest_key_is_the_one_export_writes(tmp_path):
-    from controller.policies import MANIFEST_ARTEFACTS, MANIFEST_FILENAME
-    from export.manifest import MANIFEST_FILENAME as EXPORT_MANIFEST_FILENAME
+def test_the_manifest_export_writes_is_the_one_the_controller_reads(tmp_path):
+    from controller.artifacts import MANIFEST_ARTEFACTS, read_manifest, write_manifest
     from export.manifest import build_manifest
 
     (tmp_path / "model.onnx").write_bytes(b"x")
     manifest = build_manifest(
         root=tmp_path,
         files={"model.onnx": tmp_path / "model.onnx"},
-        model_metadata={},
-        model_sha256="",
-        layer_sizes=[],
+        model_metadata={"kind": "perceptron", "seed": 3},
+        model_sha256="ab" * 32,
+        layer_sizes=[3, 8],
         accuracy={},
         fixed_point={},
         firmware=None,
     )
-    assert EXPORT_MANIFEST_FILENAME == MANIFEST_FILENAME
     assert [entry["path"] for entry in manifest[MANIFEST_ARTEFACTS]] == ["model.onnx"]
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    read = read_manifest(tmp_path)
+    assert read is not None and read.to_dict() == manifest
+    write_manifest(tmp_path / "again", read)
+    assert read_manifest(tmp_path / "again") == read
+
+
+def listing(tmp_path, *names):
+    """A valid manifest.json in ``tmp_path`` listing ``names`` (files below it) with their real sha256."""
+    from controller.artifacts import ArtefactEntry, Manifest, write_manifest
+
+    write_manifest(tmp_path, Manifest(tuple(ArtefactEntry.of(tmp_path / name, tmp_path, "role") for name in names)))
 
 
 def test_onnx_and_float_models_are_found_through_the_manifest(tmp_path):
@@ -309,10 +319,71 @@ def test_onnx_and_float_models_are_found_through_the_manifest(tmp_path):
         find_onnx_model(tmp_path)  # two candidates and no manifest
     with pytest.raises(ModelError):
         find_float_model(tmp_path)
-    listed = [{"path": "pqlf/model.json", "role": "float model"}, {"path": "pqlf/model.onnx", "role": "ONNX"}]
-    (tmp_path / "manifest.json").write_text(json.dumps({"artefacts": listed}))
+    listing(tmp_path, "pqlf/model.json", "pqlf/model.onnx")
     assert find_onnx_model(tmp_path) == tmp_path / "pqlf" / "model.onnx"
     assert find_float_model(tmp_path) == tmp_path / "pqlf" / "model.json"
-    (tmp_path / "manifest.json").write_text(json.dumps({"artifacts": listed}))  # the old misspelt key
-    with pytest.raises(ModelError, match="expected one"):
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    manifest["artifacts"] = manifest.pop("artefacts")  # the old misspelt key: refused, not ignored
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ModelError, match="manifest.json: no 'artefacts' list"):
         find_onnx_model(tmp_path)
+
+
+@pytest.mark.parametrize(
+    "entry",
+    [
+        {"path": "../model.onnx"},
+        {"path": "/etc/model.onnx"},
+        {"sha256": "not-hex"},
+        {"bytes": "12"},
+        {"role": None},
+    ],
+)
+def test_a_malformed_manifest_entry_is_refused_naming_the_manifest(tmp_path, entry):
+    (tmp_path / "model.onnx").write_bytes(b"x")
+    listing(tmp_path, "model.onnx")
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    manifest["artefacts"][0].update(entry)
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ModelError, match=r"manifest\.json: artefacts\[0\]"):
+        make_policy("onnx", tmp_path)
+
+
+def test_an_unreadable_manifest_is_refused(tmp_path):
+    (tmp_path / "manifest.json").write_bytes(b"\xff\xfe{")
+    with pytest.raises(ModelError, match="cannot read manifest"):
+        make_policy("mlp", tmp_path)
+
+
+@pytest.fixture(scope="module")
+def exported(trained, tmp_path_factory):
+    """What ``python -m export`` writes (no firmware): every artefact listed with its sha256."""
+    from export.__main__ import export_model
+
+    root = tmp_path_factory.mktemp("exported")
+    trained.network.save(root / "perceptron" / "model.json")
+    export_model(root / "perceptron", root, with_firmware=False)
+    return root
+
+
+@pytest.mark.parametrize(
+    ("policy", "artefact"),
+    [("mlp", "perceptron/model.json"), ("fixed", "fixed_point.json"), ("onnx", "model.onnx")],
+)
+def test_every_policy_refuses_an_artefact_whose_sha256_is_not_the_listed_one(exported, tmp_path, policy, artefact):
+    import shutil
+
+    folder = tmp_path / "artifacts"
+    shutil.copytree(exported, folder)
+    assert make_policy(policy, folder).decide(obs((80, 80, 80))) == 0  # intact: loads
+    manifest = json.loads((folder / "manifest.json").read_text())
+    entry = next(e for e in manifest["artefacts"] if e["path"] == artefact)
+    entry["sha256"] = "0" * 64  # a manifest whose sha256 is wrong
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ModelError, match=rf"{artefact.split('/')[-1]}: sha256 .* differs from .*manifest\.json"):
+        make_policy(policy, folder)
+    shutil.copy(exported / "manifest.json", folder / "manifest.json")
+    with (folder / artefact).open("ab") as handle:  # the file changed after export (still loadable)
+        handle.write(b"\n")
+    with pytest.raises(ModelError, match="re-export it"):
+        make_policy(policy, folder)

@@ -86,12 +86,15 @@ def test_full_training_meets_the_accuracy_targets():
     assert min(v for v in summary["per_class_accuracy"].values() if v is not None) >= 0.95, summary
 
 
-def test_dataset_file_is_what_export_reads():
-    """training writes dataset.csv (it may not import export/); export's reader and writer agree with it."""
-    from export.dataset_file import format_dataset_csv
+def test_dataset_file_is_what_export_reads(tmp_path):
+    """training writes dataset.csv (it may not import export/); export reads back exactly the split."""
+    from export.dataset_file import read_dataset_csv
     from training.dataset import SENSOR_NAMES, DatasetConfig, make_dataset
     from training.report import dataset_csv
 
     data = make_dataset(DatasetConfig(n_samples=200), seed=4)
-    expected = format_dataset_csv(list(SENSOR_NAMES), data.x_train, data.y_train, data.x_test, data.y_test)
-    assert dataset_csv(data) == expected
+    (tmp_path / "dataset.csv").write_text(dataset_csv(data), encoding="utf-8")
+    back = read_dataset_csv(tmp_path / "dataset.csv", list(SENSOR_NAMES))
+    for ours, theirs in ((data.x_train, back.x_train), (data.y_train, back.y_train), (data.x_test, back.x_test)):
+        assert np.array_equal(ours, theirs)
+    assert np.array_equal(data.y_test, back.y_test)
