@@ -37,6 +37,9 @@ from export.c_codegen import (
     static_source,
     vectors_header,
 )
+from export.host_c import compile_host
+from export.host_c import run as run
+from export.host_c import tool as tool
 
 CPUS: Final = ("cortex-m4", "cortex-m0")
 BOUNDARY_CM: Final = (0, 19, 20, 21, 99, 100, 400, 65535)
@@ -54,13 +57,6 @@ STATIC_SOURCES: Final = (
     "mps2.ld",
 )
 EXPORTED_SOURCES: Final = (MODEL_HEADER, KERNEL_HEADER, KERNEL_SOURCE)
-HOST_CFLAGS: Final = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O2")
-SANITIZE_FLAGS: Final = (
-    "-fsanitize=undefined,address",
-    "-fno-sanitize-recover=all",
-    "-fno-omit-frame-pointer",
-    "-g",
-)
 ARM_CFLAGS: Final = (
     "-std=c99",
     "-Wall",
@@ -86,28 +82,6 @@ FLOAT_SYMBOL: Final = re.compile(
 """Soft-float helper names of libgcc (ARM EABI and generic): none may appear in the M0 image."""
 
 
-def tool(name: str) -> str:
-    """Absolute path of a build tool; raises :class:`ExportError` naming the Debian package."""
-    path = shutil.which(name)
-    if path is None:
-        package = {"qemu-system-arm": "qemu-system-arm", "gcc": "gcc"}.get(name, "gcc-arm-none-eabi")
-        raise ExportError(f"{name} not found (Debian package {package}; `make setup` installs it)")
-    return path
-
-
-def run(command: Sequence[str], cwd: Path | None = None, stdin: str | None = None, timeout: float = 120.0) -> str:
-    """Run a command; raises :class:`ExportError` with its output when it fails."""
-    try:
-        done = subprocess.run(
-            list(command), cwd=cwd, input=stdin, capture_output=True, text=True, timeout=timeout, check=False
-        )
-    except subprocess.TimeoutExpired as error:
-        raise ExportError(f"timed out after {timeout} s: {' '.join(command)}") from error
-    if done.returncode != 0:
-        raise ExportError(f"failed ({done.returncode}): {' '.join(command)}\n{done.stdout}{done.stderr}")
-    return done.stdout
-
-
 def toolchain_version() -> str:
     """First line of ``arm-none-eabi-gcc --version``."""
     return run([tool("arm-none-eabi-gcc"), "--version"]).splitlines()[0]
@@ -130,11 +104,8 @@ def prepare_sources(artifacts: Path, src: Path) -> Path:
 
 def build_host_runner(src: Path, out: Path, sanitize: bool = False) -> Path:
     """The stdin/stdout test-vector runner (``-std=c99 -Wall -Wextra -Werror``)."""
-    out.mkdir(parents=True, exist_ok=True)
     target = out / ("host_runner_sanitized" if sanitize else "host_runner")
-    flags = [*HOST_CFLAGS, *(SANITIZE_FLAGS if sanitize else ())]
-    run([tool("gcc"), *flags, "-o", str(target), str(src / "host_runner.c"), str(src / KERNEL_SOURCE)])
-    return target
+    return compile_host([src / "host_runner.c", src / KERNEL_SOURCE], target, sanitize=sanitize)
 
 
 def vectors_text(vectors: Sequence[Sequence[int]]) -> str:
