@@ -1,0 +1,5 @@
+"""``python -m hil.latency``: see :mod:`hil.latency.cli`."""
+
+from hil.latency.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,96 @@
+"""``python -m hil.latency``: flags → :class:`~hil.latency.config.Options` → the run → JSON and Markdown."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from controller.files import write_json_atomic, write_text_atomic
+from hil.latency.bench import run_bench
+from hil.latency.config import BACKENDS, DEFAULT_ARTIFACTS, DEFAULT_JSON, DEFAULT_LINKS, DEFAULT_WORK, NO_CODEC, Options
+from hil.latency.report import markdown
+
+# --- command line ---------------------------------------------------------------------------------
+
+
+def parse_args(argv: Sequence[str] | None = None) -> Options:
+    parser = argparse.ArgumentParser(
+        prog="python -m hil.latency",
+        description="Per-step latency of the controller (every policy backend × link codec), the bare "
+        "onnxruntime call, the real 100 ms loop, and the firmware figures; JSON and a Markdown table.",
+    )
+    parser.add_argument("--json", type=Path, default=DEFAULT_JSON, help=f"report file (default {DEFAULT_JSON})")
+    parser.add_argument("--markdown", type=Path, help="Markdown table (default: the JSON path with .md)")
+    parser.add_argument(
+        "--artifacts",
+        type=Path,
+        default=DEFAULT_ARTIFACTS,
+        help="export folder (model.onnx, fixed_point.json, C)",
+    )
+    parser.add_argument("--model", type=Path, help="float model folder or model.json (default: found in ARTIFACTS)")
+    parser.add_argument("--work", type=Path, default=DEFAULT_WORK, help="scratch folder for the .so and callgrind")
+    parser.add_argument("--steps", type=int, default=10_000, help="timed steps per backend × link (default 10000)")
+    parser.add_argument("--warmup", type=int, default=1_000, help="untimed steps per cell first (default 1000)")
+    parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds the steps are split into")
+    parser.add_argument("--ticks", type=int, default=600, help="ticks of the real loop (default 600)")
+    parser.add_argument("--period-ms", type=float, default=100.0, help="loop period (default 100 ms)")
+    parser.add_argument("--no-loop", action="store_true", help="skip the real-time loop")
+    parser.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run the loop (only the loop) under SCHED_FIFO, as a deployed controller would; needs root "
+        "or CAP_SYS_NICE, falls back to the default scheduler and says so",
+    )
+    parser.add_argument("--callgrind-k", type=int, default=2_000, help="inferences in the callgrind driver")
+    parser.add_argument("--backends", default=",".join(BACKENDS), help=f"comma list from {','.join(BACKENDS)}")
+    parser.add_argument(
+        "--links",
+        default=",".join(DEFAULT_LINKS),
+        help=f"comma list from {','.join(DEFAULT_LINKS)} ({NO_CODEC}: no codec, a diagnostic baseline)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the input stream")
+    parser.add_argument("--profile", metavar="BACKEND:LINK", help="also cProfile that cell (e.g. fixed:can)")
+    args = parser.parse_args(argv)
+    backends = tuple(b for b in args.backends.split(",") if b)
+    links = tuple(ln for ln in args.links.split(",") if ln)
+    for chosen, allowed, what in ((backends, BACKENDS, "backend"), (links, DEFAULT_LINKS, "link")):
+        unknown = [c for c in chosen if c not in allowed]
+        if unknown:
+            parser.error(f"unknown {what} {unknown}; choose from {', '.join(allowed)}")
+    if args.steps < 1 or args.warmup < 0 or args.ticks < 2 or args.period_ms <= 0 or args.callgrind_k < 1:
+        parser.error("need --steps ≥ 1, --warmup ≥ 0, --ticks ≥ 2, --period-ms > 0, --callgrind-k ≥ 1")
+    return Options(
+        artifacts=args.artifacts,
+        model=args.model,
+        work=args.work,
+        json_path=args.json,
+        markdown_path=args.markdown,
+        steps=args.steps,
+        warmup=args.warmup,
+        rounds=args.rounds,
+        ticks=args.ticks,
+        period_ms=args.period_ms,
+        callgrind_k=args.callgrind_k,
+        backends=backends,
+        links=links,
+        seed=args.seed,
+        profile=args.profile,
+        loop=not args.no_loop,
+        realtime=args.realtime,
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    options = parse_args(argv)
+    result = run_bench(options, log=lambda line: print(line, file=sys.stderr))
+    write_json_atomic(options.json_path, result)
+    table = markdown(result)
+    md_path = options.markdown_path or options.json_path.with_suffix(".md")
+    write_text_atomic(md_path, table)
+    print(table)
+    if "profile" in result:
+        print(result["profile"].get("text", result["profile"]))
+    print(f"latency: {options.json_path} and {md_path}", file=sys.stderr)
+    return 0
