@@ -13,6 +13,7 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.artifacts import ONNX_FILENAME
 from controller.errors import ExportError, PqlfError
 from controller.files import write_bytes_atomic, write_json_atomic, write_text_atomic
 from controller.fixed_point import FIXED_POINT_FILENAME, FixedPointModel
@@ -33,7 +34,6 @@ from export.manifest import MANIFEST_FILENAME, build_manifest
 from export.onnx_export import onnx_bytes, parity
 from export.quantize import quantize, units_per_input
 
-ONNX_FILENAME: Final = "model.onnx"
 ONNX_TOLERANCE: Final = 1e-5
 CALIBRATION_SAMPLES: Final = 20_000
 """Without a dataset (the Q-network) the activations are calibrated on this many uniform states."""

@@ -1,13 +1,11 @@
 """Policy backends behind one interface agree with the table on clear cases.
 
 The float model is trained here (a few epochs); the fixed-point and ONNX
-artefacts are made from it with ``export`` — those tests skip only when the
-modules that make or run them are absent.
+artefacts are made from it with ``export``.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import itertools
 import json
 import math
@@ -34,10 +32,6 @@ CLEAR_VALUES = (0, 5, 10, 30, 50, 80, 99, 400, 765)
 """Ranges at least 10 cm from the threshold, including ones training never saw (clamped)."""
 CLEAR_CASES = list(itertools.product(CLEAR_VALUES, repeat=3))
 
-HAVE_FIXED = importlib.util.find_spec("controller.fixed_point") is not None
-HAVE_QUANTIZE = importlib.util.find_spec("export.quantize") is not None
-HAVE_ONNX_EXPORT = importlib.util.find_spec("export.onnx_export") is not None
-
 
 def obs(ranges, bearing=0.0, distance=1.0):
     return PolicyInput(tuple(ranges), bearing, distance)
@@ -55,15 +49,12 @@ def artefacts(trained, tmp_path_factory):
     """A model folder laid out like build/artifacts: perceptron/model.json, fixed_point.json, model.onnx."""
     folder = tmp_path_factory.mktemp("artifacts")
     trained.network.save(folder / "perceptron" / "model.json")
-    if HAVE_FIXED and HAVE_QUANTIZE:
-        from export.quantize import quantize
+    from export.onnx_export import onnx_bytes
+    from export.quantize import quantize
 
-        fixed, _ = quantize(trained.network, trained.dataset.x_train)
-        fixed.save(folder / "fixed_point.json")
-    if HAVE_ONNX_EXPORT:
-        from export.onnx_export import onnx_bytes
-
-        (folder / "model.onnx").write_bytes(onnx_bytes(trained.network))
+    fixed, _ = quantize(trained.network, trained.dataset.x_train)
+    fixed.save(folder / "fixed_point.json")
+    (folder / "model.onnx").write_bytes(onnx_bytes(trained.network))
     return folder
 
 
@@ -125,7 +116,6 @@ def test_a_model_with_the_wrong_number_of_classes_is_refused():
         FloatMlpPolicy(network)
 
 
-@pytest.mark.skipif(not (HAVE_FIXED and HAVE_QUANTIZE), reason="controller.fixed_point or export.quantize absent")
 def test_fixed_point_agrees_with_the_table(artefacts):
     policy = make_policy("fixed", artefacts)
     assert isinstance(policy, FixedPointPolicy)
@@ -133,12 +123,10 @@ def test_fixed_point_agrees_with_the_table(artefacts):
     assert policy.decide(obs((0xFFFF, 0xFFFF, 0xFFFF))) == 0  # saturates, no overflow
 
 
-@pytest.mark.skipif(not (HAVE_FIXED and HAVE_QUANTIZE), reason="controller.fixed_point or export.quantize absent")
 def test_fixed_point_is_the_default_policy(artefacts):
     assert isinstance(make_policy(model_dir=artefacts), FixedPointPolicy)
 
 
-@pytest.mark.skipif(not HAVE_ONNX_EXPORT, reason="export.onnx_export absent")
 def test_onnx_agrees_with_the_table_and_the_float_model(artefacts):
     policy = make_policy("onnx", artefacts)
     assert isinstance(policy, OnnxPolicy)
@@ -152,7 +140,6 @@ def test_onnx_agrees_with_the_table_and_the_float_model(artefacts):
         assert policy.decide(o) == float_policy.decide(o)
 
 
-@pytest.mark.skipif(not HAVE_ONNX_EXPORT, reason="export.onnx_export absent")
 def test_onnx_policy_takes_a_five_input_model(tmp_path):
     from export.onnx_export import onnx_bytes
 
@@ -256,7 +243,6 @@ def five_input_network(seed: int) -> DenseReluNetwork:
     )
 
 
-@pytest.mark.skipif(not (HAVE_FIXED and HAVE_QUANTIZE), reason="controller.fixed_point or export.quantize absent")
 def test_fixed_point_policy_runs_a_five_input_model_like_the_float_one(tmp_path):
     from export.quantize import quantize
 
@@ -325,7 +311,7 @@ def test_onnx_and_float_models_are_found_through_the_manifest(tmp_path):
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     manifest["artifacts"] = manifest.pop("artefacts")  # the old misspelt key: refused, not ignored
     (tmp_path / "manifest.json").write_text(json.dumps(manifest))
-    with pytest.raises(ModelError, match="manifest.json: no 'artefacts' list"):
+    with pytest.raises(ModelError, match=r"manifest\.json: no 'artefacts' list"):
         find_onnx_model(tmp_path)
 
 

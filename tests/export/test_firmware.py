@@ -69,3 +69,18 @@ def test_m4_and_m0_objects_exist_and_are_thumb(default_export):
         ).stdout
         assert ("v7E-M" if cpu == "cortex-m4" else "v6S-M") in header
         assert "THUMB" in header.upper()
+
+
+def test_every_host_build_is_strict_and_the_ctypes_library_loads(tmp_path):
+    """export.host_c is the one host gcc driver: a warning fails any build; a shared build loads in ctypes."""
+    import ctypes
+
+    from controller.errors import ExportError
+    from export.host_c import compile_host
+
+    (tmp_path / "warn.c").write_text("int f(int x) { int unused; return x; }\n")
+    with pytest.raises(ExportError, match="unused"):
+        compile_host([tmp_path / "warn.c"], tmp_path / "warn.so", shared=True)
+    (tmp_path / "ok.c").write_text("int twice(int x) { return 2 * x; }\n")
+    library = ctypes.CDLL(str(compile_host([tmp_path / "ok.c"], tmp_path / "libok.so", shared=True)))
+    assert library.twice(21) == 42
