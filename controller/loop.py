@@ -47,7 +47,7 @@ from controller.messages import Mode, SteeringCommand
 from controller.policies import Policy, PolicyInput
 from controller.sensor_state import DEFAULT_MAX_RANGE_CM, SensorLimits, SensorState
 from controller.steering import DEFAULT_THRESHOLD_CM, NUM_CLASSES, STEERING_TABLE
-from controller.trace import Trace
+from controller.trace import Trace, TraceRecord
 
 POLICY_INVALID_CLASS: Final = "policy_invalid_class"
 """The policy answered something outside 0..7; the table's class was used instead."""
@@ -300,26 +300,30 @@ class Controller:
         position = state.position
         north, east = (None, None) if position is None else position
         trace.record(
-            (
-                k,
-                now_ns,
-                raw[0],
-                raw[1],
-                raw[2],
-                north,
-                east,
-                state.heading_rad,
-                *ages,
-                self._policy_class,
-                command.class_id,
-                int(command.mode),
-                self.last_reason,
-                self.last_distance_m,
-                self._bearing,
-                command.steering_deg,
-                command.speed_mps,
-                sent,
-                compute_ns,
+            TraceRecord(
+                tick=k,
+                t_ns=now_ns,
+                left_cm=raw[0],
+                front_cm=raw[1],
+                right_cm=raw[2],
+                north_m=north,
+                east_m=east,
+                heading_rad=state.heading_rad,
+                age_left=ages[0],
+                age_front=ages[1],
+                age_right=ages[2],
+                age_position=ages[3],
+                age_heading=ages[4],
+                policy_class=self._policy_class,
+                class_id=command.class_id,
+                mode=int(command.mode),
+                reason=self.last_reason,
+                distance_m=self.last_distance_m,
+                bearing_rad=self._bearing,
+                steering_deg=command.steering_deg,
+                speed_mps=command.speed_mps,
+                sent=sent,
+                compute_ns=compute_ns,
             )
         )
 

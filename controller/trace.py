@@ -1,7 +1,7 @@
 """The per-tick trace: what the controller saw, decided and sent, as JSONL or CSV.
 
-Cheap on the hot path: :meth:`Trace.record` appends one flat tuple to a
-buffer; formatting and writing happen in :meth:`Trace.flush`, which the loop
+Cheap on the hot path: :meth:`Trace.record` appends one :class:`TraceRecord`
+(a named tuple) to a buffer; formatting and writing happen in :meth:`Trace.flush`, which the loop
 calls between ticks once ``flush_every`` records are waiting
 (:meth:`Trace.flush_if_due`), and which :meth:`Trace.record` itself calls only
 when the buffer reaches ``max_buffered`` (the bound). :meth:`Trace.close`
@@ -13,7 +13,13 @@ leaves out, so a replay on the simulated clock gives byte-identical traces.
 Floats are written by ``repr`` (exact round trip); non-finite floats as the
 strings ``"nan"``, ``"inf"``, ``"-inf"`` (the JSON stays strict).
 
-One JSONL line per tick::
+Every file starts with a header naming the schema and its version
+(:data:`SCHEMA_VERSION`): the JSONL line ``{"schema": "pqlf-trace", "version": 2,
+"deterministic": false}``, or the CSV comment ``# pqlf-trace version 2`` before the
+column names. :func:`read_trace` reads version 2 and headerless version-1 files (the
+same records) and refuses anything else with the file named.
+
+Then one JSONL line per tick::
 
     {"tick": 3, "t_ns": 300000000,
      "inputs": {"ranges_cm": [50, 12, 80], "position_ne_m": [1.0, 2.0], "heading_rad": 0.5,
@@ -26,47 +32,59 @@ One JSONL line per tick::
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import math
 import os
+import re
 from pathlib import Path
-from typing import Any, Final, TextIO
+from typing import Any, Final, NamedTuple, TextIO
 
 from controller.messages import Mode
 
-FIELDS: Final = (
-    "tick",
-    "t_ns",
-    "left_cm",
-    "front_cm",
-    "right_cm",
-    "north_m",
-    "east_m",
-    "heading_rad",
-    "age_left",
-    "age_front",
-    "age_right",
-    "age_position",
-    "age_heading",
-    "policy_class",
-    "class_id",
-    "mode",
-    "reason",
-    "distance_m",
-    "bearing_rad",
-    "steering_deg",
-    "speed_mps",
-    "sent",
-    "compute_ns",
-)
-"""The order of a record tuple, and the CSV columns."""
+SCHEMA: Final = "pqlf-trace"
+SCHEMA_VERSION: Final = 2
+"""2: a header line names the schema and version (1: the same records, no header)."""
 
-TraceRow = tuple[Any, ...]
-"""One record: values in the order of :data:`FIELDS`."""
+
+class TraceRecord(NamedTuple):
+    """One tick as the controller saw, decided and sent it (a tuple: cheap to build on the hot path)."""
+
+    tick: int
+    t_ns: int
+    left_cm: int | None
+    front_cm: int | None
+    right_cm: int | None
+    north_m: float | None
+    east_m: float | None
+    heading_rad: float | None
+    age_left: int | None
+    age_front: int | None
+    age_right: int | None
+    age_position: int | None
+    age_heading: int | None
+    policy_class: int
+    """The policy's answer before arbitration (-1: the policy was not asked)."""
+    class_id: int
+    mode: int
+    """A :class:`~controller.messages.Mode` value (written by name)."""
+    reason: str
+    distance_m: float
+    bearing_rad: float
+    steering_deg: float
+    speed_mps: float
+    sent: bool
+    compute_ns: int | None
+    """``perf_counter_ns`` of the tick; None in a deterministic trace."""
+
+
+FIELDS: Final = TraceRecord._fields
+"""The CSV columns, in record order."""
 
 _MODE_NAMES: Final = {int(mode): mode.name for mode in Mode}
+_MODE_COLUMN: Final = FIELDS.index("mode")
 
 
 def _clean(value: Any) -> Any:
@@ -75,30 +93,46 @@ def _clean(value: Any) -> Any:
     return value
 
 
-def row_to_json(row: TraceRow, deterministic: bool) -> str:
-    """One JSONL line (with newline) for ``row``."""
-    c = [_clean(v) for v in row]
+def header_json(deterministic: bool) -> str:
+    """The JSONL header line (with newline)."""
+    return json.dumps({"schema": SCHEMA, "version": SCHEMA_VERSION, "deterministic": deterministic}) + "\n"
+
+
+def header_csv() -> str:
+    """The CSV header's first line (a comment; the column names follow)."""
+    return f"# {SCHEMA} version {SCHEMA_VERSION}\n"
+
+
+def record_to_json(r: TraceRecord, deterministic: bool) -> str:
+    """One JSONL line (with newline) for ``r``."""
+    c = TraceRecord._make(_clean(v) for v in r)
     record: dict[str, Any] = {
-        "tick": c[0],
-        "t_ns": c[1],
+        "tick": c.tick,
+        "t_ns": c.t_ns,
         "inputs": {
-            "ranges_cm": [c[2], c[3], c[4]],
-            "position_ne_m": None if c[5] is None else [c[5], c[6]],
-            "heading_rad": c[7],
-            "ages": {"left": c[8], "front": c[9], "right": c[10], "position": c[11], "heading": c[12]},
+            "ranges_cm": [c.left_cm, c.front_cm, c.right_cm],
+            "position_ne_m": None if c.north_m is None else [c.north_m, c.east_m],
+            "heading_rad": c.heading_rad,
+            "ages": {
+                "left": c.age_left,
+                "front": c.age_front,
+                "right": c.age_right,
+                "position": c.age_position,
+                "heading": c.age_heading,
+            },
         },
         "decision": {
-            "policy_class": c[13],
-            "class_id": c[14],
-            "mode": _MODE_NAMES.get(c[15], c[15]),
-            "reason": c[16],
-            "distance_m": c[17],
-            "bearing_rad": c[18],
+            "policy_class": c.policy_class,
+            "class_id": c.class_id,
+            "mode": _MODE_NAMES.get(c.mode, c.mode),
+            "reason": c.reason,
+            "distance_m": c.distance_m,
+            "bearing_rad": c.bearing_rad,
         },
-        "command": {"steering_deg": c[19], "speed_mps": c[20], "sent": c[21]},
+        "command": {"steering_deg": c.steering_deg, "speed_mps": c.speed_mps, "sent": c.sent},
     }
     if not deterministic:
-        record["timing"] = {"compute_ns": c[22]}
+        record["timing"] = {"compute_ns": c.compute_ns}
     return json.dumps(record, allow_nan=False) + "\n"
 
 
@@ -106,9 +140,12 @@ class Trace:
     """A bounded-buffer trace writer; ``fmt`` is "jsonl" or "csv" (default: by the file suffix).
 
     ``target`` is a path (opened for writing, truncated) or an open text stream
-    (not closed by :meth:`close`). Raises ``ValueError`` for bad sizes or format
-    and ``OSError`` when the file cannot be opened. Write errors later are
-    counted in :attr:`errors` and the records dropped: the trace never stops the loop.
+    (not closed by :meth:`close`). The header is written and flushed at once, so an
+    unwritable target fails here, before any tick. Raises ``ValueError`` for bad sizes
+    or format and ``OSError`` when the file cannot be opened or the header not written.
+    Write errors later are counted in :attr:`errors` (the last one kept in
+    :attr:`last_error`) and the records dropped: the trace never stops the loop; the
+    caller reports the loss.
     """
 
     def __init__(
@@ -138,14 +175,24 @@ class Trace:
         self.deterministic = deterministic
         self.flush_every = flush_every
         self.max_buffered = max_buffered
-        self._buffer: list[TraceRow] = []
-        self._header_written = False
+        self._buffer: list[TraceRecord] = []
         self.records_written = 0
         self.errors = 0
         self.dropped = 0
+        self.last_error: str | None = None
         self.closed = False
+        self._write_header()
 
-    def record(self, row: TraceRow) -> None:
+    def _write_header(self) -> None:
+        try:
+            self._stream.write(self._header())
+            self._stream.flush()
+        except OSError:
+            if self._owns_stream:
+                _close_quietly(self._stream)
+            raise
+
+    def record(self, row: TraceRecord) -> None:
         """Buffer one record; flushes only when the buffer is full."""
         buffer = self._buffer
         buffer.append(row)
@@ -167,27 +214,31 @@ class Trace:
             text = self._format(rows)
             self._stream.write(text)
             self._stream.flush()
-        except (OSError, ValueError, TypeError):  # ValueError: stream closed under us; TypeError: a bad value
+        except (OSError, ValueError, TypeError) as error:  # ValueError: stream closed under us; TypeError: a value
             self.errors += 1
             self.dropped += len(rows)
+            self.last_error = str(error)
             return
         self.records_written += len(rows)
 
-    def _format(self, rows: list[TraceRow]) -> str:
+    def _format(self, rows: list[TraceRecord]) -> str:
         if self.fmt == "jsonl":
             deterministic = self.deterministic
-            return "".join(row_to_json(row, deterministic) for row in rows)
+            return "".join(record_to_json(row, deterministic) for row in rows)
         out = io.StringIO()
         writer = csv.writer(out, lineterminator="\n")
         columns = len(FIELDS) - 1 if self.deterministic else len(FIELDS)
-        if not self._header_written:
-            writer.writerow(FIELDS[:columns])
-            self._header_written = True
         for row in rows:
             values = [_clean(v) for v in row[:columns]]
-            values[15] = _MODE_NAMES.get(values[15], values[15])
+            values[_MODE_COLUMN] = _MODE_NAMES.get(row.mode, row.mode)
             writer.writerow(["" if v is None else v for v in values])
         return out.getvalue()
+
+    def _header(self) -> str:
+        if self.fmt == "jsonl":
+            return header_json(self.deterministic)
+        columns = FIELDS[:-1] if self.deterministic else FIELDS
+        return header_csv() + ",".join(columns) + "\n"
 
     def close(self) -> None:
         """Flush and close (idempotent)."""
@@ -198,11 +249,118 @@ class Trace:
         if self._owns_stream:
             try:
                 self._stream.close()
-            except OSError:
+            except OSError as error:
                 self.errors += 1
+                self.last_error = str(error)
 
     def __enter__(self) -> Trace:
         return self
 
     def __exit__(self, *exc_info: object) -> None:
         self.close()
+
+
+def _close_quietly(stream: TextIO) -> None:
+    with contextlib.suppress(OSError):  # the error being raised already says the file is unusable
+        stream.close()
+
+
+# --- reading ----------------------------------------------------------------------------------
+
+
+class TraceFile(NamedTuple):
+    """A trace read back: its schema version (1 = a file without header), and the records."""
+
+    version: int
+    deterministic: bool
+    records: list[TraceRecord]
+
+
+_FLOATS: Final = frozenset(
+    ("north_m", "east_m", "heading_rad", "distance_m", "bearing_rad", "steering_deg", "speed_mps")
+)
+_INTS: Final = frozenset(FIELDS) - _FLOATS - {"mode", "reason", "sent"}
+_CSV_HEADER: Final = re.compile(r"#\s*(\S+)\s+version\s+(\d+)\s*$")
+
+
+def read_trace(path: str | os.PathLike[str]) -> TraceFile:
+    """Read a JSONL or CSV trace (by suffix) of schema version 1 (no header) or 2.
+
+    Raises ``ValueError`` naming the file for another schema, a newer version or a bad
+    record, ``OSError`` when it cannot be read.
+    """
+    source = Path(path)
+    try:
+        lines = source.read_text(encoding="utf-8").splitlines()
+        if source.suffix.lower() == ".csv":
+            return _read_csv(lines)
+        return _read_jsonl(lines)
+    except (ValueError, KeyError, TypeError) as error:
+        raise ValueError(f"trace {source}: {error}") from error
+
+
+def _check_version(schema: object, version: object) -> int:
+    version = int(version) if isinstance(version, str) else version
+    if schema != SCHEMA or not isinstance(version, int) or not 1 <= version <= SCHEMA_VERSION:
+        raise ValueError(f"not a {SCHEMA} file of version 1..{SCHEMA_VERSION} (schema {schema!r}, version {version!r})")
+    return version
+
+
+def _read_jsonl(lines: list[str]) -> TraceFile:
+    rows = [json.loads(line) for line in lines if line.strip()]
+    version, deterministic = 1, bool(rows) and "timing" not in rows[0]
+    if rows and "schema" in rows[0]:
+        header = rows.pop(0)
+        version = _check_version(header["schema"], header.get("version"))
+        deterministic = bool(header.get("deterministic"))
+    return TraceFile(version, deterministic, [_from_json(row) for row in rows])
+
+
+def _from_json(row: dict[str, Any]) -> TraceRecord:
+    inputs, decision, command = row["inputs"], row["decision"], row["command"]
+    ages, position = inputs["ages"], inputs["position_ne_m"] or (None, None)
+    values = {
+        "tick": row["tick"],
+        "t_ns": row["t_ns"],
+        "left_cm": inputs["ranges_cm"][0],
+        "front_cm": inputs["ranges_cm"][1],
+        "right_cm": inputs["ranges_cm"][2],
+        "north_m": position[0],
+        "east_m": position[1],
+        "heading_rad": inputs["heading_rad"],
+        **{f"age_{name}": ages[name] for name in ("left", "front", "right", "position", "heading")},
+        **{name: decision[name] for name in ("policy_class", "class_id", "mode", "reason", "distance_m")},
+        "bearing_rad": decision["bearing_rad"],
+        **command,
+        "compute_ns": row.get("timing", {}).get("compute_ns"),
+    }
+    return _typed(values)
+
+
+def _read_csv(lines: list[str]) -> TraceFile:
+    version = 1
+    if lines and lines[0].startswith("#"):
+        match = _CSV_HEADER.match(lines.pop(0))
+        version = _check_version(*(match.groups() if match else (None, None)))
+    reader = csv.DictReader(lines)
+    columns = tuple(reader.fieldnames or ())
+    if columns not in (FIELDS, FIELDS[:-1]):
+        raise ValueError(f"unexpected columns {columns}")
+    records = [_typed({k: (None if v == "" and k != "reason" else v) for k, v in row.items()}) for row in reader]
+    return TraceFile(version, columns == FIELDS[:-1], records)
+
+
+def _typed(values: dict[str, Any]) -> TraceRecord:
+    """A record from parsed text: numbers from strings ("nan" included), the mode from its name."""
+    for name, value in values.items():
+        if value is None:
+            continue
+        if name in _INTS:
+            values[name] = int(value)
+        elif name in _FLOATS:
+            values[name] = float(value)
+    values["mode"] = int(Mode[values["mode"]]) if isinstance(values["mode"], str) else int(values["mode"])
+    sent = values.get("sent")
+    values["sent"] = sent if isinstance(sent, bool) else sent == "True"
+    values.setdefault("compute_ns", None)
+    return TraceRecord(**values)

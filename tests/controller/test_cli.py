@@ -81,7 +81,8 @@ def test_short_run_exits_cleanly_with_stats_and_a_final_stop(tmp_path, recording
     assert "stopped by ticks; final STOP sent: yes" in out
     assert "ticks 5, long loops" in out and "compute:" in out
     assert "tick 0 GOAL" in out  # a status line
-    records = [json.loads(line) for line in trace.read_text().splitlines()]
+    header, *records = [json.loads(line) for line in trace.read_text().splitlines()]
+    assert header == {"schema": "pqlf-trace", "version": 2, "deterministic": True}
     assert [r["decision"]["mode"] for r in records] == ["GOAL", "GOAL", "GOAL", "AVOID", "GOAL", "STOP"]
     assert records[-1]["decision"]["reason"] == "shutdown" and records[-1]["command"]["sent"] is True
     report = json.loads(stats.read_text())
@@ -111,7 +112,7 @@ def test_signal_sends_stop_flushes_the_trace_and_exits_cleanly(tmp_path, recordi
     assert proc.returncode == 0, err
     assert f"stopped by {sig.name}; final STOP sent: yes" in out
     assert "period error:" in out
-    records = [json.loads(line) for line in trace.read_text().splitlines()]
+    records = [json.loads(line) for line in trace.read_text().splitlines()[1:]]
     assert len(records) >= 2
     assert records[-1]["decision"]["mode"] == "STOP" and records[-1]["decision"]["reason"] == "shutdown"
     assert records[-1]["command"] == {"steering_deg": 0.0, "speed_mps": 0.0, "sent": True}

@@ -299,7 +299,7 @@ def test_shutdown_sends_stop_and_closes_the_trace(tmp_path):
     assert controller.shutdown(PERIOD) is True
     assert link.commands[-1].mode is Mode.STOP and link.commands[-1].is_stop
     lines = path.read_text().splitlines()
-    assert len(lines) == 2
+    assert len(lines) == 1 + 2  # the header, the tick, the final STOP
     assert '"reason": "shutdown"' in lines[-1]
     assert controller.trace is not None and controller.trace.closed
 
@@ -470,4 +470,4 @@ def test_policy_answers_of_the_wrong_type(tmp_path):
     assert controller.tick(PERIOD).mode is Mode.STOP
     assert controller.failsafe_counts[failsafe.INTERNAL_ERROR] == 1
     controller.shutdown(2 * PERIOD)
-    assert trace.errors == 0 and len((tmp_path / "t.jsonl").read_text().splitlines()) == 3
+    assert trace.errors == 0 and len((tmp_path / "t.jsonl").read_text().splitlines()) == 1 + 3

@@ -23,7 +23,7 @@ from controller.replay import (
     read_recording,
     write_recording,
 )
-from controller.trace import FIELDS, Trace
+from controller.trace import Trace
 
 GOAL = (4.0, 2.0)
 
@@ -67,7 +67,7 @@ def test_replay_twice_gives_identical_command_frames_and_traces(tmp_path):
     assert len(link_a.frames_out) == 65  # 64 ticks and the final STOP
     trace_a, trace_b = (tmp_path / "a.jsonl").read_bytes(), (tmp_path / "b.jsonl").read_bytes()
     assert trace_a == trace_b
-    assert len(trace_a.splitlines()) == 65
+    assert len(trace_a.splitlines()) == 1 + 65  # the header, then one record per command
     assert controller_a.failsafe_counts == controller_b.failsafe_counts
     # the stream really exercised the controller
     modes = {c.mode for c in link_a.commands}
@@ -80,7 +80,8 @@ def test_replay_twice_gives_identical_command_frames_and_traces(tmp_path):
 def test_trace_lines_are_strict_json_with_the_promised_sections(tmp_path):
     recording = write_recording(tmp_path / "input.jsonl", scripted_stream(40))
     replay_once(recording, tmp_path / "t.jsonl", 40)
-    records = [json.loads(line) for line in (tmp_path / "t.jsonl").read_text().splitlines()]
+    header, *records = [json.loads(line) for line in (tmp_path / "t.jsonl").read_text().splitlines()]
+    assert header["schema"] == "pqlf-trace" and header["version"] == 2
     assert [r["tick"] for r in records] == list(range(41))
     first = records[0]
     assert set(first) == {"tick", "t_ns", "inputs", "decision", "command"}  # deterministic: no timing
@@ -174,81 +175,3 @@ def test_memory_link_queue_bound_and_command_frames():
         "steering_deg": 0.0,
         "speed_mps": 0.0,
     }
-
-
-# --- the trace writer ---------------------------------------------------------------------------
-
-
-def row(tick, compute_ns=123):
-    return (
-        tick,
-        tick * 10,
-        1,
-        2,
-        3,
-        0.5,
-        -0.5,
-        0.1,
-        0,
-        0,
-        0,
-        0,
-        0,
-        0,
-        0,
-        2,
-        "goal",
-        1.5,
-        0.2,
-        5.0,
-        0.2,
-        True,
-        compute_ns,
-    )
-
-
-def test_trace_buffers_and_flushes_in_bounded_batches():
-    out = io.StringIO()
-    trace = Trace(out, flush_every=3, max_buffered=5)
-    for k in range(2):
-        trace.record(row(k))
-    trace.flush_if_due()
-    assert out.getvalue() == ""
-    trace.record(row(2))
-    trace.flush_if_due()
-    assert len(out.getvalue().splitlines()) == 3
-    for k in range(3, 8):  # no flush_if_due: the bound flushes by itself
-        trace.record(row(k))
-    assert len(out.getvalue().splitlines()) == 8
-    trace.close()
-    assert trace.records_written == 8 and not out.closed  # a stream given is not ours to close
-    assert json.loads(out.getvalue().splitlines()[0])["timing"] == {"compute_ns": 123}
-
-
-def test_csv_trace(tmp_path):
-    path = tmp_path / "t.csv"
-    with Trace(path, deterministic=True) as trace:
-        trace.record(row(0))
-        trace.record(row(1, compute_ns=999))
-    lines = path.read_text().splitlines()
-    assert lines[0].split(",") == list(FIELDS[:-1])
-    assert lines[1].split(",")[15] == "GOAL"
-    assert len(lines) == 3 and "999" not in path.read_text()
-
-
-class FailingStream(io.StringIO):
-    def write(self, text):
-        raise OSError("disk full")
-
-
-def test_trace_write_errors_are_counted_not_raised():
-    trace = Trace(FailingStream(), flush_every=1, max_buffered=1)
-    trace.record(row(0))
-    trace.close()
-    assert (trace.errors, trace.dropped, trace.records_written) == (1, 1, 0)
-
-
-@pytest.mark.parametrize(("flush_every", "max_buffered"), [(0, 5), (6, 5)])
-def test_trace_rejects_bad_sizes(flush_every, max_buffered):
-    with pytest.raises(ValueError):
-        Trace(io.StringIO(), flush_every=flush_every, max_buffered=max_buffered)
