@@ -3,13 +3,15 @@
 Runs the 100 ms loop on the monotonic clock, prints a one-line status each
 second, and on SIGINT/SIGTERM (or after ``--ticks``) sends a final STOP,
 flushes the trace and prints the loop statistics. Exit status 0 on a clean
-stop, 1 when the link or the model cannot be opened, 2 for bad arguments.
+stop, 1 when the link or the model cannot be opened or an output (the trace,
+``--stats-json``) could not be written, 2 for bad arguments. Outputs are checked
+for writability before the first tick; a trace that fails later still gets the
+final STOP sent, and the run exits 1 naming the trace and what was lost.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import math
 import signal
@@ -18,26 +20,28 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import Any, Final
 
+from controller import links
+from controller.cli_args import bounded_int, finite_float, output_file
 from controller.errors import LinkError, ModelError
 from controller.link import Link
 from controller.loop import Controller, ControllerConfig, LoopStats, MonotonicClock, run_loop
-from controller.messages import SteeringCommand
+from controller.messages import Mode, SteeringCommand
 from controller.policies import DEFAULT_MODEL_DIR, DEFAULT_POLICY, POLICY_NAMES, make_policy
 from controller.replay import REPLAY_SCHEME, open_replay
 from controller.sensor_state import DEFAULT_MAX_RANGE_CM
 from controller.steering import DEFAULT_THRESHOLD_CM
 from controller.trace import Trace
 
-_EXAMPLE = "python -m controller --link can:virtual:bench --goal 5,3 --trace build/trace.jsonl"
+MAX_PERIOD_MS: Final = 60_000.0
+"""Longest tick period accepted (a minute; the paper's is 100 ms)."""
+MAX_STATUS_S: Final = 86_400.0
+MAX_SPEED_MPS: Final = 100.0
+MAX_RANGE_FIELD_CM: Final = 0xFFFF
+"""The uint16 range field; 0xFFFF itself means "no measurement"."""
 
-_FALLBACK_SCHEME = """\
-link URLs:
-  serial:PORT[?options]            pyserial port or URL (e.g. serial:/dev/ttyUSB0)
-  can:INTERFACE:CHANNEL[?options]  python-can (e.g. can:virtual:bench, can:socketcan:can0)
-  mavlink:CONNECTION               pymavlink (e.g. mavlink:udpin:127.0.0.1:14551)
-  (the serial, CAN and MAVLink links live in controller.links)"""
+_EXAMPLE = "python -m controller --link can:virtual:bench --goal 5,3 --trace build/trace.jsonl"
 
 _REPLAY_HELP = f"""\
 and, handled by the controller itself:
@@ -45,13 +49,8 @@ and, handled by the controller itself:
 
 
 def _scheme_help() -> str:
-    """The URL scheme as controller.links documents it (its ``URL_SCHEME_HELP`` or docstring)."""
-    try:
-        links = importlib.import_module("controller.links")
-    except ImportError:
-        return _FALLBACK_SCHEME + "\n\n" + _REPLAY_HELP
-    text = getattr(links, "URL_SCHEME_HELP", None) or links.__doc__ or _FALLBACK_SCHEME
-    return "link URLs (controller.links):\n\n" + str(text).strip() + "\n\n" + _REPLAY_HELP
+    """The URL scheme as controller.links documents it (its docstring)."""
+    return "link URLs (controller.links):\n\n" + (links.__doc__ or "").strip() + "\n\n" + _REPLAY_HELP
 
 
 def _pair(text: str) -> tuple[float, float]:
@@ -109,53 +108,59 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help=f"artefacts folder or model file for mlp/fixed/onnx (default {DEFAULT_MODEL_DIR})",
     )
-    add("--trace", type=Path, metavar="FILE", help="write a per-tick trace (.jsonl, or .csv)")
+    add("--trace", type=output_file, metavar="FILE", help="write a per-tick trace (.jsonl, or .csv)")
     add("--trace-format", choices=("jsonl", "csv"), help="trace format (default: by the file suffix)")
     add(
         "--deterministic-trace",
         action="store_true",
         help="leave compute times out of the trace (byte-identical traces for identical runs)",
     )
-    add("--ticks", type=int, metavar="N", help="stop after N ticks (default: run until SIGINT/SIGTERM)")
-    add("--period-ms", type=float, default=100.0, metavar="MS", help="tick period (default 100 ms)")
+    add("--ticks", type=bounded_int(0), metavar="N", help="stop after N ticks (default: run until SIGINT/SIGTERM)")
+    add(
+        "--period-ms",
+        type=finite_float(0.0, MAX_PERIOD_MS, low_open=True),
+        default=100.0,
+        metavar="MS",
+        help=f"tick period, at most {MAX_PERIOD_MS:g} (default 100 ms)",
+    )
     add(
         "--threshold-cm",
-        type=float,
+        type=finite_float(0.0, MAX_RANGE_FIELD_CM, low_open=True),
         metavar="CM",
         default=DEFAULT_THRESHOLD_CM,
         help=f"a sonar strictly below this is blocked (default {DEFAULT_THRESHOLD_CM:g})",
     )
     add(
         "--arrival-radius-m",
-        type=float,
+        type=finite_float(0.0),
         metavar="M",
         default=0.25,
         help="E_th: arrived when closer (default 0.25)",
     )
     add(
         "--speed-mps",
-        type=float,
+        type=finite_float(0.0, MAX_SPEED_MPS),
         metavar="MPS",
         default=0.2,
         help="forward speed while driving (default 0.2)",
     )
     add(
         "--max-steer-step-deg",
-        type=float,
+        type=finite_float(0.0, 360.0),
         metavar="DEG",
         default=30.0,
         help="largest change of the goal steering per tick, 0 = unlimited (default 30)",
     )
     add(
         "--stale-ticks",
-        type=int,
+        type=bounded_int(1, 1_000_000),
         metavar="N",
         default=3,
         help="a reading this many ticks old is stale (default 3)",
     )
     add(
         "--max-range-cm",
-        type=int,
+        type=bounded_int(1, MAX_RANGE_FIELD_CM - 1),
         metavar="CM",
         default=DEFAULT_MAX_RANGE_CM,
         help=f"largest plausible sonar range; 0xFFFF is always invalid (default {DEFAULT_MAX_RANGE_CM})",
@@ -169,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add(
         "--max-speed-mps",
-        type=float,
+        type=finite_float(0.0, MAX_SPEED_MPS, low_open=True),
         metavar="MPS",
         default=2.0,
         help="fastest plausible motion, bounds fix jumps (default 2)",
@@ -181,12 +186,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add(
         "--status-s",
-        type=float,
+        type=finite_float(0.0, MAX_STATUS_S),
         default=1.0,
         metavar="S",
-        help="status line every S seconds, 0 = none (default 1)",
+        help=f"status line every S seconds (at most {MAX_STATUS_S:g}), 0 = none (default 1)",
     )
-    add("--stats-json", type=Path, metavar="FILE", help="also write the loop statistics and counters as JSON")
+    add("--stats-json", type=output_file, metavar="FILE", help="also write the loop statistics and counters as JSON")
     return parser
 
 
@@ -198,12 +203,6 @@ def open_link(url: str) -> Link[Any]:
         except (OSError, ValueError) as error:
             raise LinkError(f"cannot open {url}: {error}") from error
     try:
-        links = importlib.import_module("controller.links")
-    except ModuleNotFoundError as error:
-        if error.name != "controller.links":
-            raise
-        raise LinkError("the serial/CAN/MAVLink links (controller.links) are not installed") from error
-    try:
         link: Link[Any] = links.open_link(url, role="controller")
     except ValueError as error:
         raise LinkError(f"bad link URL {url!r}: {error}") from error
@@ -212,8 +211,6 @@ def open_link(url: str) -> Link[Any]:
 
 def config_from_args(args: argparse.Namespace) -> ControllerConfig:
     """The controller config the flags describe; raises ``ValueError``."""
-    if args.period_ms <= 0 or not math.isfinite(args.period_ms):
-        raise ValueError(f"--period-ms must be positive, got {args.period_ms}")
     return ControllerConfig(
         goal_ne=args.goal,
         period_ns=round(args.period_ms * 1e6),
@@ -231,19 +228,23 @@ def config_from_args(args: argparse.Namespace) -> ControllerConfig:
 
 
 def status_line(controller: Controller, command: SteeringCommand) -> str:
-    """One line: tick, mode, class, ranges, position, E and the counters."""
+    """One line: tick, mode, class, ranges, position, E, ticks stopped so far and why, frames rejected.
+
+    ``stopped`` counts ticks (a tick with three stale sonars is one); the reasons after it count
+    ticks per reason, so they may add up to more.
+    """
     state = controller.state
     ranges = "/".join("-" if r is None else str(r) for r in state.raw_ranges_cm())
     position = "-" if state.position is None else f"{state.position[0]:.2f},{state.position[1]:.2f}"
     distance = controller.last_distance_m
-    stops = sum(v for k, v in controller.failsafe_counts.items() if ":" not in k)
+    stopped = controller.mode_ticks[Mode.STOP]
     reasons = " ".join(f"{k}={v}" for k, v in sorted(controller.failsafe_counts.items()) if ":" not in k)
     rejected = sum(controller.link.rejected.values())
     return (
         f"tick {command.tick} {command.mode.name:<7} class {command.class_id} "
         f"steer {command.steering_deg:+.0f}° "
         f"ranges {ranges} cm pos {position} E {'-' if distance != distance else f'{distance:.2f}'} m "
-        f"| stops {stops} rejected {rejected} {reasons}".rstrip()
+        f"| stopped {stopped} ticks, rejected {rejected} | {reasons}".rstrip(" |")
     )
 
 
@@ -291,7 +292,7 @@ def run(args: argparse.Namespace) -> int:
             trace = Trace(args.trace, fmt=args.trace_format, deterministic=args.deterministic_trace)
     except OSError as error:
         link.close()
-        print(f"error: cannot write the trace: {error}", file=sys.stderr)
+        print(f"error: cannot write the trace {args.trace}: {error.strerror or error}", file=sys.stderr)
         return 1
     stop = _StopFlag()
     previous = {sig: signal.signal(sig, stop.handle) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -308,21 +309,42 @@ def run(args: argparse.Namespace) -> int:
     report = _report(controller, stats, stopped_by, stop_sent)
     print("failsafe: " + json.dumps(report["failsafe"]), flush=True)
     print("link rejected: " + json.dumps(report["link_rejected"]), flush=True)
+    failures = [] if trace is None else _trace_failure(trace)
     if args.stats_json is not None:
-        args.stats_json.parent.mkdir(parents=True, exist_ok=True)
-        args.stats_json.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-    return 0
+        failures += _write_stats(args.stats_json, report)
+    for failure in failures:
+        print(f"error: {failure}", file=sys.stderr)
+    return 1 if failures else 0
+
+
+def _trace_failure(trace: Trace) -> list[str]:
+    """The trace's write errors as one message (empty when every record was written)."""
+    if not trace.errors and not trace.dropped:
+        return []
+    return [
+        f"trace {trace.path}: {trace.errors} write error(s), {trace.dropped} of "
+        f"{trace.dropped + trace.records_written} records lost ({trace.last_error})"
+    ]
+
+
+def _write_stats(path: Path, report: dict[str, Any]) -> list[str]:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    except OSError as error:
+        return [f"cannot write --stats-json {path}: {error.strerror or error}"]
+    return []
 
 
 def _loop(controller: Controller, args: argparse.Namespace, stop: _StopFlag) -> tuple[LoopStats, bool]:
     clock = MonotonicClock()
-    every = max(1, round(args.status_s * 1e9 / controller.config.period_ns)) if args.status_s > 0 else 0
+    try:  # everything after the link opened sits inside: whatever fails, the final STOP goes out
+        every = max(1, round(args.status_s * 1e9 / controller.config.period_ns)) if args.status_s > 0 else 0
 
-    def status(ctrl: Controller, command: SteeringCommand) -> None:
-        if every and command.tick % every == 0:
-            print(status_line(ctrl, command), flush=True)
+        def status(ctrl: Controller, command: SteeringCommand) -> None:
+            if every and command.tick % every == 0:
+                print(status_line(ctrl, command), flush=True)
 
-    try:
         stats = run_loop(controller, clock, max_ticks=args.ticks, should_stop=stop, after_tick=status)
     finally:
         stop_sent = controller.shutdown(clock.now_ns())
@@ -331,9 +353,6 @@ def _loop(controller: Controller, args: argparse.Namespace, stop: _StopFlag) -> 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.ticks is not None and args.ticks < 0:
-        print("error: --ticks must not be negative", file=sys.stderr)
-        return 2
     started = time.monotonic()
     code = run(args)
     if code == 0:

@@ -5,8 +5,11 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
+
+T = TypeVar("T")
 
 
 def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
@@ -41,10 +44,25 @@ def write_json_atomic(path: str | os.PathLike[str], value: Any) -> Path:
     return write_text_atomic(path, canonical_json(value))
 
 
+def load_model_json(
+    path: str | os.PathLike[str], default_name: str, what: str, build: Callable[[dict[str, Any]], T]
+) -> T:
+    """``build`` applied to :func:`read_model_json`'s object; its :class:`ModelError` names the file too."""
+    from controller.errors import ModelError
+
+    data = read_model_json(path, default_name, what)
+    try:
+        return build(data)
+    except ModelError as error:
+        source = Path(path) / default_name if Path(path).is_dir() else Path(path)
+        raise ModelError(f"{what} {source}: {error}") from error
+
+
 def read_model_json(path: str | os.PathLike[str], default_name: str, what: str) -> dict[str, Any]:
     """The JSON object in ``path`` (or ``default_name`` inside that folder).
 
-    Raises :class:`controller.errors.ModelError` when it is missing, not JSON, or not an object.
+    Raises :class:`controller.errors.ModelError` naming the file when it is missing, unreadable,
+    not UTF-8 JSON, or not an object.
     """
     from controller.errors import ModelError
 
@@ -57,6 +75,10 @@ def read_model_json(path: str | os.PathLike[str], default_name: str, what: str) 
         raise ModelError(f"no {what} at {source}") from error
     except json.JSONDecodeError as error:
         raise ModelError(f"{what} {source} is not JSON: {error}") from error
+    except UnicodeDecodeError as error:  # a binary file: name it, not the codec
+        raise ModelError(f"{what} {source} is not UTF-8 text (byte {error.start}): not a JSON file") from error
+    except OSError as error:
+        raise ModelError(f"cannot read {what} {source}: {error.strerror or error}") from error
     if not isinstance(data, dict):
         raise ModelError(f"{what} {source} is not a JSON object")
     return data

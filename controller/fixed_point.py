@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from controller.errors import ModelError
-from controller.files import canonical_json, read_model_json, write_text_atomic
+from controller.files import canonical_json, load_model_json, write_text_atomic
 
 FIXED_POINT_FORMAT: Final = "pqlf-fixed/1"
 FIXED_POINT_FILENAME: Final = "fixed_point.json"
@@ -307,7 +307,7 @@ class FixedPointModel:
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> FixedPointModel:
         """Read ``fixed_point.json`` (or that file inside a folder); raises :class:`ModelError`."""
-        return cls.from_dict(read_model_json(path, FIXED_POINT_FILENAME, "fixed-point model"))
+        return load_model_json(path, FIXED_POINT_FILENAME, "fixed-point model", cls.from_dict)
 
 
 # --- the generated kernel ------------------------------------------------------------------------

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from controller.errors import ModelError
-from controller.files import canonical_json, read_model_json, write_text_atomic
+from controller.files import canonical_json, load_model_json, write_text_atomic
 
 MODEL_FORMAT: Final = "pqlf-mlp/1"
 MODEL_FILENAME: Final = "model.json"
@@ -165,7 +165,7 @@ class DenseReluNetwork:
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> DenseReluNetwork:
         """Read a model file, or ``model.json`` inside a folder; raises :class:`ModelError`."""
-        return cls.from_dict(read_model_json(path, MODEL_FILENAME, "model"))
+        return load_model_json(path, MODEL_FILENAME, "model", cls.from_dict)
 
 
 def layer_sizes(network: DenseReluNetwork) -> Sequence[int]:
