@@ -3,7 +3,6 @@ Also the recording format, the memory link, and the trace writer."""
 
 from __future__ import annotations
 
-import io
 import json
 import math
 

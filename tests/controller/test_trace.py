@@ -44,7 +44,7 @@ def row(tick: int, compute_ns: int | None = 123, heading: float = 0.1) -> TraceR
 
 def test_the_record_is_named_and_its_fields_are_the_csv_columns():
     record = row(3)
-    assert FIELDS == TraceRecord._fields and len(FIELDS) == 23
+    assert TraceRecord._fields == FIELDS and len(FIELDS) == 23
     assert (record.tick, record.mode, record.compute_ns) == (3, int(Mode.GOAL), 123)
 
 
