@@ -13,6 +13,7 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.cli_args import output_dir
 from controller.errors import ExportError, PqlfError
 from controller.files import write_bytes_atomic, write_json_atomic, write_text_atomic
 from controller.fixed_point import FIXED_POINT_FILENAME, FixedPointModel
@@ -221,7 +222,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "manifest.json with sha256 of every artefact, accuracies and Cortex-M sizes.",
     )
     parser.add_argument("--model", type=Path, required=True, help="model folder (with model.json) or the file")
-    parser.add_argument("--out", type=Path, required=True, help="artefact folder, e.g. build/artifacts")
+    parser.add_argument(
+        "--out", type=output_dir, required=True, help="artefact folder, e.g. build/artifacts (checked writable first)"
+    )
     parser.add_argument(
         "--dataset",
         type=Path,
@@ -268,6 +271,9 @@ def main(argv: list[str] | None = None) -> int:
         result = export_model(args.model, args.out, args.dataset, with_firmware=not args.no_firmware)
     except PqlfError as error:
         print(f"export: {error}", file=sys.stderr)
+        return 1
+    except OSError as error:  # writing an artefact failed after the check (disk full, a folder removed)
+        print(f"export: cannot write into {args.out}: {error}", file=sys.stderr)
         return 1
     print_summary(result, args.out)
     return 0

@@ -66,7 +66,7 @@ def read_dataset_csv(path: Path, input_names: list[str]) -> LabelledSplit:
     """Read ``dataset.csv``; raises :class:`ExportError` when it is missing or does not fit the model."""
     try:
         text = path.read_text(encoding="utf-8")
-    except OSError as error:
+    except (OSError, UnicodeDecodeError) as error:  # a binary file is as unreadable as a missing one
         raise ExportError(f"cannot read dataset {path}: {error}") from error
     rows = list(csv.reader(io.StringIO(text)))
     expected = ["split", *input_names, "label"]

@@ -9,7 +9,8 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from sim_stub.maps import OBSTACLE_COUNTS, MapType, Scenario
 from sim_stub.plant import TICK_S, Plant
@@ -21,17 +22,38 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     plot = sub.add_parser("plot", help="draw one scenario (map, obstacles, A* guidance path) to a PNG")
     _scenario_args(plot)
-    plot.add_argument("--out", required=True, help="PNG file to write")
+    plot.add_argument("--out", required=True, type=_png_path, help="PNG file to write")
     bench = sub.add_parser("bench", help="plant ticks per second (step + sonar, position, heading reads)")
-    bench.add_argument("--ticks", type=int, default=5000, help="ticks per configuration (default 5000)")
-    bench.add_argument("--seed", type=int, default=0, help="scenario seed (default 0)")
+    bench.add_argument("--ticks", type=_count(1), default=5000, help="ticks per configuration (default 5000)")
+    bench.add_argument("--seed", type=_count(0), default=0, help="scenario seed (default 0)")
     return parser
 
 
 def _scenario_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--map", choices=[m.value for m in MapType], default="free", help="map type")
-    parser.add_argument("--obstacles", type=int, default=50, help="obstacle elements (paper: 50/100/150)")
-    parser.add_argument("--seed", type=int, default=0, help="scenario seed (non-negative)")
+    parser.add_argument("--obstacles", type=_count(0), default=50, help="obstacle elements (paper: 50/100/150)")
+    parser.add_argument("--seed", type=_count(0), default=0, help="scenario seed (non-negative)")
+
+
+# sim_stub imports nothing of the project (controller.cli_args included), so its two argument types live here.
+def _count(low: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be at least {low}, got {text!r}")
+        return value
+
+    return parse
+
+
+def _png_path(text: str) -> Path:
+    path = Path(text)
+    if path.suffix.lower() != ".png" or path.is_dir():
+        raise argparse.ArgumentTypeError(f"must be a .png file, got {text!r}")
+    return path
 
 
 def bench_ticks_per_second(map_type: MapType, n_obstacles: int, seed: int, ticks: int) -> float:
@@ -51,7 +73,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "plot":
         scenario = Scenario.generate(args.map, args.obstacles, args.seed)
-        out = plot_scenario(scenario, args.out)
+        try:
+            out = plot_scenario(scenario, args.out)
+        except OSError as error:
+            print(f"error: cannot write {args.out}: {error.strerror or error}", file=sys.stderr)
+            return 1
         print(f"{scenario.name}: straight {scenario.straight_m:.2f} m, shortest {scenario.shortest_m:.2f} m")
         print(f"wrote {out}")
         return 0

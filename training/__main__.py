@@ -7,6 +7,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from controller.cli_args import bounded_int, finite_float, output_dir, output_file
 from controller.files import write_json_atomic, write_text_atomic
 from controller.mlp import MODEL_FILENAME
 from training.perceptron import EpochRecord, PerceptronConfig, confusion_matrix, train
@@ -19,17 +20,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         prog="python -m training",
         description="Train the supervised perceptron (paper's Algorithm 2 dataset, Table 1 labels).",
     )
-    parser.add_argument("--out", type=Path, required=True, help="folder for model.json, history.csv, plots")
-    parser.add_argument("--json", type=Path, help="also write the JSON summary here (always written to OUT)")
-    parser.add_argument("--seed", type=int, default=0, help="seed for the dataset, split, init and batches")
-    parser.add_argument("--hidden", type=int, default=defaults.hidden, help="hidden units")
-    parser.add_argument("--epochs", type=int, default=defaults.max_epochs, help="maximum epochs")
-    parser.add_argument("--lr", type=float, default=defaults.learning_rate, help="learning rate")
-    parser.add_argument("--batch", type=int, default=defaults.batch_size, help="minibatch size")
+    parser.add_argument("--out", type=output_dir, required=True, help="folder for model.json, history.csv, plots")
+    parser.add_argument("--json", type=output_file, help="also write the JSON summary here (always written to OUT)")
+    parser.add_argument("--seed", type=bounded_int(0), default=0, help="seed for the dataset, split, init and batches")
+    parser.add_argument("--hidden", type=bounded_int(1), default=defaults.hidden, help="hidden units")
+    parser.add_argument("--epochs", type=bounded_int(1), default=defaults.max_epochs, help="maximum epochs")
+    parser.add_argument(
+        "--lr", type=finite_float(0.0, low_open=True), default=defaults.learning_rate, help="learning rate"
+    )
+    parser.add_argument("--batch", type=bounded_int(1), default=defaults.batch_size, help="minibatch size")
     parser.add_argument("--optimizer", choices=["adam", "sgd"], default=defaults.optimizer, help="optimizer")
     parser.add_argument(
         "--patience",
-        type=int,
+        type=bounded_int(0),
         default=defaults.patience,
         help="early-stopping patience in epochs on the validation loss (0: off)",
     )
