@@ -3,7 +3,6 @@ SIGTERM/SIGINT send a final STOP and flush the trace. Subprocesses, bounded in t
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import os
@@ -22,7 +21,6 @@ from controller.messages import HeadingReading, PositionFix, Sonar, SonarReading
 from controller.replay import ReplayTick, write_recording
 
 ROOT = Path(__file__).resolve().parents[2]
-HAVE_LINKS = importlib.util.find_spec("controller.links") is not None
 
 
 def controller_cmd(*args):
@@ -139,7 +137,6 @@ def test_bad_arguments_and_missing_model(tmp_path, recording):
     assert no_file.returncode == 1 and "cannot open" in no_file.stderr
 
 
-@pytest.mark.skipif(not HAVE_LINKS, reason="controller.links absent (the link engineer's part)")
 def test_short_run_on_a_virtual_can_bus(tmp_path):
     """No robot on the bus: every tick is STOP (sensors missing), and the run still ends cleanly."""
     stats = tmp_path / "stats.json"
@@ -163,7 +160,6 @@ def free_udp_port():
         return probe.getsockname()[1]
 
 
-@pytest.mark.skipif(not HAVE_LINKS, reason="controller.links absent (the link engineer's part)")
 def test_sigterm_on_a_real_link_the_robot_receives_the_final_stop():
     """MAVLink on loopback: the robot end makes the controller drive, SIGTERM, the last command is STOP."""
     from controller.links import open_link

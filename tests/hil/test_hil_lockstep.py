@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from controller.policies import TablePolicy
+from controller.trace import read_trace
 from hil.faults import FaultConfig
 from hil.lockstep import run_lockstep
 from hil.recording import read_log, recorded_commands, replay_can_log
@@ -33,7 +34,8 @@ def test_same_scenario_and_seed_give_identical_traces_and_can_logs(tmp_path: Pat
     first = run_lockstep(_spec(tmp_path, "a"), TablePolicy())
     second = run_lockstep(_spec(tmp_path, "b"), TablePolicy())
     trace_a, trace_b = (tmp_path / "a.jsonl").read_bytes(), (tmp_path / "b.jsonl").read_bytes()
-    assert trace_a == trace_b and trace_a.count(b"\n") == first["loop"]["ticks"] + 1  # + the final STOP
+    assert trace_a == trace_b
+    assert len(read_trace(tmp_path / "a.jsonl").records) == first["loop"]["ticks"] + 1  # + the final STOP
     assert (tmp_path / "a.blf").read_bytes() == (tmp_path / "b.blf").read_bytes()
     assert first["_commands"] == second["_commands"]
     assert first["steps"] == second["steps"] and first["travelled_m"] == second["travelled_m"]
