@@ -18,7 +18,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from controller.cli_args import bounded_int, output_dir, output_file
+from controller.cli_args import output_dir, output_file
 from controller.errors import LinkError, ModelError
 from controller.policies import DEFAULT_MODEL_DIR, POLICY_NAMES, make_policy
 from hil import faults as faults_module
@@ -39,12 +39,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add = parser.add_argument
     add("--world", choices=[m.value for m in MapType], default="free", help="map type (default free)")
-    add("--obstacles", type=bounded_int(0), default=50, metavar="N",
+    add("--obstacles", type=int, default=50, metavar="N",
         help=f"obstacle elements, paper: {', '.join(map(str, OBSTACLE_COUNTS))} (default 50)")  # fmt: skip
-    add("--trials", type=bounded_int(1), default=5, metavar="N",
-        help="trials, scenario seeds SEED..SEED+N-1 (default 5)")  # fmt: skip
-    add("--seed", type=bounded_int(0), default=0, metavar="N",
-        help="first scenario seed; also seeds the faults (default 0)")  # fmt: skip
+    add("--trials", type=int, default=5, metavar="N", help="trials, scenario seeds SEED..SEED+N-1 (default 5)")
+    add("--seed", type=int, default=0, metavar="N", help="first scenario seed; also seeds the faults (default 0)")
     add("--link", choices=LINK_KINDS, default="can",
         help="can: python-can virtual; serial: a pty pair; mavlink: UDP on 127.0.0.1 (default can)")  # fmt: skip
     add("--policy", choices=POLICY_NAMES, default="table", help="controller policy (default table)")
@@ -53,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     add("--realtime", action="store_true",
         help="real time: the controller's own 100 ms loop on the monotonic clock, the plant in a thread "
         "(can) or a process (serial, mavlink); default lockstep on one simulated clock")  # fmt: skip
-    add("--steps", type=bounded_int(1), default=DEFAULT_STEP_LIMIT, metavar="N",
+    add("--steps", type=int, default=DEFAULT_STEP_LIMIT, metavar="N",
         help=f"step limit per trial, ticks of 100 ms (default {DEFAULT_STEP_LIMIT})")  # fmt: skip
     add("--faults", default="", metavar="SPEC", help="fault injection, e.g. 'drop=0.05,burst.front=@200+5'")
     add("--json", type=output_file, metavar="FILE", help="write the report (one record per trial + aggregates)")
