@@ -3,7 +3,6 @@ SIGTERM/SIGINT send a final STOP and flush the trace. Subprocesses, bounded in t
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import os
@@ -22,7 +21,6 @@ from controller.messages import HeadingReading, PositionFix, Sonar, SonarReading
 from controller.replay import ReplayTick, write_recording
 
 ROOT = Path(__file__).resolve().parents[2]
-HAVE_LINKS = importlib.util.find_spec("controller.links") is not None
 
 
 def controller_cmd(*args):
@@ -81,7 +79,8 @@ def test_short_run_exits_cleanly_with_stats_and_a_final_stop(tmp_path, recording
     assert "stopped by ticks; final STOP sent: yes" in out
     assert "ticks 5, long loops" in out and "compute:" in out
     assert "tick 0 GOAL" in out  # a status line
-    records = [json.loads(line) for line in trace.read_text().splitlines()]
+    header, *records = [json.loads(line) for line in trace.read_text().splitlines()]
+    assert header == {"schema": "pqlf-trace", "version": 2, "deterministic": True}
     assert [r["decision"]["mode"] for r in records] == ["GOAL", "GOAL", "GOAL", "AVOID", "GOAL", "STOP"]
     assert records[-1]["decision"]["reason"] == "shutdown" and records[-1]["command"]["sent"] is True
     report = json.loads(stats.read_text())
@@ -111,7 +110,7 @@ def test_signal_sends_stop_flushes_the_trace_and_exits_cleanly(tmp_path, recordi
     assert proc.returncode == 0, err
     assert f"stopped by {sig.name}; final STOP sent: yes" in out
     assert "period error:" in out
-    records = [json.loads(line) for line in trace.read_text().splitlines()]
+    records = [json.loads(line) for line in trace.read_text().splitlines()[1:]]
     assert len(records) >= 2
     assert records[-1]["decision"]["mode"] == "STOP" and records[-1]["decision"]["reason"] == "shutdown"
     assert records[-1]["command"] == {"steering_deg": 0.0, "speed_mps": 0.0, "sent": True}
@@ -138,7 +137,6 @@ def test_bad_arguments_and_missing_model(tmp_path, recording):
     assert no_file.returncode == 1 and "cannot open" in no_file.stderr
 
 
-@pytest.mark.skipif(not HAVE_LINKS, reason="controller.links absent (the link engineer's part)")
 def test_short_run_on_a_virtual_can_bus(tmp_path):
     """No robot on the bus: every tick is STOP (sensors missing), and the run still ends cleanly."""
     stats = tmp_path / "stats.json"
@@ -162,7 +160,6 @@ def free_udp_port():
         return probe.getsockname()[1]
 
 
-@pytest.mark.skipif(not HAVE_LINKS, reason="controller.links absent (the link engineer's part)")
 def test_sigterm_on_a_real_link_the_robot_receives_the_final_stop():
     """MAVLink on loopback: the robot end makes the controller drive, SIGTERM, the last command is STOP."""
     from controller.links import open_link
