@@ -84,6 +84,8 @@ class Link(abc.ABC, Generic[RawT]):
         """Things noticed in accepted frames that did not reject them (counter jumps, clamped values)."""
         self.sent = 0
         """Commands (controller role) or reading batches (robot role) sent successfully."""
+        self.rx_ticks = 0
+        """Calls of :meth:`poll` / :meth:`poll_commands`: the receiver's tick that dates frames (counter checks)."""
         self._closed = False
 
     # --- what a backend implements -------------------------------------------------------
@@ -129,6 +131,7 @@ class Link(abc.ABC, Generic[RawT]):
     def _drain(self, decode: Callable[[RawT], list[ItemT]]) -> list[ItemT]:
         """Receive, decode and count; the common body of :meth:`poll` and :meth:`poll_commands`."""
         items: list[ItemT] = []
+        self.rx_ticks += 1
         try:
             raws = list(self._receive_raw())
         except LinkError:
@@ -164,6 +167,10 @@ class Link(abc.ABC, Generic[RawT]):
             self.rejected["send_error"] += 1
             return False
         return True
+
+    def poll_count(self) -> int:
+        """:attr:`rx_ticks`, as the clock of the codecs' counter checks."""
+        return self.rx_ticks
 
     def poll(self) -> list[Reading]:
         """Decode and check everything received since the last poll. Never raises for bad data."""

@@ -29,16 +29,21 @@ Checksum: CRC-8/SAE-J1850 (poly 0x1D, init 0xFF, final XOR 0xFF) over the frame 
 two bytes little endian, then every data byte except the checksum byte — so a frame
 that arrives under the wrong id fails its checksum too.
 
-Alive counter: +1 per frame of each id, wrapping at 256; the command and status frames
-carry the tick's low byte (so the same ticks give the same bytes). The receiver rejects
-a counter equal to the last one of that id (``"alive_repeat"``: a frozen or replaying
-sender) and accepts a jump, counting it as the event ``"alive_jump"`` (frames lost; the
-frame itself is good).
+Alive counter: the sender's 100 ms cycle, wrapping at 256, per id: a sensor frame's counter
+advances every cycle whether or not the frame goes out (a silent sensor leaves a gap, not a
+pause), and the command and status frames carry the tick's low byte (so the same ticks give
+the same bytes). The receiver applies :class:`~controller.codecs.common.CounterCheck` per id:
+a repeat (``"alive_repeat"``: a frozen or replaying sender), a counter behind the newest
+accepted one (``"alive_backwards"``: reordered or delayed) and, given the receiver's tick, a
+frame behind its counter's schedule (``"alive_late"``: delayed, a backlog) are rejected; a jump
+is accepted and counted as the event ``"alive_jump"`` (frames lost); a new base confirmed by
+ten in-sequence frames is the event ``"reboot"`` (or ``"resync"``).
 
 Rejection reasons: ``"unknown_id"`` (not in the DBC, or a 29-bit id), ``"remote"``,
 ``"error_frame"``, ``"dlc"``, ``"checksum"``, ``"unexpected_type"`` (a frame meant for
 the other end), ``"field"`` (Mode or Case outside its value table, unknown fault bits),
-``"range"`` (heading or steering outside its limits), ``"alive_repeat"``.
+``"range"`` (heading or steering outside its limits), ``"alive_repeat"``, ``"alive_backwards"``,
+``"alive_late"``.
 """
 
 from __future__ import annotations
@@ -46,7 +51,7 @@ from __future__ import annotations
 import functools
 import math
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
@@ -280,7 +285,7 @@ def encode_status(status: ControllerStatus) -> tuple[int, bytes]:
 
 
 class CanSensorEncoder:
-    """Robot side: sensor frames with an alive counter per frame id."""
+    """Robot side: sensor frames with an alive counter per frame id that counts the sender's cycles."""
 
     def __init__(self) -> None:
         self._alive: CounterSource[str] = CounterSource(256)
@@ -288,21 +293,24 @@ class CanSensorEncoder:
     def encode(self, batch: SensorBatch) -> list[tuple[int, bytes]]:
         """SONAR_RANGES (a missing sonar goes as 0xFFFF), POSITION and HEADING for what ``batch`` has.
 
-        Raises ``ValueError`` for a value outside the DBC's limits or not finite.
+        One call is one cycle: every id's counter advances, also for a frame not sent, so the
+        receiver can tell a silent sensor (a gap in the count) from a delayed frame (behind its
+        schedule). Raises ``ValueError`` for a value outside the DBC's limits or not finite.
         """
+        alive = {name: self._alive.next(name) for name in SENSOR_FRAMES}
         frames = []
         if batch.has_ranges:
             left, front, right = batch.ranges_or_invalid()
             values = {"Left": left, "Front": front, "Right": right}
-            frames.append(encode(SONAR_RANGES, values, self._alive.next(SONAR_RANGES)))
+            frames.append(encode(SONAR_RANGES, values, alive[SONAR_RANGES]))
         if batch.position is not None:
             position: dict[str, float] = {"North": batch.position.north_m, "East": batch.position.east_m}
-            frames.append(encode(POSITION, position, self._alive.next(POSITION)))
+            frames.append(encode(POSITION, position, alive[POSITION]))
         if batch.heading is not None:
             heading = batch.heading.heading_rad
             if not math.isfinite(heading):
                 raise ValueError(f"heading must be finite, got {heading!r}")
-            frames.append(encode(HEADING, {"Heading": wrap_pi(heading)}, self._alive.next(HEADING)))
+            frames.append(encode(HEADING, {"Heading": wrap_pi(heading)}, alive[HEADING]))
         return frames
 
 
@@ -346,11 +354,15 @@ def _checked(spec: FrameLayout, raw: Mapping[str, int], name: str) -> int:
 
 
 class CanSensorDecoder:
-    """Controller side: SONAR_RANGES, POSITION and HEADING frames to readings."""
+    """Controller side: SONAR_RANGES, POSITION and HEADING frames to readings.
 
-    def __init__(self, events: Counter[str] | None = None) -> None:
+    ``clock`` gives the receiver's tick (the link's poll count); without it frames are only
+    ordered by their counters, not dated (see :class:`~controller.codecs.common.CounterCheck`).
+    """
+
+    def __init__(self, events: Counter[str] | None = None, clock: Callable[[], int] | None = None) -> None:
         self.events: Counter[str] = events if events is not None else Counter()
-        self._alive: CounterCheck[int] = CounterCheck(256, "alive_repeat", "alive_jump", self.events)
+        self._alive: CounterCheck[int] = CounterCheck(256, "alive", self.events, clock=clock)
 
     def decode(
         self,
@@ -384,9 +396,9 @@ class CanSensorDecoder:
 class CanCommandDecoder:
     """Robot side: STEERING_CMD and CONTROLLER_STATUS frames (tick = the alive counter, mod 256)."""
 
-    def __init__(self, events: Counter[str] | None = None) -> None:
+    def __init__(self, events: Counter[str] | None = None, clock: Callable[[], int] | None = None) -> None:
         self.events: Counter[str] = events if events is not None else Counter()
-        self._alive: CounterCheck[int] = CounterCheck(256, "alive_repeat", "alive_jump", self.events)
+        self._alive: CounterCheck[int] = CounterCheck(256, "alive", self.events, clock=clock)
 
     def decode(
         self,

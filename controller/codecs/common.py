@@ -15,7 +15,7 @@ from __future__ import annotations
 import binascii
 import math
 from collections import Counter
-from collections.abc import Hashable, Iterable, Sequence
+from collections.abc import Callable, Hashable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Final, Generic, TypeVar
 
@@ -65,35 +65,126 @@ def crc8_sae_j1850(data: bytes | bytearray | memoryview) -> int:
     return crc8_sae_j1850_update(CRC8_INIT, data) ^ 0xFF
 
 
-class CounterCheck(Generic[KeyT]):
-    """Receiver side of a wrapping frame counter (alive counter, sequence number), one per key.
+CONFIRM_FRAMES: Final = 10
+"""In-sequence frames from a new base before it replaces the old one (a reboot or a resync).
 
-    A counter equal to the last accepted one means the sender repeats itself (frozen or
-    replayed): the frame is rejected. Any other step is accepted; a step other than +1
-    means frames were lost and is counted in ``events`` under ``jump_event``. Call
-    :meth:`check` only after every other check passed, so that a bad frame never moves
-    the reference.
+Ten frames on schedule are one second of a 100 ms sender: a genuine reboot costs one second of
+STOP, and a delayed or replayed stream would have to run steadily, on schedule, for a full second
+to pass for a new base. The bench's fault windows (delay, reorder) are shorter than that."""
+
+LATE_TICKS: Final = 1
+"""How many ticks a frame may arrive behind its counter's schedule: it is sent during a period and
+polled at its end, and in real time one period of jitter is normal."""
+
+
+@dataclass(slots=True)
+class _Track:
+    """One key's counter state (five integers and a flag: what the C step keeps per key)."""
+
+    last: int
+    """The newest accepted counter."""
+    due: int
+    """When ``last`` was due, in receiver time (ticks × units per tick)."""
+    base: int = 0
+    """The candidate new base: the latest rejected frame's counter."""
+    base_at: int = 0
+    """When the candidate was received (receiver time)."""
+    run: int = 0
+    """In-sequence frames from the candidate base so far (0: no candidate)."""
+    base_backwards: bool = False
+    """Whether the candidate base was behind the reference (a reboot) rather than late (a resync)."""
+
+
+class CounterCheck(Generic[KeyT]):
+    """Receiver side of a wrapping frame counter (alive counter, sequence number, timestamp), one per key.
+
+    ``value`` is the sender's count of its own cycles (``units_per_tick`` counts per 100 ms tick:
+    1 for an alive counter, the period in ms for ``time_boot_ms``), so it orders frames and, with
+    the receiver's tick (``clock``), dates them. Against the newest accepted frame of its key a
+    frame is rejected (:class:`FrameError`) when it is
+
+    * ``<prefix>_repeat``: the same counter (a frozen or replaying sender, a duplicate);
+    * ``<prefix>_backwards``: behind it, i.e. within the half window below (a reordered or
+      delayed frame);
+    * ``<prefix>_late`` (only with a ``clock``): more than :data:`LATE_TICKS` behind the schedule
+      its counter implies (a delayed frame or a queued backlog that is ahead of the newest one
+      in count but not in time), or too long after it for the counter to tell (half a window).
+
+    An accepted frame moves the reference; one accepted late stays on the old schedule, so
+    lateness never accumulates. A step other than one count is an event ``<prefix>_jump``
+    (frames lost; the frame itself is good; not counted for timestamps). A rejected frame is a
+    candidate new base: :data:`CONFIRM_FRAMES` in-sequence frames from it (each ahead of the
+    previous one and, with a clock, on schedule on a later tick) replace the reference and are
+    counted: ``"reboot"`` when the base was backwards, ``"resync"`` when it was late.
+
+    Call :meth:`check` only after every other check passed, so that a bad frame never moves the
+    reference. Integer arithmetic only: the firmware's C step implements the same rule.
     """
 
-    def __init__(self, modulus: int, repeat_reason: str, jump_event: str, events: Counter[str]) -> None:
-        if modulus < 2:
-            raise ValueError(f"counter modulus must be at least 2, got {modulus}")
+    def __init__(
+        self,
+        modulus: int,
+        prefix: str,
+        events: Counter[str],
+        *,
+        clock: Callable[[], int] | None = None,
+        units_per_tick: int = 1,
+        count_jumps: bool = True,
+    ) -> None:
+        if modulus < 4 or units_per_tick < 1:
+            raise ValueError(
+                f"counter modulus must be at least 4 and units_per_tick positive, got {modulus}, {units_per_tick}"
+            )
         self.modulus = modulus
-        self.repeat_reason = repeat_reason
-        self.jump_event = jump_event
+        self.half = modulus // 2
+        self.prefix = prefix
         self.events = events
-        self._last: dict[KeyT, int] = {}
+        self.clock = clock
+        self.units = units_per_tick
+        self.tolerance = LATE_TICKS * units_per_tick
+        self.count_jumps = count_jumps
+        self._tracks: dict[KeyT, _Track] = {}
 
     def check(self, key: KeyT, value: int) -> None:
-        """Accept ``value`` as the next counter of ``key``; raises :class:`FrameError` on a repeat."""
-        last = self._last.get(key)
-        if last is not None:
-            step = (value - last) % self.modulus
-            if step == 0:
-                raise FrameError(self.repeat_reason, f"counter {value} repeated")
-            if step != 1:
-                self.events[self.jump_event] += 1
-        self._last[key] = value
+        """Accept ``value`` as the next counter of ``key``; raises :class:`FrameError` (see the class)."""
+        now = 0 if self.clock is None else self.clock() * self.units
+        track = self._tracks.get(key)
+        if track is None:
+            self._tracks[key] = _Track(value, now)
+            return
+        step = (value - track.last) % self.modulus
+        if step == 0:
+            raise FrameError(f"{self.prefix}_repeat", f"counter {value} repeated")
+        reason = self._fault(track, step, now)
+        if reason is None:
+            if self.count_jumps and step != 1:
+                self.events[f"{self.prefix}_jump"] += 1
+            track.last, track.due, track.run = value, min(now, track.due + step), 0
+        elif not self._confirms(track, value, now, reason):
+            raise FrameError(reason, f"counter {value} after {track.last}")
+
+    def _fault(self, track: _Track, step: int, now: int) -> str | None:
+        """Why a frame ``step`` counts after the newest accepted one is not current, or None."""
+        if step >= self.half:
+            return f"{self.prefix}_backwards"
+        if self.clock is not None and (now - track.due >= self.half or now - (track.due + step) > self.tolerance):
+            return f"{self.prefix}_late"
+        return None
+
+    def _confirms(self, track: _Track, value: int, now: int, reason: str) -> bool:
+        """Take a rejected frame as a candidate base; True when it completes the confirmation (adopted)."""
+        step = (value - track.base) % self.modulus
+        on_schedule = self.clock is None or (now > track.base_at and abs(now - track.base_at - step) <= self.tolerance)
+        if track.run and 0 < step < self.half and on_schedule:
+            track.run += 1
+        else:
+            track.run, track.base_backwards = 1, reason.endswith("_backwards")
+        track.base, track.base_at = value, now
+        if track.run < CONFIRM_FRAMES:
+            return False
+        self.events["reboot" if track.base_backwards else "resync"] += 1
+        track.last, track.due, track.run = value, now, 0
+        return True
 
 
 class CounterSource(Generic[KeyT]):

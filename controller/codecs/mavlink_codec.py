@@ -33,9 +33,11 @@ message has no room for the mode and class: the robot side decodes them as STOP/
 Rejection reasons: ``"foreign_sysid"`` (from a system other than the peer: ignored and
 counted), ``"non_finite"`` (a NaN or infinite float field), ``"checksum"``, ``"garbage"``,
 ``"length"``, ``"signature"``, ``"bad_data"`` (pymavlink's BAD_DATA, by its reason),
-``"time_repeat"`` (a sensor message with the same ``time_boot_ms`` as the last accepted one
-of its sensor: a frozen node or a duplicate; a timestamp going backwards is accepted and
-counted as the event ``"time_backwards"``),
+``"time_repeat"``, ``"time_backwards"``, ``"time_late"`` (a sensor message whose ``time_boot_ms``
+equals the newest accepted one of its sensor and sender: a frozen node or a duplicate; is behind it:
+reordered or delayed; or, given the receiver's tick, is behind the schedule it implies: delayed;
+:class:`~controller.codecs.common.CounterCheck` with the period in ms per tick; a reboot, a
+backwards step then ten messages on schedule, is accepted and counted as the event ``"reboot"``),
 ``"range"`` (latitude or longitude out of range), ``"field"`` (inconsistent limits, the
 wrong frame or type mask in a command), ``"unexpected_type"``.
 """
@@ -50,7 +52,7 @@ from typing import Any, Final, Literal
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from controller.codecs.common import UINT16_MAX, SensorBatch, check_range_cm, wrap_pi
+from controller.codecs.common import UINT16_MAX, CounterCheck, SensorBatch, check_range_cm, wrap_pi
 from controller.errors import FrameError
 from controller.messages import (
     HeadingReading,
@@ -179,7 +181,12 @@ class MavlinkSensorDecoder(_PeerFilter):
         position: PositionSource = "local",
         origin: GeoOrigin | None = None,
         events: Counter[str] | None = None,
+        *,
+        period_ms: int = DEFAULT_PERIOD_MS,
+        clock: Callable[[], int] | None = None,
     ) -> None:
+        """``clock`` gives the receiver's tick (the link's poll count), ``period_ms`` its length:
+        with both, ``time_boot_ms`` dates a message, not only orders it."""
         super().__init__(peer_sysid, events)
         if position not in ("local", "global"):
             raise ValueError(f"position must be 'local' or 'global', got {position!r}")
@@ -193,7 +200,11 @@ class MavlinkSensorDecoder(_PeerFilter):
             self._handlers["LOCAL_POSITION_NED"] = self._local
         else:
             self._handlers["GLOBAL_POSITION_INT"] = self._global
-        self._last_time_ms: dict[Hashable, int] = {}
+        if period_ms <= 0:
+            raise ValueError(f"period_ms must be positive, got {period_ms}")
+        self._time: CounterCheck[Hashable] = CounterCheck(
+            1 << 32, "time", self.events, clock=clock, units_per_tick=period_ms, count_jumps=False
+        )
 
     def decode(self, msg: Message) -> list[Reading]:
         """The readings of one message (often none); raises :class:`FrameError`."""
@@ -211,20 +222,12 @@ class MavlinkSensorDecoder(_PeerFilter):
         return readings
 
     def _check_fresh(self, source: Hashable, msg: Message) -> None:
-        """Reject a sensor message whose ``time_boot_ms`` equals the last accepted one of its source.
+        """Reject a sensor message that is not newer than the last accepted one of its sensor and sender.
 
-        A frozen node (or a duplicate) repeats its last message verbatim, timestamp included;
-        a sensor that measured again has a new timestamp. A timestamp going backwards (the robot
-        rebooted, a reordered datagram) is accepted and counted as ``"time_backwards"``.
+        A frozen node (or a duplicate) repeats its last message verbatim, timestamp included; a
+        reordered or delayed one is behind; a sensor that measured again has a new timestamp.
         """
-        now = int(msg.time_boot_ms)
-        last = self._last_time_ms.get(source)
-        if last is not None:
-            if now == last:
-                raise FrameError("time_repeat", f"{msg.get_type()} time_boot_ms {now} repeated")
-            if now < last:
-                self.events["time_backwards"] += 1
-        self._last_time_ms[source] = now
+        self._time.check((msg.get_srcSystem(), msg.get_srcComponent(), source), int(msg.time_boot_ms))
 
     def _distance(self, msg: Message) -> list[Reading]:
         sonar = SONAR_OF.get(msg.orientation)

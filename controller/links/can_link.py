@@ -43,8 +43,8 @@ class CanLink(Link[can.Message]):
         """Use an open ``bus`` (the link owns it and shuts it down on close)."""
         super().__init__(role)
         self.bus = bus
-        self._sensors = codec.CanSensorDecoder(self.events)
-        self._commands = codec.CanCommandDecoder(self.events)
+        self._sensors = codec.CanSensorDecoder(self.events, clock=self.poll_count)
+        self._commands = codec.CanCommandDecoder(self.events, clock=self.poll_count)
         self._encoder = codec.CanSensorEncoder()
         self.last_status: ControllerStatus | None = None
         """Robot role: the latest controller status received."""

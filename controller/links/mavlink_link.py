@@ -81,7 +81,9 @@ class MavlinkLink(Link[Any]):
         self.origin = origin
         self.period_ms = period_ms
         self.heartbeat_every = heartbeat_every
-        self._sensors = codec.MavlinkSensorDecoder(peer_sysid, position, origin, self.events)
+        self._sensors = codec.MavlinkSensorDecoder(
+            peer_sysid, position, origin, self.events, period_ms=period_ms, clock=self.poll_count
+        )
         own = int(connection.mav.srcSystem)
         self._commands = codec.MavlinkCommandDecoder(peer_sysid, own, period_ms, self.events)
         self._outputs = 0

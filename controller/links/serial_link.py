@@ -142,7 +142,7 @@ class SerialLink(Link[Chunk]):
         self._frame_port = MAIN if fmt == "binary" else CMD
         self._binary = codec.BinaryDeframer()
         self._ascii = {name: codec.MaxbotixDeframer() for name in SONAR_PORTS if fmt == "maxbotix"}
-        self._seq_in: CounterCheck[int] = CounterCheck(256, "seq_repeat", "seq_jump", self.events)
+        self._seq_in: CounterCheck[int] = CounterCheck(256, "seq", self.events, clock=self.poll_count)
         self._seq_out: CounterSource[int] = CounterSource(256)
         self.last_status: ControllerStatus | None = None
         """Robot role: the latest controller status received."""
@@ -257,11 +257,10 @@ class SerialLink(Link[Chunk]):
                 for name, sonar in SONAR_PORTS.items()
                 if (value := batch.ranges_cm[int(sonar)]) is not None
             ]
+            seq = self._seq_out.next(codec.FrameType.POSE)  # every cycle, sent or not (as below)
             if batch.position is not None or batch.heading is not None:
-                seq = self._seq_out.next(codec.FrameType.POSE)
                 chunks.append(Chunk(CMD, codec.encode_pose_frame(batch.position, batch.heading, seq)))
             return chunks
-        seq_sonar = self._seq_out.next(codec.FrameType.SONAR) if batch.has_ranges else 0
-        has_pose = batch.position is not None or batch.heading is not None
-        seq_pose = self._seq_out.next(codec.FrameType.POSE) if has_pose else 0
+        # SEQ counts cycles, also for a frame not sent: a gap, not a pause, for a silent sensor
+        seq_sonar, seq_pose = self._seq_out.next(codec.FrameType.SONAR), self._seq_out.next(codec.FrameType.POSE)
         return [Chunk(MAIN, frame) for frame in codec.encode_sensor_frames(batch, seq_sonar, seq_pose)]

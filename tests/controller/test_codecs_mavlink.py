@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
 from controller.codecs import mavlink_codec as mc
-from controller.codecs.common import group_readings
+from controller.codecs.common import CONFIRM_FRAMES, group_readings
 from controller.errors import FrameError
 from controller.messages import HeadingReading, Mode, PositionFix, Sonar, SonarReading, SteeringCommand
 
@@ -217,8 +217,42 @@ def test_a_repeated_timestamp_is_a_frozen_node_and_is_rejected():
     assert decoder.decode(_wire(attitude))
     with pytest.raises(FrameError):
         decoder.decode(_wire(attitude))
-    assert decoder.decode(_wire(_distance(front, 43, ms=50))) == [SonarReading(Sonar.FRONT, 43)]  # a reboot
-    assert events["time_backwards"] == 1
+    with pytest.raises(FrameError) as caught:
+        decoder.decode(_wire(_distance(front, 43, ms=1050)))  # reordered: behind the newest accepted
+    assert caught.value.reason == "time_backwards"
+    assert decoder.decode(_wire(_distance(front, 44, ms=1200))) == [SonarReading(Sonar.FRONT, 44)]
+
+
+def test_a_reboot_is_accepted_after_ten_messages_on_schedule_and_counted():
+    events: Counter[str] = Counter()
+    ticks = [0]
+    decoder = mc.MavlinkSensorDecoder(events=events, clock=lambda: ticks[0])
+    front = mavlink2.MAV_SENSOR_ROTATION_NONE
+    assert decoder.decode(_wire(_distance(front, 40, ms=90_000)))
+    for k in range(1, CONFIRM_FRAMES + 1):  # the robot restarts its clock at 0
+        ticks[0] = k
+        msg = _wire(_distance(front, 40 + k, ms=100 * k))
+        if k < CONFIRM_FRAMES:
+            with pytest.raises(FrameError) as caught:
+                decoder.decode(msg)
+            assert caught.value.reason == "time_backwards"
+        else:
+            assert decoder.decode(msg) == [SonarReading(Sonar.FRONT, 40 + k)]
+    assert events["reboot"] == 1
+
+
+def test_a_delayed_message_is_late_against_its_timestamp_schedule():
+    ticks = [0]
+    decoder = mc.MavlinkSensorDecoder(clock=lambda: ticks[0])
+    front = mavlink2.MAV_SENSOR_ROTATION_NONE
+    assert decoder.decode(_wire(_distance(front, 40, ms=1000)))
+    ticks[0] = 6  # silent for five ticks, then the message of tick 1 arrives
+    with pytest.raises(FrameError) as caught:
+        decoder.decode(_wire(_distance(front, 41, ms=1100)))
+    assert caught.value.reason == "time_late"
+    assert decoder.decode(_wire(_distance(front, 46, ms=1600))) == [SonarReading(Sonar.FRONT, 46)]
+    ticks[0] = 8  # one tick behind schedule is jitter, not age
+    assert decoder.decode(_wire(_distance(front, 47, ms=1700))) == [SonarReading(Sonar.FRONT, 47)]
 
 
 def test_a_rejected_message_does_not_move_the_time_reference():
