@@ -88,7 +88,7 @@ class _Track:
     base: int = 0
     """The candidate new base: the latest rejected frame's counter."""
     base_at: int = 0
-    """When the candidate was received (receiver time)."""
+    """When the candidate was due on its run's schedule (receiver time)."""
     run: int = 0
     """In-sequence frames from the candidate base so far (0: no candidate)."""
     base_backwards: bool = False
@@ -114,7 +114,7 @@ class CounterCheck(Generic[KeyT]):
     lateness never accumulates. A step other than one count is an event ``<prefix>_jump``
     (frames lost; the frame itself is good; not counted for timestamps). A rejected frame is a
     candidate new base: :data:`CONFIRM_FRAMES` in-sequence frames from it (each ahead of the
-    previous one and, with a clock, on schedule on a later tick) replace the reference and are
+    previous one and, with a clock, on its run's schedule) replace the reference and are
     counted: ``"reboot"`` when the base was backwards, ``"resync"`` when it was late.
 
     Call :meth:`check` only after every other check passed, so that a bad frame never moves the
@@ -165,21 +165,29 @@ class CounterCheck(Generic[KeyT]):
 
     def _fault(self, track: _Track, step: int, now: int) -> str | None:
         """Why a frame ``step`` counts after the newest accepted one is not current, or None."""
+        if self.clock is not None and now - track.due >= self.half:
+            return f"{self.prefix}_late"  # the count may have wrapped since: it cannot order this frame
         if step >= self.half:
             return f"{self.prefix}_backwards"
-        if self.clock is not None and (now - track.due >= self.half or now - (track.due + step) > self.tolerance):
+        if self.clock is not None and now - (track.due + step) > self.tolerance:
             return f"{self.prefix}_late"
         return None
 
     def _confirms(self, track: _Track, value: int, now: int, reason: str) -> bool:
-        """Take a rejected frame as a candidate base; True when it completes the confirmation (adopted)."""
+        """Take a rejected frame as a candidate base; True when it completes the confirmation (adopted).
+
+        In sequence means ahead of the previous candidate and, with a clock, neither early (old
+        frames delivered at once) nor more than the tolerance behind the run's own schedule, which
+        (as the reference's) does not move with lateness, so a drifting stream never confirms.
+        """
         step = (value - track.base) % self.modulus
-        on_schedule = self.clock is None or (now > track.base_at and abs(now - track.base_at - step) <= self.tolerance)
-        if track.run and 0 < step < self.half and on_schedule:
+        lag = now - (track.base_at + step)
+        if track.run and 0 < step < self.half and (self.clock is None or 0 <= lag <= self.tolerance):
             track.run += 1
+            track.base_at += step
         else:
-            track.run, track.base_backwards = 1, reason.endswith("_backwards")
-        track.base, track.base_at = value, now
+            track.run, track.base_backwards, track.base_at = 1, reason.endswith("_backwards"), now
+        track.base = value
         if track.run < CONFIRM_FRAMES:
             return False
         self.events["reboot" if track.base_backwards else "resync"] += 1

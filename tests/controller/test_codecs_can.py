@@ -225,6 +225,30 @@ def test_alive_counter_rejects_repeats_and_counts_jumps():
     decoder.decode(*_library_frame("SONAR_RANGES", signals, 5))
     assert events["alive_jump"] == 1
     decoder.decode(*_library_frame("POSITION", {"North": 0, "East": 0}, 5))  # counters are per id
+    with pytest.raises(FrameError) as caught:
+        decoder.decode(*_library_frame("SONAR_RANGES", signals, 3))  # reordered: behind the newest
+    assert caught.value.reason == "alive_backwards"
+
+
+def test_a_delayed_frame_is_late_when_the_receiver_knows_its_tick():
+    ticks = [0]
+    decoder = cc.CanSensorDecoder(clock=lambda: ticks[0])
+    signals = {"Left": 100, "Front": 100, "Right": 100}
+    decoder.decode(*_library_frame("SONAR_RANGES", signals, 99))
+    ticks[0] = 6
+    with pytest.raises(FrameError) as caught:
+        decoder.decode(*_library_frame("SONAR_RANGES", signals, 100))  # sent on tick 1, five late
+    assert caught.value.reason == "alive_late"
+
+
+def test_the_sensor_encoder_counts_cycles_also_for_frames_not_sent():
+    encoder = cc.CanSensorEncoder()
+    full = group_readings([SonarReading(s, 50) for s in Sonar] + [PositionFix(0.0, 0.0)])
+    alive = cc.frame("SONAR_RANGES").signals["AliveCounter"].start // 8
+    first = encoder.encode(full)
+    encoder.encode(group_readings([PositionFix(0.0, 0.0)]))  # the sonars are silent this cycle
+    third = encoder.encode(full)
+    assert [f[1][alive] for f in first] == [0, 0] and [f[1][alive] for f in third] == [2, 2]
 
 
 def test_encoder_refuses_what_the_dbc_cannot_carry():

@@ -19,6 +19,7 @@ from controller.codecs import serial_codec as sc
 from controller.codecs.common import crc8_sae_j1850, crc16_ccitt_false
 from controller.errors import FrameError
 from controller.link import ControllerStatus, FaultFlag
+from controller.links.serial_link import SerialLink
 from controller.messages import HeadingReading, Mode, PositionFix, Sonar, SonarReading, SteeringCommand
 
 BOUNDED = settings(max_examples=150, deadline=None)
@@ -305,3 +306,18 @@ def test_maxbotix_readings_split_any_way(values, data):
         if a != b:
             out += deframer.feed(stream[a:b])
     assert [sc.parse_maxbotix(t) for t in out if isinstance(t, bytes)] == values
+
+
+def test_the_sequence_number_rejects_a_reordered_or_delayed_frame_over_loop():
+    """The binary frame's SEQ goes through the shared counter rule (loop:// echoes what is written)."""
+    with SerialLink.open({"main": "loop://"}) as link:
+        port = link.ports["main"]
+        port.write(sc.encode_sonar_frame((50, 50, 50), 7) + sc.encode_sonar_frame((60, 60, 60), 5))
+        assert [r.range_cm for r in link.poll()] == [50, 50, 50]
+        assert link.rejected["seq_backwards"] == 1
+        for _ in range(5):  # five silent ticks, then the frame sent right after the last one
+            assert link.poll() == []
+        port.write(sc.encode_sonar_frame((70, 70, 70), 8))
+        assert link.poll() == [] and link.rejected["seq_late"] == 1
+        port.write(sc.encode_sonar_frame((80, 80, 80), 14))  # the frame of this very tick
+        assert [r.range_cm for r in link.poll()] == [80, 80, 80]
