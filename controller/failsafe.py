@@ -13,8 +13,9 @@ state (the link counts them in ``Link.rejected``); their sensor goes stale.
 
 :attr:`Failsafe.counts` counts *ticks stopped*, by reason. A sonar reason is
 counted twice: under its per-sonar key (``"sonar_stale:left"``) and under its
-aggregate (``"sonar_stale"``), so ``counts["sonar_stale"]`` answers "how many
-ticks did a stale sonar stop us" and the detail key says which one. Reasons of
+aggregate (``"sonar_stale"``), once per tick however many sonars share it, so
+``counts["sonar_stale"]`` answers "how many ticks did a stale sonar stop us" and the detail
+key says which one. Reasons of
 the controller itself (``"internal_error"``) are counted through :meth:`note` (or
 directly, per exception, when the tick had already decided).
 """
@@ -73,11 +74,8 @@ class Failsafe:
         """Count ``reasons`` and return True when the tick must STOP (any reason at all)."""
         if reasons:
             counts = self.counts
-            for reason in reasons:
-                counts[reason] += 1
-                aggregate = AGGREGATE.get(reason)
-                if aggregate is not None:
-                    counts[aggregate] += 1
+            counts.update(reasons)
+            counts.update({AGGREGATE[r] for r in reasons if r in AGGREGATE})  # once per tick, not per sonar
             if not self.stopped:
                 self.stopped = True
                 self.stop_events += 1

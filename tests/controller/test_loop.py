@@ -198,7 +198,7 @@ def test_all_sonars_silent():
     script = [readings()] * 2 + [readings(skip=("left", "front", "right"))] * 4 + [readings()]
     commands = run_ticks(link, controller, script)
     assert_stops_within_3_then_resumes(commands, fault_start=2, resume_at=6)
-    assert controller.failsafe_counts["sonar_stale"] == 3 * 2  # three sonars, two ticks
+    assert controller.failsafe_counts["sonar_stale"] == 2  # two ticks stopped (three sonars each)
     for name in ("left", "front", "right"):
         assert controller.failsafe_counts[f"sonar_stale:{name}"] == 2
 

@@ -171,6 +171,16 @@ def test_failsafe_counts_ticks_by_reason_and_aggregate():
     assert fs.stop_events == 1
 
 
+def test_failsafe_aggregate_counts_ticks_not_sonars():
+    fs = Failsafe()
+    stale = tuple(failsafe.sonar_reason(failsafe.SONAR_STALE, s) for s in Sonar)
+    for _ in range(4):
+        assert fs.assess((*stale, failsafe.sonar_reason(failsafe.IMPLAUSIBLE_RANGE, Sonar.LEFT)))
+    assert fs.counts[failsafe.SONAR_STALE] == 4  # four ticks, however many sonars were stale
+    assert fs.counts[failsafe.IMPLAUSIBLE_RANGE] == 4
+    assert all(fs.counts[key] == 4 for key in stale)
+
+
 readings = st.one_of(
     st.builds(SonarReading, st.sampled_from(list(Sonar)), st.integers(-(2**20), 2**20)),
     st.builds(PositionFix, st.floats(allow_nan=True), st.floats(allow_nan=True)),
