@@ -232,7 +232,7 @@ def test_nothing_ever_received_is_missing_and_the_first_good_tick_drives():
     link, controller = make()
     commands = run_ticks(link, controller, [[], [], readings()])
     assert [c.mode for c in commands] == [Mode.STOP, Mode.STOP, Mode.GOAL]
-    assert controller.failsafe_counts["sonar_missing"] == 6
+    assert controller.failsafe_counts["sonar_missing"] == 2  # two ticks
     assert controller.failsafe_counts[failsafe.POSITION_MISSING] == 2
     assert controller.failsafe.resumes == 1
 
