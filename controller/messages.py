@@ -14,7 +14,11 @@ from dataclasses import dataclass
 from typing import Final
 
 RANGE_MAX_CM: Final = 0xFFFF
-"""Largest value a uint16 range can carry; links use it as "no echo / invalid" marker."""
+"""Largest value a uint16 range can carry: every link's "no echo / invalid" marker (the one definition)."""
+
+SONAR_MAX_CM: Final = 765
+"""An XL-MaxSonar's largest reading, which it reports when it sees nothing: a plausible "far away"
+(the sensor state's default maximum, MaxBotix ASCII's clamp, MAVLink's ``max_distance``)."""
 
 
 class Sonar(enum.IntEnum):

@@ -39,12 +39,12 @@ from typing import Final
 
 from controller import failsafe
 from controller.goal import wrap_pi
-from controller.messages import RANGE_MAX_CM, HeadingReading, PositionFix, Reading, Sonar, SonarReading
+from controller.messages import RANGE_MAX_CM, SONAR_MAX_CM, HeadingReading, PositionFix, Reading, Sonar, SonarReading
 
 INVALID_RANGE_CM: Final = RANGE_MAX_CM
 """0xFFFF: "no measurement" on every link."""
 
-DEFAULT_MAX_RANGE_CM: Final = 765
+DEFAULT_MAX_RANGE_CM: Final = SONAR_MAX_CM
 """The largest range a MaxBotix sonar of the family reports (its "nothing seen" value)."""
 
 _NEVER: Final = -(2**62)

@@ -20,9 +20,6 @@ from numpy.typing import ArrayLike, NDArray
 DEFAULT_THRESHOLD_CM: Final = 20.0
 """A range strictly below this is an obstacle (paper: 20 cm)."""
 
-MAX_RANGE_CM: Final = 65535
-"""Largest range the links can carry (uint16 cm)."""
-
 
 @dataclass(frozen=True)
 class SteeringCase:

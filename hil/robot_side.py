@@ -19,12 +19,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Final
 
+from controller.messages import RANGE_MAX_CM as NO_MEASUREMENT_CM
 from controller.messages import HeadingReading, PositionFix, Reading, Sonar, SonarReading, SteeringCommand
 from hil.faults import FaultyLink
 from hil.wiring import LinkPair
 from sim_stub.plant import TICK_S, Plant
 
-NO_MEASUREMENT_CM: Final = 0xFFFF
 DEFAULT_WATCHDOG_TICKS: Final = 3
 
 

@@ -60,7 +60,6 @@ import cantools
 
 from controller.codecs.common import (
     CRC8_INIT,
-    UINT16_MAX,
     CounterCheck,
     CounterSource,
     SensorBatch,
@@ -71,7 +70,7 @@ from controller.codecs.common import (
 )
 from controller.errors import FrameError
 from controller.link import ControllerStatus, FaultFlag
-from controller.messages import HeadingReading, Mode, PositionFix, Reading, SteeringCommand
+from controller.messages import RANGE_MAX_CM, HeadingReading, Mode, PositionFix, Reading, SteeringCommand
 
 DBC_PATH: Final = Path(__file__).resolve().parent.parent / "pqlf.dbc"
 
@@ -388,8 +387,8 @@ class CanSensorDecoder:
         else:
             raise FrameError("unexpected_type", f"{name} sent to the controller")
         self._alive.check(spec.frame_id, raw[ALIVE])
-        if name == SONAR_RANGES and UINT16_MAX in ranges:  # counted only once the frame is accepted
-            self.events["range_invalid"] += ranges.count(UINT16_MAX)
+        if name == SONAR_RANGES and RANGE_MAX_CM in ranges:  # counted only once the frame is accepted
+            self.events["range_invalid"] += ranges.count(RANGE_MAX_CM)
         return readings
 
 

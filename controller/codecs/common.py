@@ -20,10 +20,7 @@ from dataclasses import dataclass
 from typing import Final, Generic, TypeVar
 
 from controller.errors import FrameError
-from controller.messages import HeadingReading, PositionFix, Reading, Sonar, SonarReading
-
-UINT16_MAX: Final = 0xFFFF
-"""The "no measurement" range on every link (``controller.messages.RANGE_MAX_CM``)."""
+from controller.messages import RANGE_MAX_CM, HeadingReading, PositionFix, Reading, Sonar, SonarReading
 
 KeyT = TypeVar("KeyT", bound=Hashable)
 _SONARS_IN_ORDER: Final = tuple(sorted(Sonar))
@@ -226,7 +223,7 @@ class SensorBatch:
 
     def ranges_or_invalid(self) -> tuple[int, int, int]:
         """The ranges with 0xFFFF ("no measurement") for a sonar that has none."""
-        left, front, right = (UINT16_MAX if r is None else r for r in self.ranges_cm)
+        left, front, right = (RANGE_MAX_CM if r is None else r for r in self.ranges_cm)
         return (left, front, right)
 
 
@@ -253,8 +250,8 @@ def sonar_readings(ranges_cm: Sequence[int], events: Counter[str] | None = None)
     A 0xFFFF range is the sensor's own "no measurement" and is passed on as such: the
     sensor state finds it implausible and the controller stops on that very tick.
     """
-    if events is not None and UINT16_MAX in ranges_cm:
-        events["range_invalid"] += sum(1 for r in ranges_cm if r == UINT16_MAX)
+    if events is not None and RANGE_MAX_CM in ranges_cm:
+        events["range_invalid"] += sum(1 for r in ranges_cm if r == RANGE_MAX_CM)
     return [SonarReading(sonar, int(r)) for sonar, r in zip(_SONARS_IN_ORDER, ranges_cm, strict=True)]
 
 
@@ -262,8 +259,8 @@ def check_range_cm(value: int) -> int:
     """``value`` as a uint16 range; raises ``ValueError`` outside 0..65535 (or not an integer)."""
     if isinstance(value, bool) or not isinstance(value, int):
         raise ValueError(f"range must be an integer number of cm, got {value!r}")
-    if not 0 <= value <= UINT16_MAX:
-        raise ValueError(f"range {value} cm outside 0..{UINT16_MAX}")
+    if not 0 <= value <= RANGE_MAX_CM:
+        raise ValueError(f"range {value} cm outside 0..{RANGE_MAX_CM}")
     return value
 
 

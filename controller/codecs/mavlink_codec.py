@@ -52,9 +52,11 @@ from typing import Any, Final, Literal
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from controller.codecs.common import UINT16_MAX, CounterCheck, SensorBatch, check_range_cm, wrap_pi
+from controller.codecs.common import CounterCheck, SensorBatch, check_range_cm, wrap_pi
 from controller.errors import FrameError
 from controller.messages import (
+    RANGE_MAX_CM,
+    SONAR_MAX_CM,
     HeadingReading,
     Mode,
     PositionFix,
@@ -91,7 +93,7 @@ LATLON_TO_M: Final = 0.011131884502145034
 """Metres per 1e-7 degree of latitude (ArduPilot's LOCATION_SCALING_FACTOR)."""
 DEFAULT_PERIOD_MS: Final = 100
 DISTANCE_MIN_CM: Final = 0
-DISTANCE_MAX_CM: Final = 765
+DISTANCE_MAX_CM: Final = SONAR_MAX_CM
 """``min_distance`` / ``max_distance`` the robot side declares (an XL-MaxSonar's span)."""
 
 CONTROLLER_HEARTBEAT_TYPE: Final = mavlink2.MAV_TYPE_ONBOARD_CONTROLLER
@@ -237,7 +239,7 @@ class MavlinkSensorDecoder(_PeerFilter):
         low, high, value = int(msg.min_distance), int(msg.max_distance), int(msg.current_distance)
         if high and low > high:
             raise FrameError("field", f"min_distance {low} > max_distance {high}")
-        if value == UINT16_MAX:
+        if value == RANGE_MAX_CM:
             self.events["range_invalid"] += 1
         elif high and value > high:
             self.events["range_clamped"] += 1

@@ -52,7 +52,7 @@ from controller.codecs.common import (
 )
 from controller.errors import FrameError
 from controller.link import ControllerStatus, FaultFlag
-from controller.messages import HeadingReading, Mode, PositionFix, Reading, SteeringCommand
+from controller.messages import RANGE_MAX_CM, SONAR_MAX_CM, HeadingReading, Mode, PositionFix, Reading, SteeringCommand
 from controller.steering import NUM_CLASSES
 
 # --- the binary frame ---------------------------------------------------------------------------
@@ -61,7 +61,6 @@ SYNC: Final = b"\xa5\x5a"
 HEADER_LEN: Final = 5
 CRC_LEN: Final = 2
 MAX_PAYLOAD: Final = 16
-MAX_FRAME: Final = HEADER_LEN + MAX_PAYLOAD + CRC_LEN
 
 HEADING_SCALE: Final = 1e-4
 """Radians per count of the heading fields."""
@@ -221,11 +220,6 @@ def _decode_pose(payload: bytes) -> list[Reading]:
     return readings
 
 
-def decode_sensor_bytes(data: bytes, events: Counter[str] | None = None) -> list[Reading]:
-    """:func:`parse_frame` then :func:`decode_sensor_frame`; raises :class:`FrameError`."""
-    return decode_sensor_frame(parse_frame(data), events)
-
-
 # --- controller → robot: command and status ---------------------------------------------------------
 
 
@@ -286,11 +280,6 @@ def _check_wire_header(frame: BinaryFrame, mode: int, class_id: int, tick: int) 
         raise FrameError("field", f"class {class_id}")
     if frame.seq != tick & 0xFF:
         raise FrameError("field", f"SEQ {frame.seq} is not the low byte of tick {tick}")
-
-
-def decode_controller_bytes(data: bytes) -> SteeringCommand | ControllerStatus:
-    """:func:`parse_frame` then :func:`decode_controller_frame`; raises :class:`FrameError`."""
-    return decode_controller_frame(parse_frame(data))
 
 
 # --- the binary stream ------------------------------------------------------------------------------
@@ -399,7 +388,7 @@ class BinaryDeframer:
 
 # --- MaxBotix ASCII ---------------------------------------------------------------------------------
 
-MAXBOTIX_MAX_CM: Final = 765
+MAXBOTIX_MAX_CM: Final = SONAR_MAX_CM
 """What an XL-MaxSonar reports when it sees nothing (its largest reading)."""
 _R: Final = ord("R")
 _CR: Final = 0x0D
@@ -416,7 +405,7 @@ def encode_maxbotix(range_cm: int, max_cm: int = MAXBOTIX_MAX_CM) -> bytes:
     if not 0 <= max_cm <= 999:
         raise ValueError(f"max_cm must be in 0..999, got {max_cm}")
     value = check_range_cm(range_cm)
-    if value == 0xFFFF:
+    if value == RANGE_MAX_CM:
         raise ValueError("0xFFFF cannot be said in MaxBotix ASCII")
     return b"R%03d\r" % min(value, max_cm)
 

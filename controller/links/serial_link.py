@@ -37,7 +37,7 @@ from controller.codecs import serial_codec as codec
 from controller.codecs.common import CounterCheck, CounterSource, group_readings
 from controller.errors import FrameError, LinkError
 from controller.link import ControllerStatus, Link, Role
-from controller.messages import Reading, Sonar, SonarReading, SteeringCommand
+from controller.messages import RANGE_MAX_CM, Reading, Sonar, SonarReading, SteeringCommand
 
 SerialFormat = Literal["binary", "maxbotix"]
 MAIN: Final = "main"
@@ -223,7 +223,7 @@ class SerialLink(Link[Chunk]):
         self._seq_in.check(item.type, item.seq)
         if item.type == codec.FrameType.SONAR:
             self.events["range_invalid"] += sum(
-                1 for r in readings if isinstance(r, SonarReading) and r.range_cm == 0xFFFF
+                1 for r in readings if isinstance(r, SonarReading) and r.range_cm == RANGE_MAX_CM
             )
         return readings
 

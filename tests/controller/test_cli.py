@@ -153,7 +153,7 @@ def test_short_run_on_a_virtual_can_bus(tmp_path):
     assert "final STOP sent: yes" in result.stdout
     report = json.loads(stats.read_text())
     assert report["loop"]["ticks"] == 5
-    assert report["failsafe"]["sonar_missing"] == 15
+    assert report["failsafe"]["sonar_missing"] == 5  # ticks, not sonars
 
 
 def free_udp_port():

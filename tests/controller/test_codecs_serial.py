@@ -20,7 +20,16 @@ from controller.codecs.common import crc8_sae_j1850, crc16_ccitt_false
 from controller.errors import FrameError
 from controller.link import ControllerStatus, FaultFlag
 from controller.links.serial_link import SerialLink
-from controller.messages import HeadingReading, Mode, PositionFix, Sonar, SonarReading, SteeringCommand
+from controller.messages import HeadingReading, Mode, PositionFix, Reading, Sonar, SonarReading, SteeringCommand
+
+
+def decode_sensor_bytes(data: bytes) -> list[Reading]:
+    return sc.decode_sensor_frame(sc.parse_frame(data))
+
+
+def decode_controller_bytes(data: bytes) -> SteeringCommand | ControllerStatus:
+    return sc.decode_controller_frame(sc.parse_frame(data))
+
 
 BOUNDED = settings(max_examples=150, deadline=None)
 
@@ -68,7 +77,7 @@ def test_command_frame_layout_is_the_documented_one():
 @BOUNDED
 @given(ranges_st, seq_st)
 def test_sonar_round_trip(ranges, seq):
-    readings = sc.decode_sensor_bytes(sc.encode_sonar_frame(ranges, seq))
+    readings = decode_sensor_bytes(sc.encode_sonar_frame(ranges, seq))
     assert readings == [SonarReading(s, ranges[int(s)]) for s in Sonar]
 
 
@@ -79,14 +88,14 @@ def test_pose_round_trip(position, heading, seq):
         with pytest.raises(ValueError):
             sc.encode_pose_frame(position, heading, seq)
         return
-    readings = sc.decode_sensor_bytes(sc.encode_pose_frame(position, heading, seq))
+    readings = decode_sensor_bytes(sc.encode_pose_frame(position, heading, seq))
     assert readings == [r for r in (position, heading) if r is not None]
 
 
 @BOUNDED
 @given(command_st)
 def test_command_round_trip(command):
-    assert sc.decode_controller_bytes(sc.encode_command_frame(command)) == command
+    assert decode_controller_bytes(sc.encode_command_frame(command)) == command
 
 
 @BOUNDED
@@ -101,11 +110,11 @@ def test_command_round_trip(command):
     )
 )
 def test_status_round_trip(status):
-    assert sc.decode_controller_bytes(sc.encode_status_frame(status)) == status
+    assert decode_controller_bytes(sc.encode_status_frame(status)) == status
 
 
 def test_heading_is_wrapped_before_encoding():
-    (reading,) = sc.decode_sensor_bytes(sc.encode_pose_frame(None, HeadingReading(3 * math.pi / 2), 0))
+    (reading,) = decode_sensor_bytes(sc.encode_pose_frame(None, HeadingReading(3 * math.pi / 2), 0))
     assert reading == HeadingReading(round(-math.pi / 2, 4))
 
 
@@ -130,7 +139,7 @@ def test_commands_the_frame_cannot_carry_raise_value_error(command):
 @settings(max_examples=400, deadline=None)
 @given(st.binary(max_size=40))
 def test_arbitrary_bytes_raise_only_frame_error(data):
-    for decode in (sc.decode_sensor_bytes, sc.decode_controller_bytes, sc.parse_maxbotix):
+    for decode in (decode_sensor_bytes, decode_controller_bytes, sc.parse_maxbotix):
         with contextlib.suppress(FrameError):
             decode(data)
     try:
@@ -177,7 +186,7 @@ def test_any_single_corrupted_byte_is_rejected(ranges, index, flip):
     frame = bytearray(sc.encode_sonar_frame(ranges, 0))
     frame[index] ^= flip
     with pytest.raises(FrameError):
-        sc.decode_sensor_bytes(bytes(frame))
+        decode_sensor_bytes(bytes(frame))
 
 
 @BOUNDED
@@ -229,10 +238,10 @@ def test_payload_checks():
         (far_heading, "range"),
     ]:
         with pytest.raises(FrameError) as caught:
-            sc.decode_sensor_bytes(data)
+            decode_sensor_bytes(data)
         assert caught.value.reason == reason
     with pytest.raises(FrameError) as caught:
-        sc.decode_controller_bytes(sc.encode_sonar_frame((1, 2, 3), 0))
+        decode_controller_bytes(sc.encode_sonar_frame((1, 2, 3), 0))
     assert caught.value.reason == "unexpected_type"
 
 

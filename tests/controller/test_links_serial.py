@@ -131,7 +131,7 @@ def test_maxbotix_raw_bytes_through_four_ptys():
         assert controller.rejected == {"garbage": 1}
         assert controller.send_command(SteeringCommand(3, Mode.GOAL, 0, -12.5, 0.2))
         frame = read_master(cmd, 15)
-        assert sc.decode_controller_bytes(frame) == SteeringCommand(3, Mode.GOAL, 0, -12.5, 0.2)
+        assert sc.decode_controller_frame(sc.parse_frame(frame)) == SteeringCommand(3, Mode.GOAL, 0, -12.5, 0.2)
     for master in masters:
         master.close()
 
