@@ -36,9 +36,11 @@ whose checksum cannot be checked without the id's CRC extra), ``"non_finite"`` (
 infinite float field), ``"checksum"``, ``"garbage"``, ``"length"``, ``"truncated"`` (a frame
 cut off by the end of its datagram), ``"signature"``, ``"bad_data"`` (pymavlink's BAD_DATA,
 by its reason),
-``"time_repeat"`` (a sensor message with the same ``time_boot_ms`` as the last accepted one
-of its sensor: a frozen node or a duplicate; a timestamp going backwards is accepted and
-counted as the event ``"time_backwards"``),
+``"time_repeat"``, ``"time_backwards"``, ``"time_late"`` (a sensor message whose ``time_boot_ms``
+equals the newest accepted one of its sensor and sender: a frozen node or a duplicate; is behind it:
+reordered or delayed; or, given the receiver's tick, is behind the schedule it implies: delayed;
+:class:`~controller.codecs.common.CounterCheck` with the period in ms per tick; a reboot, a
+backwards step then ten messages on schedule, is accepted and counted as the event ``"reboot"``),
 ``"range"`` (latitude or longitude out of range), ``"field"`` (inconsistent limits, the
 wrong frame or type mask in a command), ``"unexpected_type"``.
 """
@@ -53,9 +55,11 @@ from typing import Any, Final, Literal
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from controller.codecs.common import UINT16_MAX, SensorBatch, check_range_cm, wrap_pi
+from controller.codecs.common import CounterCheck, SensorBatch, check_range_cm, wrap_pi
 from controller.errors import FrameError
 from controller.messages import (
+    RANGE_MAX_CM,
+    SONAR_MAX_CM,
     HeadingReading,
     Mode,
     PositionFix,
@@ -92,7 +96,7 @@ LATLON_TO_M: Final = 0.011131884502145034
 """Metres per 1e-7 degree of latitude (ArduPilot's LOCATION_SCALING_FACTOR)."""
 DEFAULT_PERIOD_MS: Final = 100
 DISTANCE_MIN_CM: Final = 0
-DISTANCE_MAX_CM: Final = 765
+DISTANCE_MAX_CM: Final = SONAR_MAX_CM
 """``min_distance`` / ``max_distance`` the robot side declares (an XL-MaxSonar's span)."""
 
 CONTROLLER_HEARTBEAT_TYPE: Final = mavlink2.MAV_TYPE_ONBOARD_CONTROLLER
@@ -185,7 +189,12 @@ class MavlinkSensorDecoder(_PeerFilter):
         position: PositionSource = "local",
         origin: GeoOrigin | None = None,
         events: Counter[str] | None = None,
+        *,
+        period_ms: int = DEFAULT_PERIOD_MS,
+        clock: Callable[[], int] | None = None,
     ) -> None:
+        """``clock`` gives the receiver's tick (the link's poll count), ``period_ms`` its length:
+        with both, ``time_boot_ms`` dates a message, not only orders it."""
         super().__init__(peer_sysid, events)
         if position not in ("local", "global"):
             raise ValueError(f"position must be 'local' or 'global', got {position!r}")
@@ -199,7 +208,11 @@ class MavlinkSensorDecoder(_PeerFilter):
             self._handlers["LOCAL_POSITION_NED"] = self._local
         else:
             self._handlers["GLOBAL_POSITION_INT"] = self._global
-        self._last_time_ms: dict[Hashable, int] = {}
+        if period_ms <= 0:
+            raise ValueError(f"period_ms must be positive, got {period_ms}")
+        self._time: CounterCheck[Hashable] = CounterCheck(
+            1 << 32, "time", self.events, clock=clock, units_per_tick=period_ms, count_jumps=False
+        )
 
     def decode(self, msg: Message) -> list[Reading]:
         """The readings of one message (often none); raises :class:`FrameError`."""
@@ -217,20 +230,12 @@ class MavlinkSensorDecoder(_PeerFilter):
         return readings
 
     def _check_fresh(self, source: Hashable, msg: Message) -> None:
-        """Reject a sensor message whose ``time_boot_ms`` equals the last accepted one of its source.
+        """Reject a sensor message that is not newer than the last accepted one of its sensor and sender.
 
-        A frozen node (or a duplicate) repeats its last message verbatim, timestamp included;
-        a sensor that measured again has a new timestamp. A timestamp going backwards (the robot
-        rebooted, a reordered datagram) is accepted and counted as ``"time_backwards"``.
+        A frozen node (or a duplicate) repeats its last message verbatim, timestamp included; a
+        reordered or delayed one is behind; a sensor that measured again has a new timestamp.
         """
-        now = int(msg.time_boot_ms)
-        last = self._last_time_ms.get(source)
-        if last is not None:
-            if now == last:
-                raise FrameError("time_repeat", f"{msg.get_type()} time_boot_ms {now} repeated")
-            if now < last:
-                self.events["time_backwards"] += 1
-        self._last_time_ms[source] = now
+        self._time.check((msg.get_srcSystem(), msg.get_srcComponent(), source), int(msg.time_boot_ms))
 
     def _distance(self, msg: Message) -> list[Reading]:
         sonar = SONAR_OF.get(msg.orientation)
@@ -240,7 +245,7 @@ class MavlinkSensorDecoder(_PeerFilter):
         low, high, value = int(msg.min_distance), int(msg.max_distance), int(msg.current_distance)
         if high and low > high:
             raise FrameError("field", f"min_distance {low} > max_distance {high}")
-        if value == UINT16_MAX:
+        if value == RANGE_MAX_CM:
             self.events["range_invalid"] += 1
         elif high and value > high:
             self.events["range_clamped"] += 1

@@ -19,7 +19,17 @@ from controller.codecs import serial_codec as sc
 from controller.codecs.common import crc8_sae_j1850, crc16_ccitt_false
 from controller.errors import FrameError
 from controller.link import ControllerStatus, FaultFlag
-from controller.messages import HeadingReading, Mode, PositionFix, Sonar, SonarReading, SteeringCommand
+from controller.links.serial_link import SerialLink
+from controller.messages import HeadingReading, Mode, PositionFix, Reading, Sonar, SonarReading, SteeringCommand
+
+
+def decode_sensor_bytes(data: bytes) -> list[Reading]:
+    return sc.decode_sensor_frame(sc.parse_frame(data))
+
+
+def decode_controller_bytes(data: bytes) -> SteeringCommand | ControllerStatus:
+    return sc.decode_controller_frame(sc.parse_frame(data))
+
 
 BOUNDED = settings(max_examples=150, deadline=None)
 
@@ -67,7 +77,7 @@ def test_command_frame_layout_is_the_documented_one():
 @BOUNDED
 @given(ranges_st, seq_st)
 def test_sonar_round_trip(ranges, seq):
-    readings = sc.decode_sensor_bytes(sc.encode_sonar_frame(ranges, seq))
+    readings = decode_sensor_bytes(sc.encode_sonar_frame(ranges, seq))
     assert readings == [SonarReading(s, ranges[int(s)]) for s in Sonar]
 
 
@@ -78,14 +88,14 @@ def test_pose_round_trip(position, heading, seq):
         with pytest.raises(ValueError):
             sc.encode_pose_frame(position, heading, seq)
         return
-    readings = sc.decode_sensor_bytes(sc.encode_pose_frame(position, heading, seq))
+    readings = decode_sensor_bytes(sc.encode_pose_frame(position, heading, seq))
     assert readings == [r for r in (position, heading) if r is not None]
 
 
 @BOUNDED
 @given(command_st)
 def test_command_round_trip(command):
-    assert sc.decode_controller_bytes(sc.encode_command_frame(command)) == command
+    assert decode_controller_bytes(sc.encode_command_frame(command)) == command
 
 
 @BOUNDED
@@ -100,11 +110,11 @@ def test_command_round_trip(command):
     )
 )
 def test_status_round_trip(status):
-    assert sc.decode_controller_bytes(sc.encode_status_frame(status)) == status
+    assert decode_controller_bytes(sc.encode_status_frame(status)) == status
 
 
 def test_heading_is_wrapped_before_encoding():
-    (reading,) = sc.decode_sensor_bytes(sc.encode_pose_frame(None, HeadingReading(3 * math.pi / 2), 0))
+    (reading,) = decode_sensor_bytes(sc.encode_pose_frame(None, HeadingReading(3 * math.pi / 2), 0))
     assert reading == HeadingReading(round(-math.pi / 2, 4))
 
 
@@ -129,7 +139,7 @@ def test_commands_the_frame_cannot_carry_raise_value_error(command):
 @settings(max_examples=400, deadline=None)
 @given(st.binary(max_size=40))
 def test_arbitrary_bytes_raise_only_frame_error(data):
-    for decode in (sc.decode_sensor_bytes, sc.decode_controller_bytes, sc.parse_maxbotix):
+    for decode in (decode_sensor_bytes, decode_controller_bytes, sc.parse_maxbotix):
         with contextlib.suppress(FrameError):
             decode(data)
     try:
@@ -176,7 +186,7 @@ def test_any_single_corrupted_byte_is_rejected(ranges, index, flip):
     frame = bytearray(sc.encode_sonar_frame(ranges, 0))
     frame[index] ^= flip
     with pytest.raises(FrameError):
-        sc.decode_sensor_bytes(bytes(frame))
+        decode_sensor_bytes(bytes(frame))
 
 
 @BOUNDED
@@ -228,10 +238,10 @@ def test_payload_checks():
         (far_heading, "range"),
     ]:
         with pytest.raises(FrameError) as caught:
-            sc.decode_sensor_bytes(data)
+            decode_sensor_bytes(data)
         assert caught.value.reason == reason
     with pytest.raises(FrameError) as caught:
-        sc.decode_controller_bytes(sc.encode_sonar_frame((1, 2, 3), 0))
+        decode_controller_bytes(sc.encode_sonar_frame((1, 2, 3), 0))
     assert caught.value.reason == "unexpected_type"
 
 
@@ -305,3 +315,18 @@ def test_maxbotix_readings_split_any_way(values, data):
         if a != b:
             out += deframer.feed(stream[a:b])
     assert [sc.parse_maxbotix(t) for t in out if isinstance(t, bytes)] == values
+
+
+def test_the_sequence_number_rejects_a_reordered_or_delayed_frame_over_loop():
+    """The binary frame's SEQ goes through the shared counter rule (loop:// echoes what is written)."""
+    with SerialLink.open({"main": "loop://"}) as link:
+        port = link.ports["main"]
+        port.write(sc.encode_sonar_frame((50, 50, 50), 7) + sc.encode_sonar_frame((60, 60, 60), 5))
+        assert [r.range_cm for r in link.poll()] == [50, 50, 50]
+        assert link.rejected["seq_backwards"] == 1
+        for _ in range(5):  # five silent ticks, then the frame sent right after the last one
+            assert link.poll() == []
+        port.write(sc.encode_sonar_frame((70, 70, 70), 8))
+        assert link.poll() == [] and link.rejected["seq_late"] == 1
+        port.write(sc.encode_sonar_frame((80, 80, 80), 14))  # the frame of this very tick
+        assert [r.range_cm for r in link.poll()] == [80, 80, 80]

@@ -198,7 +198,7 @@ def test_all_sonars_silent():
     script = [readings()] * 2 + [readings(skip=("left", "front", "right"))] * 4 + [readings()]
     commands = run_ticks(link, controller, script)
     assert_stops_within_3_then_resumes(commands, fault_start=2, resume_at=6)
-    assert controller.failsafe_counts["sonar_stale"] == 3 * 2  # three sonars, two ticks
+    assert controller.failsafe_counts["sonar_stale"] == 2  # two ticks stopped (three sonars each)
     for name in ("left", "front", "right"):
         assert controller.failsafe_counts[f"sonar_stale:{name}"] == 2
 
@@ -232,7 +232,7 @@ def test_nothing_ever_received_is_missing_and_the_first_good_tick_drives():
     link, controller = make()
     commands = run_ticks(link, controller, [[], [], readings()])
     assert [c.mode for c in commands] == [Mode.STOP, Mode.STOP, Mode.GOAL]
-    assert controller.failsafe_counts["sonar_missing"] == 6
+    assert controller.failsafe_counts["sonar_missing"] == 2  # two ticks
     assert controller.failsafe_counts[failsafe.POSITION_MISSING] == 2
     assert controller.failsafe.resumes == 1
 
