@@ -29,6 +29,7 @@ from export.build import (
 )
 from export.c_codegen import KERNEL_HEADER, KERNEL_SOURCE, MODEL_HEADER, model_header, static_source
 from export.dataset_file import DATASET_FILENAME, LabelledSplit, read_dataset_csv
+from export.domain_check import ALLOW_FLAG, check_export
 from export.manifest import MANIFEST_FILENAME, build_manifest
 from export.onnx_export import onnx_bytes, parity
 from export.quantize import quantize, units_per_input
@@ -136,7 +137,7 @@ def onnx_check(
     check = parity(model, network, inputs)
     check["on"] = where
     check["tolerance"] = ONNX_TOLERANCE
-    if check["max_abs_diff"] > ONNX_TOLERANCE or not check["argmax_identical"]:
+    if check["max_rel_diff"] > ONNX_TOLERANCE or not check["argmax_identical"]:
         raise ExportError(f"ONNX model disagrees with the float model: {check}")
     return check
 
@@ -163,8 +164,18 @@ def quantize_for_export(network: DenseReluNetwork, data: LabelledSplit | None, m
     return fixed
 
 
-def export_model(model_dir: Path, out: Path, dataset: Path | None = None, with_firmware: bool = True) -> ExportResult:
-    """Write every artefact into ``out`` and return the manifest; raises :class:`PqlfError` subclasses."""
+def export_model(
+    model_dir: Path,
+    out: Path,
+    dataset: Path | None = None,
+    with_firmware: bool = True,
+    allow_domain_disagreement: bool = False,
+) -> ExportResult:
+    """Write every artefact into ``out`` and return the manifest; raises :class:`PqlfError` subclasses.
+
+    A classifier of the ranges that disagrees with the table on one input of its finite domain
+    (``export.domain_check``) is refused before anything is written, unless ``allow_domain_disagreement``.
+    """
     model_file = model_dir / MODEL_FILENAME if model_dir.is_dir() else model_dir
     network = DenseReluNetwork.load(model_file)
     model_sha = hashlib.sha256(model_file.read_bytes()).hexdigest()
@@ -174,6 +185,7 @@ def export_model(model_dir: Path, out: Path, dataset: Path | None = None, with_f
 
     fixed = quantize_for_export(network, data, model_sha)
     onnx_model = onnx_bytes(network, model_sha)
+    domain = check_export(network, fixed, onnx_model, allow_domain_disagreement)
     files = {"model.json": model_file}
     if dataset is not None:
         files["dataset.csv"] = dataset
@@ -185,6 +197,7 @@ def export_model(model_dir: Path, out: Path, dataset: Path | None = None, with_f
 
     accuracy = evaluate(network, fixed, data)
     accuracy["onnx_parity"] = onnx_check(onnx_model, network, fixed, data)
+    accuracy["domain"] = domain
     fixed_dict = fixed.to_dict()
     fixed_summary = {
         "number_format": fixed_dict["number_format"],
@@ -233,6 +246,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         action="store_true",
         help="skip the Cortex-M size measurement (no cross toolchain needed)",
     )
+    parser.add_argument(
+        ALLOW_FLAG,
+        action="store_true",
+        help="ship a classifier of the ranges even if it disagrees with the table on some integer input "
+        "of its clamp box (default: refuse; the check is recorded in manifest.json either way)",
+    )
     return parser.parse_args(argv)
 
 
@@ -257,6 +276,12 @@ def print_summary(result: ExportResult, out: Path) -> None:
         f"max |output diff| {sample['max_abs_output_diff']:.2e}; beyond twice that margin "
         f"{pct(sample['agreement_beyond_margin'])} (n={sample['n_beyond_margin']})"
     )
+    domain = acc["domain"]
+    if domain["applies"]:
+        print(
+            f"  table agreement on all {domain['n_points']:,} integer inputs of the clamp box: "
+            + ", ".join(f"{name} {100 * domain[name]['agreement']:.3f} %" for name in ("float", "fixed", "onnx"))
+        )
     if manifest["firmware"] is not None:
         for cpu, sizes in manifest["firmware"]["cortex"].items():
             print(f"  {cpu}: flash {sizes['flash_bytes']} B, RAM {sizes['ram_bytes']} B")
@@ -265,7 +290,13 @@ def print_summary(result: ExportResult, out: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
-        result = export_model(args.model, args.out, args.dataset, with_firmware=not args.no_firmware)
+        result = export_model(
+            args.model,
+            args.out,
+            args.dataset,
+            with_firmware=not args.no_firmware,
+            allow_domain_disagreement=args.allow_domain_disagreement,
+        )
     except PqlfError as error:
         print(f"export: {error}", file=sys.stderr)
         return 1

@@ -37,6 +37,7 @@ from export.c_codegen import (
     static_source,
     vectors_header,
 )
+from export.domain_check import ALLOW_FLAG, check_host
 
 CPUS: Final = ("cortex-m4", "cortex-m0")
 BOUNDARY_CM: Final = (0, 19, 20, 21, 99, 100, 400, 65535)
@@ -420,8 +421,17 @@ def reference_vectors_header(model: FixedPointModel, vectors: Sequence[Sequence[
     return vectors_header(vectors, expected, raw)
 
 
-def build_all(artifacts: Path, out: Path, vectors: Sequence[Sequence[int]], verify: bool = True) -> dict[str, Any]:
-    """Everything ``make firmware`` builds; with ``verify`` also runs and compares it (raises on mismatch)."""
+def build_all(
+    artifacts: Path,
+    out: Path,
+    vectors: Sequence[Sequence[int]],
+    verify: bool = True,
+    allow_domain_disagreement: bool = False,
+) -> dict[str, Any]:
+    """Everything ``make firmware`` builds; with ``verify`` also runs and compares it (raises on mismatch).
+
+    Verifying includes the host kernel on the whole finite input domain (``export.domain_check``).
+    """
     model = FixedPointModel.load(artifacts)
     src = prepare_sources(artifacts, out / "src")
     summary: dict[str, Any] = {"toolchain": toolchain_version(), "n_vectors": len(vectors)}
@@ -444,6 +454,7 @@ def build_all(artifacts: Path, out: Path, vectors: Sequence[Sequence[int]], veri
         }
         if not all(v for k, v in summary["verify"].items() if k.endswith("identical")):
             raise ExportError(f"firmware disagrees with the Python reference: {summary['verify']}")
+        summary["verify"]["domain"] = check_host(runner, model, allow_domain_disagreement)
     return summary
 
 
@@ -462,6 +473,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "boundary set (up to four inputs) or the clamp-edge set (the Q-network) is used alone",
     )
     parser.add_argument("--no-verify", action="store_true", help="build only; do not run host runner and QEMU")
+    parser.add_argument(
+        ALLOW_FLAG,
+        action="store_true",
+        help="do not fail when the C classifier disagrees with the table on its finite input domain",
+    )
     return parser.parse_args(argv)
 
 
@@ -475,7 +491,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.dataset is not None:
             data = read_dataset_csv(args.dataset, list(model.input_names))
             vectors += [[int(v) for v in row] for row in data.x_all.tolist()]
-        summary = build_all(args.artifacts, args.out, vectors, verify=not args.no_verify)
+        summary = build_all(args.artifacts, args.out, vectors, not args.no_verify, args.allow_domain_disagreement)
     except ExportError as error:
         print(f"export.build: {error}", file=sys.stderr)
         return 1
@@ -487,6 +503,12 @@ def main(argv: list[str] | None = None) -> int:
         )
     if "verify" in summary:
         print(f"{summary['n_vectors']} vectors: host, sanitized host and QEMU {QEMU_MACHINE} agree with the reference")
+        domain = summary["verify"]["domain"]
+        if domain["applies"]:
+            print(
+                f"whole input domain, {domain['n_points']:,} points: host C identical to the reference, "
+                f"{100 * domain['agreement']:.3f} % agreement with the table ({domain['disagreements']} wrong)"
+            )
     print(f"firmware in {args.out}/ (summary: firmware.json)")
     return 0
 

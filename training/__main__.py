@@ -98,10 +98,14 @@ def print_summary(summary: dict[str, object], out: Path) -> None:
         f"early stop: {'yes' if summary['stopped_early'] else 'no'}, {summary['seconds']} s)"
     )
     print(f"  per class (%): {classes}")
+    domain = summary["domain"]
+    assert isinstance(domain, dict)
     print(
-        f"  agreement with the table on every whole-cm reading in [0, 100)³: "
-        f"{100 * float(summary['table_agreement_on_grid']):.3f} %"
-    )  # type: ignore[arg-type]
+        f"  agreement with the table on all {domain['n_points']:,} clamped whole-cm inputs: "
+        f"{100 * domain['agreement']:.3f} % ({domain['disagreements']} wrong, {domain['below_margin']} within the "
+        f"{domain['margin']} logit margin, smallest margin {domain['min_margin']:.3f}; "
+        f"{domain['repair_rounds']} repair rounds, {domain['n_added']} points added)"
+    )
     print(f"  model and reports in {out}/")
 
 

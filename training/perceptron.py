@@ -8,10 +8,19 @@ Imbalance: the split is stratified (see ``dataset``), and the loss weights each
 sample by the inverse frequency of its class in the training set
 (``class_weighting="balanced"``), so the rare all-blocked class pulls as hard
 as the common clear class.
+
+Verification over the finite domain (:class:`DomainRepairConfig`): the firmware sees whole cm,
+clamped to the trained range, so after the paper's training every one of the ~10⁶ integer
+inputs is checked against the table. Inputs where the network is wrong, or right by less than
+a logit margin (the fixed-point export's output error must not flip them), are added with their
+neighbours to the training set, weighted, and training continues; repeated until none is left
+or the round budget is spent (counterexample-guided fine-tuning). The Algorithm 2 dataset stays
+the training set; the domain only adds the points the network gets wrong.
 """
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -20,11 +29,31 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from controller.domain import domain_points, integer_box
 from controller.mlp import DenseLayer, DenseReluNetwork
 from controller.steering import NUM_CLASSES, STEERING_TABLE, classify_many
 from training.dataset import SENSOR_NAMES, Dataset, DatasetConfig, make_dataset
 
 FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class DomainRepairConfig:
+    """Counterexample-guided fine-tuning until the network agrees with the table on every integer input."""
+
+    max_rounds: int = 40
+    """Budget of repair rounds; 0 skips the step (the domain is still checked and reported)."""
+    epochs_per_round: int = 5
+    """Epochs over the training set plus the counterexamples after each check."""
+    margin: float = 1.0
+    """A domain point counts as a counterexample unless the table's class leads every other logit by
+    this much: ~20x the fixed-point export's worst output error (0.05), so quantisation cannot flip it."""
+    weight: float = 4.0
+    """Loss weight of a counterexample, relative to a training sample of the same class."""
+    radius: int = 1
+    """Neighbours within this many cm on every axis are added with each counterexample."""
+    max_new_per_round: int = 2000
+    """At most this many counterexamples (seeded draw) seed new points per round."""
 
 
 @dataclass(frozen=True)
@@ -60,6 +89,7 @@ class PerceptronConfig:
     input_high_cm: float = 100.0
     """The trained input range: inputs are clamped to it inside the model."""
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    repair: DomainRepairConfig = field(default_factory=DomainRepairConfig)
 
 
 @dataclass
@@ -72,6 +102,38 @@ class EpochRecord:
 
 
 @dataclass
+class RepairRound:
+    """One check of the domain and the fine-tuning it triggered."""
+
+    round: int
+    disagreements: int
+    """Domain points whose argmax is not the table's class, before this round's fine-tuning."""
+    below_margin: int
+    """Points wrong or right by less than the margin, before this round's fine-tuning."""
+    added: int
+    """Domain points newly added to the training set (counterexamples and neighbours)."""
+
+
+@dataclass
+class DomainReport:
+    """The exhaustive check of the trained network on every integer input of its clamp box."""
+
+    n_points: int
+    agreement: float
+    """Share of the domain where the argmax is the table's class (1.0: exact)."""
+    disagreements: int
+    below_margin: int
+    min_margin: float
+    """Smallest lead of the table's class over the other logits (negative: a disagreement)."""
+    margin: float
+    repair_rounds: int
+    """Fine-tuning rounds it took (0: the paper's training alone was exact with the margin)."""
+    n_added: int
+    rounds: list[RepairRound]
+    seconds: float
+
+
+@dataclass
 class TrainingResult:
     network: DenseReluNetwork
     history: list[EpochRecord]
@@ -81,6 +143,7 @@ class TrainingResult:
     dataset: Dataset
     n_fit: int
     n_validation: int
+    domain: DomainReport
 
     def summary(self, config: PerceptronConfig, seed: int) -> dict[str, Any]:
         y_test_pred = self.network.predict(self.dataset.x_test)
@@ -99,20 +162,9 @@ class TrainingResult:
             "n_validation": self.n_validation,
             "n_test": len(self.dataset.y_test),
             "seconds": round(self.seconds, 3),
-            "table_agreement_on_grid": table_agreement_on_grid(self.network),
+            "domain": asdict(self.domain),
             "config": config_dict(config),
         }
-
-
-def table_agreement_on_grid(network: DenseReluNetwork, high_cm: int = 100) -> float:
-    """Share of all whole-cm readings in [0, high_cm)^3 where the network agrees with the table.
-
-    The test split has only ~20 all-blocked samples; this counts every reading the sensors
-    can send in the trained range (10^6 of them), so it is the sharper measure.
-    """
-    axis = np.arange(high_cm, dtype=np.float64)
-    grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
-    return float(np.mean(network.predict(grid) == classify_many(grid)))
 
 
 def config_dict(config: PerceptronConfig) -> dict[str, Any]:
@@ -247,13 +299,9 @@ def train(
     history: list[EpochRecord] = []
     best_loss, best_epoch, best_params = np.inf, 0, [p.copy() for p in params]
     stopped_early = False
+    fit_weights = weights[fit_y]
     for epoch in range(1, config.max_epochs + 1):
-        order = rng.permutation(len(fit_y))
-        for start in range(0, len(order), config.batch_size):
-            batch = order[start : start + config.batch_size]
-            _, grads = softmax_cross_entropy(params, u_fit[batch], fit_y[batch], weights[fit_y[batch]])
-            add_penalties(params, grads, config)
-            optimizer.step(params, grads)
+        run_epoch(params, optimizer, (u_fit, fit_y, fit_weights), config, rng)
         record = evaluate_epoch(epoch, params, (u_fit, fit_y), (u_val, val_y), (u_test, data.y_test), weights)
         history.append(record)
         if on_epoch is not None:
@@ -264,9 +312,112 @@ def train(
         elif config.patience > 0 and epoch - best_epoch >= config.patience:
             stopped_early = True
             break
+    domain = repair_on_domain(best_params, optimizer, config, rng, conditioner, (u_fit, fit_y, weights))
     network = to_network(best_params, config, seed)
     return TrainingResult(
-        network, history, best_epoch, stopped_early, time.perf_counter() - started, data, len(fit_y), n_val
+        network, history, best_epoch, stopped_early, time.perf_counter() - started, data, len(fit_y), n_val, domain
+    )
+
+
+def run_epoch(
+    params: list[FloatArray],
+    optimizer: Optimizer,
+    samples: tuple[FloatArray, NDArray[np.int64], FloatArray],
+    config: PerceptronConfig,
+    rng: np.random.Generator,
+) -> None:
+    """One pass over (conditioned inputs, labels, per-sample loss weights) in shuffled minibatches."""
+    u, y, w = samples
+    order = rng.permutation(len(y))
+    for start in range(0, len(order), config.batch_size):
+        batch = order[start : start + config.batch_size]
+        _, grads = softmax_cross_entropy(params, u[batch], y[batch], w[batch])
+        add_penalties(params, grads, config)
+        optimizer.step(params, grads)
+
+
+# --- verification over the finite input domain --------------------------------------------------
+
+_CHUNK = 1 << 16
+
+
+def domain_margins(params: list[FloatArray], u: FloatArray, labels: NDArray[np.int64]) -> FloatArray:
+    """Per point: the table class's logit minus the best other logit (in chunks: the domain is ~10⁶)."""
+    w1, b1, w2, b2 = params
+    result = np.empty(len(labels))
+    for start in range(0, len(labels), _CHUNK):
+        y = labels[start : start + _CHUNK]
+        logits = np.maximum(u[start : start + _CHUNK] @ w1.T + b1, 0.0) @ w2.T + b2
+        rows = np.arange(len(y))
+        own = logits[rows, y].copy()
+        logits[rows, y] = -np.inf
+        result[start : start + _CHUNK] = own - logits.max(axis=1)
+    return result
+
+
+def neighbour_indices(points: NDArray[np.int64], low: list[int], high: list[int], radius: int) -> NDArray[np.int64]:
+    """Lexicographic domain indices of every point within ``radius`` on each axis of ``points`` (clipped)."""
+    lo, hi = np.array(low), np.array(high)
+    strides = np.cumprod([1, *(hi - lo + 1)[::-1][:-1]])[::-1]
+    offsets = np.array(list(itertools.product(range(-radius, radius + 1), repeat=len(low))))
+    near = np.clip(points[:, None, :] + offsets[None, :, :], lo, hi).reshape(-1, len(low))
+    return np.unique((near - lo) @ strides)
+
+
+def repair_on_domain(
+    params: list[FloatArray],
+    optimizer: Optimizer,
+    config: PerceptronConfig,
+    rng: np.random.Generator,
+    conditioner: DenseReluNetwork,
+    fit: tuple[FloatArray, NDArray[np.int64], FloatArray],
+) -> DomainReport:
+    """Check every integer input of the clamp box; fine-tune ``params`` in place on the counterexamples.
+
+    ``fit`` is (conditioned training inputs, labels, class weights). Counterexamples are points
+    whose table class does not lead by ``config.repair.margin``; each round adds up to
+    ``max_new_per_round`` of them (a seeded draw) with their neighbours to the training set.
+    """
+    started = time.perf_counter()
+    repair = config.repair
+    low, high = integer_box(conditioner.input_low.tolist(), conditioner.input_high.tolist())
+    points = domain_points(low, high)
+    labels = classify_many(points.astype(np.float64))
+    u_domain = conditioner.condition(points)
+    u_fit, fit_y, class_w = fit
+    taken = np.zeros(len(points), dtype=bool)
+    rounds: list[RepairRound] = []
+    margins = domain_margins(params, u_domain, labels)
+    while len(rounds) < repair.max_rounds and np.any(margins < repair.margin):
+        failing = np.flatnonzero(margins < repair.margin)
+        seeds = rng.choice(failing, size=min(len(failing), repair.max_new_per_round), replace=False)
+        new = neighbour_indices(points[np.sort(seeds)], low, high, repair.radius)
+        new = new[~taken[new]]
+        taken[new] = True
+        extra = np.flatnonzero(taken)
+        samples = (
+            np.concatenate([u_fit, u_domain[extra]]),
+            np.concatenate([fit_y, labels[extra]]),
+            np.concatenate([class_w[fit_y], class_w[labels[extra]] * repair.weight]),
+        )
+        for _ in range(repair.epochs_per_round):
+            run_epoch(params, optimizer, samples, config, rng)
+        wrong = int(np.sum(margins < 0))
+        rounds.append(RepairRound(len(rounds) + 1, wrong, len(failing), len(new)))
+        margins = domain_margins(params, u_domain, labels)
+    network_pred = to_network(params, config, 0).predict(points)
+    disagreements = int(np.sum(network_pred != labels))
+    return DomainReport(
+        n_points=len(points),
+        agreement=1.0 - disagreements / len(points),
+        disagreements=disagreements,
+        below_margin=int(np.sum(margins < repair.margin)),
+        min_margin=float(margins.min()),
+        margin=repair.margin,
+        repair_rounds=len(rounds),
+        n_added=int(taken.sum()),
+        rounds=rounds,
+        seconds=round(time.perf_counter() - started, 3),
     )
 
 
