@@ -33,6 +33,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=defaults.patience,
         help="early-stopping patience in epochs on the validation loss (0: off)",
     )
+    parser.add_argument(
+        "--repair-rounds",
+        type=int,
+        default=defaults.repair.max_rounds,
+        help="budget of counterexample-guided fine-tuning rounds over every clamped whole-cm input "
+        "(0: only check and report the domain)",
+    )
     parser.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     parser.add_argument(
         "--progress",
@@ -45,14 +52,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    defaults = PerceptronConfig()
     config = replace(
-        PerceptronConfig(),
+        defaults,
         hidden=args.hidden,
         max_epochs=args.epochs,
         learning_rate=args.lr,
         batch_size=args.batch,
         optimizer=args.optimizer,
         patience=args.patience,
+        repair=replace(defaults.repair, max_rounds=args.repair_rounds),
     )
     show = args.progress == "on" or (args.progress == "auto" and sys.stderr.isatty())
     bar = None

@@ -8,17 +8,24 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from controller.domain import domain_points
 from controller.mlp import DenseReluNetwork
-from controller.steering import NUM_CLASSES
+from controller.steering import NUM_CLASSES, classify_many
 from training.__main__ import main as training_main
-from training.perceptron import PerceptronConfig, confusion_matrix, train
+from training.perceptron import DomainRepairConfig, PerceptronConfig, confusion_matrix, train
 
-QUICK = replace(PerceptronConfig(), max_epochs=15, patience=0)
+NO_REPAIR = DomainRepairConfig(max_rounds=0)
+QUICK = replace(PerceptronConfig(), max_epochs=15, patience=0, repair=NO_REPAIR)
 
 
 def test_same_seed_gives_byte_identical_model_file(tmp_path):
     for name in ("a", "b"):
-        assert training_main(["--out", str(tmp_path / name), "--seed", "7", "--epochs", "15", "--no-plot"]) == 0
+        assert (
+            training_main(
+                ["--out", str(tmp_path / name), "--seed", "7", "--epochs", "15", "--no-plot", "--repair-rounds", "0"]
+            )
+            == 0
+        )
     first = (tmp_path / "a" / "model.json").read_bytes()
     assert first == (tmp_path / "b" / "model.json").read_bytes()
     assert (tmp_path / "a" / "history.csv").read_bytes() == (tmp_path / "b" / "history.csv").read_bytes()
@@ -32,7 +39,12 @@ def test_other_seed_gives_other_model():
 
 def test_cli_writes_model_history_plot_confusion_and_summary(tmp_path, capsys):
     out, summary_file = tmp_path / "model", tmp_path / "summary.json"
-    assert training_main(["--out", str(out), "--json", str(summary_file), "--epochs", "3", "--patience", "0"]) == 0
+    assert (
+        training_main(
+            ["--out", str(out), "--json", str(summary_file), "--epochs", "3", "--patience", "0", "--repair-rounds", "0"]
+        )
+        == 0
+    )
     for name in ("model.json", "history.csv", "accuracy.png", "confusion.csv", "summary.json"):
         assert (out / name).stat().st_size > 0, name
     summary = json.loads(summary_file.read_text())
@@ -47,8 +59,10 @@ def test_cli_writes_model_history_plot_confusion_and_summary(tmp_path, capsys):
         "seconds",
         "stopped_early",
         "config",
+        "domain",
     ):
         assert key in summary, key
+    assert summary["domain"]["n_points"] == 101**3 and summary["domain"]["repair_rounds"] == 0
     assert summary["epochs"] == 3
     assert summary["n_train"] + summary["n_test"] == 10_000
     assert summary["config"]["learning_rate"] == 0.01 and summary["config"]["batch_size"] == 64
@@ -95,3 +109,25 @@ def test_dataset_file_is_what_export_reads():
     data = make_dataset(DatasetConfig(n_samples=200), seed=4)
     expected = format_dataset_csv(list(SENSOR_NAMES), data.x_train, data.y_train, data.x_test, data.y_test)
     assert dataset_csv(data) == expected
+
+
+def _domain_predictions(network):
+    points = domain_points([0, 0, 0], [100, 100, 100])
+    return network.predict(points.astype(np.float64)), classify_many(points.astype(np.float64))
+
+
+def test_repair_makes_a_briefly_trained_network_exact_on_every_clamped_input():
+    """15 epochs leave thousands of whole-cm inputs wrong; the repair step fixes every one (checked here afresh)."""
+    unrepaired = train(QUICK, seed=5)
+    got, table = _domain_predictions(unrepaired.network)
+    assert np.sum(got != table) == unrepaired.domain.disagreements > 0
+    assert unrepaired.domain.repair_rounds == 0 and unrepaired.domain.agreement < 1.0
+
+    repaired = train(replace(QUICK, repair=DomainRepairConfig()), seed=5)
+    got, table = _domain_predictions(repaired.network)
+    assert np.array_equal(got, table)
+    report = repaired.domain
+    assert report.agreement == 1.0 and report.disagreements == 0 and report.below_margin == 0
+    assert report.min_margin >= report.margin and 1 <= report.repair_rounds <= DomainRepairConfig().max_rounds
+    assert report.rounds[0].disagreements == unrepaired.domain.disagreements  # same start, same seed
+    assert np.array_equal(repaired.dataset.x_train, unrepaired.dataset.x_train)  # the Algorithm 2 data is untouched
