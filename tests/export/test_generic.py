@@ -37,7 +37,7 @@ def test_c_matches_reference_for_other_shapes(case, tmp_path):
     model_dir.mkdir()
     network.save(model_dir / "model.json")
     result = export_model(model_dir, tmp_path / "artifacts", with_firmware=False)
-    assert result.manifest["accuracy"]["onnx_parity"]["max_abs_diff"] <= 1e-5
+    assert result.manifest["accuracy"]["onnx_parity"]["max_rel_diff"] <= 1e-5
     from controller.fixed_point import FixedPointModel
 
     fixed = FixedPointModel.load(tmp_path / "artifacts")

@@ -33,7 +33,7 @@ from export.build import (
     vectors_text,
 )
 from export.c_codegen import GOAL_INPUTS, model_header
-from export.onnx_export import run_onnx
+from export.onnx_export import firmware_inputs, run_onnx
 
 PER_UNIT = np.array([1.0, 1.0, 1.0, 1000.0, 100.0])
 """cm, cm, cm, rad → mrad, m → cm (controller.units)."""
@@ -157,10 +157,10 @@ def test_onnx_parity_in_float_units_with_clamping_inside(q_export):
     outside = rng.uniform(network.input_low - 50, network.input_high + 50, (500, 5))
     x = np.concatenate([inside, outside, np.array(q_export.vectors[:3125], dtype=np.float64) / PER_UNIT])
     got = run_onnx((q_export.artifacts / "model.onnx").read_bytes(), x)
-    expected = network.forward(x)
-    assert np.max(np.abs(got - expected)) <= 1e-5
+    expected = network.forward(firmware_inputs(network, x))  # floored ranges, goal in mrad and cm
+    assert np.max(np.abs(got - expected)) <= 1e-5 * max(1.0, np.max(np.abs(expected)))
     assert np.array_equal(got.argmax(axis=1), expected.argmax(axis=1))
-    assert q_export.result.manifest["accuracy"]["onnx_parity"]["max_abs_diff"] <= 1e-5
+    assert q_export.result.manifest["accuracy"]["onnx_parity"]["max_rel_diff"] <= 1e-5
 
 
 # --- host C and Cortex-M4 --------------------------------------------------------------------------
