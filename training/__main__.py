@@ -36,6 +36,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=defaults.patience,
         help="early-stopping patience in epochs on the validation loss (0: off)",
     )
+    parser.add_argument(
+        "--repair-rounds",
+        type=int,
+        default=defaults.repair.max_rounds,
+        help="budget of counterexample-guided fine-tuning rounds over every clamped whole-cm input "
+        "(0: only check and report the domain)",
+    )
     parser.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     parser.add_argument(
         "--progress",
@@ -48,14 +55,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    defaults = PerceptronConfig()
     config = replace(
-        PerceptronConfig(),
+        defaults,
         hidden=args.hidden,
         max_epochs=args.epochs,
         learning_rate=args.lr,
         batch_size=args.batch,
         optimizer=args.optimizer,
         patience=args.patience,
+        repair=replace(defaults.repair, max_rounds=args.repair_rounds),
     )
     show = args.progress == "on" or (args.progress == "auto" and sys.stderr.isatty())
     bar = None
@@ -101,10 +110,14 @@ def print_summary(summary: dict[str, object], out: Path) -> None:
         f"early stop: {'yes' if summary['stopped_early'] else 'no'}, {summary['seconds']} s)"
     )
     print(f"  per class (%): {classes}")
+    domain = summary["domain"]
+    assert isinstance(domain, dict)
     print(
-        f"  agreement with the table on every whole-cm reading in [0, 100)³: "
-        f"{100 * float(summary['table_agreement_on_grid']):.3f} %"
-    )  # type: ignore[arg-type]
+        f"  agreement with the table on all {domain['n_points']:,} clamped whole-cm inputs: "
+        f"{100 * domain['agreement']:.3f} % ({domain['disagreements']} wrong, {domain['below_margin']} within the "
+        f"{domain['margin']} logit margin, smallest margin {domain['min_margin']:.3f}; "
+        f"{domain['repair_rounds']} repair rounds, {domain['n_added']} points added)"
+    )
     print(f"  model and reports in {out}/")
 
 
