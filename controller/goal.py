@@ -8,9 +8,9 @@ from north (DESIGN.md). For the robot at (x1, y1) and the goal at (x2, y2):
   which is the clockwise-from-north angle of the goal;
 * steering = heading error ``φ − heading`` in degrees, wrapped to (−180, 180]
   (exactly opposite is +180, a right turn, like the table's class 7), then
-  rate-limited: it moves from the previous command by at most
-  ``max_step_deg`` per tick. Steering commands are *relative* turn set-points
-  in [−180, 180], so the step is their plain difference (no wrap);
+  rate-limited by :func:`limit_step` (``controller.execute`` applies it).
+  Steering commands are *relative* turn set-points in [−180, 180], so the
+  step is their plain difference (no wrap);
 * arrival when ``E < arrival_radius_m``: the controller stops on purpose
   (Mode.ARRIVED). Arrival latches until the goal is set again, so position
   noise at the edge of the radius cannot make the robot creep on.
@@ -22,13 +22,19 @@ table's angle). A policy that answers 0 ("clear") while a sonar is blocked is
 overruled by the table's own class (a learned model never drives into an
 obstacle the table sees), counted as ``"policy_clear_while_blocked"``. A policy
 that answers a manoeuvre while nothing is blocked is overruled by goal seeking,
-counted as ``"policy_manoeuvre_while_clear"``.
+counted as ``"policy_manoeuvre_while_clear"``. :func:`arbitrate_many` is the
+same rule over arrays (training's batches); a test holds the two equal.
+
+Angles: :func:`wrap_pi` is the one wrap-to-π of the controller, (−π, π].
 """
 
 from __future__ import annotations
 
 import math
 from typing import Final
+
+import numpy as np
+from numpy.typing import NDArray
 
 from controller.steering import CLEAR_CLASS, STEERING_TABLE
 
@@ -69,9 +75,16 @@ def wrap_deg(angle_deg: float) -> float:
 
 
 def wrap_pi(angle_rad: float) -> float:
-    """``angle_rad`` wrapped to (−π, π]."""
-    wrapped = angle_rad % math.tau
-    return wrapped - math.tau if wrapped > math.pi else wrapped
+    """``angle_rad`` wrapped to (−π, π]; exact (the identity) for an angle already in range.
+
+    The one wrap-to-π of the project (``sim_stub.geometry.wrap_angle`` is its copy, held equal by a test).
+    """
+    wrapped = math.fmod(angle_rad, math.tau)
+    if wrapped > math.pi:
+        return wrapped - math.tau
+    if wrapped <= -math.pi:
+        return wrapped + math.tau
+    return wrapped
 
 
 def relative_bearing_rad(bearing_rad: float, heading_rad: float) -> float:
@@ -109,16 +122,20 @@ def arbitrate(table_class_id: int, policy_class_id: int) -> tuple[int, str | Non
     return policy_class_id, None
 
 
-class GoalSeeker:
-    """Distance, bearing, arrival latch and the rate-limited goal steering."""
+def arbitrate_many(table_class_ids: NDArray[np.int64], policy_class_ids: NDArray[np.int64]) -> NDArray[np.int64]:
+    """:func:`arbitrate`'s class for arrays of table and policy classes (no override counts)."""
+    answer = np.where(policy_class_ids == CLEAR_CLASS, table_class_ids, policy_class_ids)
+    result: NDArray[np.int64] = np.where(table_class_ids == CLEAR_CLASS, CLEAR_CLASS, answer)
+    return result
 
-    def __init__(self, goal_ne: tuple[float, float], arrival_radius_m: float, max_step_deg: float | None) -> None:
+
+class GoalSeeker:
+    """The goal and the arrival latch."""
+
+    def __init__(self, goal_ne: tuple[float, float], arrival_radius_m: float) -> None:
         if not (arrival_radius_m >= 0 and math.isfinite(arrival_radius_m)):
             raise ValueError(f"arrival radius must be finite and non-negative, got {arrival_radius_m}")
-        if max_step_deg is not None and not (max_step_deg > 0 and math.isfinite(max_step_deg)):
-            raise ValueError(f"max steering step must be positive (or None), got {max_step_deg}")
         self.arrival_radius_m = arrival_radius_m
-        self.max_step_deg = max_step_deg
         self.goal_ne = goal_ne
         self.arrived = False
         self.set_goal(goal_ne)
@@ -136,7 +153,3 @@ class GoalSeeker:
         if distance_m < self.arrival_radius_m:
             self.arrived = True
         return self.arrived
-
-    def steer(self, heading_error: float, previous_deg: float) -> float:
-        """The goal-seeking steering command (degrees) for this tick."""
-        return limit_step(heading_error, previous_deg, self.max_step_deg)

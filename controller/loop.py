@@ -32,9 +32,15 @@ from dataclasses import dataclass
 from typing import Any, Final, NamedTuple, Protocol
 
 from controller import failsafe
+from controller.execute import (
+    DEFAULT_SPEED_MPS,
+    DEFAULT_STEERING_STEP_DEG,
+    DEFAULT_TURN_SPEED_MPS,
+    Execution,
+    execute_class,
+)
 from controller.failsafe import Failsafe
 from controller.goal import (
-    TABLE_ANGLE_DEG,
     GoalSeeker,
     arbitrate,
     goal_bearing_rad,
@@ -69,17 +75,20 @@ class ControllerConfig:
     threshold_cm: float = DEFAULT_THRESHOLD_CM
     """A sonar strictly below this is blocked (paper: 20 cm)."""
     arrival_radius_m: float = 0.25
-    """E_th: arrived when the goal is closer than this."""
-    forward_speed_mps: float = 0.2
+    """E_th: arrived (stop on purpose) when the goal is closer than this. Kept below the plant's goal radius
+    (``sim_stub.DEFAULT_GOAL_RADIUS_M``, 0.3 m, where the bench and the evaluation count a trial as reached)
+    by more than the position noise, so the controller never stops short of the circle the world counts."""
+    forward_speed_mps: float = DEFAULT_SPEED_MPS
     """Forward speed while goal seeking."""
     avoid_speed_mps: float | None = None
     """Forward speed of a manoeuvre that drives straight on (the corridor class); None = ``forward_speed_mps``."""
-    turn_speed_mps: float = 0.0
-    """Forward speed of a manoeuvre that turns (steering ≠ 0°): 0 turns on the spot, as the evaluation and
-    ``sim_stub.NavEnv`` execute a class. At 0.2 m/s a 90° turn would sweep a 0.36 m circle into what the
-    sonars saw at 20 cm."""
-    max_steering_step_deg: float | None = 30.0
+    turn_speed_mps: float = DEFAULT_TURN_SPEED_MPS
+    """Forward speed of a manoeuvre that turns (steering ≠ 0°): 0 turns on the spot (``controller.execute``)."""
+    max_steering_step_deg: float | None = DEFAULT_STEERING_STEP_DEG
     """Largest change of the goal-seeking steering command per tick; None = unlimited."""
+    arbitrate: bool = True
+    """Arbitrate the policy's class against the table (``controller.goal.arbitrate``). False executes the
+    policy's class as it is (an ablation: no table fallback, no goal seeking forced while clear)."""
     min_range_cm: int = 0
     max_range_cm: int = DEFAULT_MAX_RANGE_CM
     """Plausible sonar ranges (0xFFFF is always invalid)."""
@@ -103,16 +112,17 @@ class ControllerConfig:
             raise ValueError(f"period must be positive, got {self.period_ns} ns")
         if not (math.isfinite(self.threshold_cm) and self.threshold_cm > 0):
             raise ValueError(f"threshold must be finite and positive, got {self.threshold_cm}")
-        avoid = self.avoid_speed_mps if self.avoid_speed_mps is not None else 0.0
-        speeds = (self.forward_speed_mps, avoid, self.turn_speed_mps)
-        if not all(math.isfinite(v) and v >= 0 for v in speeds):
-            raise ValueError(f"speeds must be finite and non-negative, got {speeds}")
         if not (math.isfinite(self.long_loop_factor) and self.long_loop_factor >= 1.0):
             raise ValueError(f"long_loop_factor must be at least 1, got {self.long_loop_factor}")
         if self.status_every_ticks < 0:
             raise ValueError(f"status_every_ticks must not be negative, got {self.status_every_ticks}")
         self.sensor_limits()  # validates the sensor part
-        GoalSeeker(self.goal_ne, self.arrival_radius_m, self.max_steering_step_deg)  # validates the goal part
+        self.execution()  # the speeds and the steering step
+        GoalSeeker(self.goal_ne, self.arrival_radius_m)  # validates the goal part
+
+    def execution(self) -> Execution:
+        """How the controller executes a class (``controller.execute``)."""
+        return Execution(self.forward_speed_mps, self.avoid_speed_mps, self.turn_speed_mps, self.max_steering_step_deg)
 
     def sensor_limits(self) -> SensorLimits:
         return SensorLimits(
@@ -138,7 +148,7 @@ class Controller:
         self.trace = trace
         self.state = SensorState(config.sensor_limits())
         self.failsafe = Failsafe()
-        self.seeker = GoalSeeker(config.goal_ne, config.arrival_radius_m, config.max_steering_step_deg)
+        self.seeker = GoalSeeker(config.goal_ne, config.arrival_radius_m)
         self.overrides: Counter[str] = Counter()
         """Arbitration overrides and invalid policy answers, by kind (see ``controller.goal``)."""
         self.mode_ticks = [0] * len(Mode)
@@ -163,9 +173,8 @@ class Controller:
         self._pose_required = config.require_position and config.require_heading
         """When both are required, the failsafe already guarantees a usable pose."""
         self._threshold = config.threshold_cm
-        self._speed = config.forward_speed_mps
-        self._avoid_speed = config.avoid_speed_mps if config.avoid_speed_mps is not None else self._speed
-        self._turn_speed = config.turn_speed_mps
+        self._execution = config.execution()
+        self._arbitrate = config.arbitrate
         self._previous_steering = 0.0
         self._policy_class = -1
         self._bearing = math.nan
@@ -215,7 +224,7 @@ class Controller:
             self.last_reason = ",".join(reasons)
             self._policy_class, self.last_distance_m, self._bearing = -1, math.nan, math.nan
             return self._command(k, Mode.STOP, 0, 0.0, 0.0)
-        distance, bearing, error_deg = self._goal_geometry(k)
+        distance, bearing = self._goal_geometry(k)
         self.last_distance_m, self._bearing = distance, bearing
         if self.seeker.check_arrival(distance):  # NaN (unknown) never arrives, but keeps the latch
             self.last_reason, self._policy_class = "arrived", -1
@@ -228,29 +237,27 @@ class Controller:
         if not 0 <= chosen < NUM_CLASSES:
             self.overrides[POLICY_INVALID_CLASS] += 1
             chosen = table
-        class_id, override = arbitrate(table, chosen)
-        if override is not None:
-            self.overrides[override] += 1
-        if class_id:
-            self.last_reason = _CLASS_NAMES[class_id]
-            angle = TABLE_ANGLE_DEG[class_id]
-            return self._command(k, Mode.AVOID, class_id, angle, self._turn_speed if angle else self._avoid_speed)
-        self.last_reason = "goal"
-        steering = self.seeker.steer(error_deg, self._previous_steering)
-        return self._command(k, Mode.GOAL, 0, steering, self._speed)
+        class_id = chosen
+        if self._arbitrate:
+            class_id, override = arbitrate(table, chosen)
+            if override is not None:
+                self.overrides[override] += 1
+        steering, speed = execute_class(class_id, obs.goal_bearing_rad, self._previous_steering, self._execution)
+        self.last_reason = _CLASS_NAMES[class_id] if class_id else "goal"
+        return self._command(k, Mode.AVOID if class_id else Mode.GOAL, class_id, steering, speed)
 
-    def _goal_geometry(self, k: int) -> tuple[float, float, float]:
-        """(E, relative bearing rad, heading error deg); NaN, NaN, 0 when position or heading is unusable."""
+    def _goal_geometry(self, k: int) -> tuple[float, float]:
+        """(E, relative bearing rad); NaN, NaN when position or heading is unusable."""
         state = self.state
         position, heading = state.position, state.heading_rad
         if position is None or heading is None:
-            return math.nan, math.nan, 0.0
+            return math.nan, math.nan
         if not self._pose_required and not (state.position_usable(k) and state.heading_usable(k)):
-            return math.nan, math.nan, 0.0
+            return math.nan, math.nan
         goal = self.seeker.goal_ne
         north, east = position
         bearing = relative_bearing_rad(goal_bearing_rad(north, east, goal), heading)
-        return goal_distance_m(north, east, goal), bearing, math.degrees(bearing)
+        return goal_distance_m(north, east, goal), bearing
 
     def _command(self, k: int, mode: Mode, class_id: int, steering: float, speed: float) -> SteeringCommand:
         self._previous_steering = steering

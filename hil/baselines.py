@@ -1,23 +1,12 @@
-"""Every evaluated method behind one decision interface: :class:`Navigator`.
+"""The evaluation's planners behind one decision interface: :class:`Navigator`.
 
 Each tick a navigator gets a :class:`Observation` (held sonar ranges, the
 position fix, the heading, the goal) and returns a :class:`Command`
 (steering degrees clockwise, relative to the heading; speed m/s) — exactly
-what the controller sends the plant. The evaluation times ``decide`` the same
-way for all of them.
+what the controller sends the plant. The evaluation times ``decide``.
 
-- Class-based (sensors + goal, no map): ``table`` (the seven-case table),
-  ``mlp`` (the supervised perceptron), ``ql`` (tabular Q-learning), ``pqlf``.
-  Their class goes through the controller's rules (``controller.goal.arbitrate``):
-  a "clear" answer while a sonar is blocked is replaced by the table's class,
-  a manoeuvre while nothing is blocked by goal seeking; class 0 steers to the
-  goal rate-limited to 30° per tick (the controller's default) at 0.2 m/s;
-  a manoeuvre that turns does so on the spot, the corridor class (0°) drives
-  on at 0.2 m/s. ``sim_stub.NavEnv`` executes a
-  class exactly so (a test drives both side by side), so training and
-  evaluation see one plant. Each class navigator counts the ticks on which a
-  sonar was blocked and those on which it acted otherwise than the table
-  would have (where a learned policy's gain or loss comes from).
+- The class-based methods (table, MLP, Q-learning, PQLF) are not here: the
+  evaluation runs them through the controller itself (``hil.evaluate``).
 - Map-based (the static map, A* from ``sim_stub.grid``; moving obstacles seen
   by the sonars are marked on an overlay for a few seconds; a sonar guard turns
   the robot on the spot when the front is blocked or a side is very near): ``global``
@@ -33,22 +22,18 @@ from __future__ import annotations
 
 import abc
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Final, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
-from controller.goal import TABLE_ANGLE_DEG, arbitrate, limit_step, table_class, wrap_deg
-from controller.steering import CLEAR_CLASS, DEFAULT_THRESHOLD_CM, NUM_CLASSES
+from controller import goal
+from controller.execute import DEFAULT_SPEED_MPS as SPEED_MPS
+from controller.execute import DEFAULT_STEERING_STEP_DEG as GOAL_STEP_DEG
+from controller.goal import limit_step, wrap_deg
+from controller.steering import DEFAULT_THRESHOLD_CM
 from sim_stub import ROBOT_RADIUS_M, Scenario
 from sim_stub.grid import IntArray, astar
-
-SPEED_MPS: Final = 0.2
-GOAL_STEP_DEG: Final = 30.0
-"""The controller's default goal-seeking rate limit (``ControllerConfig.max_steering_step_deg``)."""
-TURN_SPEED_MPS: Final = 0.0
-"""Forward speed while a manoeuvre turns: on the spot (``sim_stub.NavEnv``'s ``turn_speed_mps``)."""
 
 
 class Observation(NamedTuple):
@@ -61,17 +46,12 @@ class Observation(NamedTuple):
 
     @property
     def goal_bearing_rad(self) -> float:
-        """Goal direction relative to the heading, clockwise-positive, in [-π, π)."""
-        b = math.atan2(self.goal_ne[1] - self.position_ne[1], self.goal_ne[0] - self.position_ne[0])
-        return (b - self.heading_rad + math.pi) % (2 * math.pi) - math.pi
+        """Goal direction relative to the heading, clockwise-positive, in (−π, π] (the controller's)."""
+        return goal.relative_bearing_rad(goal.goal_bearing_rad(*self.position_ne, self.goal_ne), self.heading_rad)
 
     @property
     def goal_distance_m(self) -> float:
         return math.hypot(self.goal_ne[0] - self.position_ne[0], self.goal_ne[1] - self.position_ne[1])
-
-    def vector(self) -> np.ndarray:
-        """(left, front, right cm, bearing rad, distance m): the environment's observation."""
-        return np.array([*self.ranges_cm, self.goal_bearing_rad, self.goal_distance_m], dtype=np.float64)
 
 
 class Command(NamedTuple):
@@ -91,77 +71,6 @@ class Navigator(abc.ABC):
 
     @abc.abstractmethod
     def decide(self, obs: Observation) -> Command: ...
-
-
-# --- class-based methods -------------------------------------------------------------------------
-
-
-class ClassNavigator(Navigator):
-    """A class decision (0..7) per tick, executed by the controller's rules (module docstring)."""
-
-    def __init__(self, name: str, decide_class: Callable[[Observation], int],
-                 threshold_cm: float = DEFAULT_THRESHOLD_CM) -> None:  # fmt: skip
-        self.name = name
-        self._decide_class = decide_class
-        self.threshold_cm = threshold_cm
-        self._previous = 0.0
-        self.blocked_ticks = 0
-        self.deviating_ticks = 0
-        self.class_pairs = np.zeros((NUM_CLASSES, NUM_CLASSES), dtype=np.int64)
-        """Ticks per (table class, executed class)."""
-
-    def reset(self, scenario: Scenario) -> None:
-        super().reset(scenario)
-        self._previous = 0.0
-        self.blocked_ticks = 0
-        self.deviating_ticks = 0
-        self.class_pairs[:] = 0
-
-    def decide(self, obs: Observation) -> Command:
-        table = table_class(*obs.ranges_cm, self.threshold_cm)
-        chosen, _ = arbitrate(table, self._decide_class(obs))
-        self.blocked_ticks += table != CLEAR_CLASS
-        self.deviating_ticks += chosen != table
-        self.class_pairs[table, chosen] += 1
-        if chosen == CLEAR_CLASS:
-            steering = limit_step(math.degrees(obs.goal_bearing_rad), self._previous, GOAL_STEP_DEG)
-            speed = SPEED_MPS
-        else:
-            steering = TABLE_ANGLE_DEG[chosen]
-            speed = SPEED_MPS if steering == 0.0 else TURN_SPEED_MPS
-        self._previous = steering
-        return Command(steering, speed)
-
-
-def table_navigator() -> ClassNavigator:
-    return ClassNavigator("table", lambda obs: table_class(*obs.ranges_cm, DEFAULT_THRESHOLD_CM))
-
-
-def network_navigator(name: str, network: object) -> ClassNavigator:
-    """A ``DenseReluNetwork`` with 3 (perceptron) or 5 (PQLF) inputs; argmax of its outputs."""
-    from controller.mlp import DenseReluNetwork
-
-    assert isinstance(network, DenseReluNetwork)
-    n = network.n_inputs
-    layers = network.layers
-    center, half = network.input_center, network.input_half_range
-    low, high = network.input_low, network.input_high
-
-    def decide(obs: Observation) -> int:
-        x = obs.vector()[:n]
-        h = (np.clip(x, low, high) - center) / half
-        for layer in layers[:-1]:
-            h = np.maximum(layer.weight @ h + layer.bias, 0.0)
-        return int(np.argmax(layers[-1].weight @ h + layers[-1].bias))
-
-    return ClassNavigator(name, decide)
-
-
-def qtable_navigator(table: object) -> ClassNavigator:
-    from training.qlearning import QTable
-
-    assert isinstance(table, QTable)
-    return ClassNavigator("ql", lambda obs: table.decide(obs.vector()))
 
 
 # --- map-based re-planning -----------------------------------------------------------------------

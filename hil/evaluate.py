@@ -8,19 +8,30 @@ table — in parallel jobs; (2) run every trial through ``concurrent.futures``
 beside it), the figures (``figures/``), ``trials.csv``, ``done_when.json``
 and ``summary.json``.
 
-A trial: each method drives the ``sim_stub`` plant in-process (the bus is
-the HIL bench's business, ``hil/bench.py``): per tick the plant's sensors are
-read, the navigator decides (timed with ``perf_counter_ns``), and the command
-is applied for one 100 ms tick. A trial ends at the goal (success), at the
-first collision (failure) or after ``max_ticks`` (a timeout, failure). Trial
-``k`` of a configuration uses scenario seed ``k`` (training never sees seeds
-below 1 000 000).
+A trial drives the ``sim_stub`` plant in-process (the bus is the HIL bench's
+business, ``hil/bench.py``), one 100 ms tick at a time: the plant's sensors
+are read, the method decides, and its command drives the plant for a tick.
+
+- The class methods (table, MLP, Q-learning, PQLF) are the firmware model:
+  ``controller.loop.Controller`` with the policy backend that ships, ``fixed``
+  (the fixed-point integer network of ``export.quantize``) for MLP and PQLF,
+  the seven-case table, and the Q-table as a policy backend
+  (``training.qlearning.QTablePolicy``), ticked in lockstep over an in-memory
+  link (``hil.lockstep.drive_controller``). Its per-step time is the
+  controller's own tick compute time (poll, decide, send).
+- The planners (Local / Global / Naïve re-planning, Bug2) are navigators
+  (``hil.baselines``), their ``decide`` timed with ``perf_counter_ns``.
+
+A trial ends at the goal (success), at the first collision (failure) or after
+``max_ticks`` (a timeout, failure). Trial ``k`` of a configuration uses
+scenario seed ``k`` (training never sees seeds below 1 000 000).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import io
 import json
 import os
@@ -36,16 +47,26 @@ from typing import Any, Final
 import numpy as np
 
 from controller.files import write_json_atomic, write_text_atomic
+from controller.fixed_point import FIXED_POINT_FILENAME, FixedPointModel
+from controller.loop import ControllerConfig
+from controller.policies import FixedPointPolicy, Policy, TablePolicy
 from controller.steering import NUM_CLASSES
 from hil import baselines as bl
 from hil import figures
 from hil import paper_tables as pt
+from hil.lockstep import ControllerRun, drive_controller
 from hil.paper_tables import BASELINES, CONFIGS, METHODS, done_when, metric_table
 from hil.paper_values import TABLE2_MOVING_COST, TABLE3_DETOUR_PCT, TABLE4_TIME_S, TABLE5_SUCCESS_PCT
-from sim_stub import Plant, Scenario
+from hil.trial import controller_config
+from sim_stub import TICK_S, Plant, Scenario
 
 __all__ = ["BASELINES", "CONFIGS", "METHODS", "Trial", "TrialResult", "done_when", "drive", "metric_table",
            "run_trial", "run_trials"]  # fmt: skip
+
+CLASS_METHODS: Final = ("table", "mlp", "ql", "pqlf")
+"""The methods that run through the controller; the others are navigators."""
+NETWORK_FOLDERS: Final = {"mlp": "perceptron", "pqlf": "pqlf"}
+"""Where each network method's model lives under the models folder."""
 
 UNSEEN: Final = ("random", 125)
 """Fig. 12's unseen environment: an obstacle count no method was trained on."""
@@ -116,24 +137,54 @@ class TrialResult:
         return 100.0 * (self.travelled_m - self.shortest_m) / self.shortest_m
 
 
-def make_navigator(method: str, models: Path) -> bl.Navigator:
-    """The navigator of ``method``; learned ones load their model from ``models``."""
-    from controller.mlp import DenseReluNetwork
+def fixed_point_model(folder: Path) -> FixedPointModel:
+    """The shipped form of the network in ``folder``: its ``fixed_point.json``, else quantised from ``model.json``.
 
+    Quantised as ``python -m export`` does without a dataset (calibrated on a seeded uniform sample).
+    """
+    path = folder / FIXED_POINT_FILENAME
+    if path.is_file():
+        return FixedPointModel.load(path)
+    import hashlib
+
+    from controller.mlp import MODEL_FILENAME, DenseReluNetwork
+    from export.__main__ import quantize_for_export  # onnx and the C build: only when not prepared
+
+    model_file = folder / MODEL_FILENAME
+    sha = hashlib.sha256(model_file.read_bytes()).hexdigest()
+    return quantize_for_export(DenseReluNetwork.load(model_file), None, sha)
+
+
+def prepare_fixed_point(models: Path, sensitivity: bool) -> None:
+    """Write ``fixed_point.json`` beside every trained network, once, before the trials load them."""
+    folders = [models / name for name in NETWORK_FOLDERS.values()]
+    if sensitivity:
+        folders += sorted((models / "sensitivity").glob("*/pqlf"))
+    for folder in folders:
+        if (folder / "model.json").is_file() and not (folder / FIXED_POINT_FILENAME).is_file():
+            fixed_point_model(folder).save(folder / FIXED_POINT_FILENAME)
+
+
+@functools.lru_cache(maxsize=32)
+def shipped_policy(method: str, models: Path) -> Policy:
+    """The shipped policy backend of a class method (stateless, so kept per worker process)."""
+    if method == "table":
+        return TablePolicy()
+    if method in NETWORK_FOLDERS:
+        return FixedPointPolicy(fixed_point_model(models / NETWORK_FOLDERS[method]))
+    if method == "ql":
+        from training.qlearning import QTable, QTablePolicy
+
+        return QTablePolicy(QTable.load(models / "ql" / "qtable.json"))
+    raise ValueError(f"{method!r} is not a class method ({', '.join(CLASS_METHODS)})")
+
+
+def make_navigator(method: str) -> bl.Navigator:
+    """The navigator of a planner."""
     if method in ("global", "local", "naive"):
         return bl.ReplanningNavigator(method)
     if method == "bug2":
         return bl.Bug2Navigator()
-    if method == "table":
-        return bl.table_navigator()
-    if method == "mlp":
-        return bl.network_navigator("mlp", DenseReluNetwork.load(models / "perceptron"))
-    if method == "pqlf":
-        return bl.network_navigator("pqlf", DenseReluNetwork.load(models / "pqlf"))
-    if method == "ql":
-        from training.qlearning import QTable
-
-        return bl.qtable_navigator(QTable.load(models / "ql" / "qtable.json"))
     raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
 
 
@@ -152,22 +203,35 @@ def drive(scenario: Scenario, nav: bl.Navigator, max_ticks: int, plant: Plant | 
         t0 = time.perf_counter_ns()
         command = nav.decide(obs)
         spent_ns += time.perf_counter_ns() - t0
-        plant.step(0.1, command.steering_deg, command.speed_mps)
+        plant.step(TICK_S, command.steering_deg, command.speed_mps)
     return plant, spent_ns
+
+
+def run_controller(scenario: Scenario, policy: Policy, max_ticks: int, arbitrate: bool = True,
+                   keep_readings: bool = False) -> ControllerRun:  # fmt: skip
+    """A class method's trial: the controller commissioned for ``scenario`` (``hil.trial.controller_config``)."""
+    config: ControllerConfig = replace(controller_config(scenario), arbitrate=arbitrate)
+    return drive_controller(scenario, policy, config, max_ticks, keep_readings)
 
 
 def run_trial(trial: Trial) -> TrialResult:
     """One seeded trial (see the module docstring)."""
     scenario = Scenario.generate(trial.map_type, trial.n_obstacles, trial.seed)
-    nav = make_navigator(trial.method, Path(trial.models))
-    plant, spent_ns = drive(scenario, nav, trial.max_ticks)
+    pairs: tuple[int, ...] = ()
+    if trial.method in CLASS_METHODS:
+        run = run_controller(scenario, shipped_policy(trial.method, Path(trial.models)), trial.max_ticks)
+        plant, spent_ns = run.plant, run.compute_ns
+        pairs = tuple(int(v) for v in run.class_pairs.ravel())
+    else:
+        plant, spent_ns = drive(scenario, make_navigator(trial.method), trial.max_ticks)
+    counts = np.reshape(pairs, (NUM_CLASSES, NUM_CLASSES)) if pairs else np.zeros((NUM_CLASSES, NUM_CLASSES))
+    blocked = int(counts[1:].sum())
+    deviating = int(counts.sum() - np.trace(counts))
     at_goal = plant.at_goal()
-    pairs = tuple(int(v) for v in nav.class_pairs.ravel()) if isinstance(nav, bl.ClassNavigator) else ()
     return TrialResult(trial.method, f"{trial.map_type}{trial.n_obstacles}", trial.seed, at_goal and not plant.collided,
                        at_goal, plant.collisions_static > 0, plant.collisions_dynamic > 0, plant.ticks,
                        plant.distance_m, scenario.manhattan_m, scenario.straight_m, scenario.shortest_m,
-                       spent_ns / 1e9 / max(plant.ticks, 1), trial.variant, getattr(nav, "blocked_ticks", 0),
-                       getattr(nav, "deviating_ticks", 0), pairs)  # fmt: skip
+                       spent_ns / 1e9 / max(plant.ticks, 1), trial.variant, blocked, deviating, pairs)  # fmt: skip
 
 
 def run_trials(trials: Sequence[Trial], executor: Executor | None = None, workers: int = 2) -> list[TrialResult]:
@@ -449,6 +513,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.models is not None and sensitivity and not (models / "sensitivity").is_dir():
         sensitivity = False
     training = [] if args.models is not None else train_models(models, budget, args.seed, args.workers, sensitivity)
+    prepare_fixed_point(models, sensitivity)
     trained = time.perf_counter()
     results = run_trials(build_trials(methods, models, budget, sensitivity), workers=args.workers)
     ran = time.perf_counter()

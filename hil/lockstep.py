@@ -12,16 +12,29 @@ Tick k of the controller sees the sensors sampled at k·100 ms; its command driv
 plant from k·100 ms to (k+1)·100 ms (one tick of latency, as on the robot). The trial
 ends when the plant is at the goal, or after ``step_limit`` ticks; the controller then
 sends its final STOP.
+
+:func:`drive_controller` is the same tick order without a bus, for the paper's evaluation:
+the plant's readings go into a :class:`~controller.replay.MemoryLink` as they are (a
+sonar dropout is a reading not sent: the controller keeps the last one, up to its
+staleness limit, as training's ``NavEnv`` holds it), the controller ticks, and its command
+drives the plant. No codec, no clock thread: thousands of ticks per second.
 """
 
 from __future__ import annotations
 
 from array import array
+from dataclasses import dataclass, field
 from typing import Any
 
-from controller.loop import Controller, SimulatedClock, run_loop
-from controller.messages import SteeringCommand
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.goal import table_class
+from controller.loop import Controller, ControllerConfig, SimulatedClock, run_loop
+from controller.messages import HeadingReading, Mode, PositionFix, Reading, Sonar, SonarReading, SteeringCommand
 from controller.policies import Policy
+from controller.replay import MemoryLink
+from controller.steering import NUM_CLASSES
 from hil.faults import FaultInjector, FaultyLink
 from hil.recording import CanTap
 from hil.robot_side import RobotSide
@@ -36,6 +49,8 @@ from hil.trial import (
     save_trace,
 )
 from hil.wiring import open_pair
+from sim_stub.maps import Scenario
+from sim_stub.plant import DEFAULT_GOAL_RADIUS_M, TICK_S, Plant
 
 _SENSOR_STAMP_S = 1e-6
 """Sensor frames of tick k are stamped k·period + 1 µs + i µs (see :mod:`hil.recording`)."""
@@ -120,3 +135,60 @@ def run_lockstep(spec: TrialSpec, policy: Policy) -> dict[str, Any]:
     record["_trajectory"] = plant.trajectory
     record["_movers"] = plant.mover_trajectory
     return record
+
+
+# --- in one process, without a bus ------------------------------------------------------------
+
+
+@dataclass
+class ControllerRun:
+    """What :func:`drive_controller` returns: the plant, the controller and what it sent."""
+
+    plant: Plant
+    controller: Controller
+    commands: list[SteeringCommand] = field(default_factory=list)
+    compute_ns: int = 0
+    """Sum of the controller's own tick compute time (poll + decide + send)."""
+    class_pairs: NDArray[np.int64] = field(default_factory=lambda: np.zeros((NUM_CLASSES, NUM_CLASSES), np.int64))
+    """Deciding ticks per (table class, executed class)."""
+    readings: list[list[Reading]] | None = None
+    """Each tick's readings, when asked for (to replay the trial into another controller)."""
+
+
+def memory_readings(plant: Plant) -> list[Reading]:
+    """One sample of the plant's sensors as readings, unquantised; a dropout is left out."""
+    ranges = zip(Sonar, plant.read_sonars(), strict=True)
+    readings: list[Reading] = [SonarReading(sonar, int(value)) for sonar, value in ranges if value is not None]
+    north, east = plant.read_position()
+    readings += (PositionFix(north, east), HeadingReading(plant.read_heading()))
+    return readings
+
+
+def drive_controller(
+    scenario: Scenario, policy: Policy, config: ControllerConfig, max_ticks: int, keep_readings: bool = False
+) -> ControllerRun:
+    """Tick a :class:`Controller` on ``scenario``'s plant until the goal, a collision or ``max_ticks``."""
+    plant = Plant(scenario)
+    link = MemoryLink(command_encoder=_no_frame)
+    run = ControllerRun(plant, Controller(link, policy, config), readings=[] if keep_readings else None)
+    controller, pairs, threshold = run.controller, run.class_pairs, config.threshold_cm
+    deciding = (Mode.AVOID, Mode.GOAL)
+    while plant.ticks < max_ticks and not plant.at_goal(DEFAULT_GOAL_RADIUS_M) and not plant.collided:
+        readings = memory_readings(plant)
+        if run.readings is not None:
+            run.readings.append(readings)
+        link.inject(*readings)
+        command = controller.tick(plant.ticks * config.period_ns)
+        run.compute_ns += controller.last_compute_ns
+        run.commands.append(command)
+        if command.mode in deciding:
+            left, front, right = controller.state.ranges_cm()
+            pairs[table_class(left, front, right, threshold), command.class_id] += 1
+        plant.step(TICK_S, command.steering_deg, command.speed_mps)
+        link.commands.clear()  # kept in ``run.commands``
+    return run
+
+
+def _no_frame(command: SteeringCommand) -> bytes:
+    """The in-memory link keeps the command objects; no frame bytes are needed."""
+    return b""

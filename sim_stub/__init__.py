@@ -7,7 +7,6 @@ radians clockwise from north, steering in degrees clockwise-positive, sonar
 ranges in whole centimetres.
 """
 
-from sim_stub.actions import NUM_ACTIONS, STEERING_ANGLES_DEG, action_steering_deg
 from sim_stub.env import NavEnv, RewardConfig
 from sim_stub.grid import OccupancyGrid, astar, polyline_length, smooth_path
 from sim_stub.kinematics import RobotConfig
@@ -18,11 +17,9 @@ from sim_stub.sensors import PoseSensorConfig, SonarConfig
 
 __all__ = [
     "DEFAULT_GOAL_RADIUS_M",
-    "NUM_ACTIONS",
     "OBSTACLE_COUNTS",
     "ROBOT_RADIUS_M",
     "ROOM_SIZE_M",
-    "STEERING_ANGLES_DEG",
     "TICK_S",
     "MapConfig",
     "MapType",
@@ -35,7 +32,6 @@ __all__ = [
     "RobotConfig",
     "Scenario",
     "SonarConfig",
-    "action_steering_deg",
     "astar",
     "plot_scenario",
     "polyline_length",

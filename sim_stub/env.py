@@ -3,22 +3,17 @@
 - **Observation** (``Box``, float32, shape (5,)): left, front, right sonar
   ranges in cm (a dropout repeats that sonar's last reading; before any
   reading, the maximum range), the goal's bearing relative to the heading in
-  radians (clockwise-positive, wrapped to [-π, π)), and the goal distance in
+  radians (clockwise-positive, wrapped to (−π, π]), and the goal distance in
   metres. Bearing and distance come from the (optionally noisy) position and
-  heading sensors, as the controller would compute them.
-- **Actions** (``Discrete(8)``): the classes of the steering table
-  (:data:`~sim_stub.actions.STEERING_ANGLES_DEG`), executed exactly as the
-  evaluation's class-based navigators (``hil.baselines``) and the controller
-  execute them, so that training and evaluation see one plant:
-
-  - class 0 steers by the observed goal bearing, moved from the previous
-    command by at most ``goal_step_deg`` per tick (30°, the controller's
-    ``max_steering_step_deg``), at ``speed_mps`` (0.2 m/s, the paper's);
-  - classes 1–7 command their fixed angle; the ones that turn do so on the
-    spot (``turn_speed_mps`` 0: at 0.2 m/s and 90°/s a turn sweeps a circle
-    of 0.36 m radius around its centre and grazes what the sonars saw at
-    20 cm), the corridor class (0°) drives on at ``speed_mps``;
-  - every command, a manoeuvre's too, is the "previous" of the next goal step.
+  heading sensors, as the controller would compute them; ``info`` carries the
+  bearing unrounded (``goal_bearing_rad``, float64) for an executor that must
+  match the controller's to the last bit.
+- **Actions** (``Box``, float64, shape (2,)): the plant's command, exactly what
+  the controller sends: steering in degrees clockwise (relative turn set-point,
+  [−180, 180]) and forward speed in m/s. ``sim_stub`` knows nothing of the
+  steering table's classes: training maps the eight classes to commands with
+  the controller's own executor (``training.rl_common.ClassActions``, a
+  Gymnasium wrapper around this environment).
 
   One action lasts ``ticks_per_action`` ticks of 100 ms (default 1); with
   more, the command is sent on the first tick and held (its remaining turn
@@ -51,13 +46,14 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from sim_stub.actions import NUM_ACTIONS, STEERING_ANGLES_DEG
 from sim_stub.geometry import wrap_angle
 from sim_stub.grid import IntArray
 from sim_stub.maps import ROOM_SIZE_M, MapConfig, MapType, Scenario
 from sim_stub.plant import DEFAULT_GOAL_RADIUS_M, TICK_S, Plant, PlantConfig
 
 Observation = NDArray[np.float32]
+Action = NDArray[np.float64]
+"""(steering deg clockwise, speed m/s)."""
 
 
 @dataclass(frozen=True)
@@ -75,8 +71,8 @@ class RewardConfig:
     """On reaching the goal."""
 
 
-class NavEnv(gym.Env[Observation, int]):
-    """The robot in a Regular / Random / Free scenario, one table class per step (module docstring)."""
+class NavEnv(gym.Env[Observation, Action]):
+    """The robot in a Regular / Random / Free scenario, one (steering, speed) command per step (module docstring)."""
 
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012 (Gymnasium's class attribute)
 
@@ -91,16 +87,11 @@ class NavEnv(gym.Env[Observation, int]):
         reward: RewardConfig | None = None,
         max_steps: int = 1500,
         ticks_per_action: int = 1,
-        speed_mps: float = 0.2,
-        turn_speed_mps: float = 0.0,
-        goal_step_deg: float | None = 30.0,
         goal_radius_m: float = DEFAULT_GOAL_RADIUS_M,
         terminate_on_collision: bool = True,
     ) -> None:
         if max_steps < 1 or ticks_per_action < 1:
             raise ValueError("max_steps and ticks_per_action must be at least 1")
-        if goal_step_deg is not None and not goal_step_deg > 0:
-            raise ValueError(f"goal_step_deg must be positive (or None), got {goal_step_deg}")
         self.map_type = MapType.parse(map_type)
         self.n_obstacles = n_obstacles
         self.scenario_seed = scenario_seed
@@ -109,14 +100,14 @@ class NavEnv(gym.Env[Observation, int]):
         self.reward_config = reward or RewardConfig()
         self.max_steps = max_steps
         self.ticks_per_action = ticks_per_action
-        self.speed_mps = speed_mps
-        self.turn_speed_mps = turn_speed_mps
-        self.goal_step_deg = goal_step_deg
         self.goal_radius_m = goal_radius_m
         self.terminate_on_collision = terminate_on_collision
         self._box = _observation_space(self.plant_config.sonar.max_range_cm)
         # Gymnasium's generic Space types do not narrow to Discrete / Box.
-        self.action_space = spaces.Discrete(NUM_ACTIONS)  # type: ignore[assignment]
+        max_speed = self.plant_config.robot.max_speed_mps
+        self.action_space = spaces.Box(  # type: ignore[assignment]
+            np.array([-180.0, 0.0]), np.array([180.0, max_speed]), dtype=np.float64
+        )
         self.observation_space = self._box  # type: ignore[assignment]
         self.plant: Plant | None = None
         self._guide = np.zeros((0, 0), dtype=np.int64)
@@ -125,7 +116,6 @@ class NavEnv(gym.Env[Observation, int]):
         self._steps = 0
         self._held = np.zeros(3)
         self._bearing = 0.0
-        self._previous_deg = 0.0
 
     @property
     def scenario(self) -> Scenario:
@@ -155,16 +145,16 @@ class NavEnv(gym.Env[Observation, int]):
         self._cell = scenario.grid.cell_of(scenario.start)
         self._progress = 0
         self._steps = 0
-        self._previous_deg = 0.0
         self._held = np.full(3, float(self.plant_config.sonar.max_range_cm))
         return self._observe(), self._info(False)
 
-    def step(self, action: int) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
-        """Apply one table class for ``ticks_per_action`` ticks."""
+    def step(self, action: Action) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
+        """Apply one (steering deg, speed m/s) command for ``ticks_per_action`` ticks."""
         plant = self._plant()
-        if not self.action_space.contains(action):
-            raise ValueError(f"invalid action {action!r}")
-        steering, speed = self._command(int(action))
+        command = np.asarray(action, dtype=np.float64)
+        if command.shape != (2,) or not self.action_space.contains(command):
+            raise ValueError(f"invalid action {action!r}: (steering deg in [-180, 180], speed m/s in its range)")
+        steering, speed = float(command[0]), float(command[1])
         for tick in range(self.ticks_per_action):
             if tick == 0:
                 plant.step(TICK_S, steering, speed)
@@ -176,19 +166,6 @@ class NavEnv(gym.Env[Observation, int]):
         reward, terminated = self._reward()
         truncated = not terminated and self._steps >= self.max_steps
         return self._observe(), reward, terminated, truncated, self._info(self._in_contact())
-
-    def _command(self, action: int) -> tuple[float, float]:
-        """(steering deg, speed m/s) of ``action`` on this tick (module docstring); remembers it as the previous."""
-        angle = STEERING_ANGLES_DEG[action]
-        if angle is None:
-            target, step = math.degrees(self._bearing), self.goal_step_deg
-            previous = self._previous_deg
-            steering = target if step is None else min(max(target, previous - step), previous + step)
-            speed = self.speed_mps
-        else:
-            steering, speed = angle, (self.speed_mps if angle == 0.0 else self.turn_speed_mps)
-        self._previous_deg = steering
-        return steering, speed
 
     def _in_contact(self) -> bool:
         plant = self._plant()
@@ -232,6 +209,7 @@ class NavEnv(gym.Env[Observation, int]):
         at_goal = plant.at_goal(self.goal_radius_m)
         return {
             "collision": contact,
+            "goal_bearing_rad": self._bearing,
             "collisions_static": plant.collisions_static,
             "collisions_dynamic": plant.collisions_dynamic,
             "distance_m": plant.distance_m,

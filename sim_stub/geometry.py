@@ -9,6 +9,7 @@ a handful of numpy operations.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,54 +89,6 @@ def disc_hits_discs(centre: FloatArray, radius: float, centres: FloatArray, radi
     return bool(np.any(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] < reach * reach))
 
 
-def ray_box_distances(origins: FloatArray, directions: FloatArray, boxes: Boxes) -> FloatArray:
-    """Distance (m) along each ray to its first box: shape (r,), :data:`NO_HIT` for a miss.
-
-    ``origins`` and unit ``directions`` have shape (r, 2). A ray starting inside
-    a box reports 0. Slab method, vectorised over rays × boxes, one coordinate
-    at a time (reductions over a length-2 axis are slow in numpy).
-    """
-    if len(boxes) == 0:
-        return np.full(origins.shape[0], NO_HIT)
-    dn = np.where(np.abs(directions[:, 0]) < _TINY, _TINY, directions[:, 0])
-    de = np.where(np.abs(directions[:, 1]) < _TINY, _TINY, directions[:, 1])
-    inv_n, inv_e = (1.0 / dn)[:, None], (1.0 / de)[:, None]
-    on, oe = origins[:, 0:1], origins[:, 1:2]
-    a = (boxes.lo[:, 0] - on) * inv_n
-    b = (boxes.hi[:, 0] - on) * inv_n
-    c = (boxes.lo[:, 1] - oe) * inv_e
-    d = (boxes.hi[:, 1] - oe) * inv_e
-    t_near = np.maximum(np.minimum(a, b), np.minimum(c, d))
-    t_far = np.minimum(np.maximum(a, b), np.maximum(c, d))
-    np.maximum(t_near, 0.0, out=t_near)
-    t_near[t_far < t_near] = NO_HIT
-    result: FloatArray = t_near.min(axis=1)
-    return result
-
-
-def ray_disc_distances(
-    origins: FloatArray, directions: FloatArray, centres: FloatArray, radii: FloatArray
-) -> FloatArray:
-    """Distance (m) along each ray to its first disc: shape (r,), :data:`NO_HIT` for a miss.
-
-    A ray starting inside a disc reports 0.
-    """
-    if centres.shape[0] == 0:
-        return np.full(origins.shape[0], NO_HIT)
-    oc = centres[None, :, :] - origins[:, None, :]  # (r, k, 2)
-    along = oc[..., 0] * directions[:, None, 0] + oc[..., 1] * directions[:, None, 1]
-    dist2 = oc[..., 0] ** 2 + oc[..., 1] ** 2
-    perp2 = dist2 - along * along
-    r2 = radii[None, :] ** 2
-    half_chord = np.sqrt(np.maximum(r2 - perp2, 0.0))
-    t_enter = along - half_chord
-    inside = dist2 <= r2
-    hit = (perp2 <= r2) & (along + half_chord >= 0.0)
-    t = np.where(inside, 0.0, np.where(hit, np.maximum(t_enter, 0.0), NO_HIT))
-    result: FloatArray = t.min(axis=1)
-    return result
-
-
 def fan_box_distances(
     origins: FloatArray, dn: FloatArray, de: FloatArray, boxes: Boxes, *, per_ray: bool = False
 ) -> FloatArray:
@@ -198,5 +151,14 @@ def boxes_gap(a_lo: FloatArray, a_hi: FloatArray, boxes: Boxes) -> FloatArray:
 
 
 def wrap_angle(angle_rad: float) -> float:
-    """``angle_rad`` wrapped to [-π, π)."""
-    return (angle_rad + np.pi) % (2.0 * np.pi) - np.pi
+    """``angle_rad`` wrapped to (−π, π], exact for an angle already in range.
+
+    The same formula as ``controller.goal.wrap_pi`` (``sim_stub`` may not import ``controller``); a test holds
+    the two equal, so the plant's bearing and the controller's agree to the last bit.
+    """
+    wrapped = math.fmod(angle_rad, math.tau)
+    if wrapped > math.pi:
+        return wrapped - math.tau
+    if wrapped <= -math.pi:
+        return wrapped + math.tau
+    return wrapped

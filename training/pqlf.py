@@ -80,11 +80,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.files import write_bytes_atomic
-from controller.goal import arbitrate, table_class
+from controller.goal import arbitrate, arbitrate_many, table_class
 from controller.mlp import DenseLayer, DenseReluNetwork
 from controller.policies import PQLF_INPUTS
-from controller.steering import CLEAR_CLASS, DEFAULT_THRESHOLD_CM, STEERING_TABLE, classify_many
-from sim_stub import NUM_ACTIONS
+from controller.steering import CLEAR_CLASS, DEFAULT_THRESHOLD_CM, NUM_CLASSES, STEERING_TABLE, classify_many
 from training.perceptron import Optimizer, init_params
 from training.qlearning import episode_seed
 from training.rl_common import EpisodeRecord, episode_options, history_csv, make_env, read_history_csv
@@ -170,9 +169,9 @@ def perceptron_patterns(perceptron: DenseReluNetwork, threshold_cm: float) -> Fl
     bits = np.array([[(p >> 2) & 1, (p >> 1) & 1, p & 1] for p in range(8)], dtype=np.float64)
     ranges = np.where(bits > 0, 0.25 * threshold_cm, 4.0 * threshold_cm)
     classes = perceptron.predict(ranges)
-    if sorted(classes.tolist()) != list(range(NUM_ACTIONS)):
+    if sorted(classes.tolist()) != list(range(NUM_CLASSES)):
         raise ValueError(f"the perceptron answers {classes.tolist()} on the eight blocked patterns, not each class")
-    patterns = np.zeros((NUM_ACTIONS, 3))
+    patterns = np.zeros((NUM_CLASSES, 3))
     patterns[classes] = bits
     return patterns
 
@@ -197,7 +196,7 @@ def prior_params(perceptron: DenseReluNetwork | None, config: PqlfConfig) -> Par
     for k in range(3):
         w1[2 * k, k] = w1[2 * k + 1, k] = -half  # r = centre + half · u
         b1[2 * k], b1[2 * k + 1] = t - centre, t - 1.0 - centre
-    w2 = np.zeros((NUM_ACTIONS, 6))
+    w2 = np.zeros((NUM_CLASSES, 6))
     w2[:, 0::2], w2[:, 1::2] = 2.0 * m * patterns, -2.0 * m * patterns
     b2 = -m * np.sum(patterns, axis=1)
     w2 -= w2.mean(axis=0)
@@ -289,7 +288,7 @@ class PqlfState:
 def new_state(config: PqlfConfig, seed: int, perceptron: DenseReluNetwork | None) -> PqlfState:
     """Random hidden layer, zero output layer: Q starts as the prior."""
     rng = np.random.default_rng([seed, 0xF05E])
-    params = init_params(5, config.hidden, NUM_ACTIONS, rng)
+    params = init_params(5, config.hidden, NUM_CLASSES, rng)
     params[2][:] = 0.0
     prior = prior_params(perceptron, config)
     n = config.buffer_size
@@ -332,10 +331,7 @@ def executed(obs: FloatArray, chosen: int, threshold_cm: float) -> int:
 
 def executed_many(x: FloatArray, chosen: NDArray[np.int64], threshold_cm: float) -> NDArray[np.int64]:
     """:func:`executed` for observations (n, 5) and answers (n,)."""
-    table = classify_many(x[:, :3], threshold_cm)
-    answer = np.where(chosen == CLEAR_CLASS, table, chosen)
-    result: NDArray[np.int64] = np.where(table == CLEAR_CLASS, CLEAR_CLASS, answer)
-    return result
+    return arbitrate_many(classify_many(x[:, :3], threshold_cm), chosen)
 
 
 def greedy(state: PqlfState, obs: FloatArray) -> int:
@@ -370,7 +366,7 @@ def run_episode(state: PqlfState, config: PqlfConfig, seed: int, episode: int, e
         if hold == 0:
             exploring = bool(rng.random() < (config.blocked_epsilon if blocked else config.epsilon))
             if exploring:
-                hold, held_class = int(rng.integers(1, config.explore_hold + 1)), int(rng.integers(NUM_ACTIONS))
+                hold, held_class = int(rng.integers(1, config.explore_hold + 1)), int(rng.integers(NUM_CLASSES))
             else:
                 hold, held_class = (config.decision_hold if blocked else 1), int(np.argmax(q))
         hold -= 1

@@ -25,13 +25,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from controller.files import write_json_atomic
 from controller.goal import arbitrate, table_class
-from controller.steering import DEFAULT_THRESHOLD_CM
-from sim_stub import NUM_ACTIONS
+from controller.policies import Policy, PolicyInput
+from controller.steering import DEFAULT_THRESHOLD_CM, NUM_CLASSES
 from training.rl_common import EpisodeRecord, episode_options, history_csv, make_env, read_history_csv
 
 FORMAT: Final = "pqlf-qtable/1"
-RANGE_EDGES_CM: Final = (20.0, 50.0)
-"""near < 20 cm ≤ mid < 50 cm ≤ far."""
+RANGE_EDGES_CM: Final = (DEFAULT_THRESHOLD_CM, 50.0)
+"""near < 20 cm (the table's "blocked") ≤ mid < 50 cm ≤ far."""
 N_SECTORS: Final = 8
 N_STATES: Final = 3**3 * N_SECTORS
 
@@ -102,6 +102,19 @@ class QTable:
         return cls(np.asarray(data["q"], dtype=np.float64), (float(edges[0]), float(edges[1])))
 
 
+class QTablePolicy(Policy):
+    """The table as a controller policy backend (``controller.policies.Policy``): what the evaluation runs."""
+
+    name = "ql"
+
+    def __init__(self, table: QTable) -> None:
+        self.table = table
+
+    def decide(self, obs: PolicyInput) -> int:
+        left, front, right = obs.ranges_cm
+        return self.table.decide((left, front, right, obs.goal_bearing_rad, obs.goal_distance_m))
+
+
 @dataclass
 class QLearningState:
     """Everything a checkpoint holds: the table, the episodes done and their records."""
@@ -115,7 +128,7 @@ class QLearningState:
 
 
 def new_state(config: QLearningConfig) -> QLearningState:
-    return QLearningState(QTable(np.zeros((N_STATES, NUM_ACTIONS)), config.range_edges_cm), [])
+    return QLearningState(QTable(np.zeros((N_STATES, NUM_CLASSES)), config.range_edges_cm), [])
 
 
 def run_episode(config: QLearningConfig, table: QTable, seed: int, episode: int, env: Any) -> EpisodeRecord:
@@ -127,7 +140,7 @@ def run_episode(config: QLearningConfig, table: QTable, seed: int, episode: int,
     total, max_q_sum, steps = 0.0, 0.0, 0
     q = table.q
     while True:
-        chosen = int(rng.integers(NUM_ACTIONS)) if rng.random() < eps else int(np.argmax(q[s]))
+        chosen = int(rng.integers(NUM_CLASSES)) if rng.random() < eps else int(np.argmax(q[s]))
         a = arbitrate(table_class(float(obs[0]), float(obs[1]), float(obs[2]), DEFAULT_THRESHOLD_CM), chosen)[0]
         obs, reward, terminated, truncated, info = env.step(a)
         s2 = state_index(obs, table.range_edges_cm)

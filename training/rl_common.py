@@ -1,5 +1,11 @@
 """What tabular Q-learning and PQLF share: the training environments, episode records, curves, checkpoints.
 
+The environment is :class:`sim_stub.NavEnv` (plant commands in) wrapped in
+:class:`ClassActions`, which takes the steering table's eight classes and turns
+each into a command with the controller's own executor
+(``controller.execute.execute_class``), so training, the controller and the
+evaluation execute a class one way.
+
 Training episodes cycle through the nine configurations (Regular / Random /
 Free × 50 / 100 / 150) on the ``sim_stub`` Gymnasium environment with the
 paper's reward (:class:`sim_stub.RewardConfig` defaults). Scenario seeds of
@@ -17,11 +23,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
+import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 from numpy.typing import NDArray
 
+from controller.execute import Execution, execute_class
 from controller.files import write_bytes_atomic, write_text_atomic
+from controller.steering import NUM_CLASSES
 from sim_stub import OBSTACLE_COUNTS, MapType, NavEnv
+from sim_stub.env import Action, Observation
 
 TRAIN_SCENARIO_SEED0: Final = 1_000_000
 """Scenario seed of training episode 0; episode k uses ``TRAIN_SCENARIO_SEED0 + k``."""
@@ -53,9 +64,51 @@ def episode_options(episode: int) -> dict[str, Any]:
     return {"map_type": map_type, "n_obstacles": n, "scenario_seed": TRAIN_SCENARIO_SEED0 + episode}
 
 
-def make_env(max_steps: int) -> NavEnv:
+class ClassActions(gym.Wrapper[Observation, int, Observation, Action]):
+    """``Discrete(8)`` actions on a :class:`NavEnv`: each class executed as the controller executes it.
+
+    The goal step starts from the previous command (0 at reset), as the controller's does, and uses the
+    environment's unrounded bearing (``info["goal_bearing_rad"]``), as the controller computes it.
+    """
+
+    def __init__(self, env: NavEnv, execution: Execution | None = None) -> None:
+        super().__init__(env)
+        self.execution = execution or Execution()
+        self.action_space = spaces.Discrete(NUM_CLASSES)
+        self._previous_deg = 0.0
+        self._bearing = 0.0
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Observation, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._previous_deg, self._bearing = 0.0, float(info["goal_bearing_rad"])
+        return obs, info
+
+    def command(self, action: int) -> tuple[float, float]:
+        """(steering deg, speed m/s) of ``action`` now; raises ``ValueError`` for an action outside 0..7."""
+        if not self.action_space.contains(action):
+            raise ValueError(f"invalid action {action!r}")
+        return execute_class(int(action), self._bearing, self._previous_deg, self.execution)
+
+    def step(self, action: int) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
+        steering, speed = self.command(action)
+        self._previous_deg = steering
+        obs, reward, terminated, truncated, info = self.env.step(np.array([steering, speed]))
+        self._bearing = float(info["goal_bearing_rad"])
+        return obs, float(reward), terminated, truncated, info
+
+    @property
+    def nav(self) -> NavEnv:
+        """The wrapped environment (its plant, scenario)."""
+        env = self.env
+        assert isinstance(env, NavEnv)
+        return env
+
+
+def make_env(max_steps: int) -> ClassActions:
     """The training environment; the map is chosen per episode by :func:`episode_options`."""
-    return NavEnv(max_steps=max_steps)
+    return ClassActions(NavEnv(max_steps=max_steps))
 
 
 def history_csv(history: Sequence[EpisodeRecord]) -> str:
@@ -144,15 +197,3 @@ def progress_bar(total: int, initial: int, desc: str, mode: str = "auto") -> Any
     from tqdm import tqdm
 
     return tqdm(total=total, initial=initial, unit="ep", desc=desc, file=sys.stderr)
-
-
-def rng_state(rng: np.random.Generator) -> dict[str, Any]:
-    """A generator's state as JSON-able data (for checkpoints)."""
-    state: dict[str, Any] = rng.bit_generator.state
-    return state
-
-
-def restore_rng(state: dict[str, Any]) -> np.random.Generator:
-    rng = np.random.default_rng()
-    rng.bit_generator.state = state
-    return rng

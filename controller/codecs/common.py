@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Final, Generic, TypeVar
 
 from controller.errors import FrameError
+from controller.goal import wrap_pi as wrap_pi  # re-exported: the one wrap-to-π (codecs import it from here)
 from controller.messages import HeadingReading, PositionFix, Reading, Sonar, SonarReading
 
 UINT16_MAX: Final = 0xFFFF
@@ -176,13 +177,3 @@ def to_fixed(value: float, scale: float, lo: int, hi: int, what: str) -> int:
     if not lo <= raw <= hi:
         raise ValueError(f"{what} {value!r} outside the wire's range [{lo * scale}, {hi * scale}]")
     return raw
-
-
-def wrap_pi(angle_rad: float) -> float:
-    """``angle_rad`` wrapped to (-π, π]."""
-    wrapped = math.fmod(angle_rad, math.tau)
-    if wrapped > math.pi:
-        wrapped -= math.tau
-    elif wrapped <= -math.pi:
-        wrapped += math.tau
-    return wrapped

@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -15,12 +16,14 @@ from controller.goal import (
     TABLE_ANGLE_DEG,
     GoalSeeker,
     arbitrate,
+    arbitrate_many,
     goal_bearing_rad,
     goal_distance_m,
     heading_error_deg,
     limit_step,
     table_class,
     wrap_deg,
+    wrap_pi,
 )
 from controller.steering import STEERING_TABLE, classify
 
@@ -85,16 +88,15 @@ def test_per_tick_limit():
 
 
 def test_goal_steering_ramps_by_the_step():
-    seeker = GoalSeeker((0.0, 10.0), arrival_radius_m=0.25, max_step_deg=30.0)
     previous, out = 0.0, []
     for _ in range(4):
-        previous = seeker.steer(90.0, previous)
+        previous = limit_step(90.0, previous, 30.0)
         out.append(previous)
     assert out == [30.0, 60.0, 90.0, 90.0]
 
 
 def test_arrival_is_strict_and_latches_until_a_new_goal():
-    seeker = GoalSeeker((0.0, 0.0), arrival_radius_m=0.5, max_step_deg=None)
+    seeker = GoalSeeker((0.0, 0.0), arrival_radius_m=0.5)
     assert not seeker.check_arrival(0.5)
     assert seeker.check_arrival(0.49)
     assert seeker.check_arrival(3.0)  # latched
@@ -107,9 +109,9 @@ def test_arrival_is_strict_and_latches_until_a_new_goal():
 @pytest.mark.parametrize(
     "kwargs",
     [
-        {"goal_ne": (math.nan, 0.0), "arrival_radius_m": 0.2, "max_step_deg": 10.0},
-        {"goal_ne": (0.0, 0.0), "arrival_radius_m": -1.0, "max_step_deg": 10.0},
-        {"goal_ne": (0.0, 0.0), "arrival_radius_m": 0.2, "max_step_deg": 0.0},
+        {"goal_ne": (math.nan, 0.0), "arrival_radius_m": 0.2},
+        {"goal_ne": (0.0, 0.0), "arrival_radius_m": -1.0},
+        {"goal_ne": (0.0, 0.0), "arrival_radius_m": math.inf},
     ],
 )
 def test_bad_goal_settings_raise(kwargs):
@@ -145,3 +147,16 @@ def test_table_angles_come_from_the_table():
 )
 def test_arbitration(table, policy, expected):
     assert arbitrate(table, policy) == expected
+
+
+def test_vector_arbitration_is_the_rule():
+    tables, policies = np.meshgrid(np.arange(8), np.arange(8), indexing="ij")
+    many = arbitrate_many(tables.ravel(), policies.ravel())
+    pairs = zip(tables.ravel().tolist(), policies.ravel().tolist(), strict=True)
+    assert many.tolist() == [arbitrate(t, p)[0] for t, p in pairs]
+
+
+def test_wrap_pi_is_exact_in_range_and_half_open():
+    assert wrap_pi(math.pi) == math.pi and wrap_pi(-math.pi) == math.pi
+    assert wrap_pi(-0.5) == -0.5 and wrap_pi(3.0) == 3.0
+    assert wrap_pi(3 * math.pi / 2) == pytest.approx(-math.pi / 2)

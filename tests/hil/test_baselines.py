@@ -1,4 +1,4 @@
-"""Every navigator behind the one interface drives a short trial and returns finite commands."""
+"""Every planner behind the one interface drives a short trial and returns finite commands."""
 
 from __future__ import annotations
 
@@ -11,12 +11,11 @@ from hil.evaluate import Trial, run_trial
 from sim_stub import Scenario
 
 
-@pytest.mark.parametrize("method", ["local", "global", "naive", "bug2", "table"])
+@pytest.mark.parametrize("method", ["local", "global", "naive", "bug2"])
 def test_navigator_gives_finite_commands(method, tmp_path):
     scenario = Scenario.generate("free", 50, 1)
     nav = {"local": lambda: bl.ReplanningNavigator("local"), "global": lambda: bl.ReplanningNavigator("global"),
-           "naive": lambda: bl.ReplanningNavigator("naive"), "bug2": bl.Bug2Navigator,
-           "table": bl.table_navigator}[method]()  # fmt: skip
+           "naive": lambda: bl.ReplanningNavigator("naive"), "bug2": bl.Bug2Navigator}[method]()  # fmt: skip
     nav.reset(scenario)
     goal = (float(scenario.goal[0]), float(scenario.goal[1]))
     for ranges in ((645.0, 645.0, 645.0), (10.0, 15.0, 300.0)):
@@ -25,26 +24,11 @@ def test_navigator_gives_finite_commands(method, tmp_path):
         assert math.isfinite(cmd.steering_deg) and -180 <= cmd.steering_deg <= 180 and cmd.speed_mps >= 0
 
 
-def test_table_navigator_turns_away_when_blocked():
-    nav = bl.table_navigator()
-    nav.reset(Scenario.generate("free", 50, 1))
-    assert nav.decide(bl.Observation((300.0, 10.0, 300.0), (1.0, 1.0), 0.0, (5.0, 5.0))).steering_deg == 90.0
-
-
 def test_global_replanning_reaches_the_goal_on_an_easy_map(tmp_path):
     result = run_trial(Trial("global", "free", 50, 0, str(tmp_path)))
     assert result.at_goal and not result.collision_static
 
 
-def test_class_navigators_follow_the_controllers_rules():
-    scenario = Scenario.generate("free", 50, 1)
-    straight = bl.ClassNavigator("straight", lambda obs: 2)
-    straight.reset(scenario)
-    behind = bl.Observation((300.0, 300.0, 300.0), (1.0, 1.0), 0.0, (-5.0, 3.0))  # goal behind, to the right
-    assert straight.decide(behind) == (30.0, 0.2)  # manoeuvre while clear: goal seeking, 30° per tick at most
-    assert straight.decide(bl.Observation((10.0, 300.0, 12.0), (1.0, 1.0), 0.0, (5.0, 5.0))) == (0.0, 0.2)
-    assert straight.decide(bl.Observation((10.0, 300.0, 300.0), (1.0, 1.0), 0.0, (5.0, 5.0))) == (0.0, 0.2)
-    clear = bl.ClassNavigator("clear", lambda obs: 0)
-    clear.reset(scenario)
-    assert clear.decide(bl.Observation((300.0, 10.0, 300.0), (1.0, 1.0), 0.0, (5.0, 5.0))) == (90.0, 0.0)
-    assert (clear.blocked_ticks, clear.deviating_ticks, straight.deviating_ticks) == (1, 0, 1)
+def test_observation_bearing_is_the_controllers():
+    obs = bl.Observation((300.0, 300.0, 300.0), (0.0, 0.0), 0.0, (-5.0, 0.0))  # exactly behind
+    assert obs.goal_bearing_rad == math.pi  # (−π, π]: a right turn, as the controller computes it

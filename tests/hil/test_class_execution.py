@@ -1,50 +1,101 @@
-"""Training and evaluation see one plant: NavEnv executes a class exactly as the evaluation's navigators do."""
+"""One executor: the Controller, training's NavEnv and the evaluation execute a class the same way."""
 
 from __future__ import annotations
+
+import itertools
+import math
 
 import numpy as np
 import pytest
 
-from controller.goal import arbitrate, table_class
-from hil import baselines as bl
-from hil.evaluate import drive
-from sim_stub import NavEnv, Scenario
+from controller.execute import Execution, execute_class
+from controller.goal import TABLE_ANGLE_DEG, arbitrate, table_class
+from controller.loop import Controller, ControllerConfig
+from controller.messages import Mode
+from controller.policies import Policy, PolicyInput
+from controller.replay import ReplayLink, ReplayTick
+from controller.steering import NUM_CLASSES
+from hil.evaluate import run_controller
+from sim_stub import TICK_S, NavEnv, Scenario
+from training.rl_common import ClassActions
 
 
-def scripted(seed: int) -> bl.ClassNavigator:
-    """A navigator answering random classes (half of them "clear"), so every class and the override occur."""
-    rng = np.random.default_rng(seed)
-    return bl.ClassNavigator("scripted", lambda obs: int(rng.integers(8)) if rng.random() < 0.5 else 0)
+class Scripted(Policy):
+    """Random classes (half of them "clear"), so every class, both overrides and the goal step occur."""
+
+    name = "scripted"
+
+    def __init__(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def decide(self, obs: PolicyInput) -> int:
+        return next_class(self.rng)
 
 
-def env_replay(scenario: Scenario, nav_seed: int, max_ticks: int) -> NavEnv:
-    """The same decisions taken in NavEnv, through the controller's arbitration (as training does)."""
-    env = NavEnv(max_steps=max_ticks)
+def next_class(rng: np.random.Generator) -> int:
+    return int(rng.integers(NUM_CLASSES)) if rng.random() < 0.5 else 0
+
+
+def nav_env_run(scenario: Scenario, seed: int, max_ticks: int, arbitrated: bool) -> tuple[ClassActions, list]:
+    """The same decisions taken in training's environment (NavEnv behind the class wrapper)."""
+    env = ClassActions(NavEnv(max_steps=max_ticks))
     obs, _ = env.reset(options={"scenario": scenario, "sensor_seed": scenario.seed})
-    rng = np.random.default_rng(nav_seed)
+    rng, commands = np.random.default_rng(seed), []
     for _ in range(max_ticks):
-        chosen = int(rng.integers(8)) if rng.random() < 0.5 else 0
-        table = table_class(*(float(v) for v in obs[:3]), 20.0)
-        obs, _, terminated, truncated, _ = env.step(arbitrate(table, chosen)[0])
+        chosen = next_class(rng)
+        table = table_class(float(obs[0]), float(obs[1]), float(obs[2]), 20.0)
+        action = arbitrate(table, chosen)[0] if arbitrated else chosen
+        commands.append(env.command(action))
+        obs, _, terminated, truncated, _ = env.step(action)
         if terminated or truncated:
             break
-    return env
+    return env, commands
 
 
+@pytest.mark.parametrize("arbitrated", [True, False], ids=["arbitrated", "ablated"])
 @pytest.mark.parametrize(("map_type", "seed"), [("regular", 3), ("random", 5), ("free", 1)])
-def test_env_and_evaluation_drive_the_same_trajectory(map_type, seed):
+def test_controller_nav_env_and_evaluation_execute_alike(map_type, seed, arbitrated):
     scenario = Scenario.generate(map_type, 100, seed)
-    plant, _ = drive(scenario, scripted(seed), 400)
-    env = env_replay(scenario, seed, 400)
-    assert env.plant is not None and plant.ticks > 50
-    np.testing.assert_array_equal(env.plant.trajectory, plant.trajectory)
+    run = run_controller(scenario, Scripted(seed), 400, arbitrate=arbitrated)
+    env, env_commands = nav_env_run(scenario, seed, 400, arbitrated)
+    commands = run.commands
+    assert all(c.mode in (Mode.AVOID, Mode.GOAL) for c in commands)  # every tick asked the policy once
+    assert [(c.steering_deg, c.speed_mps) for c in commands] == env_commands
+    np.testing.assert_array_equal(env.nav.plant.trajectory, run.plant.trajectory)
+    assert len(commands) > 50
+    if not arbitrated:
+        assert {c.class_id for c in commands} == set(range(NUM_CLASSES))
+    goal_ticks = [(a, b) for a, b in itertools.pairwise(commands) if b.mode is Mode.GOAL]
+    assert any(abs(b.steering_deg - a.steering_deg) == 30.0 for a, b in goal_ticks)  # the rate limit acted
 
 
-def test_goal_steering_is_rate_limited_after_a_manoeuvre():
-    scenario = Scenario.generate("free", 50, 0)
-    env = NavEnv()
-    env.reset(options={"scenario": scenario})
-    env.step(1)  # +90 (on the spot)
-    assert env.plant is not None and env.plant.speed == 0.0
-    steering, speed = env._command(0)  # the goal may be anywhere; the command moves at most 30° from +90
-    assert 60.0 <= steering <= 120.0 and speed == 0.2
+def test_a_trials_commands_are_the_controllers():
+    """The evaluation's trial replayed into a fresh Controller gives the same commands, tick for tick."""
+    scenario = Scenario.generate("regular", 100, 2)
+    run = run_controller(scenario, Scripted(7), 300, keep_readings=True)
+    assert run.readings is not None
+    link = ReplayLink(ReplayTick(k, tuple(r)) for k, r in enumerate(run.readings))
+    controller = Controller(link, Scripted(7), run.controller.config)
+    replayed = [controller.tick(k * 100_000_000) for k in range(len(run.readings))]
+    assert replayed == run.commands and len(replayed) > 100
+
+
+def test_one_tick_period():
+    assert round(TICK_S * 1e9) == ControllerConfig(goal_ne=(0.0, 0.0)).period_ns
+
+
+def test_executor_rules():
+    ex = Execution()
+    for class_id in range(1, NUM_CLASSES):
+        steering, speed = execute_class(class_id, 1.0, 77.0, ex)
+        assert steering == TABLE_ANGLE_DEG[class_id]
+        assert speed == (0.2 if steering == 0.0 else 0.0)  # turns on the spot, the corridor drives on
+    assert execute_class(0, math.radians(90.0), 0.0, ex) == (30.0, 0.2)
+    assert execute_class(0, math.radians(-170.0), 90.0, ex) == (60.0, 0.2)  # from a manoeuvre's +90
+    assert execute_class(0, math.radians(10.0), 0.0, ex) == pytest.approx((10.0, 0.2))
+    assert execute_class(0, math.radians(90.0), 0.0, Execution(max_steering_step_deg=None))[0] == pytest.approx(90.0)
+    assert execute_class(2, 0.0, 0.0, Execution(avoid_speed_mps=0.1)) == (0.0, 0.1)
+    with pytest.raises(ValueError):
+        execute_class(8, 0.0, 0.0, ex)
+    with pytest.raises(ValueError):
+        Execution(turn_speed_mps=-1.0)

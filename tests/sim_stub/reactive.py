@@ -5,8 +5,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controller.steering import classify
-from sim_stub import STEERING_ANGLES_DEG, Plant, Scenario
+from controller.goal import TABLE_ANGLE_DEG, wrap_pi
+from controller.steering import CLEAR_CLASS, classify
+from sim_stub import Plant, Scenario
 
 SPEED_MPS = 0.2
 
@@ -26,8 +27,7 @@ class Outcome:
 def reactive_command(ranges_cm: list[float], bearing_rad: float) -> tuple[float, float]:
     """(steering deg, speed m/s): the table's angle when a sonar is blocked, else the goal bearing."""
     cls = classify(ranges_cm)
-    angle = STEERING_ANGLES_DEG[cls]
-    return (math.degrees(bearing_rad) if angle is None else angle), SPEED_MPS
+    return (math.degrees(bearing_rad) if cls == CLEAR_CLASS else TABLE_ANGLE_DEG[cls]), SPEED_MPS
 
 
 def drive(plant: Plant, max_ticks: int = 2000, goal_radius_m: float = 0.3) -> Outcome:
@@ -39,8 +39,7 @@ def drive(plant: Plant, max_ticks: int = 2000, goal_radius_m: float = 0.3) -> Ou
             if value is not None:
                 held[k] = float(value)
         north, east = plant.read_position()
-        bearing = math.atan2(goal[1] - east, goal[0] - north) - plant.read_heading()
-        bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+        bearing = wrap_pi(math.atan2(goal[1] - east, goal[0] - north) - plant.read_heading())
         plant.step(0.1, *reactive_command(held, bearing))
     at_goal = plant.at_goal(goal_radius_m)
     return Outcome(

@@ -1,18 +1,9 @@
-"""sim_stub is the world: it imports nothing from the project, and its table mirrors the controller's."""
+"""sim_stub is the world: it imports nothing from the project (it knows plant commands, not the table's classes)."""
 
 from __future__ import annotations
 
 import subprocess
 import sys
-
-from controller.steering import STEERING_TABLE
-from sim_stub import NUM_ACTIONS, STEERING_ANGLES_DEG
-
-
-def test_steering_angles_mirror_the_controller_table():
-    expected = tuple(None if row.steering_deg is None else float(row.steering_deg) for row in STEERING_TABLE)
-    assert expected == STEERING_ANGLES_DEG
-    assert len(STEERING_TABLE) == NUM_ACTIONS
 
 
 def test_sim_stub_imports_nothing_else_from_the_project():

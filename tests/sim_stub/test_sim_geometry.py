@@ -16,11 +16,33 @@ from sim_stub.geometry import (
     fan_box_distances,
     fan_disc_distances,
     point_box_distance,
-    ray_box_distances,
     wrap_angle,
 )
 
+TINY = 1e-12
 BOX = Boxes(np.array([[2.0, -1.0]]), np.array([[3.0, 1.0]]))  # 2..3 m north, -1..1 m east
+
+
+def ray_box_distances(origins: np.ndarray, directions: np.ndarray, boxes: Boxes) -> np.ndarray:
+    """The oracle of the fan casts: distance (m) along each ray (r, 2) to its first box, NO_HIT for a miss.
+
+    A ray starting inside a box reports 0. The slab method, one ray set at a time.
+    """
+    if len(boxes) == 0:
+        return np.full(origins.shape[0], NO_HIT)
+    dn = np.where(np.abs(directions[:, 0]) < TINY, TINY, directions[:, 0])
+    de = np.where(np.abs(directions[:, 1]) < TINY, TINY, directions[:, 1])
+    inv_n, inv_e = (1.0 / dn)[:, None], (1.0 / de)[:, None]
+    on, oe = origins[:, 0:1], origins[:, 1:2]
+    a = (boxes.lo[:, 0] - on) * inv_n
+    b = (boxes.hi[:, 0] - on) * inv_n
+    c = (boxes.lo[:, 1] - oe) * inv_e
+    d = (boxes.hi[:, 1] - oe) * inv_e
+    t_near = np.maximum(np.minimum(a, b), np.minimum(c, d))
+    t_far = np.minimum(np.maximum(a, b), np.maximum(c, d))
+    np.maximum(t_near, 0.0, out=t_near)
+    t_near[t_far < t_near] = NO_HIT
+    return t_near.min(axis=1)
 
 
 def test_ray_hits_box_face_at_its_distance():
@@ -92,6 +114,13 @@ def test_point_box_distance():
     np.testing.assert_allclose(d[:, 0], [2.0, 0.0, math.sqrt(2.0)])
 
 
-def test_wrap_angle():
+def test_wrap_angle_is_the_controllers_wrap_pi():
+    """One convention, (−π, π], to the last bit: the plant's bearing is the controller's."""
+    from controller.goal import wrap_pi
+
     assert math.isclose(wrap_angle(3 * math.pi / 2), -math.pi / 2)
-    assert wrap_angle(math.pi) == -math.pi
+    assert wrap_angle(math.pi) == math.pi and wrap_angle(-math.pi) == math.pi
+    assert wrap_angle(-0.5) == -0.5  # exact in range
+    angles = np.random.default_rng(0).uniform(-20.0, 20.0, 2000).tolist()
+    angles += [k * math.pi for k in range(-5, 6)] + [math.nextafter(math.pi, 0.0), math.nextafter(-math.pi, 0.0)]
+    assert [wrap_angle(a) for a in angles] == [wrap_pi(a) for a in angles]
