@@ -20,9 +20,6 @@ from numpy.typing import ArrayLike, NDArray
 DEFAULT_THRESHOLD_CM: Final = 20.0
 """A range strictly below this is an obstacle (paper: 20 cm)."""
 
-MAX_RANGE_CM: Final = 65535
-"""Largest range the links can carry (uint16 cm)."""
-
 
 @dataclass(frozen=True)
 class SteeringCase:
@@ -56,15 +53,6 @@ _CLASS_BY_PATTERN: Final = {case.blocked: case.class_id for case in STEERING_TAB
 _CLASS_BY_BITS: Final = np.array(
     [_CLASS_BY_PATTERN[(bool(b & 4), bool(b & 2), bool(b & 1))] for b in range(8)], dtype=np.int64
 )
-
-
-def case(class_id: int) -> SteeringCase:
-    """The table row of ``class_id``; raises ``ValueError`` for an unknown id."""
-    if isinstance(class_id, bool) or not isinstance(class_id, int | np.integer):
-        raise ValueError(f"class id must be an integer, got {type(class_id).__name__}")
-    if not 0 <= int(class_id) < NUM_CLASSES:
-        raise ValueError(f"class id {class_id} outside 0..{NUM_CLASSES - 1}")
-    return STEERING_TABLE[int(class_id)]
 
 
 def _check_threshold(threshold_cm: float) -> float:

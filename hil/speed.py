@@ -25,7 +25,7 @@ from controller.policies import DEFAULT_MODEL_DIR, POLICY_NAMES, Policy, make_po
 from hil.lockstep import run_lockstep
 from hil.trial import TrialSpec
 from hil.wiring import LINK_KINDS
-from sim_stub.plant import Plant
+from sim_stub.plant import TICK_S, Plant
 
 TARGET_TICKS_PER_S: Final = 1000.0
 
@@ -38,7 +38,7 @@ def plant_only(spec: TrialSpec, ticks: int) -> float:
         plant.read_sonars()
         plant.read_position()
         plant.read_heading()
-        plant.step(0.1, 10.0, 0.2)
+        plant.step(TICK_S, 10.0, 0.2)
     return ticks / (time.perf_counter() - started)
 
 

@@ -7,7 +7,6 @@ the room as its plausible workspace, 0.2 m/s. It is never told about the plant.
 from __future__ import annotations
 
 import io
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -52,11 +51,11 @@ class TrialSpec:
         return Plant(self.scenario(), config)
 
 
-def controller_config(scenario: Scenario, period_ns: int = 100_000_000) -> ControllerConfig:
-    """The mission: the goal and the room (with a 1 m margin) as the plausible workspace."""
+def controller_config(scenario: Scenario) -> ControllerConfig:
+    """The mission: the goal and the room (with a 1 m margin) as the plausible workspace; the rest as shipped."""
     north, east = scenario.room_m
     goal = (float(scenario.goal[0]), float(scenario.goal[1]))
-    return ControllerConfig(goal_ne=goal, period_ns=period_ns, workspace_ne_m=(-1.0, north + 1.0, -1.0, east + 1.0))
+    return ControllerConfig(goal_ne=goal, workspace_ne_m=(-1.0, north + 1.0, -1.0, east + 1.0))
 
 
 def new_trace(deterministic: bool) -> tuple[Trace, io.StringIO]:
@@ -150,7 +149,3 @@ def plant_record(spec: TrialSpec, plant: Plant) -> dict[str, Any]:
 
 def loop_record(stats: LoopStats, compute_ns: Sequence[int]) -> dict[str, Any]:
     return {"loop": stats.to_dict(), "compute_us": percentiles_us(compute_ns)}
-
-
-def finite_or_none(value: float | None) -> float | None:
-    return None if value is None or not math.isfinite(value) else value

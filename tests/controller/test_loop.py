@@ -130,6 +130,17 @@ def test_policy_manoeuvre_while_clear_is_overruled_by_goal_seeking():
     assert controller.decision_counts[POLICY_MANOEUVRE_WHILE_CLEAR] == 1
 
 
+def test_without_arbitration_the_policys_class_is_executed_as_it_is():
+    """The ablation switch: "clear" while blocked steers to the goal, a manoeuvre while clear is made; no counts."""
+    link, controller = make(ConstantPolicy(0), arbitrate=False)
+    [command] = run_ticks(link, controller, [readings((NEAR, FAR, FAR))])
+    assert (command.mode, command.class_id, command.speed_mps) == (Mode.GOAL, 0, 0.2)
+    link, controller = make(ConstantPolicy(7), arbitrate=False)
+    [command] = run_ticks(link, controller, [readings()])
+    assert (command.mode, command.class_id, command.steering_deg) == (Mode.AVOID, 7, 180.0)
+    assert not controller.overrides
+
+
 def test_invalid_policy_class_uses_the_table():
     link, controller = make(ConstantPolicy(9))
     [command] = run_ticks(link, controller, [readings((FAR, NEAR, FAR))])

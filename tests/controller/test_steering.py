@@ -10,7 +10,6 @@ import pytest
 from controller.steering import (
     STEERING_TABLE,
     blocked_probabilities,
-    case,
     classify,
     classify_many,
 )
@@ -97,13 +96,6 @@ def test_bad_input_raises_value_error(bad):
 def test_bad_threshold_raises_value_error(threshold):
     with pytest.raises(ValueError):
         classify([1.0, 2.0, 3.0], threshold_cm=threshold)
-
-
-def test_case_lookup():
-    assert case(5).steering_deg == -45
-    for bad in (-1, 8, 2.0, True, "1"):
-        with pytest.raises(ValueError):
-            case(bad)
 
 
 def test_analytic_probabilities_sum_to_one():
