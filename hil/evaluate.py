@@ -122,7 +122,7 @@ class TrialResult:
     mean_decide_s: float
     variant: str = ""
     blocked_ticks: int = 0
-    """Class methods: ticks on which a sonar was blocked ..."""
+    """Class methods: deciding ticks (not stopped) on which a sonar was blocked ..."""
     deviating_ticks: int = 0
     """... and on which the executed class differed from the table's."""
     class_pairs: tuple[int, ...] = field(default=(), repr=False)
@@ -383,7 +383,8 @@ def paper_tables(results: Sequence[TrialResult], out: Path, sensitivity: bool) -
         ("Table 3 — detour % (vs the shortest collision-free path)", "detour_pct", TABLE3_DETOUR_PCT, ".1f",
          "Mean over successful trials."),
         ("Table 4 — computation time per step (s)", "mean_decide_s", TABLE4_TIME_S, ".2e",
-         "Mean decision time per 100 ms tick, Python on this machine (the paper: MATLAB)."),
+         "Mean decision time per 100 ms tick, Python on this machine (the paper: MATLAB); for the class methods "
+         "the controller's whole tick (poll, decide, send)."),
         ("Table 5 — success rate (%) per configuration", "success", None, ".1f",
          f"The paper reports success per map type only: {TABLE5_SUCCESS_PCT}."),
     ):  # fmt: skip
@@ -454,9 +455,13 @@ SETTING_NOTES: Final = """## Where our setting differs from the paper's
   class drives on; goal steering is rate-limited to 30° per tick (the controller's rule). At 0.2 m/s a
   manoeuvre turning at 90°/s sweeps a circle of 0.36 m radius around its centre and grazes what the sonars
   saw at 20 cm.
-- Execution: the class-based methods (table, MLP, Q-learning, PQLF) go through the controller's arbitration:
-  they choose the manoeuvre while a sonar is blocked (< 20 cm); while nothing is blocked the controller steers
-  to the goal. Training (`sim_stub.NavEnv`) executes classes exactly so (a test drives both side by side).
+- Execution: the class-based methods (table, MLP, Q-learning, PQLF) are the firmware model itself: the
+  controller (`controller.loop.Controller`, in lockstep over an in-memory link) with the policy backend that
+  ships — the fixed-point integer network (`fixed`) for MLP and PQLF, the Q-table as a policy backend. The
+  controller's arbitration lets them choose the manoeuvre while a sonar is blocked (< 20 cm); while nothing is
+  blocked it steers to the goal. A sonar dropout is a reading not delivered: the controller keeps the last one
+  (stopping if it grows stale). Training executes a class with the same executor (`controller.execute`; a test
+  drives the controller and the training environment side by side).
 - Reward (paper's G2RL form): k1 = −0.01 per step, +0.1 per guidance cell advanced, collision k1 + k2 with
   k2 = −1 (the paper's R_obs is "a large negative reward"; a collision ends the episode), goal +1.
 - Tables 9–10 (energy in kWh and energy cost) are **not reproduced**: they do not belong to a
@@ -471,7 +476,8 @@ def report(header: dict[str, Any], sections: Sequence[str], checks: dict[str, An
              f"trials per configuration: {header['trials']}; wall time {header['seconds']:.0f} s "
              f"(training {header['train_seconds']:.0f} s, trials {header['trial_seconds']:.0f} s) on "
              f"{header['workers']} worker(s)", "",
-             "Methods run in-process on the sim_stub plant (not over the bus).", ""]  # fmt: skip
+             "Methods run in-process on the sim_stub plant (not over the bus); the class methods through the "
+             "controller with the shipped (fixed-point) policy.", ""]  # fmt: skip
     for t in checks.get("success_tests", []):
         lines.append(f"- success {t['a']} {100 * t['rate_a']:.1f} % vs {t['b']} {100 * t['rate_b']:.1f} % "
                      f"(n {t['n_a']}/{t['n_b']}): Welch t = {t['t']:.3f}, p = {t['p']:.3g}")  # fmt: skip
@@ -512,8 +518,10 @@ def main(argv: list[str] | None = None) -> int:
     sensitivity = "pqlf" in methods and not args.no_sensitivity
     if args.models is not None and sensitivity and not (models / "sensitivity").is_dir():
         sensitivity = False
-    training = [] if args.models is not None else train_models(models, budget, args.seed, args.workers, sensitivity)
-    prepare_fixed_point(models, sensitivity)
+    training = []
+    if args.models is None:  # a --models folder is read, never written: its workers quantise in memory
+        training = train_models(models, budget, args.seed, args.workers, sensitivity)
+        prepare_fixed_point(models, sensitivity)
     trained = time.perf_counter()
     results = run_trials(build_trials(methods, models, budget, sensitivity), workers=args.workers)
     ran = time.perf_counter()

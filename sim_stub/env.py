@@ -104,9 +104,9 @@ class NavEnv(gym.Env[Observation, Action]):
         self.terminate_on_collision = terminate_on_collision
         self._box = _observation_space(self.plant_config.sonar.max_range_cm)
         # Gymnasium's generic Space types do not narrow to Discrete / Box.
-        max_speed = self.plant_config.robot.max_speed_mps
+        self._max_speed = self.plant_config.robot.max_speed_mps
         self.action_space = spaces.Box(  # type: ignore[assignment]
-            np.array([-180.0, 0.0]), np.array([180.0, max_speed]), dtype=np.float64
+            np.array([-180.0, 0.0]), np.array([180.0, self._max_speed]), dtype=np.float64
         )
         self.observation_space = self._box  # type: ignore[assignment]
         self.plant: Plant | None = None
@@ -151,10 +151,7 @@ class NavEnv(gym.Env[Observation, Action]):
     def step(self, action: Action) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
         """Apply one (steering deg, speed m/s) command for ``ticks_per_action`` ticks."""
         plant = self._plant()
-        command = np.asarray(action, dtype=np.float64)
-        if command.shape != (2,) or not self.action_space.contains(command):
-            raise ValueError(f"invalid action {action!r}: (steering deg in [-180, 180], speed m/s in its range)")
-        steering, speed = float(command[0]), float(command[1])
+        steering, speed = _command(action, self._max_speed)
         for tick in range(self.ticks_per_action):
             if tick == 0:
                 plant.step(TICK_S, steering, speed)
@@ -225,6 +222,18 @@ class NavEnv(gym.Env[Observation, Action]):
             "scenario": sc.name,
             "scenario_seed": sc.seed,
         }
+
+
+def _command(action: Action, max_speed: float) -> tuple[float, float]:
+    """(steering, speed) of an action inside the action space; ``ValueError`` otherwise (checked by hand: per step,
+    ``Box.contains`` would cost a tenth of the plant's tick)."""
+    try:
+        steering, speed = (float(v) for v in action)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"invalid action {action!r}: expected (steering deg, speed m/s)") from error
+    if not (-180.0 <= steering <= 180.0 and 0.0 <= speed <= max_speed):  # NaN fails too
+        raise ValueError(f"invalid action {action!r}: steering in [-180, 180] deg, speed in [0, {max_speed}] m/s")
+    return steering, speed
 
 
 def _observation_space(max_range_cm: int) -> spaces.Box:

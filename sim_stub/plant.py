@@ -54,7 +54,10 @@ from sim_stub.sensors import (
 TICK_S = 0.1
 """The controller's period, seconds."""
 DEFAULT_GOAL_RADIUS_M = 0.3
-"""The goal counts as reached within this distance (robot centre to goal), metres."""
+"""The goal counts as reached within this distance (robot centre to goal), metres: the world's (and so the
+evaluation's and the bench's) success criterion. The controller's own arrival radius is smaller (0.25 m,
+``ControllerConfig.arrival_radius_m``) so that, with some position noise, it never stops on purpose outside
+the circle the world counts."""
 
 _SONAR_STREAM, _POSITION_STREAM, _HEADING_STREAM, _MOVER_STREAM = 11, 12, 13, 14
 

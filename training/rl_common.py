@@ -87,8 +87,6 @@ class ClassActions(gym.Wrapper[Observation, int, Observation, Action]):
 
     def command(self, action: int) -> tuple[float, float]:
         """(steering deg, speed m/s) of ``action`` now; raises ``ValueError`` for an action outside 0..7."""
-        if not self.action_space.contains(action):
-            raise ValueError(f"invalid action {action!r}")
         return execute_class(int(action), self._bearing, self._previous_deg, self.execution)
 
     def step(self, action: int) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
