@@ -55,15 +55,6 @@ _CLASS_BY_BITS: Final = np.array(
 )
 
 
-def case(class_id: int) -> SteeringCase:
-    """The table row of ``class_id``; raises ``ValueError`` for an unknown id."""
-    if isinstance(class_id, bool) or not isinstance(class_id, int | np.integer):
-        raise ValueError(f"class id must be an integer, got {type(class_id).__name__}")
-    if not 0 <= int(class_id) < NUM_CLASSES:
-        raise ValueError(f"class id {class_id} outside 0..{NUM_CLASSES - 1}")
-    return STEERING_TABLE[int(class_id)]
-
-
 def _check_threshold(threshold_cm: float) -> float:
     if isinstance(threshold_cm, bool) or not isinstance(threshold_cm, int | float | np.number):
         raise ValueError(f"threshold must be a number, got {type(threshold_cm).__name__}")
