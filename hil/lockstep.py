@@ -119,4 +119,5 @@ def run_lockstep(spec: TrialSpec, policy: Policy) -> dict[str, Any]:
     record["_compute_ns"] = list(observer.compute_ns)
     record["_trajectory"] = plant.trajectory
     record["_movers"] = plant.mover_trajectory
+    record["_truth"] = injector.truth  # what the plant really sent: hil.fault_matrix checks the trace against it
     return record

@@ -58,6 +58,10 @@ class RobotSide:
     modes: list[int] = field(default_factory=list)
     """The mode of the command that drove each plant step (-1: none / watchdog)."""
 
+    def __post_init__(self) -> None:
+        if self.pair is not None:  # foreign faults talk from another node of the same wire
+            self.link.set_foreign(self.pair.open_foreign)
+
     def sense(self) -> None:
         """Sample and send this tick's sensors (faults applied on the way)."""
         self.link.begin_tick(self.tick)

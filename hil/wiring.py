@@ -28,9 +28,13 @@ import tty
 from dataclasses import dataclass, field
 from typing import Any, Final
 
+import can
+
 from controller.link import Link
 from controller.links import SerialLink, open_link
 from controller.links.serial_link import PtyMaster
+from hil.faults import ForeignNode
+from hil.wire import RawDatagram
 
 LINK_KINDS: Final = ("can", "serial", "mavlink")
 LOOPBACK: Final = "127.0.0.1"
@@ -79,6 +83,51 @@ def free_udp_port() -> int:
         return int(probe.getsockname()[1])
 
 
+class CanForeignNode:
+    """Another node on a ``virtual`` CAN channel: its own bus, no filters (it hears everything)."""
+
+    def __init__(self, channel: str) -> None:
+        self.bus = can.Bus(interface="virtual", channel=channel)
+
+    def send(self, unit: Any) -> None:
+        self.bus.send(unit, timeout=0)
+
+    def poll(self) -> int:
+        """Drain the queue; CAN is a broadcast bus, so nothing is addressed to this node (0)."""
+        while self.bus.recv(timeout=0) is not None:
+            pass
+        return 0
+
+    def close(self) -> None:
+        self.bus.shutdown()
+
+
+class UdpForeignNode:
+    """Another UDP sender on 127.0.0.1 talking to the controller's port (a port of its own)."""
+
+    def __init__(self, port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((LOOPBACK, 0))
+        self.sock.setblocking(False)
+        self.target = (LOOPBACK, port)
+
+    def send(self, unit: Any) -> None:
+        self.sock.sendto(unit.data if isinstance(unit, RawDatagram) else bytes(unit), self.target)
+
+    def poll(self) -> int:
+        """Datagrams the controller sent to this sender since the last poll (it should send none)."""
+        received = 0
+        while True:
+            try:
+                self.sock.recv(65536)
+            except BlockingIOError:
+                return received
+            received += 1
+
+    def close(self) -> None:
+        self.sock.close()
+
+
 @dataclass
 class LinkPair:
     """Both ends of one wire; close it (or use ``with``) to release buses, ports and sockets."""
@@ -93,6 +142,20 @@ class LinkPair:
     _udp_fds: tuple[int, int] | None = None
     """(controller socket, robot socket) of a MAVLink pair."""
     _closed: bool = field(default=False)
+    _foreign: list[CanForeignNode | UdpForeignNode] = field(default_factory=list)
+
+    def open_foreign(self) -> ForeignNode | None:
+        """Another node on this wire (CAN: a bus node; MAVLink: a UDP sender); None for serial,
+        whose one line has no second transmitter (foreign bytes go out through the robot's port)."""
+        node: CanForeignNode | UdpForeignNode
+        if self.kind == "can":
+            node = CanForeignNode(self.controller_url.split(":", 2)[2])
+        elif self.kind == "mavlink":
+            node = UdpForeignNode(int(self.controller_url.rsplit(":", 1)[1]))
+        else:
+            return None
+        self._foreign.append(node)
+        return node
 
     def wait_sensors(self, sent_bytes: int, sent_frames: int) -> bool:
         """Wait until what the robot sent this tick is readable by the controller; False on timeout."""
@@ -116,6 +179,8 @@ class LinkPair:
         if self._closed:
             return
         self._closed = True
+        for node in self._foreign:
+            node.close()
         for link in (self.robot, self.controller):
             link.close()
         if self._slave_fd is not None:
