@@ -6,9 +6,11 @@ Examples::
     python -m hil --world random --obstacles 100 --trials 5 --link serial --plot build/hil/plots
     python -m hil --link can --record build/hil/run.blf --faults "drop=0.05,stuck.sonar=@100+10"
     python -m hil --link mavlink --realtime --trials 1
+    python -m hil --fault-matrix --json build/hil/fault_matrix.json
 
 Exit status 0 when every trial ran (whatever its outcome), 1 when a model or link
-cannot be opened, 2 for bad arguments.
+cannot be opened, 2 for bad arguments. ``--fault-matrix``: 0 when every row passes, 1 when
+one fails (see ``python -m hil.fault_matrix --help``).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from pathlib import Path
 
 from controller.errors import LinkError, ModelError
 from controller.policies import DEFAULT_MODEL_DIR, POLICY_NAMES, make_policy
+from hil import fault_matrix
 from hil import faults as faults_module
 from hil.bench import BenchOptions, run_bench, table
 from hil.faults import FaultConfig
@@ -59,6 +62,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="controller traces, one JSONL per trial (default: <json stem>.traces/ or build/hil/traces/)")  # fmt: skip
     add("--plot", type=Path, metavar="DIR", help="draw each trial's map, obstacles and path as PNG")
     add("--no-progress", action="store_true", help="no progress bar (there is one only on a terminal anyway)")
+    add("--fault-matrix", action="store_true",
+        help="instead of trials: every fault kind x link (can, serial, mavlink) in lockstep, a PASS/FAIL row each "
+        "(ticks to STOP, to resume, escapes); --json is its report (default build/hil/fault_matrix.json), "
+        "--seed its seed")  # fmt: skip
     return parser
 
 
@@ -80,6 +87,8 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.fault_matrix:
+        return fault_matrix.main(["--seed", str(args.seed), *(["--json", str(args.json)] if args.json else [])])
     try:
         options = options_from_args(args)
     except ValueError as error:

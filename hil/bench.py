@@ -19,6 +19,7 @@ from typing import Any
 
 from controller.files import write_json_atomic
 from controller.policies import Policy
+from hil.fault_matrix import trial_escapes
 from hil.faults import FaultConfig
 from hil.metrics import aggregate, format_table
 from hil.trial import DEFAULT_STEP_LIMIT, TrialSpec
@@ -123,6 +124,9 @@ def run_bench(options: BenchOptions, policy: Policy) -> dict[str, Any]:
     for index in _progress(options)(options.trials):
         spec = options.spec(index)
         record = run_trial(spec, policy, options.realtime)
+        found = trial_escapes(record) if options.faults else None
+        if found is not None:  # lockstep only: real time has no ground truth of the wire
+            record["faults"]["escapes"] = found
         if options.plot_dir is not None:
             record["plot"] = plot_trial(record, spec, options.plot_dir)
         compute.extend(record.pop("_compute_ns", []))
@@ -154,4 +158,12 @@ def table(report: dict[str, Any]) -> str:
         f"HIL {config['mode']}: {config['world']} {config['obstacles']}, {config['trials']} trial(s), "
         f"link {config['link']}, policy {config['policy']}, seed {config['seed']}"
     )
-    return format_table(report["trials"], report["aggregate"], title)
+    lines = [format_table(report["trials"], report["aggregate"], title)]
+    for trial in report["trials"]:
+        found = trial.get("faults", {}).get("escapes")
+        if found is not None and trial["faults"]["windows"]:
+            lines.append(
+                f"faults {trial['scenario']}: injected {trial['faults']['injected']}, ticks that acted on a rejected "
+                f"or stale frame {found['ticks']} {found['by_kind'] or ''}".rstrip()
+            )
+    return "\n".join(lines)
