@@ -149,6 +149,8 @@ def _parse_rule(text: str) -> FaultRule:
     except ValueError:
         raise ValueError(f"fault rule {text!r}: WHEN is P or @START+LEN, PARAM an integer") from None
     counted = kind in DEFAULT_UNITS
+    if extra is not None and not (kind == "delay" or counted or (kind in WINDOW_KINDS and start is None)):
+        raise ValueError(f"fault rule {text!r}: {kind} takes no /PARAM here")
     if start is None and counted:
         length = DEFAULT_WINDOW_TICKS
     delay = extra if extra is not None and kind == "delay" else DEFAULT_DELAY_TICKS
