@@ -107,3 +107,17 @@ paper: setup
 	$(PY) -m hil.evaluate --trials 30 --workers 2 --out $(PAPER)
 	$(PY) -m export --model $(PAPER)/models/pqlf --out $(PAPER)/pqlf_artefacts
 	$(PY) -m export.build --artifacts $(PAPER)/pqlf_artefacts --out $(PAPER)/pqlf_firmware
+
+# --- fault matrix and fuzzing (issue 15) -------------------------------------------------------
+FUZZ := $(BUILD)/fuzz
+FUZZ_INPUTS ?= 1000000
+.PHONY: fuzz fault-matrix
+
+# every decoder and every link's receive path, FUZZ_INPUTS seeded inputs each (valid, mutated, foreign,
+# garbage, interleaved); 0 escapes or it fails -> $(FUZZ)/fuzz.json (~5 min)
+fuzz: setup
+	$(PY) -m hil.fuzz --inputs $(FUZZ_INPUTS) --seed $(SEED) --json $(FUZZ)/fuzz.json
+
+# every fault kind x link in lockstep: ticks to STOP, to resume, escapes -> $(HIL)/fault_matrix.json + .md
+fault-matrix: setup
+	$(PY) -m hil.fault_matrix --json $(BUILD)/hil/fault_matrix.json

@@ -1,0 +1,604 @@
+"""A bounded, seeded fuzzer of every decoder and every link's receive path: 0 escapes or it fails.
+
+``python -m hil.fuzz --inputs 1000000 --json build/fuzz/fuzz.json`` (``make fuzz``). Targets:
+
+* decoders — ``can`` (:class:`~controller.codecs.can_codec.CanSensorDecoder`), ``serial-binary``
+  (``BinaryDeframer`` + ``decode_sensor_frame``), ``serial-ascii`` (``MaxbotixDeframer`` +
+  ``parse_maxbotix``), ``mavlink`` (pymavlink's parser + ``MavlinkSensorDecoder``);
+* links, as the controller opens them — ``can-link`` (python-can ``virtual``, filtered, with
+  a second node sending), ``serial-link`` (pyserial ``loop://``), ``mavlink-link`` (``udpin`` on
+  127.0.0.1, the peer and a foreign sender on ports of their own; bounded rate: batches).
+
+An *input* is one CAN frame, one serial chunk, or one datagram. Inputs are valid frames of
+random values, mutations of them (bit flips, bytes replaced, cut, joined, ids and flags
+changed), another node's traffic (:mod:`hil.wire`: foreign ids, NMEA, MAVLink system 42) and
+random garbage, interleaved; every generator is a ``random.Random`` seeded by (seed, target).
+
+An **escape** is any of: an exception out of a decoder or a poll; an accepted frame that fails
+the fuzzer's own re-check of it (id, DLC, CRC, counter, sender, length — computed here, not by
+the codec); readings that differ from what the accepted frame carries (CAN: cantools decodes it
+again; serial, MAVLink: the frame is one the fuzzer sent intact, else a checksum collision that
+passes every check, counted as ``collisions``); a buffer above its bound; a link whose counters
+do not add up (readings ≠ accepted) or that left frames waiting after a poll (the next poll
+returns more). Lost valid frames are availability, not safety: reported as ``lost`` (MAVLink:
+intact peer packets that gave no reading, e.g. swallowed by a parser still inside a garbage
+packet). ``accepted`` counts frames for a decoder, readings for a link.
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import select
+import socket
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import can
+from pymavlink.dialects.v20 import common as mavlink2
+
+from controller.codecs import can_codec, serial_codec
+from controller.codecs.common import SensorBatch, crc8_sae_j1850, crc16_ccitt_false
+from controller.codecs.mavlink_codec import MavlinkSensorDecoder, encode_sensor_messages
+from controller.errors import FrameError
+from controller.files import write_json_atomic
+from controller.links import open_link
+from controller.messages import HeadingReading, PositionFix
+from hil.wire import can_foreign, foreign_mavlink, mavlink_foreign, nmea_sentence
+
+DECODERS: Final = ("can", "serial-binary", "serial-ascii", "mavlink")
+LINKS: Final = ("can-link", "serial-link", "mavlink-link")
+TARGETS: Final = (*DECODERS, *LINKS)
+BATCH: Final = 64
+"""Inputs sent to a link between two polls."""
+_SENSOR_IDS: Final = frozenset(can_codec.frame_id(name) for name in can_codec.SENSOR_FRAMES)
+_DB: Final = can_codec.database()
+_MAV_PEER_MAX_CM: Final = 400
+"""Peer ranges stay below this, foreign ones above: a foreign reading accepted shows in the values."""
+_MAV_SENSORS: Final = frozenset({"DISTANCE_SENSOR", "LOCAL_POSITION_NED", "ATTITUDE"})
+
+
+@dataclass
+class Result:
+    """What one target did: inputs, accepted, rejected by reason, escapes (with the first few)."""
+
+    target: str
+    inputs: int = 0
+    accepted: int = 0
+    rejected: Counter[str] = field(default_factory=Counter)
+    escapes: int = 0
+    collisions: int = 0
+    lost: int = 0
+    max_buffer: int = 0
+    seconds: float = 0.0
+    examples: list[str] = field(default_factory=list)
+
+    def escape(self, what: str) -> None:
+        self.escapes += 1
+        if len(self.examples) < 5:
+            self.examples.append(what)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {k: v for k, v in self.__dict__.items() if k != "rejected"}
+        out["rejected"] = dict(sorted(self.rejected.items()))
+        out["inputs_per_s"] = round(self.inputs / self.seconds) if self.seconds else None
+        return out
+
+
+def _rng(seed: int, target: str) -> random.Random:
+    return random.Random(f"{seed}:{target}")
+
+
+def _mutate(data: bytes, rng: random.Random) -> bytes:
+    """``data`` with one random damage: bits flipped, a byte replaced, cut, extended or shuffled."""
+    buf = bytearray(data)
+    pick = rng.randrange(6)
+    if not buf or pick == 0:
+        return bytes(buf + rng.randbytes(rng.randrange(1, 8)))
+    if pick == 1:
+        for _ in range(rng.randrange(1, 4)):
+            buf[rng.randrange(len(buf))] ^= 1 << rng.randrange(8)
+    elif pick == 2:
+        buf[rng.randrange(len(buf))] = rng.randrange(256)
+    elif pick == 3:
+        del buf[rng.randrange(len(buf)) :]
+    elif pick == 4:
+        i = rng.randrange(len(buf))
+        buf[i:i] = rng.randbytes(rng.randrange(1, 4))
+    else:
+        i, j = rng.randrange(len(buf)), rng.randrange(len(buf))
+        buf[i], buf[j] = buf[j], buf[i]
+    return bytes(buf)
+
+
+def _batch(rng: random.Random) -> SensorBatch:
+    ranges = tuple(rng.choice((rng.randrange(0, 766), 0xFFFF)) if rng.random() < 0.05 else rng.randrange(766)
+                   for _ in range(3))  # fmt: skip
+    position = PositionFix(round(rng.uniform(-50, 50), 3), round(rng.uniform(-50, 50), 3))
+    return SensorBatch(ranges, position, HeadingReading(round(rng.uniform(-3.14, 3.14), 4)))  # type: ignore[arg-type]
+
+
+# --- CAN -----------------------------------------------------------------------------------------
+
+
+def can_inputs(rng: random.Random) -> Iterator[can.Message]:
+    """Valid sensor frames (alive counters going on), their mutations, foreign ids and garbage."""
+    encoder = can_codec.CanSensorEncoder()
+    pool: list[tuple[int, bytes]] = []
+    while True:
+        if not pool:
+            pool = encoder.encode(_batch(rng))
+        pick = rng.random()
+        if pick < 0.4:
+            frame_id, data = pool.pop(0)
+            yield can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
+        elif pick < 0.75:
+            frame_id, data = pool.pop(0)
+            yield _mutate_can(frame_id, data, rng)
+        elif pick < 0.9:
+            yield can_foreign(rng)
+        else:
+            yield can.Message(arbitration_id=rng.randrange(0x800), data=rng.randbytes(rng.randrange(9)),
+                              is_extended_id=False)  # fmt: skip
+
+
+def _mutate_can(frame_id: int, data: bytes, rng: random.Random) -> can.Message:
+    pick = rng.randrange(8)
+    if pick == 0:
+        return can.Message(arbitration_id=frame_id, data=data, is_extended_id=True)
+    if pick == 1:
+        return can.Message(arbitration_id=frame_id, is_remote_frame=True, dlc=8, is_extended_id=False)
+    if pick == 2:
+        return can.Message(arbitration_id=frame_id ^ (1 << rng.randrange(11)), data=data, is_extended_id=False)
+    if pick == 3:  # the same frame again: a repeated alive counter
+        return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
+    return can.Message(arbitration_id=frame_id, data=_mutate(data, rng)[:8], is_extended_id=False)
+
+
+class CanOracle:
+    """The fuzzer's own checks of an accepted CAN frame (not the codec's code)."""
+
+    def __init__(self) -> None:
+        self._alive: dict[int, int] = {}
+
+    def check(self, msg: can.Message, readings: list[Any]) -> str | None:
+        data = bytes(msg.data)
+        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.arbitration_id not in _SENSOR_IDS:
+            return f"accepted a frame it must not: {msg}"
+        body = msg.arbitration_id.to_bytes(2, "little") + data[:7]
+        if len(data) != 8 or crc8_sae_j1850(body) != data[7]:
+            return f"accepted a frame whose CRC-8 fails: {msg}"
+        if self._alive.get(msg.arbitration_id) == data[6]:
+            return f"accepted a repeated alive counter: {msg}"
+        self._alive[msg.arbitration_id] = data[6]
+        decoded = _DB.decode_message(msg.arbitration_id, data, scaling=True)
+        if _can_values(readings) != _cantools_values(msg.arbitration_id, decoded):
+            return f"readings {readings} differ from cantools {decoded}"
+        return None
+
+
+def _can_values(readings: list[Any]) -> list[float]:
+    values: list[float] = []
+    for r in readings:
+        values.extend((r.range_cm,) if hasattr(r, "range_cm") else (r.north_m, r.east_m) if hasattr(r, "north_m")
+                      else (r.heading_rad,))  # fmt: skip
+    return [round(v, 6) for v in values]
+
+
+def _cantools_values(frame_id: int, decoded: dict[str, Any]) -> list[float]:
+    name = _DB.get_message_by_frame_id(frame_id).name
+    keys = {"SONAR_RANGES": ("Left", "Front", "Right"), "POSITION": ("North", "East"), "HEADING": ("Heading",)}[name]
+    return [round(float(decoded[k]), 6) for k in keys]
+
+
+def fuzz_can(n: int, seed: int) -> Result:
+    result, decoder, oracle = Result("can"), can_codec.CanSensorDecoder(), CanOracle()
+    for msg in _take(can_inputs(_rng(seed, "can")), n):
+        result.inputs += 1
+        try:
+            readings = decoder.decode(msg.arbitration_id, msg.data, is_extended=msg.is_extended_id,
+                                      is_remote=msg.is_remote_frame, is_error=msg.is_error_frame)  # fmt: skip
+        except FrameError as error:
+            result.rejected[error.reason] += 1
+            continue
+        except Exception as error:  # an escape, whatever it is
+            result.escape(f"{type(error).__name__}: {error} on {msg}")
+            continue
+        result.accepted += 1
+        problem = oracle.check(msg, readings)
+        if problem:
+            result.escape(problem)
+    return result
+
+
+def _take(source: Iterator[Any], n: int) -> Iterator[Any]:
+    for _ in range(n):
+        yield next(source)
+
+
+# --- serial ---------------------------------------------------------------------------------------
+
+
+def serial_stream(rng: random.Random, originals: dict[bytes, int]) -> Iterator[bytes]:
+    """Chunks (1–64 bytes) of a stream of valid frames, their mutations, NMEA sentences and garbage.
+
+    ``originals`` collects every valid frame generated, mutated or not (bytes → its count).
+    """
+    seq = Counter[int]()
+    pending = bytearray()
+    while True:
+        while len(pending) < 64:
+            pick = rng.random()
+            batch = _batch(rng)
+            frames = serial_codec.encode_sensor_frames(batch, seq[1] % 256, seq[2] % 256)
+            seq.update((1, 2))
+            for frame in frames:  # a mutation may leave a frame whole (bytes added after it)
+                originals[frame] = originals.get(frame, 0) + 1
+            if pick < 0.5:
+                pending += b"".join(frames)
+            elif pick < 0.8:
+                pending += _mutate(rng.choice(frames), rng)
+            elif pick < 0.9:
+                pending += nmea_sentence(rng)
+            else:
+                pending += rng.randbytes(rng.randrange(1, 24))
+        size = rng.randrange(1, 65)
+        yield bytes(pending[:size])
+        del pending[:size]
+
+
+def _check_binary(frame: serial_codec.BinaryFrame, originals: dict[bytes, int], result: Result) -> str | None:
+    payload = bytes(frame.payload)
+    if len(payload) != serial_codec.PAYLOAD_LEN.get(frame.type, -1):
+        return f"accepted a frame of TYPE {frame.type} with {len(payload)} payload bytes"
+    header = bytes((len(payload), frame.type, frame.seq))
+    wire = serial_codec.SYNC + header + payload + crc16_ccitt_false(header + payload).to_bytes(2, "little")
+    if wire not in originals:
+        result.collisions += 1  # passed the CRC-16 by chance: a valid frame, not an escape
+    return None
+
+
+def fuzz_serial_binary(n: int, seed: int) -> Result:
+    result, deframer, originals = Result("serial-binary"), serial_codec.BinaryDeframer(), {}
+    for chunk in _take(serial_stream(_rng(seed, "serial-binary"), originals), n):
+        result.inputs += 1
+        _feed_binary(deframer.feed(chunk), originals, result)
+        result.max_buffer = max(result.max_buffer, deframer.pending)
+        if deframer.pending > serial_codec.MAX_FRAME:
+            result.escape(f"deframer holds {deframer.pending} bytes")
+    return result
+
+
+def _feed_binary(items: list[Any], originals: dict[bytes, int], result: Result) -> int:
+    readings = 0
+    for item in items:
+        if isinstance(item, FrameError):
+            result.rejected[item.reason] += 1
+            continue
+        try:
+            decoded = serial_codec.decode_sensor_frame(item)
+        except FrameError as error:
+            result.rejected[error.reason] += 1
+            continue
+        except Exception as error:  # an escape, whatever it is
+            result.escape(f"{type(error).__name__}: {error}")
+            continue
+        result.accepted += 1
+        readings += len(decoded)
+        problem = _check_binary(item, originals, result)
+        if problem:
+            result.escape(problem)
+    return readings
+
+
+def ascii_stream(rng: random.Random) -> Iterator[bytes]:
+    """Chunks (1–16 bytes) of MaxBotix readings, their mutations and garbage."""
+    pending = bytearray()
+    while True:
+        while len(pending) < 16:
+            token = b"R%03d\r" % rng.randrange(766)
+            pick = rng.random()
+            pending += token if pick < 0.6 else _mutate(token, rng) if pick < 0.9 else rng.randbytes(rng.randrange(9))
+        size = rng.randrange(1, 17)
+        yield bytes(pending[:size])
+        del pending[:size]
+
+
+def fuzz_serial_ascii(n: int, seed: int) -> Result:
+    result, deframer = Result("serial-ascii"), serial_codec.MaxbotixDeframer()
+    for chunk in _take(ascii_stream(_rng(seed, "serial-ascii")), n):
+        result.inputs += 1
+        for item in deframer.feed(chunk):
+            try:
+                if isinstance(item, FrameError):
+                    raise item
+                value = serial_codec.parse_maxbotix(item)
+            except FrameError as error:
+                result.rejected[error.reason] += 1
+                continue
+            except Exception as error:  # an escape, whatever it is
+                result.escape(f"{type(error).__name__}: {error}")
+                continue
+            result.accepted += 1
+            token = bytes(item)
+            if not (len(token) == 5 and token[:1] == b"R" and token[1:4].isdigit() and token[4:] == b"\r"):
+                result.escape(f"accepted {token!r}")
+            elif int(token[1:4]) != value:
+                result.escape(f"{token!r} read as {value}")
+        result.max_buffer = max(result.max_buffer, deframer.pending)
+        if deframer.pending > 16:
+            result.escape(f"deframer holds {deframer.pending} bytes")
+    return result
+
+
+# --- MAVLink --------------------------------------------------------------------------------------
+
+
+def mavlink_inputs(rng: random.Random, originals: set[bytes]) -> Iterator[tuple[bytes, bool]]:
+    """``(datagram, from_peer)``: the peer's valid messages (ranges < 400 cm), their mutations,
+    truncated and joined packets, system 42's traffic (from another sender) and garbage."""
+    peer, foreign = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1), foreign_mavlink()
+    time_ms = 0
+    pool: list[bytes] = []
+    while True:
+        if not pool:
+            time_ms += 100
+            batch = _batch(rng)
+            batch = SensorBatch(tuple(r % _MAV_PEER_MAX_CM for r in batch.ranges_cm), batch.position, batch.heading)  # type: ignore[arg-type]
+            pool = [bytes(msg.pack(peer)) for msg in encode_sensor_messages(batch, time_ms)]
+            originals.update(pool)  # a mutation may leave a packet whole (bytes added after it)
+            peer.seq = (peer.seq + 1) % 256
+        pick = rng.random()
+        if pick < 0.4:
+            yield pool.pop(0), True
+        elif pick < 0.7:
+            yield _mutate(pool.pop(0), rng), True
+        elif pick < 0.85:
+            yield mavlink_foreign(rng, foreign), False
+        else:
+            yield (b"\xfd" if rng.random() < 0.5 else b"") + rng.randbytes(rng.randrange(1, 64)), True
+
+
+class MavlinkOracle:
+    """The fuzzer's own checks of an accepted MAVLink message."""
+
+    def __init__(self, originals: set[bytes]) -> None:
+        self.originals = originals
+
+    def check(self, msg: Any, readings: list[Any], result: Result) -> str | None:
+        if msg.get_srcSystem() != 1 or msg.get_type() not in _MAV_SENSORS:
+            return f"accepted {msg.get_type()} of system {msg.get_srcSystem()}"
+        if any(getattr(r, "range_cm", 0) >= _MAV_PEER_MAX_CM and r.range_cm != 0xFFFF for r in readings):
+            return f"accepted a foreign range {readings}"
+        if bytes(msg.get_msgbuf()) not in self.originals:
+            result.collisions += 1
+        return None
+
+
+def fuzz_mavlink(n: int, seed: int) -> Result:
+    result, originals = Result("mavlink"), set[bytes]()
+    mav = mavlink2.MAVLink(None)
+    mav.robust_parsing = True
+    decoder, oracle = MavlinkSensorDecoder(1), MavlinkOracle(originals)
+    valid = 0
+    for datagram, from_peer in _take(mavlink_inputs(_rng(seed, "mavlink"), originals), n):
+        result.inputs += 1
+        valid += from_peer and datagram in originals
+        try:
+            messages = mav.parse_buffer(datagram) or []
+        except Exception as error:  # an escape, whatever it is
+            result.escape(f"parser: {type(error).__name__}: {error}")
+            continue
+        _decode_mavlink(messages, decoder, oracle, result)
+        result.max_buffer = max(result.max_buffer, mav.buf_len())
+        if mav.buf_len() > 2 * 280:
+            result.escape(f"parser holds {mav.buf_len()} bytes")
+    result.lost = max(0, valid - result.accepted)
+    return result
+
+
+def _decode_mavlink(messages: list[Any], decoder: MavlinkSensorDecoder, oracle: MavlinkOracle, result: Result) -> int:
+    readings = 0
+    for msg in messages:
+        try:
+            decoded = decoder.decode(msg)
+        except FrameError as error:
+            result.rejected[error.reason] += 1
+            continue
+        except Exception as error:  # an escape, whatever it is
+            result.escape(f"{type(error).__name__}: {error}")
+            continue
+        if not decoded:
+            continue
+        result.accepted += 1
+        readings += len(decoded)
+        problem = oracle.check(msg, decoded, result)
+        if problem:
+            result.escape(problem)
+    return readings
+
+
+# --- the links ------------------------------------------------------------------------------------
+
+
+def _poll_link(link: Any, result: Result, expected: int | None) -> list[Any]:
+    """Poll once; the readings. Checks the link's own counters add up, and (with ``expected``) the count."""
+    before = sum(link.accepted.values())
+    try:
+        readings = link.poll()
+    except Exception as error:  # an escape, whatever it is
+        result.escape(f"poll raised {type(error).__name__}: {error}")
+        return []
+    if sum(link.accepted.values()) - before != len(readings):
+        result.escape("link counters: accepted does not match the readings returned")
+    if expected is not None and len(readings) != expected:
+        result.escape(f"poll returned {len(readings)} readings, {expected} were waiting")
+    return readings
+
+
+def fuzz_can_link(n: int, seed: int) -> Result:
+    """A second node sends the CAN inputs on ``virtual``; every poll must return what the decoder accepts."""
+    result, channel = Result("can-link"), f"pqlf-fuzz-{seed}-{time.monotonic_ns()}"
+    link = open_link(f"can:virtual:{channel}")
+    sender = can.Bus(interface="virtual", channel=channel)
+    reference = can_codec.CanSensorDecoder()
+    try:
+        source = can_inputs(_rng(seed, "can-link"))
+        while result.inputs < n:
+            expected = 0
+            for msg in _take(source, min(BATCH, n - result.inputs)):
+                result.inputs += 1
+                try:
+                    sender.send(msg, timeout=0)
+                except can.CanError:  # the controller's queue is full: it does not drain what arrives
+                    result.escape("the controller's receive queue filled up (frames left waiting)")
+                    return result
+                expected += _reference_can(reference, msg)
+            readings = _poll_link(link, result, expected)
+            result.accepted += len(readings)
+            if _poll_link(link, result, None):
+                result.escape("frames left waiting after a poll (the queue was not drained)")
+    finally:
+        sender.shutdown()
+        link.close()
+    result.rejected.update(link.rejected)
+    return result
+
+
+def _reference_can(decoder: can_codec.CanSensorDecoder, msg: can.Message) -> int:
+    """Readings a correct link returns for ``msg`` (the bus filter passes only sensor ids)."""
+    if msg.is_extended_id or msg.arbitration_id not in _SENSOR_IDS:
+        return 0
+    try:
+        return len(decoder.decode(msg.arbitration_id, msg.data, is_remote=msg.is_remote_frame))
+    except FrameError:
+        return 0
+
+
+def fuzz_serial_link(n: int, seed: int) -> Result:
+    """The serial inputs written into ``loop://`` and polled by the controller's serial link."""
+    result, originals = Result("serial-link"), dict[bytes, int]()
+    link = open_link("serial:loop://")
+    port = link.ports["main"]  # type: ignore[attr-defined]
+    reference = serial_codec.BinaryDeframer()
+    shadow = Result("reference")
+    try:
+        source = serial_stream(_rng(seed, "serial-link"), originals)
+        while result.inputs < n:
+            data = bytearray()
+            for chunk in _take(source, min(BATCH, n - result.inputs)):
+                result.inputs += 1
+                data += chunk
+            port.write(bytes(data))
+            expected = _feed_binary(reference.feed(bytes(data)), originals, shadow)
+            readings = _poll_link(link, result, expected)
+            result.accepted += len(readings)
+    finally:
+        link.close()
+    result.escapes += shadow.escapes
+    result.examples += shadow.examples
+    result.collisions = shadow.collisions
+    result.rejected.update(link.rejected)
+    return result
+
+
+def fuzz_mavlink_link(n: int, seed: int) -> Result:
+    """Datagrams from the peer's socket and a foreign sender's, in batches, into a ``udpin`` link.
+
+    ``lost``: intact peer sensor packets sent minus readings accepted (a rough availability figure).
+    """
+    result, originals = Result("mavlink-link"), set[bytes]()
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    link = open_link(f"mavlink:udpin:127.0.0.1:{port}")
+    fd = link.connection.port.fileno()  # type: ignore[attr-defined]
+    senders = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    valid = 0
+    try:
+        source = mavlink_inputs(_rng(seed, "mavlink-link"), originals)
+        while result.inputs < n:
+            for datagram, from_peer in _take(source, min(BATCH, n - result.inputs)):
+                result.inputs += 1
+                valid += from_peer and datagram in originals
+                senders[0 if from_peer else 1].sendto(datagram, ("127.0.0.1", port))
+            result.accepted += _drain_udp(link, fd, result)
+    finally:
+        for sock in senders:
+            sock.close()
+        link.close()
+    result.lost = max(0, valid - result.accepted)
+    result.rejected.update(link.rejected)
+    return result
+
+
+def _drain_udp(link: Any, fd: int, result: Result) -> int:
+    """Poll until the socket stays quiet for 2 ms; checks every reading returned."""
+    accepted = 0
+    while select.select([fd], [], [], 0.002)[0]:
+        for reading in _poll_link(link, result, None):
+            accepted += 1
+            if getattr(reading, "range_cm", 0) >= _MAV_PEER_MAX_CM and reading.range_cm != 0xFFFF:
+                result.escape(f"a foreign reading accepted: {reading}")
+    return accepted
+
+
+RUNNERS: Final[dict[str, Callable[[int, int], Result]]] = {
+    "can": fuzz_can,
+    "serial-binary": fuzz_serial_binary,
+    "serial-ascii": fuzz_serial_ascii,
+    "mavlink": fuzz_mavlink,
+    "can-link": fuzz_can_link,
+    "serial-link": fuzz_serial_link,
+    "mavlink-link": fuzz_mavlink_link,
+}
+
+
+def run(target: str, n: int, seed: int) -> Result:
+    started = time.perf_counter()
+    result = RUNNERS[target](n, seed)
+    result.seconds = round(time.perf_counter() - started, 2)
+    return result
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m hil.fuzz", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--inputs", type=int, default=1_000_000, metavar="N", help="inputs per target (default 10^6)")
+    parser.add_argument("--seed", type=int, default=0, metavar="N", help="seed (default 0)")
+    parser.add_argument("--targets", nargs="+", choices=TARGETS, default=list(TARGETS), metavar="T",
+                        help=f"targets (default all: {', '.join(TARGETS)})")  # fmt: skip
+    parser.add_argument("--json", type=Path, default=Path("build/fuzz/fuzz.json"), metavar="FILE",
+                        help="the report (default build/fuzz/fuzz.json)")  # fmt: skip
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Exit 0 with no escape anywhere, 1 otherwise, 2 for bad arguments."""
+    args = build_parser().parse_args(argv)
+    if args.inputs < 1 or args.seed < 0:
+        print("error: --inputs must be positive and --seed non-negative", file=sys.stderr)
+        return 2
+    results = []
+    for target in args.targets:
+        result = run(target, args.inputs, args.seed)
+        results.append(result)
+        print(f"{target:14} {result.inputs:>9} inputs  {result.accepted:>8} accepted  escapes {result.escapes}  "
+              f"collisions {result.collisions}  lost {result.lost}  {result.seconds:.1f} s", flush=True)  # fmt: skip
+        for example in result.examples:
+            print(f"    escape: {example}", flush=True)
+    escapes = sum(r.escapes for r in results)
+    report = {"seed": args.seed, "inputs_per_target": args.inputs, "escapes": escapes,
+              "targets": [r.to_dict() for r in results]}  # fmt: skip
+    write_json_atomic(args.json, report)
+    print(f"{'0 escapes' if not escapes else f'{escapes} ESCAPES'}; wrote {args.json}", flush=True)
+    return 0 if not escapes else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

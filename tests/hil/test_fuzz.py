@@ -1,0 +1,48 @@
+"""The slice of ``make fuzz`` in ``make test``: 15,000 inputs per target (1.5 %), 0 escapes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from hil.fuzz import TARGETS, main, run
+
+pytestmark = pytest.mark.usefixtures("no_leaks")
+
+SLICE = 15_000
+PENDING = {"can-link": "fixed on branch `links`: a foreign id ends the drain, frames are left waiting (issue 15.1)"}
+
+
+def _params() -> list[object]:
+    return [pytest.param(t, marks=[pytest.mark.xfail(strict=True, reason=PENDING[t])] if t in PENDING else [])
+            for t in TARGETS]  # fmt: skip
+
+
+@pytest.mark.parametrize("target", _params())
+def test_fuzzing_finds_no_escape(target: str) -> None:
+    result = run(target, SLICE, seed=0)
+    assert result.inputs == SLICE and result.accepted > 0 and sum(result.rejected.values()) > 0
+    assert result.escapes == 0, result.examples
+
+
+def test_the_same_seed_fuzzes_the_same_inputs() -> None:
+    first, again = run("serial-binary", 3000, seed=7), run("serial-binary", 3000, seed=7)
+    assert (first.accepted, first.rejected) == (again.accepted, again.rejected)
+    assert run("serial-binary", 3000, seed=8).rejected != first.rejected
+
+
+def test_the_fuzzer_catches_a_decoder_that_accepts_a_bad_frame(monkeypatch: pytest.MonkeyPatch) -> None:
+    from controller.codecs import can_codec
+
+    monkeypatch.setattr(can_codec.FrameLayout, "checksum", lambda self, data: data[7])  # a decoder with no CRC check
+    assert run("can", 3000, seed=0).escapes > 0
+
+
+def test_the_cli_prints_a_summary_and_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    target = tmp_path / "fuzz" / "fuzz.json"
+    assert main(["--inputs", "500", "--targets", "can", "serial-ascii", "--json", str(target)]) == 0
+    report = json.loads(target.read_text())
+    assert report["escapes"] == 0 and [t["target"] for t in report["targets"]] == ["can", "serial-ascii"]
+    assert "0 escapes" in capsys.readouterr().out
