@@ -28,6 +28,7 @@ packet). ``accepted`` counts frames for a decoder, readings for a link.
 from __future__ import annotations
 
 import argparse
+import itertools
 import random
 import select
 import socket
@@ -54,12 +55,10 @@ from hil.wire import can_foreign, foreign_mavlink, mavlink_foreign, nmea_sentenc
 DECODERS: Final = ("can", "serial-binary", "serial-ascii", "mavlink")
 LINKS: Final = ("can-link", "serial-link", "mavlink-link")
 TARGETS: Final = (*DECODERS, *LINKS)
-BATCH: Final = 64
-"""Inputs sent to a link between two polls."""
+BATCH: Final = 64  # inputs sent to a link between two polls
 _SENSOR_IDS: Final = frozenset(can_codec.frame_id(name) for name in can_codec.SENSOR_FRAMES)
 _DB: Final = can_codec.database()
-_MAV_PEER_MAX_CM: Final = 400
-"""Peer ranges stay below this, foreign ones above: a foreign reading accepted shows in the values."""
+_MAV_PEER_MAX_CM: Final = 400  # peer ranges below, foreign ones above: a foreign reading shows in the values
 _MAV_SENSORS: Final = frozenset({"DISTANCE_SENSOR", "LOCAL_POSITION_NED", "ATTITUDE"})
 
 
@@ -183,11 +182,8 @@ class CanOracle:
 
 
 def _can_values(readings: list[Any]) -> list[float]:
-    values: list[float] = []
-    for r in readings:
-        values.extend((r.range_cm,) if hasattr(r, "range_cm") else (r.north_m, r.east_m) if hasattr(r, "north_m")
-                      else (r.heading_rad,))  # fmt: skip
-    return [round(v, 6) for v in values]
+    fields = ("range_cm", "north_m", "east_m", "heading_rad")
+    return [round(float(getattr(r, f)), 6) for r in readings for f in fields if hasattr(r, f)]
 
 
 def _cantools_values(frame_id: int, decoded: dict[str, Any]) -> list[float]:
@@ -217,8 +213,7 @@ def fuzz_can(n: int, seed: int) -> Result:
 
 
 def _take(source: Iterator[Any], n: int) -> Iterator[Any]:
-    for _ in range(n):
-        yield next(source)
+    return itertools.islice(source, n)
 
 
 # --- serial ---------------------------------------------------------------------------------------

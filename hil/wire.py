@@ -119,8 +119,8 @@ def _foreign_message(rng: random.Random) -> mavlink2.MAVLink_message:
     kind = rng.randrange(4)
     ms = rng.randrange(2**32)
     if kind == 0:
-        orientation = rng.choice((0, 2, 6))  # forward, right, left: the robot's own sonars
-        return mavlink2.MAVLink_distance_sensor_message(ms, 0, 765, rng.randrange(766), 1, 0, orientation, 255)
+        orientation = rng.choice((0, 2, 6))  # the robot's own sonars; 400-765 cm, above what the fuzzer's peer sends
+        return mavlink2.MAVLink_distance_sensor_message(ms, 0, 765, rng.randrange(400, 766), 1, 0, orientation, 255)
     if kind == 1:
         return mavlink2.MAVLink_local_position_ned_message(ms, rng.uniform(-50, 50), rng.uniform(-50, 50), 0, 0, 0, 0)
     if kind == 2:
