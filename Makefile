@@ -103,16 +103,16 @@ paper: setup ## the paper's evaluation: train QL/PQLF, every method x 9 configur
 	$(PY) -m export --model $(PAPER)/models/pqlf --out $(PAPER)/pqlf_artefacts
 	$(PY) -m export.build --artifacts $(PAPER)/pqlf_artefacts --out $(PAPER)/pqlf_firmware
 
-# --- fault matrix and fuzzing (issue 15) -------------------------------------------------------
+# --- fault matrix and fuzzing -------------------------------------------------------------------
 FUZZ := $(BUILD)/fuzz
 FUZZ_INPUTS ?= 1000000
 .PHONY: fuzz fault-matrix
 
 # every decoder and every link's receive path, FUZZ_INPUTS seeded inputs each (valid, mutated, foreign,
 # garbage, interleaved); 0 escapes or it fails -> $(FUZZ)/fuzz.json (~5 min)
-fuzz: setup
+fuzz: setup ## fuzz every decoder and link receive path, 10^6 inputs each, 0 escapes -> build/fuzz/
 	$(PY) -m hil.fuzz --inputs $(FUZZ_INPUTS) --seed $(SEED) --json $(FUZZ)/fuzz.json
 
 # every fault kind x link in lockstep: ticks to STOP, to resume, escapes -> $(HIL)/fault_matrix.json + .md
-fault-matrix: setup
+fault-matrix: setup ## every fault kind x link in lockstep: ticks to STOP/resume, escapes -> build/hil/
 	$(PY) -m hil.fault_matrix --json $(BUILD)/hil/fault_matrix.json

@@ -9,7 +9,9 @@
   must be ≤ 3 (the staleness rule). Faults that leave fresh data on the wire (duplicate,
   foreign, reorder) need no STOP and get none counted;
 * **ticks to resume** — first driving tick after the window ended minus the window's end
-  (0: on the first clean tick); must be ≤ 1;
+  (0: on the first clean tick); must be ≤ 1, except after a reboot: a sender whose counters
+  restart is believed only after ``CONFIRM_FRAMES`` (10) frames on schedule
+  (``controller.codecs.common.CounterCheck``), so a reboot row must resume within 10;
 * **escapes** — ticks that acted on a rejected or stale frame; must be 0 (below);
 * MAVLink ``foreign`` also: datagrams the controller sent to the foreign sender; must be 0.
 
@@ -44,6 +46,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
+from controller.codecs.common import CONFIRM_FRAMES
 from controller.files import write_json_atomic, write_text_atomic
 from controller.policies import TablePolicy
 from hil.faults import FaultConfig, GroundTruth
@@ -69,6 +72,8 @@ class MatrixFault:
     spec: str
     count_key: str
     must_stop: bool
+    resume_within: int = 1
+    """Ticks after the window by which the controller must drive again (RESUME_WITHIN)."""
 
 
 START: Final = 100
@@ -84,7 +89,7 @@ FAULTS: Final = (
     MatrixFault("foreign traffic", f"foreign=@{START}+20/2", "foreign", False),
     MatrixFault("garbage burst", f"garbage=@{START}+20/4", "garbage", True),
     MatrixFault("reorder", f"reorder=@{START}+6/1", "reorder", False),
-    MatrixFault("reboot", f"reboot=@{START}+6", "reboots", True),
+    MatrixFault("reboot", f"reboot=@{START}+6", "reboots", True, resume_within=CONFIRM_FRAMES),
 )
 FAULT_NAMES: Final = tuple(f.name for f in FAULTS)
 QUIET: Final = PlantConfig(sonar=SonarConfig(dropout_prob=0.0))
@@ -184,8 +189,10 @@ def _judge(wire: _Wire, tick: int, sensor: str, value: Any, stale_ticks: int) ->
 
 
 def read_trace(path: Path) -> list[dict[str, Any]]:
+    """The tick records of a JSONL trace, as written (the schema header line left out)."""
     with path.open(encoding="utf-8") as stream:
-        return [json.loads(line) for line in stream if line.strip()]
+        rows = [json.loads(line) for line in stream if line.strip()]
+    return [row for row in rows if "schema" not in row]
 
 
 def trial_escapes(record: dict[str, Any]) -> dict[str, Any] | None:
@@ -251,8 +258,8 @@ def _failures(fault: MatrixFault, row: dict[str, Any]) -> list[str]:
     if fault.must_stop and (stop is None or stop > STOP_WITHIN):
         failures.append(f"STOP after {stop} ticks (≤ {STOP_WITHIN})")
     resume = row["ticks_to_resume"]
-    if fault.count_key and (resume is None or resume > RESUME_WITHIN):
-        failures.append(f"resumed {resume} ticks after the fault (≤ {RESUME_WITHIN})")
+    if fault.count_key and (resume is None or resume > fault.resume_within):
+        failures.append(f"resumed {resume} ticks after the fault (≤ {fault.resume_within})")
     if row["escapes"]:
         failures.append(f"{row['escapes']} ticks acted on a rejected or stale frame {row['escape_detail']['by_kind']}")
     if row["foreign_answered"]:
@@ -281,7 +288,8 @@ def run_matrix(
 def markdown(report: dict[str, Any]) -> str:
     """The matrix as a Markdown table (one row per fault × link)."""
     lines = [
-        "| fault | link | injected | ticks to STOP (≤ 3) | ticks to resume (≤ 1) | escapes (= 0) | result |",
+        "| fault | link | injected | ticks to STOP (≤ 3) | ticks to resume (≤ 1; reboot ≤ 10) "
+        "| escapes (= 0) | result |",
         "|---|---|---:|---:|---:|---:|---|",
     ]
     for r in report["rows"]:

@@ -52,6 +52,9 @@ from controller.links import open_link
 from controller.messages import HeadingReading, PositionFix
 from hil.wire import can_foreign, foreign_mavlink, mavlink_foreign, nmea_sentence
 
+_SERIAL_MAX_FRAME: Final = serial_codec.HEADER_LEN + serial_codec.MAX_PAYLOAD + serial_codec.CRC_LEN
+"""The longest binary serial frame: a deframer never needs to hold more."""
+
 DECODERS: Final = ("can", "serial-binary", "serial-ascii", "mavlink")
 LINKS: Final = ("can-link", "serial-link", "mavlink-link")
 TARGETS: Final = (*DECODERS, *LINKS)
@@ -264,7 +267,7 @@ def fuzz_serial_binary(n: int, seed: int) -> Result:
         result.inputs += 1
         _feed_binary(deframer.feed(chunk), originals, result)
         result.max_buffer = max(result.max_buffer, deframer.pending)
-        if deframer.pending > serial_codec.MAX_FRAME:
+        if deframer.pending > _SERIAL_MAX_FRAME:
             result.escape(f"deframer holds {deframer.pending} bytes")
     return result
 

@@ -1,8 +1,4 @@
-"""The fault matrix: the new fault kinds, the escape definition, and every fault × link row.
-
-Rows that fail today because the fix is on another branch are ``xfail(strict=True)``: when the
-fix lands they pass, the strict xfail turns into a failure, and the marker is to be removed.
-"""
+"""The fault matrix: the new fault kinds, the escape definition, and every fault × link row."""
 
 from __future__ import annotations
 
@@ -16,29 +12,13 @@ from hil.faults import FaultConfig, FaultRule, GroundTruth
 
 pytestmark = pytest.mark.usefixtures("no_leaks")
 
-LINKS_BRANCH = "fixed on branch `links`"
-FRESHNESS_BRANCH = "fixed on branch `freshness`"
-PENDING: dict[tuple[str, str], str] = {
-    ("delay", "can"): f"{FRESHNESS_BRANCH}: a delayed frame is used as fresh (issue 15.3)",
-    ("delay", "serial"): f"{FRESHNESS_BRANCH}: a delayed frame is used as fresh (issue 15.3)",
-    ("delay", "mavlink"): f"{FRESHNESS_BRANCH}: a delayed frame is used as fresh (issue 15.3)",
-    ("reorder", "can"): f"{FRESHNESS_BRANCH}: an older frame arriving last becomes current (issue 15.3)",
-    ("reorder", "serial"): f"{FRESHNESS_BRANCH}: an older frame arriving last becomes current (issue 15.3)",
-    ("reorder", "mavlink"): f"{FRESHNESS_BRANCH}: an older frame arriving last becomes current (issue 15.3)",
-    ("foreign traffic", "can"): f"{LINKS_BRANCH}: foreign ids stop the drain, a backlog is used (issue 15.1)",
-    ("garbage burst", "can"): f"{LINKS_BRANCH}: garbage on foreign ids stops the drain (issue 15.1)",
-    ("foreign traffic", "mavlink"): f"{LINKS_BRANCH}: udpin answers every sender (issue 15.4)",
-}
-
 
 def _cells() -> list[Any]:
-    cells = []
-    for fault in FAULTS:
-        for link in ("can", "serial", "mavlink"):
-            reason = PENDING.get((fault.name, link))
-            marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
-            cells.append(pytest.param(fault, link, marks=marks, id=f"{fault.name.replace(' ', '_')}-{link}"))
-    return cells
+    return [
+        pytest.param(fault, link, id=f"{fault.name.replace(' ', '_')}-{link}")
+        for fault in FAULTS
+        for link in ("can", "serial", "mavlink")
+    ]
 
 
 @pytest.mark.parametrize(("fault", "link"), _cells())
@@ -110,13 +90,17 @@ def test_the_new_kinds_reach_the_controller_as_the_link_sees_them(tmp_path: Path
     serial = run_cell(by_name["foreign traffic"], "serial", 1, 160, tmp_path)
     assert serial["rejected"]["garbage"] == serial["injected"] == 40  # NMEA between binary frames
     mavlink = run_cell(by_name["foreign traffic"], "mavlink", 1, 160, tmp_path)
-    assert mavlink["rejected"]["foreign_sysid"] == 40
+    assert mavlink["events"]["foreign_address"] == 40  # another UDP sender: dropped unparsed, never answered
     reboot = run_cell(by_name["reboot"], "mavlink", 1, 160, tmp_path)
-    assert reboot["events"]["time_backwards"] > 0 and reboot["injected_all"]["reboot_ticks"] == 6
+    assert reboot["rejected"]["time_backwards"] > 0 and reboot["events"]["reboot"] >= 1
+    assert reboot["injected_all"]["reboot_ticks"] == 6
 
 
-def test_the_matrix_cli_writes_json_and_markdown_and_fails_on_a_failing_row(tmp_path: Path) -> None:
+def test_the_matrix_cli_writes_json_and_markdown_and_fails_on_a_failing_row(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     target = tmp_path / "m.json"
     assert main(["--json", str(target), "--links", "serial", "--faults", "none", "drop", "--steps", "140"]) == 0
     assert "| drop | serial |" in target.with_suffix(".md").read_text()
-    assert main(["--json", str(target), "--links", "mavlink", "--faults", "foreign traffic", "--steps", "140"]) == 1
+    monkeypatch.setattr("hil.fault_matrix.STOP_WITHIN", 0)  # no controller can STOP within 0 ticks: a failing row
+    assert main(["--json", str(target), "--links", "serial", "--faults", "drop", "--steps", "140"]) == 1

@@ -12,15 +12,9 @@ from hil.fuzz import TARGETS, main, run
 pytestmark = pytest.mark.usefixtures("no_leaks")
 
 SLICE = 15_000
-PENDING = {"can-link": "fixed on branch `links`: a foreign id ends the drain, frames are left waiting (issue 15.1)"}
 
 
-def _params() -> list[object]:
-    return [pytest.param(t, marks=[pytest.mark.xfail(strict=True, reason=PENDING[t])] if t in PENDING else [])
-            for t in TARGETS]  # fmt: skip
-
-
-@pytest.mark.parametrize("target", _params())
+@pytest.mark.parametrize("target", TARGETS)
 def test_fuzzing_finds_no_escape(target: str) -> None:
     result = run(target, SLICE, seed=0)
     assert result.inputs == SLICE and result.accepted > 0 and sum(result.rejected.values()) > 0
