@@ -56,8 +56,8 @@ class MemoryBus(can.BusABC):
         return taken
 
 
-class MemoryPort:
-    """A serial :class:`~controller.links.serial_link.Port` in memory (``read`` never blocks)."""
+class _SentBytes:
+    """What the byte transports share: bytes fed in, writes counted (and kept when asked), taken as one unit."""
 
     def __init__(self, keep: bool = False) -> None:
         self._rx = b""
@@ -67,10 +67,6 @@ class MemoryPort:
 
     def feed(self, units: Sequence[bytes]) -> None:
         self._rx += b"".join(units)
-
-    def read(self, size: int = 1) -> bytes:
-        data, self._rx = self._rx[:size], self._rx[size:]
-        return data
 
     def write(self, data: bytes, /) -> int:
         self.sent_count += 1
@@ -86,26 +82,29 @@ class MemoryPort:
         """Nothing to release."""
 
 
-class MemoryMavfile(mavutil.mavfile):  # type: ignore[misc]
-    """A pymavlink connection in memory: the same parser path (``recv_match`` → ``parse_char``), no socket.
+class MemoryPort(_SentBytes):
+    """A serial :class:`~controller.links.serial_link.Port` in memory (``read`` never blocks)."""
+
+    def read(self, size: int = 1) -> bytes:
+        data, self._rx = self._rx[:size], self._rx[size:]
+        return data
+
+
+class MemoryMavfile(_SentBytes, mavutil.mavfile):  # type: ignore[misc]
+    """A pymavlink connection in memory: ``MavlinkLink``'s stream path (its own framer), no socket.
 
     Set up the way ``controller.links.mavlink_link.connect`` sets up a real one: its own
-    MAVLink 2 ``common`` parser, robust parsing, no dialect auto-switching.
+    MAVLink 2 ``common`` parser, robust parsing, no dialect auto-switching. (A UDP link parses
+    each datagram on its own; the framing work per message is the same.)
     """
 
     def __init__(self, sysid: int, compid: int, keep: bool = False) -> None:
-        super().__init__(None, "memory", source_system=sysid, source_component=compid, input=False)
+        mavutil.mavfile.__init__(self, None, "memory", source_system=sysid, source_component=compid, input=False)
+        _SentBytes.__init__(self, keep)
         self.mav = mavlink2.MAVLink(self, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         self.WIRE_PROTOCOL_VERSION = "2.0"
         self.first_byte = False
-        self._rx = b""
-        self.keep = keep
-        self.sent: list[bytes] = []
-        self.sent_count = 0
-
-    def feed(self, units: Sequence[bytes]) -> None:
-        self._rx += b"".join(units)
 
     def recv(self, n: int | None = None) -> bytes:
         if n is None:
@@ -113,19 +112,6 @@ class MemoryMavfile(mavutil.mavfile):  # type: ignore[misc]
         else:
             data, self._rx = self._rx[:n], self._rx[n:]
         return data
-
-    def write(self, buf: bytes) -> int:
-        self.sent_count += 1
-        if self.keep:
-            self.sent.append(bytes(buf))
-        return len(buf)
-
-    def take(self) -> list[bytes]:
-        taken, self.sent = self.sent, []
-        return [b"".join(taken)] if taken else []
-
-    def close(self) -> None:
-        """Nothing to release."""
 
 
 class ReadingInjector:
