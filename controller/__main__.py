@@ -27,7 +27,7 @@ from controller.cli_args import bounded_int, finite_float, output_file
 from controller.errors import LinkError, ModelError
 from controller.link import Link
 from controller.loop import Controller, ControllerConfig, LoopStats, MonotonicClock, run_loop
-from controller.messages import Mode, SteeringCommand
+from controller.messages import RANGE_MAX_CM, Mode, SteeringCommand
 from controller.policies import DEFAULT_MODEL_DIR, DEFAULT_POLICY, POLICY_NAMES, make_policy
 from controller.replay import REPLAY_SCHEME, open_replay
 from controller.sensor_state import DEFAULT_MAX_RANGE_CM
@@ -38,7 +38,7 @@ MAX_PERIOD_MS: Final = 60_000.0
 """Longest tick period accepted (a minute; the paper's is 100 ms)."""
 MAX_STATUS_S: Final = 86_400.0
 MAX_SPEED_MPS: Final = 100.0
-MAX_RANGE_FIELD_CM: Final = 0xFFFF
+MAX_RANGE_FIELD_CM: Final = RANGE_MAX_CM
 """The uint16 range field; 0xFFFF itself means "no measurement"."""
 
 _EXAMPLE = "python -m controller --link can:virtual:bench --goal 5,3 --trace build/trace.jsonl"

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim_stub.geometry import Boxes, FloatArray, boxes_gap
+from sim_stub.geometry import Boxes, FloatArray, boxes_gap, wrap_angle
 from sim_stub.grid import IntArray, OccupancyGrid, astar, largest_component, polyline_length, smooth_path
 
 ROBOT_RADIUS_M = 0.23
@@ -175,7 +175,7 @@ class Scenario:
         if path is None:
             raise ValueError("the goal cannot be reached from the start")
         movers = np.zeros((0, 2)) if mover_starts is None else np.asarray(mover_starts, dtype=np.float64)
-        heading = float((start_heading + math.pi) % (2 * math.pi) - math.pi)
+        heading = wrap_angle(float(start_heading))
         return _assemble(MapType.FREE, len(obstacles) + len(movers), seed, config, room_m, boxes, len(walls),
                          len(obstacles), grid, a, b, heading, movers.reshape(-1, 2), path, 0)  # fmt: skip
 

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim_stub.geometry import FloatArray
+from sim_stub.geometry import FloatArray, wrap_angle
 
 SONAR_ANGLES_DEG = (-90.0, 0.0, 90.0)
 """Mount angles of (left, front, right) relative to the heading, degrees clockwise."""
@@ -115,8 +115,8 @@ def noisy_position(
 
 
 def noisy_heading(heading: float, config: PoseSensorConfig, rng: np.random.Generator) -> float:
-    """The heading reading, radians clockwise from north in [-π, π)."""
+    """The heading reading, radians clockwise from north in (-π, π] (the controller's convention)."""
     if config.heading_sd_deg == 0.0:
         return heading
     h = heading + float(rng.standard_normal()) * math.radians(config.heading_sd_deg)
-    return (h + math.pi) % (2.0 * math.pi) - math.pi
+    return wrap_angle(h)
