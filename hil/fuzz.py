@@ -37,8 +37,9 @@ import time
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, TypeVar
 
 import can
 from pymavlink.dialects.v20 import common as mavlink2
@@ -49,6 +50,7 @@ from controller.codecs.mavlink_codec import MavlinkSensorDecoder, encode_sensor_
 from controller.errors import FrameError
 from controller.files import write_json_atomic
 from controller.links import open_link
+from controller.links.mavlink_framing import MavlinkFramer
 from controller.messages import HeadingReading, PositionFix
 from hil.wire import can_foreign, foreign_mavlink, mavlink_foreign, nmea_sentence
 
@@ -90,6 +92,20 @@ class Result:
         out["rejected"] = dict(sorted(self.rejected.items()))
         out["inputs_per_s"] = round(self.inputs / self.seconds) if self.seconds else None
         return out
+
+
+T = TypeVar("T")
+
+
+def _decode_or_count(result: Result, decode: Callable[[], T], where: str = "") -> T | None:
+    """``decode()``, or None after counting its :class:`FrameError` as a rejection or anything else as an escape."""
+    try:
+        return decode()
+    except FrameError as error:
+        result.rejected[error.reason] += 1
+    except Exception as error:  # an escape, whatever it is
+        result.escape(f"{type(error).__name__}: {error}{where}")
+    return None
 
 
 def _rng(seed: int, target: str) -> random.Random:
@@ -199,14 +215,10 @@ def fuzz_can(n: int, seed: int) -> Result:
     result, decoder, oracle = Result("can"), can_codec.CanSensorDecoder(), CanOracle()
     for msg in _take(can_inputs(_rng(seed, "can")), n):
         result.inputs += 1
-        try:
-            readings = decoder.decode(msg.arbitration_id, msg.data, is_extended=msg.is_extended_id,
-                                      is_remote=msg.is_remote_frame, is_error=msg.is_error_frame)  # fmt: skip
-        except FrameError as error:
-            result.rejected[error.reason] += 1
-            continue
-        except Exception as error:  # an escape, whatever it is
-            result.escape(f"{type(error).__name__}: {error} on {msg}")
+        decode = partial(decoder.decode, msg.arbitration_id, msg.data, is_extended=msg.is_extended_id,
+                         is_remote=msg.is_remote_frame, is_error=msg.is_error_frame)  # fmt: skip
+        readings = _decode_or_count(result, decode, f" on {msg}")
+        if readings is None:
             continue
         result.accepted += 1
         problem = oracle.check(msg, readings)
@@ -278,13 +290,8 @@ def _feed_binary(items: list[Any], originals: dict[bytes, int], result: Result) 
         if isinstance(item, FrameError):
             result.rejected[item.reason] += 1
             continue
-        try:
-            decoded = serial_codec.decode_sensor_frame(item)
-        except FrameError as error:
-            result.rejected[error.reason] += 1
-            continue
-        except Exception as error:  # an escape, whatever it is
-            result.escape(f"{type(error).__name__}: {error}")
+        decoded = _decode_or_count(result, partial(serial_codec.decode_sensor_frame, item))
+        if decoded is None:
             continue
         result.accepted += 1
         readings += len(decoded)
@@ -379,23 +386,21 @@ class MavlinkOracle:
 
 
 def fuzz_mavlink(n: int, seed: int) -> Result:
+    """Datagrams through the controller's own MAVLink path: each framed on its own, then decoded."""
     result, originals = Result("mavlink"), set[bytes]()
     mav = mavlink2.MAVLink(None)
     mav.robust_parsing = True
-    decoder, oracle = MavlinkSensorDecoder(1), MavlinkOracle(originals)
+    framer, decoder, oracle = MavlinkFramer(mav), MavlinkSensorDecoder(1), MavlinkOracle(originals)
     valid = 0
     for datagram, from_peer in _take(mavlink_inputs(_rng(seed, "mavlink"), originals), n):
         result.inputs += 1
         valid += from_peer and datagram in originals
         try:
-            messages = mav.parse_buffer(datagram) or []
+            messages = framer.datagram(datagram)
         except Exception as error:  # an escape, whatever it is
-            result.escape(f"parser: {type(error).__name__}: {error}")
+            result.escape(f"framer: {type(error).__name__}: {error}")
             continue
         _decode_mavlink(messages, decoder, oracle, result)
-        result.max_buffer = max(result.max_buffer, mav.buf_len())
-        if mav.buf_len() > 2 * 280:
-            result.escape(f"parser holds {mav.buf_len()} bytes")
     result.lost = max(0, valid - result.accepted)
     return result
 
@@ -403,14 +408,7 @@ def fuzz_mavlink(n: int, seed: int) -> Result:
 def _decode_mavlink(messages: list[Any], decoder: MavlinkSensorDecoder, oracle: MavlinkOracle, result: Result) -> int:
     readings = 0
     for msg in messages:
-        try:
-            decoded = decoder.decode(msg)
-        except FrameError as error:
-            result.rejected[error.reason] += 1
-            continue
-        except Exception as error:  # an escape, whatever it is
-            result.escape(f"{type(error).__name__}: {error}")
-            continue
+        decoded = _decode_or_count(result, partial(decoder.decode, msg))
         if not decoded:
             continue
         result.accepted += 1
