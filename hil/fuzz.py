@@ -4,7 +4,7 @@
 
 * decoders — ``can`` (:class:`~controller.codecs.can_codec.CanSensorDecoder`), ``serial-binary``
   (``BinaryDeframer`` + ``decode_sensor_frame``), ``serial-ascii`` (``MaxbotixDeframer`` +
-  ``parse_maxbotix``), ``mavlink`` (pymavlink's parser + ``MavlinkSensorDecoder``);
+  ``parse_maxbotix``), ``mavlink`` (the link's per-datagram ``MavlinkFramer`` + ``MavlinkSensorDecoder``);
 * links, as the controller opens them — ``can-link`` (python-can ``virtual``, filtered, with
   a second node sending), ``serial-link`` (pyserial ``loop://``), ``mavlink-link`` (``udpin`` on
   127.0.0.1, the peer and a foreign sender on ports of their own; bounded rate: batches).
@@ -21,8 +21,7 @@ again; serial, MAVLink: the frame is one the fuzzer sent intact, else a checksum
 passes every check, counted as ``collisions``); a buffer above its bound; a link whose counters
 do not add up (readings ≠ accepted) or that left frames waiting after a poll (the next poll
 returns more). Lost valid frames are availability, not safety: reported as ``lost`` (MAVLink:
-intact peer packets that gave no reading, e.g. swallowed by a parser still inside a garbage
-packet). ``accepted`` counts frames for a decoder, readings for a link.
+intact peer packets that gave no reading). ``accepted`` counts frames for a decoder, readings for a link.
 """
 
 from __future__ import annotations
@@ -44,6 +43,7 @@ from typing import Any, Final, TypeVar
 import can
 from pymavlink.dialects.v20 import common as mavlink2
 
+from controller.cli_args import bounded_int, output_file
 from controller.codecs import can_codec, serial_codec
 from controller.codecs.common import SensorBatch, crc8_sae_j1850, crc16_ccitt_false
 from controller.codecs.mavlink_codec import MavlinkSensorDecoder, encode_sensor_messages
@@ -565,11 +565,12 @@ def run(target: str, n: int, seed: int) -> Result:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m hil.fuzz", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--inputs", type=int, default=1_000_000, metavar="N", help="inputs per target (default 10^6)")
-    parser.add_argument("--seed", type=int, default=0, metavar="N", help="seed (default 0)")
+    parser.add_argument("--inputs", type=bounded_int(1), default=1_000_000, metavar="N",
+                        help="inputs per target (default 10^6)")  # fmt: skip
+    parser.add_argument("--seed", type=bounded_int(0), default=0, metavar="N", help="seed (default 0)")
     parser.add_argument("--targets", nargs="+", choices=TARGETS, default=list(TARGETS), metavar="T",
                         help=f"targets (default all: {', '.join(TARGETS)})")  # fmt: skip
-    parser.add_argument("--json", type=Path, default=Path("build/fuzz/fuzz.json"), metavar="FILE",
+    parser.add_argument("--json", type=output_file, default=Path("build/fuzz/fuzz.json"), metavar="FILE",
                         help="the report (default build/fuzz/fuzz.json)")  # fmt: skip
     return parser
 
@@ -577,9 +578,6 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Exit 0 with no escape anywhere, 1 otherwise, 2 for bad arguments."""
     args = build_parser().parse_args(argv)
-    if args.inputs < 1 or args.seed < 0:
-        print("error: --inputs must be positive and --seed non-negative", file=sys.stderr)
-        return 2
     results = []
     for target in args.targets:
         result = run(target, args.inputs, args.seed)

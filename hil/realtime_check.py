@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from controller.cli_args import output_file
 from controller.errors import ModelError
 from controller.files import write_json_atomic
 from controller.policies import DEFAULT_MODEL_DIR, POLICY_NAMES, make_policy
@@ -61,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--obstacles", type=int, default=50, help="obstacle elements (default 50)")
     parser.add_argument("--seed", type=int, default=0, help="scenario seed (default 0)")
     parser.add_argument("--faults", default="", help="fault spec (see python -m hil --help); default none")
-    parser.add_argument("--json", type=Path, help="write the figures as JSON")
+    parser.add_argument("--json", type=output_file, help="write the figures as JSON")
     return parser
 
 

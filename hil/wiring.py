@@ -193,16 +193,21 @@ class LinkPair:
         self.close()
 
 
+def _open_ends(controller_url: str, robot_url: str) -> tuple[Link[Any], Link[Any]]:
+    """The controller end, then the robot end (the first closed again if the second fails)."""
+    controller = open_link(controller_url, role="controller")
+    try:
+        return controller, open_link(robot_url, role="robot")
+    except BaseException:
+        controller.close()
+        raise
+
+
 def open_can_pair(channel: str | None = None) -> LinkPair:
     """Both ends on a fresh ``virtual`` channel (or ``channel``)."""
     name = channel or f"pqlf-hil-{os.getpid()}-{next(_channels)}"
     url = f"can:virtual:{name}"
-    controller = open_link(url, role="controller")
-    try:
-        robot = open_link(url, role="robot")
-    except BaseException:
-        controller.close()
-        raise
+    controller, robot = _open_ends(url, url)
     return LinkPair("can", controller, robot, url, url)
 
 
@@ -227,12 +232,7 @@ def open_mavlink_pair(port: int | None = None) -> LinkPair:
     port = port or free_udp_port()
     controller_url = f"mavlink:udpin:{LOOPBACK}:{port}"
     robot_url = f"mavlink:udpout:{LOOPBACK}:{port}"
-    controller = open_link(controller_url, role="controller")
-    try:
-        robot = open_link(robot_url, role="robot")
-    except BaseException:
-        controller.close()
-        raise
+    controller, robot = _open_ends(controller_url, robot_url)
     fds = _socket_fd(controller), _socket_fd(robot)
     udp = (fds[0], fds[1]) if fds[0] is not None and fds[1] is not None else None
     return LinkPair("mavlink", controller, robot, controller_url, robot_url, _udp_fds=udp)
