@@ -442,7 +442,7 @@ def fuzz_can_link(n: int, seed: int) -> Result:
     result, channel = Result("can-link"), f"pqlf-fuzz-{seed}-{time.monotonic_ns()}"
     link = open_link(f"can:virtual:{channel}")
     sender = can.Bus(interface="virtual", channel=channel)
-    reference = can_codec.CanSensorDecoder()
+    reference = can_codec.CanSensorDecoder(clock=lambda: link.rx_ticks + 1)  # dated as the link's next poll
     try:
         source = can_inputs(_rng(seed, "can-link"))
         while result.inputs < n:
