@@ -1,7 +1,9 @@
-"""``python -m training.rl --algo ql|pqlf --out DIR``: train tabular Q-learning or PQLF on the sim_stub environment.
+"""``python -m training.rl --algo ql|pqlf|pqlf-paper --out DIR``: train Q-learning or PQLF on the sim_stub environment.
 
+``pqlf`` is the project's tuned PQLF (:mod:`training.pqlf`), ``pqlf-paper`` the
+paper's recipe as literally as the paper allows (:mod:`training.pqlf_paper`).
 Writes into OUT: the model (``qtable.json`` for Q-learning; ``model.json``, a
-``DenseReluNetwork`` that ``python -m export`` takes, for PQLF), ``history.csv``
+``DenseReluNetwork`` that ``python -m export`` takes, for both PQLFs), ``history.csv``
 (per-episode reward and mean max Q), ``reward.png`` (Fig. 5), ``max_q.png``
 (Fig. 8), ``summary.json`` and ``checkpoint.*``. ``--resume`` continues from
 the checkpoint in OUT (same seed and config) up to ``--episodes``.
@@ -11,15 +13,16 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 from dataclasses import asdict, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from controller.files import write_json_atomic
 from controller.mlp import MODEL_FILENAME, DenseReluNetwork
-from training import pqlf, qlearning
+from training import pqlf, pqlf_paper, qlearning
 from training.rl_common import progress_bar, write_curves
 
 DEFAULT_PERCEPTRON = Path("build/artifacts/perceptron")
@@ -27,12 +30,14 @@ DEFAULT_PERCEPTRON = Path("build/artifacts/perceptron")
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m training.rl", description=__doc__.splitlines()[0])
-    parser.add_argument("--algo", choices=["ql", "pqlf"], required=True, help="tabular Q-learning or PQLF")
+    parser.add_argument("--algo", choices=["ql", "pqlf", "pqlf-paper"], required=True,
+                        help="tabular Q-learning, the tuned PQLF or the paper's PQLF recipe")  # fmt: skip
     parser.add_argument("--out", type=Path, required=True, help="output folder (model, curves, checkpoint)")
     parser.add_argument("--seed", type=int, default=0, help="run seed (episodes, exploration, init)")
     parser.add_argument("--episodes", type=int, help="training episodes (default: the config's)")
     parser.add_argument("--max-steps", type=int, help="decisions per episode before truncation")
-    parser.add_argument("--lr", type=float, help="learning rate (α for Q-learning, Adam step for PQLF)")
+    parser.add_argument("--lr", type=float, help="learning rate (α for Q-learning, Adam step for PQLF, "
+                        "gradient-descent step for pqlf-paper)")  # fmt: skip
     parser.add_argument("--gamma", type=float, help="discount factor per tick (default: the config's)")
     parser.add_argument("--epsilon", type=float, help="exploration rate (PQLF: on clear ticks; Q-learning's final ε)")
     parser.add_argument("--n-step", type=int, help="PQLF: ticks per TD target (n-step return)")
@@ -44,6 +49,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=DEFAULT_PERCEPTRON,
         help="PQLF: folder or file of the trained perceptron (model.json), the prior PQLF starts from",
     )
+    parser.add_argument("--configuration", help="pqlf-paper: train on one configuration only, e.g. regular100 "
+                        "(the paper's Fig. 5); default: the nine in turn")  # fmt: skip
     parser.add_argument("--resume", action="store_true", help="continue from OUT's checkpoint")
     parser.add_argument("--checkpoint-every", type=int, default=25, help="episodes between checkpoints")
     parser.add_argument("--no-plot", action="store_true", help="skip the PNG plots")
@@ -67,6 +74,18 @@ def pqlf_config(args: argparse.Namespace) -> pqlf.PqlfConfig:
     return replace(c, **{k: v for k, v in overrides.items() if v is not None})
 
 
+def paper_config(args: argparse.Namespace) -> pqlf_paper.PaperPqlfConfig:
+    """The paper's recipe with the CLI's overrides; raises ``SystemExit`` for a tuned-PQLF-only flag."""
+    tuned_only = {"--n-step": args.n_step, "--decision-hold": args.decision_hold,
+                  "--blocked-epsilon": args.blocked_epsilon}  # fmt: skip
+    given = [flag for flag, value in tuned_only.items() if value is not None]
+    if given:
+        raise SystemExit(f"pqlf-paper is one-step, tick by tick: {', '.join(given)} apply to --algo pqlf only")
+    overrides = {"episodes": args.episodes, "max_steps": args.max_steps, "learning_rate": args.lr,
+                 "gamma": args.gamma, "epsilon": args.epsilon, "configuration": args.configuration}  # fmt: skip
+    return replace(pqlf_paper.PaperPqlfConfig(), **{k: v for k, v in overrides.items() if v is not None})
+
+
 def load_perceptron(path: Path) -> DenseReluNetwork:
     return DenseReluNetwork.load(path)
 
@@ -79,25 +98,18 @@ def train_ql(args: argparse.Namespace) -> dict[str, Any]:
         state, header = qlearning.load_checkpoint(ckpt)
         config = replace(qlearning.QLearningConfig(**_tuples(header["config"])), episodes=config.episodes)
     started = time.perf_counter()
-    bar = progress_bar(config.episodes, state.episodes_done if state else 0, "q-learning", args.progress)
-
-    def on_episode(s: qlearning.QLearningState) -> None:
-        _tick(bar, s.history[-1])
-        if s.episodes_done % args.checkpoint_every == 0:
-            qlearning.save_checkpoint(s, config, args.seed, ckpt)
-
-    state = qlearning.train(config, args.seed, state, on_episode)
-    if bar is not None:
-        bar.close()
-    qlearning.save_checkpoint(state, config, args.seed, ckpt)
-    state.table.save(out / "qtable.json")
-    write_curves(state.history, out, "Q-learning", plots=not args.no_plot)
-    return qlearning.summary(state, config, args.seed, time.perf_counter() - started)
+    trained = _checkpointed(
+        args, config.episodes, state, "q-learning",
+        lambda on_episode: qlearning.train(config, args.seed, state, on_episode),
+        lambda s: qlearning.save_checkpoint(s, config, args.seed, ckpt),
+    )  # fmt: skip
+    trained.table.save(out / "qtable.json")
+    write_curves(trained.history, out, "Q-learning", plots=not args.no_plot)
+    return qlearning.summary(trained, config, args.seed, time.perf_counter() - started)
 
 
 def train_pqlf(args: argparse.Namespace) -> dict[str, Any]:
-    config, out = pqlf_config(args), args.out
-    ckpt = out / "checkpoint.npz"
+    config, ckpt = pqlf_config(args), args.out / "checkpoint.npz"
     state, perceptron = None, None
     if args.resume and ckpt.is_file():
         state, header = pqlf.load_checkpoint(ckpt)
@@ -105,27 +117,69 @@ def train_pqlf(args: argparse.Namespace) -> dict[str, Any]:
     else:
         perceptron = load_perceptron(args.perceptron)
     started = time.perf_counter()
-    bar = progress_bar(config.episodes, state.episodes_done if state else 0, "pqlf", args.progress)
+    trained = _checkpointed(
+        args, config.episodes, state, "pqlf",
+        lambda on_episode: pqlf.train(config, args.seed, perceptron, state, on_episode),
+        lambda s: pqlf.save_checkpoint(s, config, args.seed, ckpt),
+    )  # fmt: skip
+    network = pqlf.to_network(trained.params, trained.prior, config, args.seed, trained.episodes_done)
+    _write_q_network(args, network, trained.history, "PQLF")
+    return _rl_summary("pqlf", args.seed, trained, started, asdict(config))
 
-    def on_episode(s: pqlf.PqlfState) -> None:
+
+def train_paper(args: argparse.Namespace) -> dict[str, Any]:
+    config, ckpt = paper_config(args), args.out / "checkpoint.npz"
+    state, perceptron = None, None
+    if args.resume and ckpt.is_file():
+        state, stored, _ = pqlf_paper.load_checkpoint(ckpt)
+        config = replace(stored, episodes=config.episodes)
+    else:
+        perceptron = load_perceptron(args.perceptron)
+    started = time.perf_counter()
+    trained = _checkpointed(
+        args, config.episodes, state, "pqlf-paper",
+        lambda on_episode: pqlf_paper.train(config, args.seed, perceptron, state, on_episode),
+        lambda s: pqlf_paper.save_checkpoint(s, config, args.seed, ckpt),
+    )  # fmt: skip
+    network = pqlf_paper.to_network(trained.params, config, args.seed, trained.episodes_done)
+    _write_q_network(args, network, trained.history, "PQLF (paper's recipe)")
+    return _rl_summary(pqlf_paper.ALGO, args.seed, trained, started, asdict(config))
+
+
+S = TypeVar("S", qlearning.QLearningState, pqlf.PqlfState, pqlf_paper.PaperState)
+
+
+def _checkpointed(args: argparse.Namespace, episodes: int, state: S | None, desc: str,
+                  train: Callable[[Callable[[S], None]], S], save: Callable[[S], None]) -> S:  # fmt: skip
+    """Run ``train`` with a progress bar and a checkpoint every ``--checkpoint-every`` episodes and at the end."""
+    bar = progress_bar(episodes, state.episodes_done if state else 0, desc, args.progress)
+
+    def on_episode(s: S) -> None:
         _tick(bar, s.history[-1])
         if s.episodes_done % args.checkpoint_every == 0:
-            pqlf.save_checkpoint(s, config, args.seed, ckpt)
+            save(s)
 
-    state = pqlf.train(config, args.seed, perceptron, state, on_episode)
+    trained = train(on_episode)
     if bar is not None:
         bar.close()
-    pqlf.save_checkpoint(state, config, args.seed, ckpt)
-    network = pqlf.to_network(state.params, state.prior, config, args.seed, state.episodes_done)
+    save(trained)
+    return trained
+
+
+def _write_q_network(args: argparse.Namespace, network: DenseReluNetwork, history: list[Any], title: str) -> None:
     network.metadata["perceptron"] = str(args.perceptron)
-    network.save(out / MODEL_FILENAME)
-    write_curves(state.history, out, "PQLF", plots=not args.no_plot)
+    network.save(args.out / MODEL_FILENAME)
+    write_curves(history, args.out, title, plots=not args.no_plot)
+
+
+def _rl_summary(algo: str, seed: int, state: pqlf.PqlfState | pqlf_paper.PaperState, started: float,
+                config: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
     last = state.history[-50:]
-    return {"algo": "pqlf", "seed": args.seed, "episodes": state.episodes_done, "updates": state.updates,
+    return {"algo": algo, "seed": seed, "episodes": state.episodes_done, "updates": state.updates,
             "seconds": round(time.perf_counter() - started, 3),
             "last50_success": float(np.mean([r.success for r in last])) if last else None,
             "last50_reward": float(np.mean([r.reward for r in last])) if last else None,
-            "config": asdict(config), "time_note": "wall time; not part of any artefact hash"}  # fmt: skip
+            "config": config, "time_note": "wall time; not part of any artefact hash"}  # fmt: skip
 
 
 def _tuples(config: dict[str, Any]) -> dict[str, Any]:
@@ -141,7 +195,8 @@ def _tick(bar: Any, record: Any) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    summary = train_ql(args) if args.algo == "ql" else train_pqlf(args)
+    trainers = {"ql": train_ql, "pqlf": train_pqlf, "pqlf-paper": train_paper}
+    summary = trainers[args.algo](args)
     write_json_atomic(args.out / "summary.json", summary)
     print(
         f"{args.algo}: {summary['episodes']} episodes in {summary['seconds']} s; last 50 episodes: "
