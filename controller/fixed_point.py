@@ -12,9 +12,11 @@ identical to the C code:
    biases int32, weights are stored ``[out][in]``. The export proves that ``|acc|`` stays below
    2**31 for *every* input inside the clamp box (:attr:`FixedLayer.acc_bound`), and
    :meth:`FixedPointModel.from_dict` checks the proof again, so the C int32 sum never overflows.
-3. **Requantisation** (hidden layers): ``y = floor((acc · multiplier + 2**(shift-1)) / 2**shift)``
-   with a 64-bit product — rounding mode *round half up* (ties toward +∞). Then ReLU and
-   saturation in one clamp to ``[0, ACT_MAX]``: hidden activations are int16.
+3. **Requantisation** (hidden layers), per output unit ``o`` (per channel, as CMSIS-NN):
+   ``y = floor((acc · multiplier[o] + 2**(shift[o]-1)) / 2**shift[o])`` with a 64-bit product —
+   rounding mode *round half up* (ties toward +∞). Then ReLU and saturation in one clamp to
+   ``[0, ACT_MAX]``: hidden activations are int16. Each unit has its own weight scale, so a
+   unit with small weights keeps its resolution beside one with large weights.
 4. **Output layer**: no requantisation; the raw int32 accumulators are the outputs (real value
    = ``output · output_scale``). :meth:`FixedPointModel.predict` is their argmax, lowest index
    winning a tie (as ``numpy.argmax`` and ``pqlf_argmax``).
@@ -41,7 +43,8 @@ from controller.artifacts import FIXED_POINT_FILENAME as FIXED_POINT_FILENAME
 from controller.errors import ModelError
 from controller.files import canonical_json, load_model_json, write_text_atomic
 
-FIXED_POINT_FORMAT: Final = "pqlf-fixed/1"
+FIXED_POINT_FORMAT: Final = "pqlf-fixed/2"
+"""/2: one multiplier and shift per hidden unit (/1 had one per layer)."""
 
 WEIGHT_MIN: Final = -32768
 WEIGHT_MAX: Final = 32767
@@ -73,14 +76,14 @@ def argmax(values: Sequence[int]) -> int:
 
 @dataclass(frozen=True)
 class FixedLayer:
-    """One integer dense layer. ``multiplier``/``shift`` are ``None`` on the output layer."""
+    """One integer dense layer. ``multiplier``/``shift`` (one per output unit) are ``None`` on the output layer."""
 
     weight: tuple[tuple[int, ...], ...]
     """int16, ``[out][in]``."""
     bias: tuple[int, ...]
     """int32, in the accumulator's scale."""
-    multiplier: int | None
-    shift: int | None
+    multiplier: tuple[int, ...] | None
+    shift: tuple[int, ...] | None
 
     @property
     def n_in(self) -> int:
@@ -112,7 +115,7 @@ class FixedPointModel:
     model_sha256: str = ""
     """sha256 of the float ``model.json`` this was quantised from."""
     metadata: dict[str, Any] = field(default_factory=dict)
-    _hidden: tuple[tuple[tuple[tuple[int, ...], ...], tuple[int, ...], int, int, int], ...] = field(
+    _hidden: tuple[tuple[tuple[tuple[int, ...], ...], tuple[int, ...], tuple[tuple[int, int, int], ...]], ...] = field(
         init=False, repr=False, compare=False
     )
     _box: tuple[tuple[int, int], ...] = field(init=False, repr=False, compare=False)
@@ -121,7 +124,11 @@ class FixedPointModel:
     def __post_init__(self) -> None:
         self._validate()
         hidden = [
-            (layer.weight, layer.bias, layer.multiplier, layer.shift, 1 << (layer.shift - 1))
+            (
+                layer.weight,
+                layer.bias,
+                tuple((m, s, 1 << (s - 1)) for m, s in zip(layer.multiplier, layer.shift, strict=True)),
+            )
             for layer in self.layers[:-1]
             if layer.multiplier is not None and layer.shift is not None
         ]
@@ -167,8 +174,10 @@ class FixedPointModel:
         if not last:
             if layer.multiplier is None or layer.shift is None:
                 raise ModelError(f"layer {index}: hidden layers need a multiplier and a shift")
-            if not 0 <= layer.multiplier <= ACC_LIMIT or not 1 <= layer.shift <= 62:
-                raise ModelError(f"layer {index}: multiplier must be in [0, 2**31), shift in [1, 62]")
+            if len(layer.multiplier) != layer.n_out or len(layer.shift) != layer.n_out:
+                raise ModelError(f"layer {index}: one multiplier and one shift per output unit ({layer.n_out})")
+            if any(not 0 <= m <= ACC_LIMIT for m in layer.multiplier) or any(not 1 <= s <= 62 for s in layer.shift):
+                raise ModelError(f"layer {index}: multipliers must be in [0, 2**31), shifts in [1, 62]")
 
     # --- shape ------------------------------------------------------------------------------------
 
@@ -213,9 +222,9 @@ class FixedPointModel:
             for v, (low, high) in zip(self._checked_inputs(inputs), self._box, strict=True)
         ]
         mul = operator.mul
-        for weight, bias, multiplier, shift, half in self._hidden:
+        for weight, bias, requant in self._hidden:
             h = []
-            for row, b in zip(weight, bias, strict=True):
+            for row, b, (multiplier, shift, half) in zip(weight, bias, requant, strict=True):
                 q = ((b + sum(map(mul, row, x))) * multiplier + half) >> shift
                 h.append(0 if q < 0 else (ACT_MAX if q > ACT_MAX else q))
             x = h
@@ -250,7 +259,8 @@ class FixedPointModel:
                 "bias": "int32",
                 "accumulator": "int32 (worst case proven below 2**31)",
                 "hidden_activations": f"int16 0..{ACT_MAX} (ReLU + saturation)",
-                "requantisation": "floor((acc * multiplier + 2**(shift-1)) / 2**shift), 64-bit product",
+                "requantisation": "per output unit o: floor((acc * multiplier[o] + 2**(shift[o]-1)) / 2**shift[o]), "
+                "64-bit product",
                 "rounding": ROUNDING,
                 "outputs": "int32 raw accumulators; real value = output * output_scale",
             },
@@ -258,8 +268,8 @@ class FixedPointModel:
                 {
                     "weight": [list(row) for row in layer.weight],
                     "bias": list(layer.bias),
-                    "multiplier": layer.multiplier,
-                    "shift": layer.shift,
+                    "multiplier": None if layer.multiplier is None else list(layer.multiplier),
+                    "shift": None if layer.shift is None else list(layer.shift),
                 }
                 for layer in self.layers
             ],
@@ -276,8 +286,8 @@ class FixedPointModel:
                 FixedLayer(
                     weight=tuple(tuple(_int(w) for w in row) for row in entry["weight"]),
                     bias=tuple(_int(b) for b in entry["bias"]),
-                    multiplier=None if entry.get("multiplier") is None else _int(entry["multiplier"]),
-                    shift=None if entry.get("shift") is None else _int(entry["shift"]),
+                    multiplier=_ints_or_none(entry.get("multiplier")),
+                    shift=_ints_or_none(entry.get("shift")),
                 )
                 for entry in data["layers"]
             )
@@ -338,11 +348,12 @@ def kernel_source(model: FixedPointModel) -> str:
     lines += [f"    {o} = {b}" for o, b in zip(outputs, last.bias, strict=True)]
     for depth, layer in enumerate(hidden):
         assert layer.multiplier is not None and layer.shift is not None
-        requantise = f") * {layer.multiplier} + {1 << (layer.shift - 1)}) >> {layer.shift}"
         feeds_output = depth == len(hidden) - 1
         units = [f"h{depth}_{j}" for j in range(layer.n_out)]
-        for j, (row, bias) in enumerate(zip(layer.weight, layer.bias, strict=True)):
-            lines.append(f"    q = (({_weighted_sum(bias, row, names)}{requantise}")
+        for j, (row, bias, m, s) in enumerate(
+            zip(layer.weight, layer.bias, layer.multiplier, layer.shift, strict=True)
+        ):
+            lines.append(f"    q = (({_weighted_sum(bias, row, names)}) * {m} + {1 << (s - 1)}) >> {s}")
             if not feeds_output:
                 lines.append(f"    {_clamped(units[j])}")
                 continue
@@ -362,6 +373,15 @@ def compile_kernel(model: FixedPointModel) -> Callable[..., list[int]]:
     exec(compile(kernel_source(model), "<pqlf fixed-point kernel>", "exec"), namespace)
     kernel: Callable[..., list[int]] = namespace["kernel"]
     return kernel
+
+
+def _ints_or_none(values: Any) -> tuple[int, ...] | None:
+    """A JSON list of integers, or ``None`` (the output layer's requantisation)."""
+    if values is None:
+        return None
+    if not isinstance(values, list):
+        raise ModelError(f"expected a list of integers (one per output unit), got {values!r}")
+    return tuple(_int(v) for v in values)
 
 
 def _int(value: Any) -> int:

@@ -111,7 +111,8 @@ def _layout_comment(model: FixedPointModel) -> list[str]:
         f" * inputs:  {', '.join(model.input_names)}",
         f" * outputs: {', '.join(model.output_names)}",
         " *",
-        " * Fixed-point format (symmetric, zero point 0, one scale per layer):",
+        " * Fixed-point format (symmetric, zero point 0; per output unit, as CMSIS-NN: each hidden unit",
+        " * has its own weight scale and requantisation; the output layer shares one scale):",
         " *  - inputs: int32 integers in the unit each name ends with: sonar ranges in whole cm as the",
         " *    sonar sends them (uint16, 0 and 65535 included); the goal's bearing in mrad and distance",
         " *    in cm, converted from rad and m by the caller with C99 lround (ties away from zero).",
@@ -135,9 +136,9 @@ def _layout_comment(model: FixedPointModel) -> list[str]:
         bound = [ACT_MAX] * layer.n_out
     lines += [
         f" *  - hidden activations: int16 0..{ACT_MAX}, computed with a 64-bit product as",
-        f" *      y = clamp(floor((acc * mult + 2^(shift-1)) / 2^shift), 0, {ACT_MAX})",
+        f" *      y[o] = clamp(floor((acc[o] * pqlf_mL[o] + 2^(pqlf_sL[o]-1)) / 2^pqlf_sL[o]), 0, {ACT_MAX})",
         f' *    rounding "{ROUNDING}": round half up (ties toward +infinity, negative values too),',
-        " *    then ReLU and saturation in that clamp. The calibrated maximum of each layer",
+        " *    then ReLU and saturation in that clamp. The calibrated maximum of each unit",
         f" *    ({calibration}) maps to {ACT_CALIBRATED}: 2x headroom before saturation.",
         " *  - outputs: the int32 accumulators of the last layer, not requantised;",
         f" *    real value = output * {model.output_scale:.9e} (argmax needs no scale).",
@@ -215,8 +216,8 @@ def model_header(model: FixedPointModel) -> str:
         "    const int32_t *bias;   /* [n_out] */",
         "    uint16_t n_in;",
         "    uint16_t n_out;",
-        "    int32_t multiplier;    /* requantisation; 0 on the output layer */",
-        "    uint8_t shift;         /* requantisation; 0 on the output layer */",
+        "    const int32_t *multiplier; /* [n_out] requantisation per unit; 0 (null) on the output layer */",
+        "    const uint8_t *shift;      /* [n_out] requantisation per unit; 0 (null) on the output layer */",
         "} pqlf_layer_t;",
         "",
         *c_array("int32_t", "pqlf_input_low", model.input_low),
@@ -226,12 +227,13 @@ def model_header(model: FixedPointModel) -> str:
         lines += ["", f"/* layer {index}: {layer.n_in} -> {layer.n_out}, weights [out][in] */"]
         lines += c_matrix("int16_t", f"pqlf_w{index}", layer.weight)
         lines += c_array("int32_t", f"pqlf_b{index}", layer.bias)
+        if layer.multiplier is not None and layer.shift is not None:
+            lines += c_array("int32_t", f"pqlf_m{index}", layer.multiplier)
+            lines += c_array("uint8_t", f"pqlf_s{index}", layer.shift)
     lines += ["", "static const pqlf_layer_t pqlf_layers[PQLF_N_LAYERS] = {"]
     for index, layer in enumerate(model.layers):
-        lines.append(
-            f"    {{&pqlf_w{index}[0][0], pqlf_b{index}, {layer.n_in}, {layer.n_out}, "
-            f"{layer.multiplier or 0}, {layer.shift or 0}}},"
-        )
+        requant = "0, 0" if layer.multiplier is None else f"pqlf_m{index}, pqlf_s{index}"
+        lines.append(f"    {{&pqlf_w{index}[0][0], pqlf_b{index}, {layer.n_in}, {layer.n_out}, {requant}}},")
     lines[-1] = lines[-1].rstrip(",")
     lines += ["};", ""]
     if class_arrays:

@@ -49,14 +49,15 @@ def applies(input_names: Sequence[str], output_names: Sequence[str]) -> str | No
 def fixed_outputs(model: FixedPointModel, points: IntArray) -> IntArray:
     """Raw output integers of :meth:`FixedPointModel.infer_reference` for many vectors at once.
 
-    int64 throughout: the proven int32 accumulator times a multiplier below 2**31, plus the
+    int64 throughout: the proven int32 accumulator times a unit's multiplier below 2**31, plus the
     rounding half, stays below 2**63; ``>>`` on int64 floors, as Python's and C's arithmetic shift.
     """
     x = np.clip(points.astype(np.int64), model.input_low, model.input_high)
     for layer in model.layers[:-1]:
         assert layer.multiplier is not None and layer.shift is not None
         acc = x @ np.array(layer.weight, dtype=np.int64).T + np.array(layer.bias, dtype=np.int64)
-        x = np.clip((acc * layer.multiplier + (1 << (layer.shift - 1))) >> layer.shift, 0, ACT_MAX)
+        multiplier, shift = np.array(layer.multiplier, dtype=np.int64), np.array(layer.shift, dtype=np.int64)
+        x = np.clip((acc * multiplier + np.left_shift(1, shift - 1)) >> shift, 0, ACT_MAX)  # per output unit
     last = model.layers[-1]
     out: IntArray = x @ np.array(last.weight, dtype=np.int64).T + np.array(last.bias, dtype=np.int64)
     return out

@@ -6,13 +6,18 @@ Choices, and why:
   [-1, 1] scaling into it gives weights spanning several orders of magnitude; 8 bits lose
   too much of them (argmax flips near the 20 cm edge). int16 costs 2 bytes per weight — 352 B
   of flash for 3→16→8 — and the Cortex-M multiplies 16×16→32 natively (no soft helpers).
-- **One scale per layer** for weights and activations (symmetric, zero point 0): the kernel
-  stays one loop, and int16 leaves enough resolution that per-channel scales are not needed.
-- **Calibration**: each hidden layer's float activation maximum over the calibration set
+- **One scale per output unit** (per channel, as CMSIS-NN; symmetric, zero point 0): each hidden
+  unit's weights get the finest scale its own row allows, and its own activation scale (its
+  calibrated maximum); one multiplier and shift per unit join the two. One scale per layer let
+  the largest unit set everyone's resolution: the PQLF network's prior units (weights ~1 per cm)
+  left the learned units (weights ~0.01) a few weight steps, and the fixed-point network agreed
+  with its float network on only ~98 % of states. The output layer shares one scale, so its
+  raw integers compare (argmax) as the float Q-values do.
+- **Calibration**: each hidden unit's float activation maximum over the calibration set
   (the training split; for the Q-network, which has no dataset, ``python -m export`` passes a
   seeded uniform sample of its input box) maps to :data:`ACT_CALIBRATED` = 2**14, leaving 2x
-  headroom before saturation at 32767. Without a calibration set the interval bound over the
-  clamp box is used.
+  headroom before saturation at 32767; a unit never active there takes its layer's largest scale.
+  Without a calibration set the interval bound over the clamp box is used.
 - **Integer input units** (``controller.units``): the goal's bearing and distance reach the kernel
   as mrad and cm. :func:`in_integer_units` rescales the trained range (``x = n / k`` turns
   ``(x − c)/h`` into ``(n − k·c)/(k·h)``), so :func:`folded_layers` folds the unit and the [-1, 1]
@@ -48,16 +53,20 @@ FloatArray = NDArray[np.float64]
 
 _BOUND_TARGET = 0.999
 """Fraction of the int32 range the worst-case accumulator may use before rounding slack."""
+_MIN_MULTIPLIER = 2.0**-30
+"""Smallest real requantisation multiplier (shift ≤ 62 holds down to 2**-32)."""
 
 
 @dataclass(frozen=True)
 class LayerReport:
     """What the quantiser chose for one layer (recorded in the manifest)."""
 
-    weight_scale: float
-    input_scale: float
-    output_scale: float | None
-    calibrated_max: float | None
+    acc_scales: tuple[float, ...]
+    """Real value of one accumulator step, per output unit (one shared value on the output layer)."""
+    output_scales: tuple[float, ...] | None
+    """Real value of one activation step, per output unit (hidden layers)."""
+    calibrated_max: tuple[float, ...] | None
+    """Each unit's float activation maximum that maps to ``ACT_CALIBRATED`` (hidden layers)."""
     acc_bound: int
     max_abs_weight: int
 
@@ -132,8 +141,8 @@ def hidden_activations(network: DenseReluNetwork, inputs: FloatArray) -> list[Fl
     return result
 
 
-def interval_maxima(network: DenseReluNetwork, low: list[int], high: list[int]) -> list[float]:
-    """Upper bound of every hidden layer's activations over the integer clamp box (interval arithmetic)."""
+def interval_maxima(network: DenseReluNetwork, low: list[int], high: list[int]) -> list[FloatArray]:
+    """Upper bound of every hidden unit's activation over the integer clamp box (interval arithmetic)."""
     lo = np.array(low, dtype=np.float64)
     hi = np.array(high, dtype=np.float64)
     maxima = []
@@ -143,14 +152,14 @@ def interval_maxima(network: DenseReluNetwork, low: list[int], high: list[int]) 
             np.maximum(pos @ lo + neg @ hi + bias, 0.0),
             np.maximum(pos @ hi + neg @ lo + bias, 0.0),
         )
-        maxima.append(float(hi.max()))
+        maxima.append(hi)
     return maxima
 
 
 def activation_maxima(
     network: DenseReluNetwork, calibration_inputs: FloatArray | None, calibration: str
-) -> tuple[list[float], str]:
-    """Each hidden layer's activation maximum, and its source: the calibration set or the interval bound.
+) -> tuple[list[FloatArray], str]:
+    """Each hidden unit's activation maximum (per layer), and its source: the calibration set or the interval bound.
 
     Activations do not depend on the input unit, so the float network sees the float inputs.
     """
@@ -158,7 +167,7 @@ def activation_maxima(
         integer_network = in_integer_units(network)
         low, high = integer_input_range(integer_network)
         return interval_maxima(integer_network, low, high), "interval bound"
-    return [float(h.max()) for h in hidden_activations(network, calibration_inputs)], calibration
+    return [h.max(axis=0) for h in hidden_activations(network, calibration_inputs)], calibration
 
 
 def requant_parameters(real_multiplier: float) -> tuple[int, int]:
@@ -176,26 +185,53 @@ def requant_parameters(real_multiplier: float) -> tuple[int, int]:
     return multiplier, shift
 
 
-def _quantize_layer(
-    weight: FloatArray, bias: FloatArray, input_scale: float, input_bound: list[int]
-) -> tuple[list[list[int]], list[int], float, int]:
-    """int16 weights, int32 bias, the weight scale and the exact worst-case accumulator."""
-    bound = np.array(input_bound, dtype=np.float64)
-    need = float(np.max(np.abs(weight) @ bound + np.abs(bias) / input_scale))
+def _row_scales(weight: FloatArray, bias: FloatArray, bound: FloatArray) -> FloatArray:
+    """Per row, the smallest accumulator scale keeping its weights in int16 and its worst |acc| in int32."""
+    need = np.abs(weight) @ bound + np.abs(bias)
     slack = 0.5 * (float(bound.sum()) + 1.0)
-    max_w = float(np.max(np.abs(weight)))
-    scale = max(max_w / WEIGHT_MAX, need / (_BOUND_TARGET * ACC_LIMIT - slack))
-    if scale == 0.0:
-        scale = 1.0  # an all-zero layer
+    scales: FloatArray = np.maximum(
+        np.max(np.abs(weight), axis=1) / WEIGHT_MAX, need / (_BOUND_TARGET * ACC_LIMIT - slack)
+    )
+    scales[scales == 0.0] = 1.0  # an all-zero unit
+    return scales
+
+
+def _quantize_layer(
+    weight: FloatArray, bias: FloatArray, input_bound: list[int], floor: FloatArray | None
+) -> tuple[FixedLayer, FloatArray, int]:
+    """int16 weights and int32 bias with one accumulator scale per row, at least ``floor`` (``None``: one
+    scale shared by every row).
+
+    ``weight`` applies to the integer inputs (their scales folded in). Returns the layer (no
+    requantisation yet), the scales and the exact worst-case accumulator.
+    """
+    bound = np.array(input_bound, dtype=np.float64)
+    scales = _row_scales(weight, bias, bound)
+    shared = floor is None
+    # with a floor, a unit with near-zero weights keeps a representable multiplier
+    scales = np.full_like(scales, scales.max()) if floor is None else np.maximum(scales, floor)
     for _ in range(100):
-        q_w = [[int(v) for v in row] for row in np.rint(weight / scale).astype(np.int64)]
-        q_b = [int(v) for v in np.rint(bias / (scale * input_scale)).astype(np.int64)]
-        layer = FixedLayer(tuple(map(tuple, q_w)), tuple(q_b), None, None)
-        worst = layer.acc_bound(input_bound)
-        if worst <= ACC_LIMIT and all(abs(w) <= WEIGHT_MAX for row in q_w for w in row):
-            return q_w, q_b, scale, worst
-        scale *= 1.001
+        q_w = np.rint(weight / scales[:, None]).astype(np.int64)
+        q_b = np.rint(bias / scales).astype(np.int64)
+        layer = FixedLayer(tuple(map(tuple, q_w.tolist())), tuple(q_b.tolist()), None, None)
+        rows = [
+            FixedLayer((row,), (b,), None, None).acc_bound(input_bound)
+            for row, b in zip(layer.weight, layer.bias, strict=True)
+        ]
+        bad = np.array([r > ACC_LIMIT for r in rows]) | (np.max(np.abs(q_w), axis=1) > WEIGHT_MAX)
+        if not bad.any():
+            return layer, scales, max(rows)
+        scales = scales * np.where(bad | shared, 1.001, 1.0)
     raise ExportError("could not find a weight scale that keeps the accumulator inside int32")
+
+
+def _activation_scales(calibrated: FloatArray) -> FloatArray:
+    """Per unit: its calibrated maximum maps to ``ACT_CALIBRATED``; a unit never active there takes the layer's
+    largest scale (so its column does not dominate the next layer's weights), an all-dead layer 1."""
+    layer_max = float(calibrated.max()) if calibrated.size else 0.0
+    fallback = layer_max if layer_max > 0 else float(ACT_CALIBRATED)
+    scales: FloatArray = np.where(calibrated > 0, calibrated, fallback) / ACT_CALIBRATED
+    return scales
 
 
 def quantize(
@@ -206,6 +242,11 @@ def quantize(
 ) -> tuple[FixedPointModel, list[LayerReport]]:
     """Quantise ``network`` with its inputs in integer units (:func:`in_integer_units`).
 
+    Per output unit (per channel): each hidden unit has its own weight scale and its own activation
+    scale (its calibrated maximum maps to ``ACT_CALIBRATED``), joined by its own multiplier and shift;
+    the next layer's weights take each input unit's activation scale. The output layer shares one
+    scale, so its raw integers compare (argmax) as the float outputs do.
+
     ``calibration_inputs`` (the float model's units, shape (n, n_inputs)) set the activation
     scales; ``calibration`` names where they come from (recorded in the metadata). Raises
     :class:`ExportError` when the network cannot be represented safely.
@@ -215,33 +256,32 @@ def quantize(
     network = in_integer_units(network)
     low, high = integer_input_range(network)
     n_hidden = len(network.layers) - 1
-    input_scale = 1.0
+    input_scales = np.ones(network.n_inputs)
     input_bound = [max(abs(lo), abs(hi)) for lo, hi in zip(low, high, strict=True)]
     layers: list[FixedLayer] = []
     reports: list[LayerReport] = []
     for index, (weight, bias) in enumerate(folded_layers(network)):
-        q_w, q_b, w_scale, worst = _quantize_layer(weight, bias, input_scale, input_bound)
-        acc_scale = w_scale * input_scale
         hidden = index < n_hidden
-        out_scale: float | None = None
-        calibrated: float | None = None
-        multiplier: int | None = None
-        shift: int | None = None
-        if hidden:
-            calibrated = maxima[index]
-            out_scale = calibrated / ACT_CALIBRATED if calibrated > 0 else 1.0
-            multiplier, shift = requant_parameters(acc_scale / out_scale)
-        layers.append(FixedLayer(tuple(map(tuple, q_w)), tuple(q_b), multiplier, shift))
-        max_abs = max(abs(w) for row in q_w for w in row)
-        reports.append(LayerReport(w_scale, input_scale, out_scale, calibrated, worst, max_abs))
-        if out_scale is not None:
-            input_scale = out_scale
-            input_bound = [ACT_MAX] * len(q_b)
+        calibrated = maxima[index] if hidden else np.zeros(0)
+        out_scales = _activation_scales(calibrated)
+        floor = out_scales * _MIN_MULTIPLIER if hidden else None
+        layer, acc_scales, worst = _quantize_layer(weight * input_scales[None, :], bias, input_bound, floor)
+        max_abs = max(abs(w) for row in layer.weight for w in row)
+        if not hidden:
+            layers.append(layer)
+            reports.append(LayerReport(tuple(acc_scales.tolist()), None, None, worst, max_abs))
+            break
+        requant = [requant_parameters(a / o) for a, o in zip(acc_scales.tolist(), out_scales.tolist(), strict=True)]
+        multipliers, shifts = (tuple(int(r[k]) for r in requant) for k in (0, 1))
+        layers.append(FixedLayer(layer.weight, layer.bias, multipliers, shifts))
+        reports.append(LayerReport(tuple(acc_scales.tolist()), tuple(out_scales.tolist()),
+                                   tuple(calibrated.tolist()), worst, max_abs))  # fmt: skip
+        input_scales, input_bound = out_scales, [ACT_MAX] * layer.n_out
     fixed = FixedPointModel(
         input_low=tuple(low),
         input_high=tuple(high),
         layers=tuple(layers),
-        output_scale=reports[-1].weight_scale * reports[-1].input_scale,
+        output_scale=reports[-1].acc_scales[0],
         input_names=tuple(network.input_names),
         output_names=tuple(network.output_names),
         model_sha256=model_sha256,
@@ -257,13 +297,12 @@ def quantize(
 def report_dict(report: LayerReport) -> dict[str, Any]:
     """A layer report as JSON-ready values (floats rounded to 12 significant digits for stable text)."""
 
-    def g(value: float | None) -> float | None:
-        return None if value is None else float(f"{value:.12g}")
+    def g(values: tuple[float, ...] | None) -> list[float] | None:
+        return None if values is None else [float(f"{v:.12g}") for v in values]
 
     return {
-        "weight_scale": g(report.weight_scale),
-        "input_scale": g(report.input_scale),
-        "output_scale": g(report.output_scale),
+        "acc_scales": g(report.acc_scales),
+        "output_scales": g(report.output_scales),
         "calibrated_max": g(report.calibrated_max),
         "acc_bound": report.acc_bound,
         "max_abs_weight": report.max_abs_weight,

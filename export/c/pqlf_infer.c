@@ -75,7 +75,7 @@ void pqlf_infer(const int32_t *inputs, int32_t *outputs)
             if (l + 1u == PQLF_N_LAYERS) {
                 outputs[o] = acc;
             } else {
-                dst[o] = requantize(acc, layer->multiplier, layer->shift);
+                dst[o] = requantize(acc, layer->multiplier[o], layer->shift[o]); /* per output unit */
             }
         }
     }

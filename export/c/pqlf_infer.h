@@ -8,7 +8,7 @@
  * Arithmetic (identical to the Python reference controller/fixed_point.py):
  *   x[i]   = clamp(inputs[i], low[i], high[i])                 integers in the model's units
  *   acc[o] = bias[o] + sum_i weight[o][i] * x[i]                int32, no overflow (proven)
- *   hidden: y[o] = clamp(floor((acc[o]*mult + 2^(shift-1)) / 2^shift), 0, 32767)   int16
+ *   hidden: y[o] = clamp(floor((acc[o]*mult[o] + 2^(shift[o]-1)) / 2^shift[o]), 0, 32767)   int16, per unit
  *   output: the raw int32 accumulators of the last layer.
  * Reentrant: all working memory is on the stack (see PQLF_STACK_BUFFER_BYTES).
  */

@@ -26,7 +26,8 @@ def small_model(**overrides):
         "input_low": (0, 0),
         "input_high": (100, 50),
         "layers": (
-            FixedLayer(((2, -3), (1, 1), (-4, 0)), (5, -7, 400), 1 << 30, 31),  # ×0.5, round half up
+            # per unit: ×0.5, ×0.5 (round half up), ×0.25
+            FixedLayer(((2, -3), (1, 1), (-4, 0)), (5, -7, 400), (1 << 30, 1 << 30, 1 << 30), (31, 31, 32)),
             FixedLayer(((1, 0, 2), (0, 3, -1)), (0, -2), None, None),
         ),
         "output_scale": 0.5,
@@ -55,8 +56,8 @@ def test_rounding_ties_go_up_for_negative_values_too():
 def test_infer_by_hand():
     model = small_model()
     # x = (10, 4): acc0 = 5 + 20 - 12 = 13 -> 6.5 -> 7; acc1 = -7 + 14 = 7 -> 3.5 -> 4;
-    # acc2 = 400 - 40 = 360 -> 180
-    assert model.infer([10, 4]) == [7 + 2 * 180, 3 * 4 - 180 - 2]
+    # acc2 = 400 - 40 = 360 -> 90 (its own scale)
+    assert model.infer([10, 4]) == [7 + 2 * 90, 3 * 4 - 90 - 2]
     assert model.predict([10, 4]) == 0
 
 
@@ -102,7 +103,9 @@ def test_round_trip_and_load_from_a_folder(tmp_path):
         (lambda d: d["layers"][0]["weight"][0].__setitem__(0, 40000), "int16"),
         (lambda d: d["layers"][0]["weight"][0].__setitem__(0, 1.5), "integer"),
         (lambda d: d["layers"][0].update(multiplier=None), "multiplier"),
-        (lambda d: d["layers"][1].update(shift=3), "no requantisation"),
+        (lambda d: d["layers"][1].update(shift=[3, 3]), "no requantisation"),
+        (lambda d: d["layers"][0].update(shift=[31, 31]), "one multiplier and one shift per output unit"),
+        (lambda d: d["layers"][0].update(shift=31), "one per output unit"),
         (lambda d: d.update(input_high=[100, 10**9]), "overflows int32"),
         (lambda d: d.update(input_low=[5, 0], input_high=[4, 50]), "empty"),
         (lambda d: d["layers"][1]["bias"].append(1), "bias"),
@@ -137,7 +140,8 @@ def random_models(draw):
     for width in widths:
         rows = tuple(tuple(draw(weight) for _ in range(n)) for _ in range(width))
         bias = tuple(draw(st.integers(-(10**6), 10**6)) for _ in range(width))
-        layers.append(FixedLayer(rows, bias, draw(st.integers(0, 2**31 - 1)), draw(st.integers(1, 62))))
+        multipliers = tuple(draw(st.integers(0, 2**31 - 1)) for _ in range(width))
+        layers.append(FixedLayer(rows, bias, multipliers, tuple(draw(st.integers(1, 62)) for _ in range(width))))
         n = width
     n_out = draw(st.integers(1, 8))
     rows = tuple(tuple(draw(weight) for _ in range(n)) for _ in range(n_out))

@@ -50,9 +50,9 @@ def test_default_model_quantisation(default_export):
 def _hidden(fixed, x):
     layer = fixed.layers[0]
     out = []
-    for row, b in zip(layer.weight, layer.bias, strict=True):
+    for row, b, m, s in zip(layer.weight, layer.bias, layer.multiplier, layer.shift, strict=True):
         acc = b + sum(w * v for w, v in zip(row, x, strict=True))
-        out.append(max(0, min(32767, (acc * layer.multiplier + (1 << (layer.shift - 1))) >> layer.shift)))
+        out.append(max(0, min(32767, (acc * m + (1 << (s - 1))) >> s)))
     return out
 
 

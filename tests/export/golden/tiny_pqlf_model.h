@@ -6,7 +6,8 @@
  * inputs:  a, b
  * outputs: u, v
  *
- * Fixed-point format (symmetric, zero point 0, one scale per layer):
+ * Fixed-point format (symmetric, zero point 0; per output unit, as CMSIS-NN: each hidden unit
+ * has its own weight scale and requantisation; the output layer shares one scale):
  *  - inputs: int32 integers in the unit each name ends with: sonar ranges in whole cm as the
  *    sonar sends them (uint16, 0 and 65535 included); the goal's bearing in mrad and distance
  *    in cm, converted from rad and m by the caller with C99 lround (ties away from zero).
@@ -24,9 +25,9 @@
  *      layer 0: |acc| <= 1077182459 < 2^31
  *      layer 1: |acc| <= 196609 < 2^31
  *  - hidden activations: int16 0..32767, computed with a 64-bit product as
- *      y = clamp(floor((acc * mult + 2^(shift-1)) / 2^shift), 0, 32767)
+ *      y[o] = clamp(floor((acc[o] * pqlf_mL[o] + 2^(pqlf_sL[o]-1)) / 2^pqlf_sL[o]), 0, 32767)
  *    rounding "half-up": round half up (ties toward +infinity, negative values too),
- *    then ReLU and saturation in that clamp. The calibrated maximum of each layer
+ *    then ReLU and saturation in that clamp. The calibrated maximum of each unit
  *    (unknown) maps to 16384: 2x headroom before saturation.
  *  - outputs: the int32 accumulators of the last layer, not requantised;
  *    real value = output * 2.500000000e-01 (argmax needs no scale).
@@ -60,8 +61,8 @@ typedef struct {
     const int32_t *bias;   /* [n_out] */
     uint16_t n_in;
     uint16_t n_out;
-    int32_t multiplier;    /* requantisation; 0 on the output layer */
-    uint8_t shift;         /* requantisation; 0 on the output layer */
+    const int32_t *multiplier; /* [n_out] requantisation per unit; 0 (null) on the output layer */
+    const uint8_t *shift;      /* [n_out] requantisation per unit; 0 (null) on the output layer */
 } pqlf_layer_t;
 
 static const int32_t pqlf_input_low[2] = {
@@ -86,6 +87,12 @@ static const int16_t pqlf_w0[3][2] = {
 static const int32_t pqlf_b0[3] = {
     10, -1073741824, 0
 };
+static const int32_t pqlf_m0[3] = {
+    1518500250, 1073741824, 2147483647
+};
+static const uint8_t pqlf_s0[3] = {
+    40, 31, 62
+};
 
 /* layer 1: 3 -> 2, weights [out][in] */
 static const int16_t pqlf_w1[2][3] = {
@@ -101,7 +108,7 @@ static const int32_t pqlf_b1[2] = {
 };
 
 static const pqlf_layer_t pqlf_layers[PQLF_N_LAYERS] = {
-    {&pqlf_w0[0][0], pqlf_b0, 2, 3, 1518500250, 40},
+    {&pqlf_w0[0][0], pqlf_b0, 2, 3, pqlf_m0, pqlf_s0},
     {&pqlf_w1[0][0], pqlf_b1, 3, 2, 0, 0}
 };
 
