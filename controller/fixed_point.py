@@ -9,9 +9,11 @@ identical to the C code:
    the trained range) before anything else, so unseen ranges saturate and never overflow.
    The float model's scaling to [-1, 1] is folded into the first layer at export time.
 2. **Layers**: ``acc = bias[o] + Σ_i weight[o][i] · x[i]`` in int32. Weights are int16,
-   biases int32, weights are stored ``[out][in]``. The export proves that ``|acc|`` stays below
-   2**31 for *every* input inside the clamp box (:attr:`FixedLayer.acc_bound`), and
-   :meth:`FixedPointModel.from_dict` checks the proof again, so the C int32 sum never overflows.
+   biases int32, weights are stored ``[out][in]``. The export proves that ``|acc|`` (every partial
+   sum too) stays below 2**31 for *every* input inside the clamp box (:meth:`FixedLayer.acc_bound`
+   over :meth:`FixedPointModel.input_bounds`: a hidden unit's bound is the largest activation it
+   can reach, not ``ACT_MAX``), and :meth:`FixedPointModel.from_dict` checks the proof again, so
+   the C int32 sum never overflows.
 3. **Requantisation** (hidden layers), per output unit ``o`` (per channel, as CMSIS-NN):
    ``y = floor((acc · multiplier[o] + 2**(shift[o]-1)) / 2**shift[o])`` with a 64-bit product —
    rounding mode *round half up* (ties toward +∞). Then ReLU and saturation in one clamp to
@@ -94,11 +96,21 @@ class FixedLayer:
         return len(self.weight)
 
     def acc_bound(self, input_bound: Sequence[int]) -> int:
-        """Worst case ``|acc|`` over every input with ``|x[i]| <= input_bound[i]``."""
+        """Worst case ``|acc|`` (and of every partial sum) over every input with ``|x[i]| <= input_bound[i]``."""
         return max(
             abs(b) + sum(abs(w) * a for w, a in zip(row, input_bound, strict=True))
             for row, b in zip(self.weight, self.bias, strict=True)
         )
+
+    def activation_max(self, low: Sequence[int], high: Sequence[int]) -> list[int]:
+        """Each unit's largest activation over every input in ``[low[i], high[i]]`` (exact for this layer:
+        the accumulator's maximum, requantised; requantisation is monotone)."""
+        if self.multiplier is None or self.shift is None:
+            raise ValueError("the output layer has no activations")
+        return [
+            requantize(b + sum(w * (hi if w > 0 else lo) for w, lo, hi in zip(row, low, high, strict=True)), m, s)
+            for row, b, m, s in zip(self.weight, self.bias, self.multiplier, self.shift, strict=True)
+        ]
 
 
 @dataclass(frozen=True)
@@ -147,13 +159,12 @@ class FixedPointModel:
         for low, high in zip(self.input_low, self.input_high, strict=True):
             if not -ACC_LIMIT <= low <= high <= ACC_LIMIT:
                 raise ModelError(f"input range [{low}, {high}] is empty or outside int32")
-        bound = [max(abs(low), abs(high)) for low, high in zip(self.input_low, self.input_high, strict=True)]
         for index, layer in enumerate(self.layers):
-            self._validate_layer(index, layer, len(bound))
+            self._validate_layer(index, layer, n_in if index == 0 else self.layers[index - 1].n_out)
+        for index, (layer, bound) in enumerate(zip(self.layers, self.input_bounds(), strict=True)):
             worst = layer.acc_bound(bound)
             if worst > ACC_LIMIT:
                 raise ModelError(f"layer {index}: worst-case accumulator {worst} overflows int32")
-            bound = [ACT_MAX] * layer.n_out
         if self.input_names and len(self.input_names) != n_in:
             raise ModelError("input names do not match the input count")
         if self.output_names and len(self.output_names) != self.n_outputs:
@@ -178,6 +189,18 @@ class FixedPointModel:
                 raise ModelError(f"layer {index}: one multiplier and one shift per output unit ({layer.n_out})")
             if any(not 0 <= m <= ACC_LIMIT for m in layer.multiplier) or any(not 1 <= s <= 62 for s in layer.shift):
                 raise ModelError(f"layer {index}: multipliers must be in [0, 2**31), shifts in [1, 62]")
+
+    def input_bounds(self) -> list[list[int]]:
+        """Per layer, the largest ``|x[i]|`` of each of its inputs over the clamp box: the inputs' own bound
+        for layer 0, each hidden unit's :meth:`FixedLayer.activation_max` after it (activations are ≥ 0)."""
+        low, high = list(self.input_low), list(self.input_high)
+        bounds = []
+        for layer in self.layers:
+            bounds.append([max(abs(lo), abs(hi)) for lo, hi in zip(low, high, strict=True)])
+            if layer.multiplier is not None:
+                high = layer.activation_max(low, high)
+                low = [0] * layer.n_out
+        return bounds
 
     # --- shape ------------------------------------------------------------------------------------
 

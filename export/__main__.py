@@ -31,7 +31,7 @@ from export.build import (
 )
 from export.c_codegen import KERNEL_HEADER, KERNEL_SOURCE, MODEL_HEADER, model_header, static_source
 from export.dataset_file import DATASET_FILENAME, LabelledSplit, read_dataset_csv
-from export.domain_check import ALLOW_FLAG, check_export
+from export.domain_check import ALLOW_FLAG, check_export, fixed_outputs
 from export.manifest import MANIFEST_FILENAME, build_manifest
 from export.onnx_export import onnx_bytes, parity
 from export.quantize import quantize, units_per_input
@@ -40,7 +40,8 @@ ONNX_TOLERANCE: Final = 1e-5
 CALIBRATION_SAMPLES: Final = 20_000
 """Without a dataset (the Q-network) the activations are calibrated on this many uniform states."""
 CALIBRATION_SEED: Final = 0
-AGREEMENT_SAMPLES: Final = 5_000
+AGREEMENT_SAMPLES: Final = 100_000
+"""Uniform states the float/fixed agreement is measured on (a step of 0.001 %; vectorised, ~1 s)."""
 AGREEMENT_SEED: Final = 1
 FloatArray = NDArray[np.float64]
 
@@ -82,7 +83,7 @@ def sample_agreement(network: DenseReluNetwork, fixed: FixedPointModel) -> dict[
     low, high = np.array(fixed.input_low), np.array(fixed.input_high)
     ints = rng.integers(low, high + 1, size=(AGREEMENT_SAMPLES, len(low)))
     expected = network.forward(ints / units_per_input(network))
-    got = np.array([fixed.infer(row) for row in ints.tolist()], dtype=np.float64) * fixed.output_scale
+    got = fixed_outputs(fixed, ints).astype(np.float64) * fixed.output_scale
     error = float(np.max(np.abs(got - expected)))
     top2 = np.sort(expected, axis=1)[:, -2:]
     clear = top2[:, 1] - top2[:, 0] > 2 * error

@@ -100,7 +100,6 @@ def _input_line(index: int, name: str, low: int, high: int) -> str:
 
 def _layout_comment(model: FixedPointModel) -> list[str]:
     sizes = " -> ".join(str(n) for n in [model.n_inputs, *(layer.n_out for layer in model.layers)])
-    bound = [max(abs(lo), abs(hi)) for lo, hi in zip(model.input_low, model.input_high, strict=True)]
     calibration = model.metadata.get("calibration", "unknown")
     lines = [
         "/*",
@@ -129,11 +128,10 @@ def _layout_comment(model: FixedPointModel) -> list[str]:
         " *  - weights: int16, stored [out][in]: pqlf_wL[o][i] multiplies input i of output o.",
         " *  - bias: int32, in the scale of the accumulator.",
         " *  - accumulators: int32; acc[o] = bias[o] + sum_i w[o][i] * x[i]. The worst case over every",
-        " *    clamped input (hidden inputs at their saturation limit) is proven at export time:",
+        " *    clamped input (each hidden input at the largest value it can reach) is proven at export time:",
     ]
-    for index, layer in enumerate(model.layers):
+    for index, (layer, bound) in enumerate(zip(model.layers, model.input_bounds(), strict=True)):
         lines.append(f" *      layer {index}: |acc| <= {layer.acc_bound(bound)} < 2^31")
-        bound = [ACT_MAX] * layer.n_out
     lines += [
         f" *  - hidden activations: int16 0..{ACT_MAX}, computed with a 64-bit product as",
         f" *      y[o] = clamp(floor((acc[o] * pqlf_mL[o] + 2^(pqlf_sL[o]-1)) / 2^pqlf_sL[o]), 0, {ACT_MAX})",

@@ -22,9 +22,11 @@ Choices, and why:
   as mrad and cm. :func:`in_integer_units` rescales the trained range (``x = n / k`` turns
   ``(x − c)/h`` into ``(n − k·c)/(k·h)``), so :func:`folded_layers` folds the unit and the [-1, 1]
   scaling into layer 0 together; the inputs are renamed with their unit.
-- **No overflow by construction**: the weight scale of a layer is the smallest one for which
-  the worst-case accumulator over *every* input in the clamp box (hidden inputs at their
-  saturation limit) stays below 2**31; the result is checked exactly in integers.
+- **No overflow by construction**: the weight scale of a unit is the smallest one for which
+  the worst-case accumulator over *every* input in the clamp box stays below 2**31, each hidden
+  input at the largest activation it can reach (:meth:`FixedLayer.activation_max`, exact in
+  integers; half of ``ACT_MAX`` when calibration is tight, so the output layer's weights get a
+  bit more than with the saturation limit); the result is checked exactly in integers.
 """
 
 from __future__ import annotations
@@ -40,7 +42,6 @@ from controller.errors import ExportError
 from controller.fixed_point import (
     ACC_LIMIT,
     ACT_CALIBRATED,
-    ACT_MAX,
     WEIGHT_MAX,
     FixedLayer,
     FixedPointModel,
@@ -257,6 +258,7 @@ def quantize(
     low, high = integer_input_range(network)
     n_hidden = len(network.layers) - 1
     input_scales = np.ones(network.n_inputs)
+    box_low, box_high = list(low), list(high)
     input_bound = [max(abs(lo), abs(hi)) for lo, hi in zip(low, high, strict=True)]
     layers: list[FixedLayer] = []
     reports: list[LayerReport] = []
@@ -274,9 +276,11 @@ def quantize(
         requant = [requant_parameters(a / o) for a, o in zip(acc_scales.tolist(), out_scales.tolist(), strict=True)]
         multipliers, shifts = (tuple(int(r[k]) for r in requant) for k in (0, 1))
         layers.append(FixedLayer(layer.weight, layer.bias, multipliers, shifts))
+        # the next layer's proof takes what each unit can reach, not ACT_MAX: finer output weights
+        box_low, box_high = [0] * layer.n_out, layers[-1].activation_max(box_low, box_high)
         reports.append(LayerReport(tuple(acc_scales.tolist()), tuple(out_scales.tolist()),
                                    tuple(calibrated.tolist()), worst, max_abs))  # fmt: skip
-        input_scales, input_bound = out_scales, [ACT_MAX] * layer.n_out
+        input_scales, input_bound = out_scales, box_high
     fixed = FixedPointModel(
         input_low=tuple(low),
         input_high=tuple(high),

@@ -33,11 +33,13 @@ def test_default_model_quantisation(default_export):
     network = default_export.network
     fixed = default_export.fixed
     assert fixed.input_low == (0, 0, 0) and fixed.input_high == (100, 100, 100)
-    bound = [100, 100, 100]
-    for layer in fixed.layers:
+    assert fixed.input_bounds()[0] == [100, 100, 100]
+    for layer, bound in zip(fixed.layers, fixed.input_bounds(), strict=True):
         assert layer.acc_bound(bound) <= ACC_LIMIT
         assert max(abs(w) for row in layer.weight for w in row) <= WEIGHT_MAX
-        bound = [32767] * layer.n_out
+    # each hidden unit's proven bound is what it reaches on the box (exhaustively, 101**3 inputs)
+    reached = np.max(fixed_outputs_hidden(fixed), axis=0)
+    assert reached.tolist() == fixed.input_bounds()[1]
     assert max(abs(w) for row in fixed.layers[0].weight for w in row) == WEIGHT_MAX  # full int16 use
     # Calibration: the training set's maximum hidden activation lands on 2**14.
     top = hidden_activations(network, default_export.data.x_train)[0].max()
@@ -45,6 +47,15 @@ def test_default_model_quantisation(default_export):
     peak = max(max(_hidden(fixed, row)) for row in train_rows[:3000])
     assert abs(peak - ACT_CALIBRATED) <= 0.02 * ACT_CALIBRATED or peak < ACT_CALIBRATED
     assert top > 0
+
+
+def fixed_outputs_hidden(fixed):
+    """The first hidden layer's integer activations on every input of the three-range clamp box."""
+    layer = fixed.layers[0]
+    grid = np.stack(np.meshgrid(*[np.arange(101)] * 3, indexing="ij"), axis=-1).reshape(-1, 3).astype(np.int64)
+    acc = grid @ np.array(layer.weight, dtype=np.int64).T + np.array(layer.bias, dtype=np.int64)
+    m, s = np.array(layer.multiplier, dtype=np.int64), np.array(layer.shift, dtype=np.int64)
+    return np.clip((acc * m + np.left_shift(1, s - 1)) >> s, 0, 32767)
 
 
 def _hidden(fixed, x):

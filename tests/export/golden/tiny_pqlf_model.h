@@ -21,9 +21,9 @@
  *  - weights: int16, stored [out][in]: pqlf_wL[o][i] multiplies input i of output o.
  *  - bias: int32, in the scale of the accumulator.
  *  - accumulators: int32; acc[o] = bias[o] + sum_i w[o][i] * x[i]. The worst case over every
- *    clamped input (hidden inputs at their saturation limit) is proven at export time:
+ *    clamped input (each hidden input at the largest value it can reach) is proven at export time:
  *      layer 0: |acc| <= 1077182459 < 2^31
- *      layer 1: |acc| <= 196609 < 2^31
+ *      layer 1: |acc| <= 7 < 2^31
  *  - hidden activations: int16 0..32767, computed with a 64-bit product as
  *      y[o] = clamp(floor((acc[o] * pqlf_mL[o] + 2^(pqlf_sL[o]-1)) / 2^pqlf_sL[o]), 0, 32767)
  *    rounding "half-up": round half up (ties toward +infinity, negative values too),
