@@ -74,7 +74,7 @@ import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -408,8 +408,22 @@ def train(
             raise ValueError("PQLF needs the supervised perceptron (or a checkpoint state) to start from")
         state = new_state(config, seed, perceptron)
     env = make_env(config.max_steps)
-    for episode in range(state.episodes_done, config.episodes if until is None else min(until, config.episodes)):
-        state.history.append(run_episode(state, config, seed, episode, env))
+    end = config.episodes if until is None else min(until, config.episodes)
+    return run_episodes(state, end, lambda episode: run_episode(state, config, seed, episode, env), on_episode)
+
+
+class _Trained(Protocol):
+    history: list[EpisodeRecord]
+
+
+S = TypeVar("S", bound=_Trained)
+
+
+def run_episodes(state: S, end: int, run: Callable[[int], EpisodeRecord], on_episode: Callable[[S], None] | None) -> S:
+    """Append ``run(k)`` to the history for episodes ``len(history) … end − 1``, calling ``on_episode`` after each
+    (both PQLF recipes train this way)."""
+    for episode in range(len(state.history), end):
+        state.history.append(run(episode))
         if on_episode is not None:
             on_episode(state)
     return state

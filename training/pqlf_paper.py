@@ -52,7 +52,17 @@ from controller.mlp import DenseLayer, DenseReluNetwork
 from controller.policies import PQLF_INPUTS
 from controller.steering import DEFAULT_THRESHOLD_CM, NUM_CLASSES, STEERING_TABLE
 from training.perceptron import Optimizer
-from training.pqlf import INPUT_HIGH, INPUT_LOW, FloatArray, Params, condition, executed, q_values, td_loss_and_grads
+from training.pqlf import (
+    INPUT_HIGH,
+    INPUT_LOW,
+    FloatArray,
+    Params,
+    condition,
+    executed,
+    q_values,
+    run_episodes,
+    td_loss_and_grads,
+)
 from training.qlearning import episode_seed
 from training.rl_common import (
     CONFIGURATIONS,
@@ -254,11 +264,8 @@ def train(
             raise ValueError("the paper's PQLF starts from the supervised perceptron (or a checkpoint state)")
         state = new_state(config, perceptron)
     env = make_env(config.max_steps)
-    for episode in range(state.episodes_done, config.episodes if until is None else min(until, config.episodes)):
-        state.history.append(run_episode(state, config, seed, episode, env))
-        if on_episode is not None:
-            on_episode(state)
-    return state
+    end = config.episodes if until is None else min(until, config.episodes)
+    return run_episodes(state, end, lambda episode: run_episode(state, config, seed, episode, env), on_episode)
 
 
 # --- checkpoints ----------------------------------------------------------------------------------
