@@ -19,7 +19,7 @@ export MKL_NUM_THREADS := 1
 help: ## this list: every target, what it does
 	@grep -E '^[a-z][a-z-]*:.*## ' $(MAKEFILE_LIST) | sed -E 's/^([a-z-]+):.*## (.*)/  make \1\t\2/' | expand -t 18
 
-setup: $(STAMP) debs ## the virtual environment in .venv and the Debian packages (as root)
+setup: $(STAMP) ## the virtual environment in .venv (no root needed; `make debs` adds the firmware tools)
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -27,23 +27,30 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[dev]'
 	@touch $(STAMP)
 
-debs: ## the Debian packages (cross gcc, QEMU, valgrind) when root; otherwise says what is missing
+# only what builds or runs firmware needs them (make firmware, test, bench): installed as root with
+# apt-get, otherwise one line with the install command (make firmware stops there, the others go on)
+debs: ## the Debian packages (cross gcc, QEMU, valgrind) when root; otherwise the command that installs them
 	@scripts/ensure-debs.sh $(DEBS)
 
 train: setup ## train the perceptron into build/artifacts/perceptron (SEED=N)
 	$(PY) -m training --out $(ARTIFACTS)/perceptron --json $(ARTIFACTS)/perceptron/summary.json --seed $(SEED)
 
-# the main job: train, export, then a short HIL demo on the virtual CAN bus
+# the main job: train, export, then a short HIL demo on the virtual CAN bus. Needs Python only: without
+# the cross toolchain the export skips the Cortex-M sizes, and the end says which checks did not run.
+HAVE_ARM = $(shell command -v arm-none-eabi-gcc 2>/dev/null)
 run: export ## the main job on the simulated default: train, export, a 3-trial HIL demo on virtual CAN
 	$(PY) -m hil --world free --obstacles 50 --trials 3 --link can --policy fixed --model $(ARTIFACTS) \
-	  --json $(BUILD)/hil/demo.json --no-progress
+	  --json $(BUILD)/run/hil-demo.json --no-progress
+	@echo "firmware checks not run by make run: host C, sanitisers and QEMU Cortex-M4 against the Python" \
+	  "reference (make firmware)$(if $(HAVE_ARM),,; Cortex-M4/M0 flash/RAM sizes (no arm-none-eabi-gcc))." \
+	  "Enable: $(if $(HAVE_ARM),,sudo apt-get install -y $(DEBS) && )make firmware"
 
 lint: setup ## ruff on everything, mypy on controller/ and export/
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 	$(PY) -m mypy controller export
 
-test: setup lint ## lint + the whole test suite (what CI runs)
+test: setup debs lint ## lint + the whole test suite (what CI runs)
 	$(PY) -m pytest -q
 
 clean: ## remove build/
@@ -52,17 +59,27 @@ clean: ## remove build/
 # --- export and firmware -------------------------------------------------------------
 EXPORT_MODEL := $(ARTIFACTS)/perceptron
 FIRMWARE := $(BUILD)/firmware
-.PHONY: export firmware
+.PHONY: export firmware debs-required FORCE
 
-$(EXPORT_MODEL)/model.json: | setup
+debs-required: ## the Debian packages as for `make debs`, but stops when they cannot be installed
+	@scripts/ensure-debs.sh --require $(DEBS)
+
+# A model is made with a seed and a config: it is remade when either (or the training code) changes,
+# never reused from another seed. made-with.txt holds them, rewritten only when they differ.
+TRAIN_STAMP := $(EXPORT_MODEL)/made-with.txt
+$(TRAIN_STAMP): FORCE
+	@scripts/write-if-changed.sh $@ "seed=$(SEED)"
+$(EXPORT_MODEL)/model.json: $(TRAIN_STAMP) $(wildcard training/*.py) controller/steering.py | setup
 	$(MAKE) --no-print-directory train
+FORCE:
 
-# ONNX, fixed_point.json, pqlf_model.h, the kernel and manifest.json into $(ARTIFACTS)/
+# ONNX, fixed_point.json, pqlf_model.h, the kernel and manifest.json into $(ARTIFACTS)/ (the Cortex-M
+# sizes in the manifest need arm-none-eabi-gcc: skipped without it)
 export: setup $(EXPORT_MODEL)/model.json ## ONNX, fixed-point JSON, C header + kernel, manifest into build/artifacts/
-	$(PY) -m export --model $(EXPORT_MODEL) --out $(ARTIFACTS)
+	$(PY) -m export --model $(EXPORT_MODEL) --out $(ARTIFACTS) $(if $(HAVE_ARM),,--no-firmware)
 
 # host runner, Cortex-M4/M0 builds, QEMU image into $(FIRMWARE)/, checked against the Python reference
-firmware: export ## host runner, Cortex-M4/M0 builds, QEMU image; all checked against the Python reference
+firmware: debs-required export ## host runner, Cortex-M4/M0 builds, QEMU image; all checked against the Python reference
 	$(PY) -m export.build --artifacts $(ARTIFACTS) --out $(FIRMWARE) \
 	  $$(test -f $(EXPORT_MODEL)/dataset.csv && echo --dataset $(EXPORT_MODEL)/dataset.csv)
 
@@ -76,7 +93,7 @@ BENCH_FLAGS ?= --realtime
 
 # per-step latency of every policy backend x link codec, the bare onnxruntime call, the real 100 ms
 # loop (600 ticks, ~60 s), flash/RAM and instructions per inference -> $(BENCH)/latency.json + .md
-bench: export ## the latency benchmark into build/bench/ (latency.json, latency.md)
+bench: debs export ## the latency benchmark into build/bench/ (latency.json, latency.md)
 	$(PY) -m hil.latency --artifacts $(ARTIFACTS) --work $(BENCH) --json $(BENCH)/latency.json $(BENCH_FLAGS)
 
 # --- HIL bench -----------------------------------------------------------------------

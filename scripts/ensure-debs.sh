@@ -1,15 +1,31 @@
 #!/usr/bin/env bash
-# Installs the Debian packages named on the command line when any is missing.
-# Needs root; without root it says what is missing and fails, so nothing is hidden.
+# Installs the Debian packages named on the command line when any is missing, if it can (root and
+# apt-get). Otherwise one line names the exact install command; with --require that also fails,
+# for a target that cannot work without them (make firmware), and without it the caller goes on.
 set -euo pipefail
+require=0
+if [ "${1:-}" = "--require" ]; then require=1; shift; fi
 missing=()
-for pkg in "$@"; do
-  dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
-done
+if command -v dpkg-query >/dev/null; then
+  for pkg in "$@"; do
+    dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
+  done
+else
+  # not Debian: the packages cannot be checked by name, so check the tools they bring
+  for tool in arm-none-eabi-gcc qemu-system-arm valgrind; do
+    command -v "$tool" >/dev/null || missing+=("$tool")
+  done
+  if [ ${#missing[@]} -gt 0 ]; then
+    echo "pqlf: no dpkg-query, and ${missing[*]} not on PATH: install your system's packages for them" \
+      "(Debian: apt-get install -y $*)" >&2
+    exit $(( require ))
+  fi
+  exit 0
+fi
 [ ${#missing[@]} -eq 0 ] && exit 0
-if [ "$(id -u)" -ne 0 ]; then
-  echo "missing Debian packages: ${missing[*]} (run 'make setup' as root, or: apt-get install ${missing[*]})" >&2
-  exit 1
+if [ "$(id -u)" -ne 0 ] || ! command -v apt-get >/dev/null; then
+  echo "pqlf: missing Debian packages: install with: sudo apt-get install -y ${missing[*]}" >&2
+  exit $(( require ))
 fi
 echo "installing Debian packages: ${missing[*]}"
 export DEBIAN_FRONTEND=noninteractive
