@@ -25,6 +25,7 @@ from typing import Any, Final
 import can
 
 from controller.codecs import can_codec
+from controller.files import give_umask_mode
 from controller.loop import Controller, ControllerConfig, SimulatedClock, run_loop
 from controller.policies import Policy
 from controller.trace import Trace
@@ -80,6 +81,7 @@ class CanTap:
         self.bus.shutdown()
         self.writer.stop()
         if keep:
+            give_umask_mode(self._tmp)
             os.replace(self._tmp, self.path)
             return self.path
         self._tmp.unlink(missing_ok=True)
