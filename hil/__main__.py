@@ -8,8 +8,9 @@ Examples::
     python -m hil --link mavlink --realtime --trials 1
     python -m hil --fault-matrix --json build/hil/fault_matrix.json
 
-Exit status 0 when every trial ran (whatever its outcome), 1 when a model or link
-cannot be opened, 2 for bad arguments. ``--fault-matrix``: 0 when every row passes, 1 when
+Exit status 0 when every trial ran and the share of successful trials is at least
+``--min-success`` (default 0: any outcome), 1 below it or when a model or link cannot be
+opened, 2 for bad arguments. ``--fault-matrix``: 0 when every row passes, 1 when
 one fails (see ``python -m hil.fault_matrix --help``).
 """
 
@@ -19,8 +20,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-from controller.cli_args import output_dir, output_file
+from controller.cli_args import finite_float, output_dir, output_file
 from controller.errors import LinkError, ModelError
 from controller.policies import DEFAULT_MODEL_DIR, POLICY_NAMES, make_policy
 from hil import fault_matrix
@@ -62,6 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
     add("--trace-dir", type=output_dir, metavar="DIR",
         help="controller traces, one JSONL per trial (default: <json stem>.traces/ or build/hil/traces/)")  # fmt: skip
     add("--plot", type=output_dir, metavar="DIR", help="draw each trial's map, obstacles and path as PNG")
+    add("--min-success", type=finite_float(0.0, 1.0), default=0.0, metavar="FRACTION",
+        help="exit 1 when fewer than this share of trials succeed, e.g. 1.0: all (default 0: any outcome)")  # fmt: skip
     add("--no-progress", action="store_true", help="no progress bar (there is one only on a terminal anyway)")
     add("--fault-matrix", action="store_true",
         help="instead of trials: every fault kind x link (can, serial, mavlink) in lockstep, a PASS/FAIL row each "
@@ -107,7 +111,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(table(report), flush=True)
     if args.json is not None:
         print(f"wrote {args.json}", flush=True)
-    return 0
+    return success_status(report["aggregate"], args.min_success)
+
+
+def success_status(aggregate: dict[str, Any], min_success: float) -> int:
+    """1 (and why, on stderr) when the trials' success rate is below ``min_success``, else 0."""
+    rate = aggregate["success_rate"] or 0.0
+    if rate >= min_success:
+        return 0
+    print(
+        f"error: {aggregate['successes']}/{aggregate['trials']} trials succeeded, below --min-success {min_success:g}",
+        file=sys.stderr,
+    )
+    return 1
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from controller.files import write_json_atomic, write_text_atomic
 from hil.latency.bench import run_bench
@@ -52,6 +53,11 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the input stream")
     parser.add_argument("--profile", metavar="BACKEND:LINK", help="also cProfile that cell (e.g. fixed:can)")
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="exit 1 when a measured target is missed (a target not measured here is named, never a failure)",
+    )
     args = parser.parse_args(argv)
     backends = tuple(b for b in args.backends.split(",") if b)
     links = tuple(ln for ln in args.links.split(",") if ln)
@@ -79,7 +85,21 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
         profile=args.profile,
         loop=not args.no_loop,
         realtime=args.realtime,
+        check=args.check,
     )
+
+
+def missed_targets(result: dict[str, Any]) -> list[str]:
+    """The targets measured and missed (``met`` False); ``met`` None (not measured) is not missed."""
+    return [target["target"] for target in result.get("targets", []) if target["met"] is False]
+
+
+def exit_status(result: dict[str, Any], check: bool) -> int:
+    """1 when ``check`` and a target is missed (each named on stderr), else 0."""
+    missed = missed_targets(result)
+    for name in missed:
+        print(f"latency: target missed: {name}", file=sys.stderr)
+    return 1 if check and missed else 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -93,4 +113,4 @@ def main(argv: Sequence[str] | None = None) -> int:
     if "profile" in result:
         print(result["profile"].get("text", result["profile"]))
     print(f"latency: {options.json_path} and {md_path}", file=sys.stderr)
-    return 0
+    return exit_status(result, options.check)

@@ -63,3 +63,5 @@ class Options:
     profile: str | None = None
     loop: bool = True
     realtime: bool = False
+    check: bool = False
+    """``--check``: a missed target makes the exit status 1."""

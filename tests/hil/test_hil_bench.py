@@ -78,11 +78,22 @@ def test_help_explains_every_flag(capsys: pytest.CaptureFixture[str]) -> None:
         assert flag in text
 
 
-def test_a_collision_is_counted_in_the_trial_and_the_aggregate_and_fails_the_trial() -> None:
+def test_a_collision_is_counted_in_the_trial_and_the_aggregate_and_fails_the_trial(tmp_path: Path) -> None:
     """Sonars with a 1° beam leave the robot blind to what it grazes: the plant counts every contact start."""
     narrow = PlantConfig(sonar=SonarConfig(half_angle_deg=1.0, side_half_angle_deg=1.0, rays_per_sonar=1))
-    report = run_bench(BenchOptions("random", 100, 1, "can", seed=1, plant=narrow, progress=False), TablePolicy())
+    options = BenchOptions("random", 100, 1, "can", seed=1, plant=narrow, progress=False, trace_dir=tmp_path)
+    report = run_bench(options, TablePolicy())
     [trial] = report["trials"]
     assert trial["collisions"]["total"] >= 1 and not trial["success"]
     assert report["aggregate"]["collisions"] == trial["collisions"]["total"]
     assert report["aggregate"]["trials_with_collision"] == 1
+
+
+@pytest.mark.parametrize(("min_success", "status"), [("0", 0), ("1", 1)])
+def test_min_success_sets_the_exit_status(
+    tmp_path: Path, min_success: str, status: int, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Five ticks never reach a goal: every trial fails, which is exit 1 only when a success was asked for."""
+    argv = ["--trials", "1", "--steps", "5", "--no-progress", "--json", str(tmp_path / "r.json")]
+    assert main([*argv, "--min-success", min_success]) == status
+    assert ("0/1 trials succeeded, below --min-success 1" in capsys.readouterr().err) == bool(status)

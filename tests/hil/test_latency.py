@@ -125,3 +125,15 @@ def test_markdown_puts_the_paper_beside_ours(report: tuple[dict, str]) -> None:
         assert f"| {environment} {obstacles} | {seconds:.3f} |" in markdown
     for backend in BACKENDS:
         assert f"| {backend} | can |" in markdown
+
+
+def test_check_fails_on_a_missed_target_only(report: tuple[dict, str]) -> None:
+    from hil.latency.cli import exit_status, parse_args
+
+    data, _ = report
+    assert parse_args(["--check"]).check and not parse_args([]).check
+    met = {**data, "targets": [{**t, "met": True if t["met"] is not None else None} for t in data["targets"]]}
+    assert exit_status(met, check=True) == 0
+    missed = {**met, "targets": [{**met["targets"][0], "met": False}, *met["targets"][1:]]}
+    assert exit_status(missed, check=True) == 1
+    assert exit_status(missed, check=False) == 0
