@@ -8,6 +8,7 @@ STAMP := $(VENV)/.installed-stamp
 DEBS := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm valgrind
 BUILD := build
 ARTIFACTS := $(BUILD)/artifacts
+PACKAGES := controller export hil training sim_stub
 SEED ?= 0
 # The networks here are tiny: BLAS threads cost more than they bring on a 2-core machine.
 export OPENBLAS_NUM_THREADS := 1
@@ -45,10 +46,10 @@ run: export ## the main job on the simulated default: train, export, a 3-trial H
 	  "reference (make firmware)$(if $(HAVE_ARM),,; Cortex-M4/M0 flash/RAM sizes (no arm-none-eabi-gcc))." \
 	  "Enable: $(if $(HAVE_ARM),,sudo apt-get install -y $(DEBS) && )make firmware"
 
-lint: setup ## ruff on everything, mypy on controller/ and export/
+lint: setup ## ruff on everything, mypy --strict on every package
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
-	$(PY) -m mypy controller export
+	$(PY) -m mypy $(PACKAGES)
 
 test: setup debs lint ## lint + the whole test suite (what CI runs)
 	$(PY) -m pytest -q

@@ -42,7 +42,7 @@ from collections.abc import Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, cast
 
 import numpy as np
 
@@ -287,7 +287,8 @@ def train_job(job: TrainJob) -> dict[str, Any]:
         write_curves(ql_state.history, out, "Q-learning")
         history = ql_state.history
     else:
-        pq_cfg = replace(pqlf.PqlfConfig(), episodes=job.episodes, max_steps=job.max_steps, **dict(job.overrides))
+        overrides: dict[str, Any] = dict(job.overrides)
+        pq_cfg = replace(pqlf.PqlfConfig(), episodes=job.episodes, max_steps=job.max_steps, **overrides)
         pq_state = pqlf.train(pq_cfg, job.seed, DenseReluNetwork.load(Path(job.perceptron)))
         network = pqlf.to_network(pq_state.params, pq_state.prior, pq_cfg, job.seed, pq_state.episodes_done)
         network.save(out / "model.json")
@@ -301,13 +302,13 @@ def train_job(job: TrainJob) -> dict[str, Any]:
 
 def sensitivity_variants() -> list[tuple[str, tuple[tuple[str, float], ...]]]:
     """(name, overrides) of every Table 12 value that is not already our default."""
-    from training.pqlf import PqlfConfig
+    from hil.paper_values import TABLE12_SENSITIVITY
 
     defaults = sensitivity_defaults()
     field_of = {"alpha": "learning_rate", "gamma": "gamma", "epsilon": "epsilon"}
-    assert set(field_of) == set(pt.TABLE12_SENSITIVITY) and PqlfConfig
+    assert set(field_of) == set(TABLE12_SENSITIVITY)
     return [(pt.variant_name(param, value), ((field_of[param], value),))
-            for param, values in pt.TABLE12_SENSITIVITY.items() for value in values
+            for param, values in TABLE12_SENSITIVITY.items() for value in values
             if not np.isclose(value, defaults[param])]  # fmt: skip
 
 
@@ -430,7 +431,7 @@ def write_figures(results: Sequence[TrialResult], models: Path, out: Path) -> li
 
 def deviation_section(results: Sequence[TrialResult], method: str) -> str:
     """Where ``method`` acted otherwise than the table: executed class per table class, over the main trials."""
-    rows = [r for r in pt.select(results, method, pt.CONFIG_NAMES) if r.class_pairs]
+    rows = [r for r in cast(list[TrialResult], pt.select(results, method, pt.CONFIG_NAMES)) if r.class_pairs]
     if not rows:
         return ""
     counts = np.sum([np.reshape(r.class_pairs, (NUM_CLASSES, NUM_CLASSES)) for r in rows], axis=0)

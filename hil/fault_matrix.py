@@ -103,7 +103,7 @@ def _same(sensor: str, a: Any, b: Any) -> bool:
     if a is None or b is None:
         return False
     if sensor == "position":
-        return abs(a[0] - b[0]) <= 5e-4 + 1e-9 and abs(a[1] - b[1]) <= 5e-4 + 1e-9
+        return bool(abs(a[0] - b[0]) <= 5e-4 + 1e-9 and abs(a[1] - b[1]) <= 5e-4 + 1e-9)
     if sensor == "heading":
         return abs(math.remainder(a - b, math.tau)) <= 5e-5 + 1e-9
     return bool(a == b)

@@ -38,7 +38,7 @@ from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, cast
 
 import can
 from pymavlink.dialects.v20 import common as mavlink2
@@ -179,7 +179,7 @@ class CanOracle:
             return f"accepted a repeated alive counter: {msg}"
         self._alive[msg.arbitration_id] = data[6]
         decoded = _DB.decode_message(msg.arbitration_id, data, scaling=True)
-        if _can_values(readings) != _cantools_values(msg.arbitration_id, decoded):
+        if _can_values(readings) != _cantools_values(msg.arbitration_id, cast(dict[str, Any], decoded)):
             return f"readings {readings} differ from cantools {decoded}"
         return None
 
@@ -252,7 +252,7 @@ def serial_stream(rng: random.Random, originals: dict[bytes, int]) -> Iterator[b
 
 def _check_binary(frame: serial_codec.BinaryFrame, originals: dict[bytes, int], result: Result) -> str | None:
     payload = bytes(frame.payload)
-    if len(payload) != serial_codec.PAYLOAD_LEN.get(frame.type, -1):
+    if len(payload) != cast(dict[int, int], serial_codec.PAYLOAD_LEN).get(frame.type, -1):
         return f"accepted a frame of TYPE {frame.type} with {len(payload)} payload bytes"
     header = bytes((len(payload), frame.type, frame.seq))
     wire = serial_codec.SYNC + header + payload + crc16_ccitt_false(header + payload).to_bytes(2, "little")
@@ -262,7 +262,8 @@ def _check_binary(frame: serial_codec.BinaryFrame, originals: dict[bytes, int], 
 
 
 def fuzz_serial_binary(n: int, seed: int) -> Result:
-    result, deframer, originals = Result("serial-binary"), serial_codec.BinaryDeframer(), {}
+    result, deframer = Result("serial-binary"), serial_codec.BinaryDeframer()
+    originals: dict[bytes, int] = {}
     for chunk in _take(serial_stream(_rng(seed, "serial-binary"), originals), n):
         result.inputs += 1
         _feed_binary(deframer.feed(chunk), originals, result)
@@ -347,7 +348,8 @@ def mavlink_inputs(rng: random.Random, originals: set[bytes]) -> Iterator[tuple[
         if not pool:
             time_ms += 100
             batch = _batch(rng)
-            batch = SensorBatch(tuple(r % _MAV_PEER_MAX_CM for r in batch.ranges_cm), batch.position, batch.heading)  # type: ignore[arg-type]
+            ranges = tuple(None if r is None else r % _MAV_PEER_MAX_CM for r in batch.ranges_cm)
+            batch = SensorBatch(ranges, batch.position, batch.heading)  # type: ignore[arg-type]
             pool = [bytes(msg.pack(peer)) for msg in encode_sensor_messages(batch, time_ms)]
             originals.update(pool)  # a mutation may leave a packet whole (bytes added after it)
             peer.seq = (peer.seq + 1) % 256
@@ -428,7 +430,7 @@ def _poll_link(link: Any, result: Result, expected: int | None) -> list[Any]:
     """Poll once; the readings. Checks the link's own counters add up, and (with ``expected``) the count."""
     before = sum(link.accepted.values())
     try:
-        readings = link.poll()
+        readings: list[Any] = link.poll()
     except Exception as error:  # an escape, whatever it is
         result.escape(f"poll raised {type(error).__name__}: {error}")
         return []

@@ -15,7 +15,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, Final, Protocol
 
 import numpy as np
-from scipy import stats
+from scipy import stats  # type: ignore[import-untyped]
 
 from hil.paper_values import TABLE6_SUCCESS_STATS, TABLE11_ABLATION, TABLE12_SENSITIVITY
 

@@ -194,7 +194,7 @@ def sensors_of(raw: Any, sent: frozenset[str]) -> frozenset[str]:
     if group == "sonar":
         if isinstance(raw, Chunk) and raw.port in SONAR_NAMES:
             return sent & {raw.port}
-        sonar = SONAR_OF.get(getattr(raw, "orientation", None))  # type: ignore[arg-type]
+        sonar = SONAR_OF.get(getattr(raw, "orientation", None))
         names = set(SONAR_NAMES) if sonar is None else {SONAR_NAMES[int(sonar)]}
         return sent & names
     if group == "pose":

@@ -105,9 +105,7 @@ class NavEnv(gym.Env[Observation, Action]):
         self._box = _observation_space(self.plant_config.sonar.max_range_cm)
         # Gymnasium's generic Space types do not narrow to Discrete / Box.
         self._max_speed = self.plant_config.robot.max_speed_mps
-        self.action_space = spaces.Box(  # type: ignore[assignment]
-            np.array([-180.0, 0.0]), np.array([180.0, self._max_speed]), dtype=np.float64
-        )
+        self.action_space = spaces.Box(np.array([-180.0, 0.0]), np.array([180.0, self._max_speed]), dtype=np.float64)
         self.observation_space = self._box  # type: ignore[assignment]
         self.plant: Plant | None = None
         self._guide = np.zeros((0, 0), dtype=np.int64)

@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     show = args.progress == "on" or (args.progress == "auto" and sys.stderr.isatty())
     bar = None
     if show:
-        from tqdm import tqdm
+        from tqdm import tqdm  # type: ignore[import-untyped]
 
         bar = tqdm(total=config.max_epochs, unit="epoch", desc="perceptron", file=sys.stderr)
 

@@ -72,9 +72,10 @@ class ClassActions(gym.Wrapper[Observation, int, Observation, Action]):
     """
 
     def __init__(self, env: NavEnv, execution: Execution | None = None) -> None:
-        super().__init__(env)
+        # gymnasium 1.x types Wrapper.env with the wrapper's own (obs, action) types, not the wrapped env's
+        super().__init__(env)  # type: ignore[arg-type]
         self.execution = execution or Execution()
-        self.action_space = spaces.Discrete(NUM_CLASSES)
+        self.action_space = spaces.Discrete(NUM_CLASSES)  # type: ignore[assignment]
         self._previous_deg = 0.0
         self._bearing = 0.0
 
@@ -92,7 +93,7 @@ class ClassActions(gym.Wrapper[Observation, int, Observation, Action]):
     def step(self, action: int) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
         steering, speed = self.command(action)
         self._previous_deg = steering
-        obs, reward, terminated, truncated, info = self.env.step(np.array([steering, speed]))
+        obs, reward, terminated, truncated, info = self.env.step(np.array([steering, speed]))  # type: ignore[arg-type]
         self._bearing = float(info["goal_bearing_rad"])
         return obs, float(reward), terminated, truncated, info
 
@@ -192,6 +193,6 @@ def progress_bar(total: int, initial: int, desc: str, mode: str = "auto") -> Any
     """A tqdm bar on stderr when it is a terminal (``mode`` "auto"), always ("on") or never ("off")."""
     if mode == "off" or (mode == "auto" and not sys.stderr.isatty()):
         return None
-    from tqdm import tqdm
+    from tqdm import tqdm  # type: ignore[import-untyped]
 
     return tqdm(total=total, initial=initial, unit="ep", desc=desc, file=sys.stderr)
