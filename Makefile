@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed-stamp
 DEBS := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm valgrind
 BUILD := build
 ARTIFACTS := $(BUILD)/artifacts
-PACKAGES := controller export hil training sim_stub
+PACKAGES := controller export hil training sim_stub pqlf
 SEED ?= 0
 # The networks here are tiny: BLAS threads cost more than they bring on a 2-core machine.
 export OPENBLAS_NUM_THREADS := 1

@@ -23,7 +23,7 @@ from types import FrameType
 from typing import Any, Final
 
 from controller import links
-from controller.cli_args import bounded_int, finite_float, output_file
+from controller.cli_args import HelpFormatter, bounded_int, finite_float, output_file
 from controller.errors import LinkError, ModelError
 from controller.link import Link
 from controller.loop import Controller, ControllerConfig, LoopStats, MonotonicClock, run_loop
@@ -84,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
             "loop statistics printed."
         ),
         epilog=_scheme_help() + "\n\nexample:\n  " + _EXAMPLE,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     add = parser.add_argument
     add("--link", required=True, metavar="URL", help="the link to the robot (URL scheme below)")

@@ -1,4 +1,4 @@
-"""Argument checks shared by every ``python -m`` entry point: bounded numbers and writable outputs.
+"""What every ``python -m`` entry point shares: bounded numbers, writable outputs, help texts, logging.
 
 The argparse types here turn bad input into one ``error: argument --flag: …`` line and exit
 status 2 (argparse's own path), so a CLI never starts work it cannot finish: a non-finite or
@@ -9,8 +9,11 @@ is refused before the first tick, trial or epoch.
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import os
+import re
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -107,3 +110,63 @@ def _as_argument_type(check: Callable[[Path], Path], text: str) -> Path:
         return check(Path(text))
     except OSError as error:
         raise argparse.ArgumentTypeError(str(error)) from None
+
+
+# --- help texts and diagnostics, the same for every entry point -----------------------------------
+
+_RST_ROLE = re.compile(r":[a-z]+:`~?(?:[\w.]*\.)?([^`]+)`")
+_RST_LITERAL = re.compile(r"``([^`]+)``")
+PACKAGES = ("controller", "export", "hil", "pqlf", "sim_stub", "training")
+"""The loggers :func:`setup_logging` configures (each module logs to ``logging.getLogger(__name__)``)."""
+
+
+def plain(text: str) -> str:
+    """``text`` without reST markup: ````x```` → x, ``:func:`~a.b``` → b (docstrings double as help texts)."""
+    return _RST_LITERAL.sub(r"\1", _RST_ROLE.sub(r"\1", text))
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Descriptions kept as written, no reST markup, and every option's default shown unless its help names it."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        return super()._fill_text(plain(text), width, indent)
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = plain(action.help or "")
+        shown = action.default not in (None, False, argparse.SUPPRESS) and "default" not in text
+        return f"{text} (default: %(default)s)" if shown and action.option_strings else text
+
+
+def add_verbosity(parser: argparse.ArgumentParser) -> None:
+    """``-q`` (warnings and errors only) and ``-v`` (debug): diagnostics go to stderr through ``logging``."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("-q", "--quiet", action="store_const", const=-1, dest="verbosity", default=0,
+                       help="only warnings and errors on stderr")  # fmt: skip
+    group.add_argument("-v", "--verbose", action="store_const", const=1, dest="verbosity",
+                       help="also debug messages on stderr")  # fmt: skip
+
+
+class _StderrHandler(logging.StreamHandler):  # type: ignore[type-arg]
+    """Writes to whatever ``sys.stderr`` is at the time (a test's capture, a redirected stream)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.stream = sys.stderr
+        super().emit(record)
+
+
+class _Formatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        text = record.getMessage()
+        return text if record.levelno < logging.WARNING else f"{record.levelname.lower()}: {text}"
+
+
+def setup_logging(verbosity: int = 0) -> None:
+    """Our packages' loggers to stderr: INFO and up (``verbosity`` 0), WARNING (-1) or DEBUG (1)."""
+    level = {-1: logging.WARNING, 0: logging.INFO, 1: logging.DEBUG}[max(-1, min(1, verbosity))]
+    handler = _StderrHandler()
+    handler.setFormatter(_Formatter())
+    for name in PACKAGES:
+        logger = logging.getLogger(name)
+        logger.handlers[:] = [handler]
+        logger.setLevel(level)
+        logger.propagate = False

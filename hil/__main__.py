@@ -17,12 +17,13 @@ one fails (see ``python -m hil.fault_matrix --help``).
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from controller.cli_args import finite_float, output_dir, output_file
+from controller.cli_args import HelpFormatter, add_verbosity, finite_float, output_dir, output_file, setup_logging
 from controller.errors import LinkError, ModelError
 from controller.policies import DEFAULT_MODEL_DIR, POLICY_NAMES, make_policy
 from hil import fault_matrix
@@ -34,13 +35,15 @@ from hil.trial import DEFAULT_STEP_LIMIT
 from hil.wiring import LINK_KINDS
 from sim_stub.maps import OBSTACLE_COUNTS, MapType
 
+log = logging.getLogger(__name__)
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m hil",
         description=__doc__.split("\n\n")[0],
         epilog="fault spec:\n" + (faults_module.__doc__ or "").split("\n\n", 1)[1].split("\n\nSeeded")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     add = parser.add_argument
     add("--world", choices=[m.value for m in MapType], default="free", help="map type (default free)")
@@ -71,6 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="instead of trials: every fault kind x link (can, serial, mavlink) in lockstep, a PASS/FAIL row each "
         "(ticks to STOP, to resume, escapes); --json is its report (default build/hil/fault_matrix.json), "
         "--seed its seed")  # fmt: skip
+    add_verbosity(parser)
     return parser
 
 
@@ -92,25 +96,26 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    setup_logging(args.verbosity)
     if args.fault_matrix:
         return fault_matrix.main(["--seed", str(args.seed), *(["--json", str(args.json)] if args.json else [])])
     try:
         options = options_from_args(args)
     except ValueError as error:
-        print(f"error: {error}", file=sys.stderr)
+        log.error("%s", error)
         return 2
     try:
         policy = make_policy(args.policy, args.model)
         report = run_bench(options, policy)
     except (ModelError, LinkError) as error:
-        print(f"error: {error}", file=sys.stderr)
+        log.error("%s", error)
         return 1
     except OSError as error:  # an output failed after the check (disk full, a folder removed)
-        print(f"error: cannot write {error.filename or 'an output'}: {error.strerror or error}", file=sys.stderr)
+        log.error("cannot write %s: %s", error.filename or "an output", error.strerror or error)
         return 1
     print(table(report), flush=True)
     if args.json is not None:
-        print(f"wrote {args.json}", flush=True)
+        log.info("wrote %s", args.json)
     return success_status(report["aggregate"], args.min_success)
 
 
@@ -119,9 +124,8 @@ def success_status(aggregate: dict[str, Any], min_success: float) -> int:
     rate = aggregate["success_rate"] or 0.0
     if rate >= min_success:
         return 0
-    print(
-        f"error: {aggregate['successes']}/{aggregate['trials']} trials succeeded, below --min-success {min_success:g}",
-        file=sys.stderr,
+    log.error(
+        "%d/%d trials succeeded, below --min-success %g", aggregate["successes"], aggregate["trials"], min_success
     )
     return 1
 

@@ -46,6 +46,7 @@ from typing import Any, Final, cast
 
 import numpy as np
 
+from controller.cli_args import HelpFormatter
 from controller.files import write_json_atomic, write_text_atomic
 from controller.fixed_point import FIXED_POINT_FILENAME, FixedPointModel
 from controller.loop import ControllerConfig
@@ -493,7 +494,9 @@ def report(header: dict[str, Any], sections: Sequence[str], checks: dict[str, An
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m hil.evaluate", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="python -m hil.evaluate", description=__doc__.splitlines()[0], formatter_class=HelpFormatter
+    )
     p.add_argument("--trials", type=int, help="seeded trials per configuration and method (default 30; quick 1)")
     p.add_argument("--out", type=Path, required=True, help="folder for the tables, CSVs, figures and report")
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes")

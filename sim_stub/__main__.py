@@ -1,6 +1,6 @@
 """``python -m sim_stub``: draw a scenario, or measure the plant's speed.
 
-python -m sim_stub plot --map free --obstacles 50 --seed 3 --out build/free50-s3.png
+python -m sim_stub plot --world free --obstacles 50 --seed 3 --out build/free50-s3.png
 python -m sim_stub bench --ticks 5000
 """
 
@@ -18,7 +18,7 @@ from sim_stub.plot import plot_scenario
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m sim_stub", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m sim_stub", description=__doc__.split("\n")[0].replace("``", ""))
     sub = parser.add_subparsers(dest="command", required=True)
     plot = sub.add_parser("plot", help="draw one scenario (map, obstacles, A* guidance path) to a PNG")
     _scenario_args(plot)
@@ -30,9 +30,24 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _scenario_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--map", choices=[m.value for m in MapType], default="free", help="map type")
-    parser.add_argument("--obstacles", type=_count(0), default=50, help="obstacle elements (paper: 50/100/150)")
-    parser.add_argument("--seed", type=_count(0), default=0, help="scenario seed (non-negative)")
+    # --world as in `python -m hil`; --map, the old spelling, still works (hidden from --help)
+    parser.add_argument("--world", choices=[m.value for m in MapType], default="free", help="map type (default free)")
+    parser.add_argument(
+        "--map", choices=[m.value for m in MapType], dest="world", action=_DeprecatedAlias, help=argparse.SUPPRESS
+    )
+    parser.add_argument(
+        "--obstacles", type=_count(0), default=50, help="obstacle elements, paper: 50/100/150 (default 50)"
+    )
+    parser.add_argument("--seed", type=_count(0), default=0, help="scenario seed, non-negative (default 0)")
+
+
+class _DeprecatedAlias(argparse.Action):
+    """An old spelling of an option: stores as the new one and says so on stderr."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: object,
+                 option_string: str | None = None) -> None:  # fmt: skip
+        print(f"warning: {option_string} is deprecated, use --{self.dest}", file=sys.stderr)
+        setattr(namespace, self.dest, values)
 
 
 # sim_stub imports nothing of the project (controller.cli_args included), so its two argument types live here.
@@ -72,7 +87,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     args = _parser().parse_args(argv)
     if args.command == "plot":
-        scenario = Scenario.generate(args.map, args.obstacles, args.seed)
+        scenario = Scenario.generate(args.world, args.obstacles, args.seed)
         try:
             out = plot_scenario(scenario, args.out)
         except OSError as error:

@@ -3,15 +3,26 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from dataclasses import replace
 from pathlib import Path
 
-from controller.cli_args import bounded_int, finite_float, output_dir, output_file
+from controller.cli_args import (
+    HelpFormatter,
+    add_verbosity,
+    bounded_int,
+    finite_float,
+    output_dir,
+    output_file,
+    setup_logging,
+)
 from controller.files import write_json_atomic, write_text_atomic
 from controller.mlp import MODEL_FILENAME
 from training.perceptron import EpochRecord, PerceptronConfig, confusion_matrix, train
 from training.report import confusion_csv, dataset_csv, plot_accuracy, write_history
+
+log = logging.getLogger(__name__)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -19,6 +30,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m training",
         description="Train the supervised perceptron (paper's Algorithm 2 dataset, Table 1 labels).",
+        formatter_class=HelpFormatter,
     )
     parser.add_argument("--out", type=output_dir, required=True, help="folder for model.json, history.csv, plots")
     parser.add_argument("--json", type=output_file, help="also write the JSON summary here (always written to OUT)")
@@ -50,11 +62,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default="auto",
         help="progress bar: auto shows it only on a terminal",
     )
+    add_verbosity(parser)
     return parser.parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    setup_logging(args.verbosity)
     defaults = PerceptronConfig()
     config = replace(
         defaults,
@@ -118,7 +132,7 @@ def print_summary(summary: dict[str, object], out: Path) -> None:
         f"{domain['margin']} logit margin, smallest margin {domain['min_margin']:.3f}; "
         f"{domain['repair_rounds']} repair rounds, {domain['n_added']} points added)"
     )
-    print(f"  model and reports in {out}/")
+    log.info("model and reports in %s/", out)
 
 
 if __name__ == "__main__":

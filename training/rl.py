@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.cli_args import HelpFormatter
 from controller.files import write_json_atomic
 from controller.mlp import MODEL_FILENAME, DenseReluNetwork
 from training import pqlf, qlearning
@@ -26,7 +27,9 @@ DEFAULT_PERCEPTRON = Path("build/artifacts/perceptron")
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="python -m training.rl", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m training.rl", description=__doc__.splitlines()[0], formatter_class=HelpFormatter
+    )
     parser.add_argument("--algo", choices=["ql", "pqlf"], required=True, help="tabular Q-learning or PQLF")
     parser.add_argument("--out", type=Path, required=True, help="output folder (model, curves, checkpoint)")
     parser.add_argument("--seed", type=int, default=0, help="run seed (episodes, exploration, init)")

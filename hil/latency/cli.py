@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import argparse
-import sys
+import logging
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from controller.cli_args import HelpFormatter, add_verbosity, setup_logging
 from controller.files import write_json_atomic, write_text_atomic
 from hil.latency.bench import run_bench
 from hil.latency.config import BACKENDS, DEFAULT_ARTIFACTS, DEFAULT_JSON, DEFAULT_LINKS, DEFAULT_WORK, NO_CODEC, Options
 from hil.latency.report import markdown
+
+log = logging.getLogger(__name__)
 
 # --- command line ---------------------------------------------------------------------------------
 
@@ -21,6 +24,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
         prog="python -m hil.latency",
         description="Per-step latency of the controller (every policy backend × link codec), the bare "
         "onnxruntime call, the real 100 ms loop, and the firmware figures; JSON and a Markdown table.",
+        formatter_class=HelpFormatter,
     )
     parser.add_argument("--json", type=Path, default=DEFAULT_JSON, help=f"report file (default {DEFAULT_JSON})")
     parser.add_argument("--markdown", type=Path, help="Markdown table (default: the JSON path with .md)")
@@ -58,7 +62,9 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
         action="store_true",
         help="exit 1 when a measured target is missed (a target not measured here is named, never a failure)",
     )
+    add_verbosity(parser)
     args = parser.parse_args(argv)
+    setup_logging(args.verbosity)
     backends = tuple(b for b in args.backends.split(",") if b)
     links = tuple(ln for ln in args.links.split(",") if ln)
     for chosen, allowed, what in ((backends, BACKENDS, "backend"), (links, DEFAULT_LINKS, "link")):
@@ -98,13 +104,13 @@ def exit_status(result: dict[str, Any], check: bool) -> int:
     """1 when ``check`` and a target is missed (each named on stderr), else 0."""
     missed = missed_targets(result)
     for name in missed:
-        print(f"latency: target missed: {name}", file=sys.stderr)
+        log.warning("latency target missed: %s", name)
     return 1 if check and missed else 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     options = parse_args(argv)
-    result = run_bench(options, log=lambda line: print(line, file=sys.stderr))
+    result = run_bench(options, log=log.info)
     write_json_atomic(options.json_path, result)
     table = markdown(result)
     md_path = options.markdown_path or options.json_path.with_suffix(".md")
@@ -112,5 +118,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(table)
     if "profile" in result:
         print(result["profile"].get("text", result["profile"]))
-    print(f"latency: {options.json_path} and {md_path}", file=sys.stderr)
+    log.info("latency: wrote %s and %s", options.json_path, md_path)
     return exit_status(result, options.check)

@@ -162,3 +162,17 @@ def test_ticks_per_action_and_invalid_action():
             env.step(bad)
     with pytest.raises(RuntimeError):
         NavEnv().step(STRAIGHT)
+
+
+@pytest.mark.parametrize("env_id", ["pqlf/Nav-v0", "sim_stub:pqlf/Nav-v0"])
+def test_the_environment_is_registered_with_gymnasium(env_id: str) -> None:
+    import gymnasium
+
+    import sim_stub
+
+    env = gymnasium.make(env_id, map_type="random", n_obstacles=100, scenario_seed=3)
+    assert isinstance(env.unwrapped, sim_stub.NavEnv) and env.spec is not None and env.spec.id == sim_stub.ENV_ID
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, _ = env.reset(seed=1)
+    assert env.observation_space.contains(obs)
+    env.close()
