@@ -3,9 +3,11 @@
 Pure functions and stream deframers; nothing here touches a port.
 
 MaxBotix ASCII (one port per sonar, 9600 8N1)
-    ``R`` + three ASCII digits + CR, the range in whole cm (XL-MaxSonar style:
-    ``R000``..``R765``, 765 = nothing seen). :class:`MaxbotixDeframer` cuts a byte
-    stream into readings and resynchronises on the next ``R``.
+    ``R`` + ASCII digits + CR, per model (:data:`MAXBOTIX_MODELS`): XL-MaxSonar three digits
+    in cm (``R000``..``R765``, 765 = nothing seen), LV-MaxSonar three digits in inches (6..255),
+    HRLV/HRXL-MaxSonar four digits in mm (300..5000); converted to whole cm here, at the
+    boundary. :class:`MaxbotixDeframer` cuts a byte stream into readings and resynchronises
+    on the next ``R``.
 
 Binary frame (little endian)::
 
@@ -396,36 +398,93 @@ _TOKEN_MAX: Final = 8
 """A reading is at most this long before its CR (``R`` + digits); longer runs are garbage."""
 
 
-def encode_maxbotix(range_cm: int, max_cm: int = MAXBOTIX_MAX_CM) -> bytes:
-    """``R`` + three digits + CR; a range above ``max_cm`` reads as ``max_cm`` (what the sensor does).
+@dataclass(frozen=True)
+class MaxbotixModel:
+    """One MaxBotix family's serial output, as its datasheet gives it (9600 8N1, ``R`` + digits + CR).
 
-    Raises ``ValueError`` for a negative range, 0xFFFF (a MaxBotix cannot say "invalid")
-    or ``max_cm`` above 999.
+    ``min_raw`` is the closest it reports (anything nearer reads as ``min_raw``), ``max_raw`` the
+    farthest, also what it sends when it sees nothing. Readings become whole cm at the boundary,
+    rounded to nearest (``cm_of``); a reading above ``max_raw`` is one the sensor cannot send and
+    becomes 0xFFFF (no measurement), except for the cm models, whose value passes unchanged to
+    the sensor state (which refuses anything above 765 cm).
+    """
+
+    name: str
+    digits: int
+    unit: str
+    """``"cm"``, ``"in"`` or ``"mm"``."""
+    min_raw: int
+    max_raw: int
+
+    def cm_of(self, raw: int) -> int:
+        """``raw`` (in :attr:`unit`) in whole cm."""
+        if self.unit == "cm":
+            return raw
+        if raw > self.max_raw:
+            return RANGE_MAX_CM
+        return (raw * 254 + 50) // 100 if self.unit == "in" else (raw + 5) // 10
+
+    def raw_of(self, range_cm: int) -> int:
+        """What the sensor sends for an object at ``range_cm``: rounded to its unit, within its limits."""
+        raw = range_cm if self.unit == "cm" else round(range_cm / 2.54) if self.unit == "in" else range_cm * 10
+        return max(self.min_raw, min(raw, self.max_raw))
+
+
+MAXBOTIX_MODELS: Final = {
+    "xl": MaxbotixModel("xl", 3, "cm", 0, MAXBOTIX_MAX_CM),
+    "lv": MaxbotixModel("lv", 3, "in", 6, 255),
+    "hrlv": MaxbotixModel("hrlv", 4, "mm", 300, 5000),
+}
+"""``xl``: XL-MaxSonar-EZ/AE (MB12x0), cm, 765 = nothing seen (it reads 20 cm for anything nearer;
+this reader also takes 0..19, as the simulated bench sends them). ``lv``: LV-MaxSonar-EZ (MB10x0),
+inches 6..255, 255 = nothing seen. ``hrlv``: HRLV-MaxSonar-EZ and 5 m HRXL-MaxSonar-WR (MB1003..,
+MB73x0), four digits in mm 300..5000, 5000 = nothing seen: it never reports a sonar blocked (< 20 cm)."""
+DEFAULT_MAXBOTIX_MODEL: Final = "xl"
+
+
+def encode_maxbotix(range_cm: int, max_cm: int = MAXBOTIX_MAX_CM, model: str = DEFAULT_MAXBOTIX_MODEL) -> bytes:
+    """``R`` + digits + CR of ``model`` for an object at ``range_cm``; a range above ``max_cm`` reads as
+    ``max_cm`` (what the sensor does), and the other models keep to their datasheet limits.
+
+    Raises ``ValueError`` for a negative range, 0xFFFF (a MaxBotix cannot say "invalid"), an
+    unknown ``model`` or ``max_cm`` above 999.
     """
     if not 0 <= max_cm <= 999:
         raise ValueError(f"max_cm must be in 0..999, got {max_cm}")
     value = check_range_cm(range_cm)
     if value == RANGE_MAX_CM:
         raise ValueError("0xFFFF cannot be said in MaxBotix ASCII")
-    return b"R%03d\r" % min(value, max_cm)
+    spec = maxbotix_model(model)
+    raw = min(value, max_cm) if spec.unit == "cm" else spec.raw_of(min(value, max_cm))
+    return b"R%0*d\r" % (spec.digits, raw)
 
 
-def parse_maxbotix(token: bytes) -> int:
-    """The range of one reading ``R`` + three digits + CR.
+def maxbotix_model(name: str) -> MaxbotixModel:
+    """The model called ``name``; raises ``ValueError`` naming the choices."""
+    try:
+        return MAXBOTIX_MODELS[name]
+    except KeyError:
+        raise ValueError(f"MaxBotix model must be one of {', '.join(MAXBOTIX_MODELS)}, got {name!r}") from None
+
+
+def parse_maxbotix(token: bytes, model: str = DEFAULT_MAXBOTIX_MODEL) -> int:
+    """The range in whole cm of one reading of ``model``: ``R`` + its digits (3, or 4 for hrlv) + CR.
 
     Raises :class:`FrameError`: ``"garbage"`` (not starting with ``R``, or a non-digit),
-    ``"truncated"`` (no CR, or fewer than three digits), ``"length"`` (more than three).
+    ``"truncated"`` (no CR, or too few digits), ``"length"`` (too many); ``ValueError`` for an
+    unknown ``model``.
     """
+    spec = maxbotix_model(model)
     if not token or token[0] != _R:
         raise FrameError("garbage", "a MaxBotix reading starts with R")
     if token[-1] != _CR:
         raise FrameError("truncated", "no CR")
     digits = token[1:-1]
     if not digits.isdigit():
-        raise FrameError("garbage" if digits else "truncated", f"{digits!r} is not three digits")
-    if len(digits) != 3:
-        raise FrameError("truncated" if len(digits) < 3 else "length", f"{len(digits)} digits")
-    return int(digits)
+        raise FrameError("garbage" if digits else "truncated", f"{digits!r} is not {spec.digits} digits")
+    if len(digits) != spec.digits:
+        raise FrameError("truncated" if len(digits) < spec.digits else "length", f"{len(digits)} digits")
+    return spec.cm_of(int(digits))
 
 
 class MaxbotixDeframer:

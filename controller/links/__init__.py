@@ -8,7 +8,8 @@ Link URLs (``--link``)::
     |                                                          | anything pyserial opens: /dev/ttyUSB0, a pty path,  |
     |                                                          | loop://, socket://host:port                         |
     | serial:maxbotix?left=<port>&front=<port>&right=<port>    | MaxBotix ASCII, one port per sonar (9600 baud),     |
-    |   &cmd=<port>[&baud=9600][&cmd_baud=115200]              | and a command port: binary pose in, command out     |
+    |   &cmd=<port>[&model=xl][&baud=9600][&cmd_baud=115200]   | and a command port: binary pose in, command out;    |
+    |                                                          | default xl (cm); lv (inches); hrlv (4 digits, mm)   |
     | can:<interface>:<channel>[?bitrate=500000]               | python-can can.Bus(interface, channel, bitrate);    |
     |                                                          | frames of controller/pqlf.dbc (virtual by default)  |
     | mavlink:<pymavlink-url>[?sysid=1&compid=191&peer=1       | pymavlink mavlink_connection(url), MAVLink 2;       |
@@ -19,6 +20,7 @@ Examples::
     serial:/dev/ttyUSB0
     serial:/dev/pts/5?baud=57600
     serial:maxbotix?left=/dev/ttyUSB0&front=/dev/ttyUSB1&right=/dev/ttyUSB2&cmd=/dev/ttyUSB3
+    serial:maxbotix?model=lv&left=/dev/ttyUSB0&front=/dev/ttyUSB1&right=/dev/ttyUSB2&cmd=/dev/ttyUSB3
     can:virtual:bench
     can:socketcan:can0?bitrate=250000
     mavlink:udpin:127.0.0.1:14551
@@ -52,6 +54,7 @@ from typing import Any, Final
 from urllib.parse import parse_qsl
 
 from controller.codecs.mavlink_codec import GeoOrigin
+from controller.codecs.serial_codec import DEFAULT_MAXBOTIX_MODEL, maxbotix_model
 from controller.link import ROLES, Link, Role
 from controller.links.can_link import CanLink
 from controller.links.mavlink_link import MavlinkLink
@@ -61,7 +64,7 @@ __all__ = ["CanLink", "MavlinkLink", "SerialLink", "open_link", "parse_link_url"
 
 SCHEMES: Final = ("serial", "can", "mavlink")
 _SERIAL_KEYS: Final = frozenset({"format", "baud", "cmd_baud"})
-_MAXBOTIX_KEYS: Final = frozenset({"baud", "cmd_baud", *SONAR_PORTS, "cmd"})
+_MAXBOTIX_KEYS: Final = frozenset({"baud", "cmd_baud", *SONAR_PORTS, "cmd", "model"})
 _CAN_KEYS: Final = frozenset({"bitrate"})
 _MAVLINK_KEYS: Final = frozenset({"sysid", "compid", "peer", "baud", "position", "origin", "heartbeat_every"})
 _INT_KEYS: Final = frozenset({"baud", "cmd_baud", "bitrate", "sysid", "compid", "peer", "heartbeat_every"})
@@ -173,14 +176,16 @@ def _open_serial(target: str, role: Role, options: dict[str, Any]) -> SerialLink
             raise ValueError(f"serial:maxbotix needs ports {missing}")
         fmt: SerialFormat = "maxbotix"
         urls = {name: str(port) for name, port in ports.items()}
+        model = str(options.pop("model", DEFAULT_MAXBOTIX_MODEL))
+        maxbotix_model(model)  # an unknown model: ValueError naming the choices
     else:
         if options.pop("format", "binary") != "binary":
             raise ValueError("format=maxbotix needs serial:maxbotix?left=..&front=..&right=..&cmd=..")
-        fmt = "binary"
+        fmt, model = "binary", DEFAULT_MAXBOTIX_MODEL
         urls = {"main": target}
     if options:
         raise ValueError(f"unknown serial option(s) {sorted(options)}")
-    return SerialLink.open(urls, fmt, role, baud=baud, cmd_baud=cmd_baud)
+    return SerialLink.open(urls, fmt, role, baud=baud, cmd_baud=cmd_baud, model=model)
 
 
 def _open_can(target: str, role: Role, options: dict[str, Any]) -> CanLink:

@@ -7,8 +7,9 @@ Two wirings (frames: :mod:`controller.codecs.serial_codec`):
     COMMAND and STATUS frames.
 ``maxbotix``
     One port per sonar (``"left"``, ``"front"``, ``"right"``; MaxBotix ASCII, 9600 baud,
-    sensor → controller only) and a command port (``"cmd"``) that carries binary frames
-    both ways: POSE in, COMMAND and STATUS out.
+    sensor → controller only; ``model`` xl, lv or hrlv, converted to cm on receipt) and a
+    command port (``"cmd"``) that carries binary frames both ways: POSE in, COMMAND and
+    STATUS out.
 
 Ports are opened with ``serial.serial_for_url`` (any device name or pyserial URL:
 ``/dev/ttyUSB0``, a pty path, ``loop://``, ``socket://host:port``, …) with
@@ -130,8 +131,9 @@ class SerialLink(Link[Chunk]):
         fmt: SerialFormat = "binary",
         role: Role = "controller",
         max_range_cm: int = codec.MAXBOTIX_MAX_CM,
+        model: str = codec.DEFAULT_MAXBOTIX_MODEL,
     ) -> None:
-        """Use already open ``ports``; raises ``ValueError`` when they do not fit ``fmt``."""
+        """Use already open ``ports``; raises ``ValueError`` when they do not fit ``fmt`` or ``model`` is unknown."""
         super().__init__(role)
         expected = {MAIN} if fmt == "binary" else {*SONAR_PORTS, CMD}
         if fmt not in ("binary", "maxbotix") or set(ports) != expected:
@@ -139,6 +141,8 @@ class SerialLink(Link[Chunk]):
         self.format: SerialFormat = fmt
         self.ports = dict(ports)
         self.max_range_cm = max_range_cm
+        self.model = codec.maxbotix_model(model).name
+        """The MaxBotix family on the sonar ports (:data:`~controller.codecs.serial_codec.MAXBOTIX_MODELS`)."""
         self._frame_port = MAIN if fmt == "binary" else CMD
         self._binary = codec.BinaryDeframer()
         self._ascii = {name: codec.MaxbotixDeframer() for name in SONAR_PORTS if fmt == "maxbotix"}
@@ -155,6 +159,7 @@ class SerialLink(Link[Chunk]):
         role: Role = "controller",
         baud: int | None = None,
         cmd_baud: int = BINARY_BAUD,
+        model: str = codec.DEFAULT_MAXBOTIX_MODEL,
     ) -> SerialLink:
         """Open every port of ``urls`` (names as in :meth:`__init__`); raises :class:`LinkError`.
 
@@ -167,7 +172,7 @@ class SerialLink(Link[Chunk]):
                 default = BINARY_BAUD if name == MAIN else MAXBOTIX_BAUD
                 rate = cmd_baud if name == CMD else (baud or default)
                 opened[name] = open_port(url, rate)
-            return cls(opened, fmt, role)
+            return cls(opened, fmt, role, model=model)
         except (LinkError, ValueError):
             for port in opened.values():
                 port.close()
@@ -218,7 +223,9 @@ class SerialLink(Link[Chunk]):
         if isinstance(item, FrameError):
             raise item
         if isinstance(item, bytes):
-            return [SonarReading(SONAR_PORTS[raw.port], codec.parse_maxbotix(item))]
+            range_cm = codec.parse_maxbotix(item, self.model)
+            self.events["range_invalid"] += range_cm == RANGE_MAX_CM  # above what the model can send
+            return [SonarReading(SONAR_PORTS[raw.port], range_cm)]
         readings = codec.decode_sensor_frame(item, None)
         self._seq_in.check(item.type, item.seq)
         if item.type == codec.FrameType.SONAR:
@@ -253,7 +260,7 @@ class SerialLink(Link[Chunk]):
         batch = group_readings(readings)
         if self.format == "maxbotix":
             chunks = [
-                Chunk(name, codec.encode_maxbotix(value, self.max_range_cm))
+                Chunk(name, codec.encode_maxbotix(value, self.max_range_cm, self.model))
                 for name, sonar in SONAR_PORTS.items()
                 if (value := batch.ranges_cm[int(sonar)]) is not None
             ]
