@@ -101,10 +101,10 @@ bench: debs export ## the latency benchmark into build/bench/ (latency.json, lat
 HIL := $(BUILD)/hil
 .PHONY: hil
 
-# a short lockstep demo over virtual CAN (table, recorded), the lockstep speed of plant + CAN +
+# a short lockstep demo over virtual CAN (fixed policy, recorded; make run's demo is build/run/), the lockstep speed of plant + CAN +
 # fixed-point controller, and a 60 s real-time run (period error, long loops) -> $(HIL)/*.json
 hil: export ## HIL demo over virtual CAN (recorded, plotted), lockstep speed, 60 s real-time check
-	$(PY) -m hil --world free --obstacles 50 --trials 3 --link can --json $(HIL)/demo.json \
+	$(PY) -m hil --world free --obstacles 50 --trials 3 --link can --policy fixed --model $(ARTIFACTS) --json $(HIL)/demo.json \
 	  --record $(HIL)/demo.blf --plot $(HIL)/plots --no-progress
 	$(PY) -m hil.speed --ticks 5000 --model $(ARTIFACTS) --json $(HIL)/speed.json
 	$(PY) -m hil.realtime_check --ticks 600 --link can --model $(ARTIFACTS) --json $(HIL)/realtime.json

@@ -228,7 +228,8 @@ def config_from_args(args: argparse.Namespace) -> ControllerConfig:
 
 
 def status_line(controller: Controller, command: SteeringCommand) -> str:
-    """One line: tick, mode, class, ranges, position, E, ticks stopped so far and why, frames rejected.
+    """One line: tick, mode, class, ranges, position, distance to the goal, ticks stopped so far and why,
+    frames rejected.
 
     ``stopped`` counts ticks (a tick with three stale sonars is one); the reasons after it count
     ticks per reason, so they may add up to more.
@@ -243,7 +244,7 @@ def status_line(controller: Controller, command: SteeringCommand) -> str:
     return (
         f"tick {command.tick} {command.mode.name:<7} class {command.class_id} "
         f"steer {command.steering_deg:+.0f}° "
-        f"ranges {ranges} cm pos {position} E {'-' if distance != distance else f'{distance:.2f}'} m "
+        f"ranges {ranges} cm pos N,E {position} m, goal {'-' if distance != distance else f'{distance:.2f}'} m away "
         f"| stopped {stopped} ticks, rejected {rejected} | {reasons}".rstrip(" |")
     )
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -35,7 +36,7 @@ from hil.trial import DEFAULT_STEP_LIMIT
 from hil.wiring import LINK_KINDS
 from sim_stub.maps import OBSTACLE_COUNTS, MapType
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("hil")  # not __name__: that is "__main__" under python -m
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -53,7 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
     add("--seed", type=int, default=0, metavar="N", help="first scenario seed; also seeds the faults (default 0)")
     add("--link", choices=LINK_KINDS, default="can",
         help="can: python-can virtual; serial: a pty pair; mavlink: UDP on 127.0.0.1 (default can)")  # fmt: skip
-    add("--policy", choices=POLICY_NAMES, default="table", help="controller policy (default table)")
+    add("--policy", choices=POLICY_NAMES, default="fixed",
+        help="controller policy (default fixed: the fixed-point network the firmware runs)")  # fmt: skip
     add("--model", type=Path, default=DEFAULT_MODEL_DIR, metavar="DIR",
         help=f"artefacts folder for mlp/fixed/onnx (default {DEFAULT_MODEL_DIR})")  # fmt: skip
     add("--realtime", action="store_true",
@@ -114,9 +116,33 @@ def main(argv: Sequence[str] | None = None) -> int:
         log.error("cannot write %s: %s", error.filename or "an output", error.strerror or error)
         return 1
     print(table(report), flush=True)
+    for line in explain(report, options):
+        print(line, flush=True)
+    for trial in report["trials"]:
+        recorded = f", CAN recording {trial['record']}" if trial.get("record") else ""
+        log.info("%s: trace %s%s", trial["scenario"], trial["trace"], recorded)
     if args.json is not None:
         log.info("wrote %s", args.json)
     return success_status(report["aggregate"], args.min_success)
+
+
+def explain(report: dict[str, Any], options: BenchOptions) -> list[str]:
+    """What the table's ``stops`` column counts, and where its STOPs came from."""
+    reasons: Counter[str] = Counter()
+    for trial in report["trials"]:
+        reasons.update({k: v for k, v in trial["controller"]["failsafe"].items() if ":" in k})
+    if not reasons:
+        return []
+    top = ", ".join(f"{reason} {count}" for reason, count in reasons.most_common(4))
+    lines = [f"stops: STOP events (the failsafe: a sensor missing, stale or implausible), by reason: {top}"]
+    if not options.faults.rules:
+        dropout = options.plant.sonar.dropout_prob
+        lines.append(
+            f"  no fault was injected: the plant's sonars drop a reading with probability {dropout:g} each "
+            "(sim_stub SonarConfig.dropout_prob), sent as 0xFFFF 'no measurement'; the controller stops "
+            "for that tick and resumes on the next good one"
+        )
+    return lines
 
 
 def success_status(aggregate: dict[str, Any], min_success: float) -> int:

@@ -112,3 +112,12 @@ def test_missing_debs_as_a_user_give_one_line_with_the_install_command(tmp_path:
     ]
     assert _ensure_debs(tmp_path, "--require", "pqlf-no-such-package").returncode == 1
     assert _ensure_debs(tmp_path, "--require", "bash").returncode == 0
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed")
+def test_make_run_and_make_hil_write_different_reports() -> None:
+    def json_of(target: str) -> set[str]:
+        dry = subprocess.run(["make", "-n", target], cwd=ROOT, capture_output=True, text=True, check=False).stdout
+        return set(re.findall(r"-m hil .*?--json (\S+)", dry.replace("\\\n", " ")))
+
+    assert json_of("run") and json_of("hil") and not json_of("run") & json_of("hil")

@@ -47,7 +47,18 @@ def test_a_subcommand_runs_its_entry_point(capsys: pytest.CaptureFixture[str]) -
 def test_quiet_keeps_diagnostics_off_stderr_and_results_on_stdout(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    argv = ["hil", "--trials", "1", "--steps", "5", "--no-progress", "--json", str(tmp_path / "r.json")]
+    argv = [
+        "hil",
+        "--trials",
+        "1",
+        "--steps",
+        "5",
+        "--no-progress",
+        "--json",
+        str(tmp_path / "r.json"),
+        "--policy",
+        "table",
+    ]
     assert main(argv) == 0
     normal = capsys.readouterr()
     assert "wrote" in normal.err and "HIL lockstep" in normal.out

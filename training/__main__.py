@@ -22,7 +22,7 @@ from controller.mlp import MODEL_FILENAME
 from training.perceptron import EpochRecord, PerceptronConfig, confusion_matrix, train
 from training.report import confusion_csv, dataset_csv, plot_accuracy, write_history
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("training")  # not __name__: that is "__main__" under python -m
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

@@ -42,10 +42,13 @@ def test_the_cli_prints_the_table_and_writes_json_record_traces_and_plots(
     argv = [
         "--world", "free", "--obstacles", "50", "--trials", "2", "--link", "can", "--seed", "5",
         "--json", str(out / "run.json"), "--record", str(out / "run.blf"), "--plot", str(out / "plots"),
-        "--faults", "drop=0.02", "--steps", "300", "--no-progress",
+        "--faults", "drop=0.02", "--steps", "300", "--no-progress", "--policy", "table",
     ]  # fmt: skip
     assert main(argv) == 0
-    printed = capsys.readouterr().out
+    captured = capsys.readouterr()
+    printed = captured.out
+    for name in ("free50-s5", "free50-s6"):  # every file written is named
+        assert f"CAN recording {out / f'run-{name}.blf'}" in captured.err and f"{name}.jsonl" in captured.err
     assert "success" in printed and "free50-s5" in printed and "p99" in printed
     report = json.loads((out / "run.json").read_text())
     assert set(report) == {"config", "trials", "aggregate"}
@@ -94,6 +97,20 @@ def test_min_success_sets_the_exit_status(
     tmp_path: Path, min_success: str, status: int, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """Five ticks never reach a goal: every trial fails, which is exit 1 only when a success was asked for."""
-    argv = ["--trials", "1", "--steps", "5", "--no-progress", "--json", str(tmp_path / "r.json")]
+    argv = ["--trials", "1", "--steps", "5", "--no-progress", "--json", str(tmp_path / "r.json"), "--policy", "table"]
     assert main([*argv, "--min-success", min_success]) == status
     assert ("0/1 trials succeeded, below --min-success 1" in capsys.readouterr().err) == bool(status)
+
+
+def test_stops_in_a_fault_free_run_are_explained(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["--trials", "1", "--steps", "400", "--seed", "0", "--policy", "table", "--no-progress"]
+    assert main([*argv, "--trace-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "stops: STOP events" in out and "no fault was injected" in out and "dropout_prob" in out
+
+
+def test_hil_and_the_controller_default_to_the_same_policy() -> None:
+    from controller.__main__ import build_parser as controller_parser
+    from hil.__main__ import build_parser as hil_parser
+
+    assert hil_parser().get_default("policy") == controller_parser().get_default("policy") == "fixed"
