@@ -30,6 +30,9 @@ COMMANDS: dict[str, Command] = {
     "firmware": Command("export.build", "host runner, Cortex-M builds, QEMU check (python -m export.build)"),
     "run": Command("pqlf.pipelines", "the main job: train (if needed), export, a 3-trial HIL demo (make run)", True),
     "hil": Command("hil.__main__", "the HIL bench: controller and simulated robot over a link (python -m hil)", True),
+    "robot": Command(
+        "hil.robot", "the simulated robot alone on a pty or UDP, for a controller (python -m hil.robot)", True
+    ),
     "bench": Command("hil.latency.cli", "the latency benchmark (python -m hil.latency)", True),
     "paper": Command("pqlf.pipelines", "the paper's evaluation and the PQLF export (make paper)", True),
     "controller": Command("controller.__main__", "the 100 ms controller on a real link (python -m controller)"),
