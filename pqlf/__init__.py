@@ -1,6 +1,6 @@
 """The ``pqlf`` command: one front door to training, export, firmware, the bench and the evaluation.
 
-``pqlf train|export|firmware|run|hil|bench|paper|controller …`` runs the same code as the
+``pqlf train|export|firmware|run|hil|robot|bench|paper|controller …`` runs the same code as the
 ``python -m …`` forms (``pqlf --help`` lists them). ``__version__`` is the installed distribution's.
 """
 

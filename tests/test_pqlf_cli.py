@@ -14,7 +14,8 @@ from pqlf.cli import COMMANDS, entry, main
 
 ROOT = Path(__file__).resolve().parents[1]
 MODULES = ["controller", "hil", "training", "training.rl", "export", "export.build", "sim_stub", "hil.latency",
-           "hil.evaluate", "hil.speed", "hil.realtime_check", "hil.fault_matrix", "hil.fuzz", "pqlf"]  # fmt: skip
+           "hil.evaluate", "hil.speed", "hil.realtime_check", "hil.fault_matrix", "hil.fuzz", "hil.robot",
+           "pqlf"]  # fmt: skip
 
 
 def test_version_comes_from_the_package_metadata(capsys: pytest.CaptureFixture[str]) -> None:
@@ -28,7 +29,7 @@ def test_the_console_script_is_declared_and_lists_every_subcommand(capsys: pytes
     tomllib = pytest.importorskip("tomllib")  # Python 3.11+
     scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
     assert scripts == {"pqlf": "pqlf.cli:main"}
-    assert {"train", "export", "firmware", "run", "hil", "bench", "paper", "controller"} <= set(COMMANDS)
+    assert {"train", "export", "firmware", "run", "hil", "bench", "paper", "controller", "robot"} <= set(COMMANDS)
     with pytest.raises(SystemExit):
         main(["--help"])
     out = capsys.readouterr().out
