@@ -10,6 +10,8 @@
 * :class:`RecordingLink` — wraps any link and records what each poll delivered,
   in the format :class:`ReplayLink` reads.
 
+``replay:FILE`` (:func:`open_replay`) takes such a recording or a controller's own ``--trace``.
+
 Recording format (JSONL, one line per tick that received anything; a tick with
 no line received nothing)::
 
@@ -49,6 +51,8 @@ from controller.messages import (
     SonarReading,
     SteeringCommand,
 )
+from controller.trace import SCHEMA as TRACE_SCHEMA
+from controller.trace import TraceRecord, read_trace
 
 FrameDecoder = Callable[[bytes], list[Reading]]
 """Raw frame → readings; raises :class:`FrameError` when the frame fails a check."""
@@ -332,8 +336,51 @@ class RecordingLink(Link[Reading]):
         self.inner.close()
 
 
+def ticks_from_trace(records: Iterable[TraceRecord]) -> list[ReplayTick]:
+    """The readings a controller received, tick by tick, as its own ``--trace`` shows them.
+
+    A sensor's value counts as received on a tick where its age is 0; a tick that received nothing
+    has no entry (as in a recording). What the trace does not keep (frames that failed their checks,
+    a reading superseded within its tick) is not replayed.
+    """
+    entries = []
+    for rec in records:
+        readings: list[Reading] = [
+            SonarReading(sonar, value)
+            for sonar, value, age in zip(
+                Sonar, (rec.left_cm, rec.front_cm, rec.right_cm), (rec.age_left, rec.age_front, rec.age_right),
+                strict=True,
+            )
+            if age == 0 and value is not None
+        ]  # fmt: skip
+        if rec.age_position == 0 and rec.north_m is not None and rec.east_m is not None:
+            readings.append(PositionFix(rec.north_m, rec.east_m))
+        if rec.age_heading == 0 and rec.heading_rad is not None:
+            readings.append(HeadingReading(rec.heading_rad))
+        if readings:
+            entries.append(ReplayTick(rec.tick, tuple(readings)))
+    return entries
+
+
+def _is_trace(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` is a controller trace (a CSV, or JSONL with the schema header or trace records)."""
+    if Path(path).suffix.lower() == ".csv":
+        return True
+    with open(path, encoding="utf-8") as handle:
+        first = next((line for line in handle if line.strip()), "")
+    try:
+        row = json.loads(first) if first else {}
+    except ValueError:
+        return False
+    return isinstance(row, dict) and (row.get("schema") == TRACE_SCHEMA or "inputs" in row)
+
+
 def open_replay(url: str) -> ReplayLink:
-    """``replay:PATH`` → a :class:`ReplayLink` on that recording. Raises ``ValueError`` or ``OSError``."""
+    """``replay:PATH`` → a :class:`ReplayLink` on that recording, or on a controller's own ``--trace``
+    (JSONL or CSV, see :func:`ticks_from_trace`). Raises ``ValueError`` or ``OSError``."""
     if not url.startswith(REPLAY_SCHEME):
         raise ValueError(f"not a replay URL: {url!r} (expected {REPLAY_SCHEME}PATH)")
-    return ReplayLink.from_file(url[len(REPLAY_SCHEME) :])
+    path = url[len(REPLAY_SCHEME) :]
+    if _is_trace(path):
+        return ReplayLink(ticks_from_trace(read_trace(path).records))
+    return ReplayLink.from_file(path)
