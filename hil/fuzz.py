@@ -4,7 +4,7 @@
 
 * decoders — ``can`` (:class:`~controller.codecs.can_codec.CanSensorDecoder`), ``serial-binary``
   (``BinaryDeframer`` + ``decode_sensor_frame``), ``serial-ascii`` (``MaxbotixDeframer`` +
-  ``parse_maxbotix``), ``mavlink`` (pymavlink's parser + ``MavlinkSensorDecoder``);
+  ``parse_maxbotix``), ``mavlink`` (the link's per-datagram ``MavlinkFramer`` + ``MavlinkSensorDecoder``);
 * links, as the controller opens them — ``can-link`` (python-can ``virtual``, filtered, with
   a second node sending), ``serial-link`` (pyserial ``loop://``), ``mavlink-link`` (``udpin`` on
   127.0.0.1, the peer and a foreign sender on ports of their own; bounded rate: batches).
@@ -21,8 +21,7 @@ again; serial, MAVLink: the frame is one the fuzzer sent intact, else a checksum
 passes every check, counted as ``collisions``); a buffer above its bound; a link whose counters
 do not add up (readings ≠ accepted) or that left frames waiting after a poll (the next poll
 returns more). Lost valid frames are availability, not safety: reported as ``lost`` (MAVLink:
-intact peer packets that gave no reading, e.g. swallowed by a parser still inside a garbage
-packet). ``accepted`` counts frames for a decoder, readings for a link.
+intact peer packets that gave no reading). ``accepted`` counts frames for a decoder, readings for a link.
 """
 
 from __future__ import annotations
@@ -37,18 +36,21 @@ import time
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
-from typing import Any, Final, cast
+from typing import Any, Final, TypeVar, cast
 
 import can
 from pymavlink.dialects.v20 import common as mavlink2
 
+from controller.cli_args import bounded_int, output_file
 from controller.codecs import can_codec, serial_codec
 from controller.codecs.common import SensorBatch, crc8_sae_j1850, crc16_ccitt_false
 from controller.codecs.mavlink_codec import MavlinkSensorDecoder, encode_sensor_messages
 from controller.errors import FrameError
 from controller.files import write_json_atomic
 from controller.links import open_link
+from controller.links.mavlink_framing import MavlinkFramer
 from controller.messages import HeadingReading, PositionFix
 from hil.wire import can_foreign, foreign_mavlink, mavlink_foreign, nmea_sentence
 
@@ -90,6 +92,20 @@ class Result:
         out["rejected"] = dict(sorted(self.rejected.items()))
         out["inputs_per_s"] = round(self.inputs / self.seconds) if self.seconds else None
         return out
+
+
+T = TypeVar("T")
+
+
+def _decode_or_count(result: Result, decode: Callable[[], T], where: str = "") -> T | None:
+    """``decode()``, or None after counting its :class:`FrameError` as a rejection or anything else as an escape."""
+    try:
+        return decode()
+    except FrameError as error:
+        result.rejected[error.reason] += 1
+    except Exception as error:  # an escape, whatever it is
+        result.escape(f"{type(error).__name__}: {error}{where}")
+    return None
 
 
 def _rng(seed: int, target: str) -> random.Random:
@@ -199,14 +215,10 @@ def fuzz_can(n: int, seed: int) -> Result:
     result, decoder, oracle = Result("can"), can_codec.CanSensorDecoder(), CanOracle()
     for msg in _take(can_inputs(_rng(seed, "can")), n):
         result.inputs += 1
-        try:
-            readings = decoder.decode(msg.arbitration_id, msg.data, is_extended=msg.is_extended_id,
-                                      is_remote=msg.is_remote_frame, is_error=msg.is_error_frame)  # fmt: skip
-        except FrameError as error:
-            result.rejected[error.reason] += 1
-            continue
-        except Exception as error:  # an escape, whatever it is
-            result.escape(f"{type(error).__name__}: {error} on {msg}")
+        decode = partial(decoder.decode, msg.arbitration_id, msg.data, is_extended=msg.is_extended_id,
+                         is_remote=msg.is_remote_frame, is_error=msg.is_error_frame)  # fmt: skip
+        readings = _decode_or_count(result, decode, f" on {msg}")
+        if readings is None:
             continue
         result.accepted += 1
         problem = oracle.check(msg, readings)
@@ -279,13 +291,8 @@ def _feed_binary(items: list[Any], originals: dict[bytes, int], result: Result) 
         if isinstance(item, FrameError):
             result.rejected[item.reason] += 1
             continue
-        try:
-            decoded = serial_codec.decode_sensor_frame(item)
-        except FrameError as error:
-            result.rejected[error.reason] += 1
-            continue
-        except Exception as error:  # an escape, whatever it is
-            result.escape(f"{type(error).__name__}: {error}")
+        decoded = _decode_or_count(result, partial(serial_codec.decode_sensor_frame, item))
+        if decoded is None:
             continue
         result.accepted += 1
         readings += len(decoded)
@@ -381,23 +388,21 @@ class MavlinkOracle:
 
 
 def fuzz_mavlink(n: int, seed: int) -> Result:
+    """Datagrams through the controller's own MAVLink path: each framed on its own, then decoded."""
     result, originals = Result("mavlink"), set[bytes]()
     mav = mavlink2.MAVLink(None)
     mav.robust_parsing = True
-    decoder, oracle = MavlinkSensorDecoder(1), MavlinkOracle(originals)
+    framer, decoder, oracle = MavlinkFramer(mav), MavlinkSensorDecoder(1), MavlinkOracle(originals)
     valid = 0
     for datagram, from_peer in _take(mavlink_inputs(_rng(seed, "mavlink"), originals), n):
         result.inputs += 1
         valid += from_peer and datagram in originals
         try:
-            messages = mav.parse_buffer(datagram) or []
+            messages = framer.datagram(datagram)
         except Exception as error:  # an escape, whatever it is
-            result.escape(f"parser: {type(error).__name__}: {error}")
+            result.escape(f"framer: {type(error).__name__}: {error}")
             continue
         _decode_mavlink(messages, decoder, oracle, result)
-        result.max_buffer = max(result.max_buffer, mav.buf_len())
-        if mav.buf_len() > 2 * 280:
-            result.escape(f"parser holds {mav.buf_len()} bytes")
     result.lost = max(0, valid - result.accepted)
     return result
 
@@ -405,14 +410,7 @@ def fuzz_mavlink(n: int, seed: int) -> Result:
 def _decode_mavlink(messages: list[Any], decoder: MavlinkSensorDecoder, oracle: MavlinkOracle, result: Result) -> int:
     readings = 0
     for msg in messages:
-        try:
-            decoded = decoder.decode(msg)
-        except FrameError as error:
-            result.rejected[error.reason] += 1
-            continue
-        except Exception as error:  # an escape, whatever it is
-            result.escape(f"{type(error).__name__}: {error}")
-            continue
+        decoded = _decode_or_count(result, partial(decoder.decode, msg))
         if not decoded:
             continue
         result.accepted += 1
@@ -569,11 +567,12 @@ def run(target: str, n: int, seed: int) -> Result:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m hil.fuzz", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--inputs", type=int, default=1_000_000, metavar="N", help="inputs per target (default 10^6)")
-    parser.add_argument("--seed", type=int, default=0, metavar="N", help="seed (default 0)")
+    parser.add_argument("--inputs", type=bounded_int(1), default=1_000_000, metavar="N",
+                        help="inputs per target (default 10^6)")  # fmt: skip
+    parser.add_argument("--seed", type=bounded_int(0), default=0, metavar="N", help="seed (default 0)")
     parser.add_argument("--targets", nargs="+", choices=TARGETS, default=list(TARGETS), metavar="T",
                         help=f"targets (default all: {', '.join(TARGETS)})")  # fmt: skip
-    parser.add_argument("--json", type=Path, default=Path("build/fuzz/fuzz.json"), metavar="FILE",
+    parser.add_argument("--json", type=output_file, default=Path("build/fuzz/fuzz.json"), metavar="FILE",
                         help="the report (default build/fuzz/fuzz.json)")  # fmt: skip
     return parser
 
@@ -581,9 +580,6 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Exit 0 with no escape anywhere, 1 otherwise, 2 for bad arguments."""
     args = build_parser().parse_args(argv)
-    if args.inputs < 1 or args.seed < 0:
-        print("error: --inputs must be positive and --seed non-negative", file=sys.stderr)
-        return 2
     results = []
     for target in args.targets:
         result = run(target, args.inputs, args.seed)
