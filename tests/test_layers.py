@@ -14,6 +14,7 @@ ALLOWED: dict[str, set[str]] = {
     "training": {"controller", "sim_stub"},
     "export": {"controller"},
     "hil": {"controller", "sim_stub", "training", "export"},
+    "pqlf": {"controller", "sim_stub", "training", "export", "hil"},
 }
 
 
