@@ -80,3 +80,23 @@ def test_training_help_shows_its_defaults() -> None:
     done = subprocess.run([sys.executable, "-m", "training", "--help"], capture_output=True, text=True, timeout=60)
     text = " ".join(done.stdout.split())
     assert "(default: 1000)" in text and "(default: 0.01)" in text and "(default: adam)" in text
+
+
+def test_pqlf_run_reuses_a_model_only_of_its_seed_and_config(tmp_path: Path) -> None:
+    import json
+    from dataclasses import replace
+
+    from pqlf.pipelines import made_with, skipped_checks
+    from training.perceptron import PerceptronConfig, config_dict
+
+    def save(seed: int, config: PerceptronConfig) -> None:
+        metadata = {"kind": "perceptron", "seed": seed, "config": config_dict(config)}
+        (tmp_path / "model.json").write_text(json.dumps({"metadata": metadata}))
+
+    assert not made_with(tmp_path, 0)
+    save(0, PerceptronConfig())
+    assert made_with(tmp_path, 0) and not made_with(tmp_path, 4)
+    save(0, replace(PerceptronConfig(), max_epochs=3))
+    assert not made_with(tmp_path, 0)
+    assert "sudo apt-get install -y gcc-arm-none-eabi" in skipped_checks(have_arm=False)
+    assert "apt-get" not in skipped_checks(have_arm=True) and "make firmware" in skipped_checks(have_arm=True)
