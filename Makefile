@@ -29,7 +29,8 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 # only what builds or runs firmware needs them (make firmware, test, bench): installed as root with
-# apt-get, otherwise one line with the install command (make firmware stops there, the others go on)
+# apt-get, otherwise one line with the install command (make firmware and make test stop there, make bench
+# goes on and reports the figures it could not measure)
 debs: ## the Debian packages (cross gcc, QEMU, valgrind) when root; otherwise the command that installs them
 	@scripts/ensure-debs.sh $(DEBS)
 
@@ -51,7 +52,7 @@ lint: setup ## ruff on everything, mypy --strict on every package
 	$(PY) -m ruff format --check .
 	$(PY) -m mypy $(PACKAGES)
 
-test: setup debs lint ## lint + the whole test suite (what CI runs)
+test: setup debs-required lint ## lint + the whole test suite (what CI runs; the firmware tests need the Debian packages)
 	$(PY) -m pytest -q
 
 clean: ## remove build/
