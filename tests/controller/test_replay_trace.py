@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 
-from controller.messages import HeadingReading, PositionFix, Sonar, SonarReading
+from controller.messages import HeadingReading, PositionFix, Reading, Sonar, SonarReading
 from controller.replay import ReplayTick, open_replay, write_recording
 from controller.trace import read_trace
 
@@ -28,22 +28,17 @@ def run_controller(tmp_path: Path, link: str, trace: Path) -> dict[str, Any]:
     return dict(json.loads(stats.read_text()))
 
 
+def sensed(tick: int) -> tuple[Reading, ...]:
+    """Front blocked on ticks 5-8, right blocked from tick 20; the robot creeps north-east."""
+    ranges = (80, 10 if 5 <= tick < 9 else 90, 15 if tick >= 20 else 80)
+    sonars = tuple(SonarReading(sonar, cm) for sonar, cm in zip(Sonar, ranges, strict=True))
+    return (*sonars, PositionFix(0.02 * tick, 0.01 * tick), HeadingReading(math.radians(10.0)))
+
+
 @pytest.fixture
 def recording(tmp_path: Path) -> Path:
-    entries = [
-        ReplayTick(
-            tick,
-            (
-                SonarReading(Sonar.LEFT, 80),
-                SonarReading(Sonar.FRONT, 10 if 5 <= tick < 9 else 90),
-                SonarReading(Sonar.RIGHT, 15 if tick >= 20 else 80),
-                PositionFix(0.02 * tick, 0.01 * tick),
-                HeadingReading(math.radians(10.0)),
-            ),
-        )
-        for tick in range(TICKS)
-        if tick != 12  # a silent tick: the trace shows ages of 1, the replay must not invent a reading
-    ]
+    # tick 12 is silent: the trace shows ages of 1 there, and the replay must not invent a reading
+    entries = [ReplayTick(tick, sensed(tick)) for tick in range(TICKS) if tick != 12]
     return write_recording(tmp_path / "input.jsonl", entries)
 
 
