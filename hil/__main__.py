@@ -109,7 +109,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         policy = make_policy(args.policy, args.model)
         report = run_bench(options, policy)
-    except (ModelError, LinkError) as error:
+    except ModelError as error:
+        log.error("%s (`make export` builds the artefacts; --policy table needs none)", error)
+        return 1
+    except LinkError as error:
         log.error("%s", error)
         return 1
     except OSError as error:  # an output failed after the check (disk full, a folder removed)

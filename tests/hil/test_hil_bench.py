@@ -114,3 +114,8 @@ def test_hil_and_the_controller_default_to_the_same_policy() -> None:
     from hil.__main__ import build_parser as hil_parser
 
     assert hil_parser().get_default("policy") == controller_parser().get_default("policy") == "fixed"
+
+
+def test_a_missing_model_says_how_to_build_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--trials", "1", "--model", str(tmp_path / "none"), "--no-progress"]) == 1
+    assert "make export" in capsys.readouterr().err
