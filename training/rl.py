@@ -20,6 +20,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from controller.cli_args import HelpFormatter
 from controller.files import write_json_atomic
 from controller.mlp import MODEL_FILENAME, DenseReluNetwork
 from training import pqlf, pqlf_paper, qlearning
@@ -29,7 +30,9 @@ DEFAULT_PERCEPTRON = Path("build/artifacts/perceptron")
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="python -m training.rl", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m training.rl", description=__doc__.splitlines()[0], formatter_class=HelpFormatter
+    )
     parser.add_argument("--algo", choices=["ql", "pqlf", "pqlf-paper"], required=True,
                         help="tabular Q-learning, the tuned PQLF or the paper's PQLF recipe")  # fmt: skip
     parser.add_argument("--out", type=Path, required=True, help="output folder (model, curves, checkpoint)")

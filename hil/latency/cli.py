@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 import argparse
-import sys
+import logging
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
+from controller.cli_args import HelpFormatter, add_verbosity, setup_logging
 from controller.files import write_json_atomic, write_text_atomic
 from hil.latency.bench import run_bench
 from hil.latency.config import BACKENDS, DEFAULT_ARTIFACTS, DEFAULT_JSON, DEFAULT_LINKS, DEFAULT_WORK, NO_CODEC, Options
 from hil.latency.report import markdown
+
+log = logging.getLogger(__name__)
 
 # --- command line ---------------------------------------------------------------------------------
 
@@ -20,6 +24,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
         prog="python -m hil.latency",
         description="Per-step latency of the controller (every policy backend × link codec), the bare "
         "onnxruntime call, the real 100 ms loop, and the firmware figures; JSON and a Markdown table.",
+        formatter_class=HelpFormatter,
     )
     parser.add_argument("--json", type=Path, default=DEFAULT_JSON, help=f"report file (default {DEFAULT_JSON})")
     parser.add_argument("--markdown", type=Path, help="Markdown table (default: the JSON path with .md)")
@@ -52,7 +57,14 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the input stream")
     parser.add_argument("--profile", metavar="BACKEND:LINK", help="also cProfile that cell (e.g. fixed:can)")
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="exit 1 when a measured target is missed (a target not measured here is named, never a failure)",
+    )
+    add_verbosity(parser)
     args = parser.parse_args(argv)
+    setup_logging(args.verbosity)
     backends = tuple(b for b in args.backends.split(",") if b)
     links = tuple(ln for ln in args.links.split(",") if ln)
     for chosen, allowed, what in ((backends, BACKENDS, "backend"), (links, DEFAULT_LINKS, "link")):
@@ -79,12 +91,26 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
         profile=args.profile,
         loop=not args.no_loop,
         realtime=args.realtime,
+        check=args.check,
     )
+
+
+def missed_targets(result: dict[str, Any]) -> list[str]:
+    """The targets measured and missed (``met`` False); ``met`` None (not measured) is not missed."""
+    return [target["target"] for target in result.get("targets", []) if target["met"] is False]
+
+
+def exit_status(result: dict[str, Any], check: bool) -> int:
+    """1 when ``check`` and a target is missed (each named on stderr), else 0."""
+    missed = missed_targets(result)
+    for name in missed:
+        log.warning("latency target missed: %s", name)
+    return 1 if check and missed else 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     options = parse_args(argv)
-    result = run_bench(options, log=lambda line: print(line, file=sys.stderr))
+    result = run_bench(options, log=log.info)
     write_json_atomic(options.json_path, result)
     table = markdown(result)
     md_path = options.markdown_path or options.json_path.with_suffix(".md")
@@ -92,5 +118,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(table)
     if "profile" in result:
         print(result["profile"].get("text", result["profile"]))
-    print(f"latency: {options.json_path} and {md_path}", file=sys.stderr)
-    return 0
+    log.info("latency: wrote %s and %s", options.json_path, md_path)
+    return exit_status(result, options.check)
