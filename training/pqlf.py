@@ -387,8 +387,7 @@ def run_episode(state: PqlfState, config: PqlfConfig, seed: int, episode: int, e
         obs = obs2
         if terminated or truncated:
             break
-    return EpisodeRecord(episode, info["scenario"], steps, total, max_q_sum / steps,
-                         bool(info["is_success"]), bool(info["collision"]))  # fmt: skip
+    return episode_record(episode, info, steps, total, max_q_sum)
 
 
 def train(
@@ -407,9 +406,8 @@ def train(
         if perceptron is None:
             raise ValueError("PQLF needs the supervised perceptron (or a checkpoint state) to start from")
         state = new_state(config, seed, perceptron)
-    env = make_env(config.max_steps)
-    end = config.episodes if until is None else min(until, config.episodes)
-    return run_episodes(state, end, lambda episode: run_episode(state, config, seed, episode, env), on_episode)
+    return run_episodes(state, config.episodes, config.max_steps, until,
+                        lambda env, episode: run_episode(state, config, seed, episode, env), on_episode)  # fmt: skip
 
 
 class _Trained(Protocol):
@@ -419,11 +417,26 @@ class _Trained(Protocol):
 S = TypeVar("S", bound=_Trained)
 
 
-def run_episodes(state: S, end: int, run: Callable[[int], EpisodeRecord], on_episode: Callable[[S], None] | None) -> S:
-    """Append ``run(k)`` to the history for episodes ``len(history) … end − 1``, calling ``on_episode`` after each
-    (both PQLF recipes train this way)."""
+def episode_record(episode: int, info: dict[str, Any], steps: int, total: float, max_q_sum: float) -> EpisodeRecord:
+    """The record of a finished episode from its last ``info`` and the sums over its ``steps`` ticks."""
+    return EpisodeRecord(episode, info["scenario"], steps, total, max_q_sum / steps,
+                         bool(info["is_success"]), bool(info["collision"]))  # fmt: skip
+
+
+def run_episodes(
+    state: S,
+    episodes: int,
+    max_steps: int,
+    until: int | None,
+    run: Callable[[Any, int], EpisodeRecord],
+    on_episode: Callable[[S], None] | None,
+) -> S:
+    """Append ``run(env, k)`` to the history for episodes ``len(history) … min(until, episodes) − 1`` on one
+    training environment, calling ``on_episode`` after each (both PQLF recipes train this way)."""
+    env = make_env(max_steps)
+    end = episodes if until is None else min(until, episodes)
     for episode in range(len(state.history), end):
-        state.history.append(run(episode))
+        state.history.append(run(env, episode))
         if on_episode is not None:
             on_episode(state)
     return state

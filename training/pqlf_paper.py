@@ -58,6 +58,7 @@ from training.pqlf import (
     FloatArray,
     Params,
     condition,
+    episode_record,
     executed,
     q_values,
     run_episodes,
@@ -70,7 +71,6 @@ from training.rl_common import (
     EpisodeRecord,
     episode_options,
     history_csv,
-    make_env,
     read_history_csv,
 )
 
@@ -243,8 +243,7 @@ def run_episode(state: PaperState, config: PaperPqlfConfig, seed: int, episode: 
         obs = obs2
         if terminated or truncated:
             break
-    return EpisodeRecord(episode, info["scenario"], steps, total, max_q_sum / steps,
-                         bool(info["is_success"]), bool(info["collision"]))  # fmt: skip
+    return episode_record(episode, info, steps, total, max_q_sum)
 
 
 def train(
@@ -263,9 +262,8 @@ def train(
         if perceptron is None:
             raise ValueError("the paper's PQLF starts from the supervised perceptron (or a checkpoint state)")
         state = new_state(config, perceptron)
-    env = make_env(config.max_steps)
-    end = config.episodes if until is None else min(until, config.episodes)
-    return run_episodes(state, end, lambda episode: run_episode(state, config, seed, episode, env), on_episode)
+    return run_episodes(state, config.episodes, config.max_steps, until,
+                        lambda env, episode: run_episode(state, config, seed, episode, env), on_episode)  # fmt: skip
 
 
 # --- checkpoints ----------------------------------------------------------------------------------
