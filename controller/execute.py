@@ -13,21 +13,27 @@ turns a class into a command.
   turn would sweep a 0.36 m circle into what the sonars saw at 20 cm); the
   corridor class (0°) drives on at ``avoid_speed_mps`` (None: ``forward_speed_mps``);
 * every command, a manoeuvre's too, is the "previous" of the next goal step.
+
+Integer arithmetic throughout (``controller.goal``'s integer geometry): the bearing in 1e-4 rad,
+steering in centidegrees (the wire's 0.01°), speeds in mm/s; the C step computes the same.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Final
 
-from controller.goal import TABLE_ANGLE_DEG, limit_step
+from controller.goal import MM_PER_M, TABLE_ANGLE_CDEG, limit_step, to_units, units_to_cdeg
 from controller.steering import CLEAR_CLASS, NUM_CLASSES
 
 DEFAULT_SPEED_MPS: Final = 0.2
 """Forward speed while goal seeking (the paper's 0.2 m/s)."""
 DEFAULT_TURN_SPEED_MPS: Final = 0.0
 DEFAULT_STEERING_STEP_DEG: Final = 30.0
+SPEED_LIMIT_MPS: Final = 32.767
+"""Fastest commandable speed: the wire's int16 mm/s."""
 
 
 @dataclass(frozen=True)
@@ -44,8 +50,8 @@ class Execution:
 
     def __post_init__(self) -> None:
         speeds = (self.forward_speed_mps, self.avoid_speed, self.turn_speed_mps)
-        if not all(math.isfinite(v) and v >= 0 for v in speeds):
-            raise ValueError(f"speeds must be finite and non-negative, got {speeds}")
+        if not all(math.isfinite(v) and 0 <= v <= SPEED_LIMIT_MPS for v in speeds):
+            raise ValueError(f"speeds must be finite and in [0, {SPEED_LIMIT_MPS}] m/s, got {speeds}")
         step = self.max_steering_step_deg
         if step is not None and not (math.isfinite(step) and step > 0):
             raise ValueError(f"max steering step must be positive (or None), got {step}")
@@ -54,13 +60,28 @@ class Execution:
     def avoid_speed(self) -> float:
         return self.forward_speed_mps if self.avoid_speed_mps is None else self.avoid_speed_mps
 
+    @cached_property
+    def speeds_mmps(self) -> tuple[int, int, int]:
+        """(forward, avoid, turn) in mm/s, the wire's unit."""
+        return (
+            to_units(self.forward_speed_mps, MM_PER_M),
+            to_units(self.avoid_speed, MM_PER_M),
+            to_units(self.turn_speed_mps, MM_PER_M),
+        )
 
-def execute_class(class_id: int, bearing_rad: float, previous_deg: float, execution: Execution) -> tuple[float, float]:
-    """(steering deg, speed m/s) for ``class_id`` (module docstring). Raises ``ValueError`` outside 0..7."""
+    @cached_property
+    def step_cdeg(self) -> int | None:
+        step = self.max_steering_step_deg
+        return None if step is None else to_units(step, 100)
+
+
+def execute_class(class_id: int, bearing: int, previous_cdeg: int, execution: Execution) -> tuple[int, int]:
+    """(steering cdeg, speed mm/s) for ``class_id`` (module docstring); ``bearing`` in angle units
+    (``controller.goal.ANGLE_PER_RAD``). Raises ``ValueError`` outside 0..7."""
+    forward, avoid, turn = execution.speeds_mmps
     if class_id == CLEAR_CLASS:
-        steering = limit_step(math.degrees(bearing_rad), previous_deg, execution.max_steering_step_deg)
-        return steering, execution.forward_speed_mps
+        return limit_step(units_to_cdeg(bearing), previous_cdeg, execution.step_cdeg), forward
     if not 0 < class_id < NUM_CLASSES:
         raise ValueError(f"class id {class_id} outside 0..{NUM_CLASSES - 1}")
-    angle = TABLE_ANGLE_DEG[class_id]
-    return angle, (execution.turn_speed_mps if angle else execution.avoid_speed)
+    angle = TABLE_ANGLE_CDEG[class_id]
+    return angle, (turn if angle else avoid)

@@ -6,7 +6,7 @@ from north (DESIGN.md). For the robot at (x1, y1) and the goal at (x2, y2):
 * distance ``E = √((x2−x1)² + (y2−y1)²)``;
 * bearing ``φ = atan2(y2−y1, x2−x1)`` — east difference over north difference,
   which is the clockwise-from-north angle of the goal;
-* steering = heading error ``φ − heading`` in degrees, wrapped to (−180, 180]
+* steering = heading error ``φ − heading`` wrapped to (−180°, 180°]
   (exactly opposite is +180, a right turn, like the table's class 7), then
   rate-limited by :func:`limit_step` (``controller.execute`` applies it).
   Steering commands are *relative* turn set-points in [−180, 180], so the
@@ -14,6 +14,15 @@ from north (DESIGN.md). For the robot at (x1, y1) and the goal at (x2, y2):
 * arrival when ``E < arrival_radius_m``: the controller stops on purpose
   (Mode.ARRIVED). Arrival latches until the goal is set again, so position
   noise at the edge of the radius cannot make the robot creep on.
+
+**Integer arithmetic** (the firmware's, so the C step ``export/c/pqlf_controller.c`` gives the
+same bytes): positions in whole mm (the wire's unit; :func:`position_mm`), angles in 1e-4 rad
+with π = 31416 units (so the circle is exactly 62832 units and wrapping is exact), E =
+``isqrt`` of the squared mm (floored, so ``E < r`` is exact), atan2 by octant reduction and a
+257-entry atan table linearly interpolated at 1/65536 of the ratio (within 1.2 units of the
+true angle), steering in centidegrees (the wire's 0.01°; π ↦ 18000 exactly), division rounded
+half away from zero. The float functions below (``goal_bearing_rad``, ``wrap_deg``) serve the
+float baselines only.
 
 Arbitration (:func:`arbitrate`): the table decides *whether* a sonar is
 blocked (strictly below the threshold); the policy decides *which* manoeuvre.
@@ -31,13 +40,14 @@ Angles: :func:`wrap_pi` is the one wrap-to-π of the controller, (−π, π].
 from __future__ import annotations
 
 import math
-from typing import Final
+from typing import Final, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from controller.steering import CLEAR_CLASS, STEERING_TABLE
 
+NumberT = TypeVar("NumberT", int, float)
 POLICY_CLEAR_WHILE_BLOCKED: Final = "policy_clear_while_blocked"
 POLICY_MANOEUVRE_WHILE_CLEAR: Final = "policy_manoeuvre_while_clear"
 
@@ -45,6 +55,8 @@ TABLE_ANGLE_DEG: Final[tuple[float, ...]] = tuple(
     0.0 if row.steering_deg is None else float(row.steering_deg) for row in STEERING_TABLE
 )
 """Steering angle of each class (class 0 has none: 0.0 here, the controller steers to the goal)."""
+TABLE_ANGLE_CDEG: Final[tuple[int, ...]] = tuple(round(angle * 100) for angle in TABLE_ANGLE_DEG)
+"""The same in centidegrees, what the executor commands."""
 
 _CLASS_BY_BITS: Final[tuple[int, ...]] = tuple(
     next(row.class_id for row in STEERING_TABLE if row.blocked == (bool(b & 4), bool(b & 2), bool(b & 1)))
@@ -58,13 +70,9 @@ def table_class(left_cm: float, front_cm: float, right_cm: float, threshold_cm: 
     return _CLASS_BY_BITS[bits | (1 if right_cm < threshold_cm else 0)]
 
 
-def goal_distance_m(north_m: float, east_m: float, goal_ne: tuple[float, float]) -> float:
-    """E: straight-line distance from the robot to the goal, metres."""
-    return math.hypot(goal_ne[0] - north_m, goal_ne[1] - east_m)
-
-
 def goal_bearing_rad(north_m: float, east_m: float, goal_ne: tuple[float, float]) -> float:
-    """φ: direction of the goal, radians clockwise from north, in (−π, π]."""
+    """φ in float: radians clockwise from north, in (−π, π] (the float baselines; the controller uses
+    :func:`goal_geometry`)."""
     return math.atan2(goal_ne[1] - east_m, goal_ne[0] - north_m)
 
 
@@ -72,6 +80,11 @@ def wrap_deg(angle_deg: float) -> float:
     """``angle_deg`` wrapped to (−180, 180]."""
     wrapped = angle_deg % 360.0
     return wrapped - 360.0 if wrapped > 180.0 else wrapped
+
+
+def relative_bearing_rad(bearing_rad: float, heading_rad: float) -> float:
+    """The goal's direction relative to the heading, clockwise-positive, radians in (−π, π]."""
+    return wrap_pi(bearing_rad - heading_rad)
 
 
 def wrap_pi(angle_rad: float) -> float:
@@ -87,25 +100,96 @@ def wrap_pi(angle_rad: float) -> float:
     return wrapped
 
 
-def relative_bearing_rad(bearing_rad: float, heading_rad: float) -> float:
-    """The goal's direction relative to the heading, clockwise-positive, radians in (−π, π]."""
-    return wrap_pi(bearing_rad - heading_rad)
+# --- integer geometry: the firmware's arithmetic, held equal to export/c/pqlf_controller.c -------------
+
+MM_PER_M: Final = 1000
+"""Positions in whole mm, as the CAN and serial frames carry them."""
+ANGLE_PER_RAD: Final = 10_000
+"""Angles (heading, bearing) in units of 1e-4 rad, the CAN heading's unit."""
+PI_UNITS: Final = 31_416
+"""π in angle units (round(π·1e4)); the integer circle is 2·PI_UNITS units, so wrapping is exact."""
+TAU_UNITS: Final = 2 * PI_UNITS
+CDEG_PER_PI: Final = 18_000
+"""Steering in centidegrees (the wire's 0.01°): PI_UNITS ↦ 18000 exactly."""
+ATAN_STEPS: Final = 256
+ATAN_TABLE: Final[tuple[int, ...]] = tuple(round(math.atan(i / ATAN_STEPS) * ANGLE_PER_RAD) for i in range(257))
+"""atan(i/256) in angle units, i = 0..256 (ATAN_TABLE[256] = PI_UNITS/4), linearly interpolated."""
 
 
-def heading_error_deg(bearing_rad: float, heading_rad: float) -> float:
-    """Clockwise turn from ``heading_rad`` to ``bearing_rad``, degrees in (−180, 180]."""
-    return math.degrees(relative_bearing_rad(bearing_rad, heading_rad))
+def to_units(value: float, per_unit: int) -> int:
+    """``value · per_unit`` rounded half away from zero (C ``lround``); raises ``ValueError`` if not finite."""
+    scaled = value * per_unit
+    if not math.isfinite(scaled):
+        raise ValueError(f"cannot convert {value!r} to an integer unit")
+    whole = math.trunc(scaled)
+    if abs(scaled - whole) >= 0.5:
+        whole += 1 if scaled > 0 else -1
+    return whole
 
 
-def limit_step(target_deg: float, previous_deg: float, max_step_deg: float | None) -> float:
-    """``target_deg`` moved from ``previous_deg`` by at most ``max_step_deg`` (None = no limit)."""
-    if max_step_deg is None:
-        return target_deg
-    if target_deg > previous_deg + max_step_deg:
-        return previous_deg + max_step_deg
-    if target_deg < previous_deg - max_step_deg:
-        return previous_deg - max_step_deg
-    return target_deg
+def div_round(numerator: int, denominator: int) -> int:
+    """``numerator / denominator`` (denominator > 0) rounded half away from zero, as the C step divides."""
+    quotient = (2 * abs(numerator) + denominator) // (2 * denominator)
+    return -quotient if numerator < 0 else quotient
+
+
+def wrap_units(angle: int) -> int:
+    """An integer angle wrapped to (−PI_UNITS, PI_UNITS]."""
+    wrapped = angle % TAU_UNITS
+    return wrapped - TAU_UNITS if wrapped > PI_UNITS else wrapped
+
+
+def heading_units(heading_rad: float) -> int:
+    """A finite heading in angle units, wrapped; the float wrap first keeps any float in range."""
+    return wrap_units(to_units(wrap_pi(heading_rad), ANGLE_PER_RAD))
+
+
+def _atan_ratio(num: int, den: int) -> int:
+    """atan(num/den) in angle units for 0 <= num <= den, den > 0: a 1/65536 ratio into the table."""
+    ratio = (num << 16) // den
+    index, frac = ratio >> 8, ratio & 0xFF
+    if index == ATAN_STEPS:
+        return ATAN_TABLE[ATAN_STEPS]
+    low = ATAN_TABLE[index]
+    return low + (((ATAN_TABLE[index + 1] - low) * frac + 128) >> 8)
+
+
+def atan2_units(y: int, x: int) -> int:
+    """atan2(y, x) in angle units, in [−PI_UNITS, PI_UNITS] (within 1.2 units); 0 for (0, 0) like ``math.atan2``."""
+    ay, ax = abs(y), abs(x)
+    if ay == 0 and ax == 0:
+        return 0
+    angle = _atan_ratio(ay, ax) if ay <= ax else PI_UNITS // 2 - _atan_ratio(ax, ay)
+    if x < 0:
+        angle = PI_UNITS - angle
+    return -angle if y < 0 else angle
+
+
+def goal_geometry(north_mm: int, east_mm: int, heading: int, goal_mm: tuple[int, int]) -> tuple[int, int]:
+    """(E in mm, floored; the goal's bearing relative to ``heading``, clockwise +, angle units, wrapped).
+
+    Bearing φ = atan2(east difference, north difference), clockwise from north (module docstring).
+    """
+    d_north, d_east = goal_mm[0] - north_mm, goal_mm[1] - east_mm
+    distance = math.isqrt(d_north * d_north + d_east * d_east)
+    return distance, wrap_units(atan2_units(d_east, d_north) - heading)
+
+
+def units_to_cdeg(angle: int) -> int:
+    """An angle in units as centidegrees, rounded half away (PI_UNITS ↦ 18000)."""
+    return div_round(angle * CDEG_PER_PI, PI_UNITS)
+
+
+def limit_step(target: NumberT, previous: NumberT, max_step: NumberT | None) -> NumberT:
+    """``target`` moved from ``previous`` by at most ``max_step`` (None = no limit); centidegrees in the
+    controller, float degrees in the baselines."""
+    if max_step is None:
+        return target
+    if target > previous + max_step:
+        return previous + max_step
+    if target < previous - max_step:
+        return previous - max_step
+    return target
 
 
 def arbitrate(table_class_id: int, policy_class_id: int) -> tuple[int, str | None]:
@@ -129,27 +213,42 @@ def arbitrate_many(table_class_ids: NDArray[np.int64], policy_class_ids: NDArray
     return result
 
 
+POSITION_LIMIT_MM: Final = (1 << 23) - 1
+"""Largest |north|, |east| a position may have: the CAN frame's int24 mm (keeps the C step's int64 exact)."""
+
+
+def position_mm(north_m: float, east_m: float) -> tuple[int, int]:
+    """A position in whole mm; raises ``ValueError`` when not finite or beyond :data:`POSITION_LIMIT_MM`."""
+    north, east = to_units(north_m, MM_PER_M), to_units(east_m, MM_PER_M)
+    if max(abs(north), abs(east)) > POSITION_LIMIT_MM:
+        raise ValueError(f"position ({north_m}, {east_m}) m beyond ±{POSITION_LIMIT_MM / MM_PER_M} m")
+    return north, east
+
+
 class GoalSeeker:
-    """The goal and the arrival latch."""
+    """The goal (mm) and the arrival latch."""
 
     def __init__(self, goal_ne: tuple[float, float], arrival_radius_m: float) -> None:
         if not (arrival_radius_m >= 0 and math.isfinite(arrival_radius_m)):
             raise ValueError(f"arrival radius must be finite and non-negative, got {arrival_radius_m}")
         self.arrival_radius_m = arrival_radius_m
+        self.arrival_radius_mm = to_units(arrival_radius_m, MM_PER_M)
         self.goal_ne = goal_ne
+        self.goal_mm = (0, 0)
         self.arrived = False
         self.set_goal(goal_ne)
 
     def set_goal(self, goal_ne: tuple[float, float]) -> None:
-        """A new goal; clears the arrival latch. Raises ``ValueError`` for a non-finite goal."""
+        """A new goal; clears the arrival latch. Raises ``ValueError`` for a goal not finite or off the wire."""
         north, east = float(goal_ne[0]), float(goal_ne[1])
         if not (math.isfinite(north) and math.isfinite(east)):
             raise ValueError(f"goal must be finite, got {goal_ne}")
+        self.goal_mm = position_mm(north, east)
         self.goal_ne = (north, east)
         self.arrived = False
 
-    def check_arrival(self, distance_m: float) -> bool:
-        """Latch and return arrival for this tick's distance E."""
-        if distance_m < self.arrival_radius_m:
+    def check_arrival(self, distance_mm: int | None) -> bool:
+        """Latch and return arrival for this tick's distance E (None: unknown, never arrives)."""
+        if distance_mm is not None and distance_mm < self.arrival_radius_mm:
             self.arrived = True
         return self.arrived

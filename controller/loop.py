@@ -41,11 +41,12 @@ from controller.execute import (
 )
 from controller.failsafe import Failsafe
 from controller.goal import (
+    ANGLE_PER_RAD,
+    MM_PER_M,
     GoalSeeker,
     arbitrate,
-    goal_bearing_rad,
-    goal_distance_m,
-    relative_bearing_rad,
+    goal_geometry,
+    heading_units,
     table_class,
 )
 from controller.link import ControllerStatus, FaultFlag, Link
@@ -175,7 +176,7 @@ class Controller:
         self._threshold = config.threshold_cm
         self._execution = config.execution()
         self._arbitrate = config.arbitrate
-        self._previous_steering = 0.0
+        self._previous_cdeg = 0
         self._policy_class = -1
         self._bearing = math.nan
 
@@ -223,15 +224,15 @@ class Controller:
         if self.failsafe.assess(reasons):
             self.last_reason = ",".join(reasons)
             self._policy_class, self.last_distance_m, self._bearing = -1, math.nan, math.nan
-            return self._command(k, Mode.STOP, 0, 0.0, 0.0)
-        distance, bearing = self._goal_geometry(k)
-        self.last_distance_m, self._bearing = distance, bearing
-        if self.seeker.check_arrival(distance):  # NaN (unknown) never arrives, but keeps the latch
+            return self._command(k, Mode.STOP, 0, 0, 0)
+        geometry = self._goal_geometry(k)
+        distance, bearing = (math.nan, math.nan) if geometry is None else geometry
+        self.last_distance_m, self._bearing = distance / MM_PER_M, bearing / ANGLE_PER_RAD
+        if self.seeker.check_arrival(None if geometry is None else geometry[0]):  # unknown never arrives
             self.last_reason, self._policy_class = "arrived", -1
-            return self._command(k, Mode.ARRIVED, 0, 0.0, 0.0)
+            return self._command(k, Mode.ARRIVED, 0, 0, 0)
         ranges = state.ranges_cm()
-        known = bearing == bearing
-        obs = PolicyInput(ranges, bearing if known else 0.0, distance if known else 0.0)
+        obs = PolicyInput(ranges, *((0.0, 0.0) if geometry is None else (self._bearing, self.last_distance_m)))
         chosen = self._policy_class = int(self.policy.decide(obs))  # a numpy int would not serialise
         table = table_class(ranges[0], ranges[1], ranges[2], self._threshold)
         if not 0 <= chosen < NUM_CLASSES:
@@ -242,27 +243,25 @@ class Controller:
             class_id, override = arbitrate(table, chosen)
             if override is not None:
                 self.overrides[override] += 1
-        steering, speed = execute_class(class_id, obs.goal_bearing_rad, self._previous_steering, self._execution)
+        bearing_units = 0 if geometry is None else geometry[1]
+        steering, speed = execute_class(class_id, bearing_units, self._previous_cdeg, self._execution)
         self.last_reason = _CLASS_NAMES[class_id] if class_id else "goal"
         return self._command(k, Mode.AVOID if class_id else Mode.GOAL, class_id, steering, speed)
 
-    def _goal_geometry(self, k: int) -> tuple[float, float]:
-        """(E, relative bearing rad); NaN, NaN when position or heading is unusable."""
+    def _goal_geometry(self, k: int) -> tuple[int, int] | None:
+        """(E mm, relative bearing in 1e-4 rad) by the integer geometry; None when position or heading is unusable."""
         state = self.state
-        position, heading = state.position, state.heading_rad
-        if position is None or heading is None:
-            return math.nan, math.nan
+        position, heading = state.position_mm, state.heading_rad
+        if position is None or heading is None or not math.isfinite(heading):
+            return None
         if not self._pose_required and not (state.position_usable(k) and state.heading_usable(k)):
-            return math.nan, math.nan
-        goal = self.seeker.goal_ne
-        north, east = position
-        bearing = relative_bearing_rad(goal_bearing_rad(north, east, goal), heading)
-        return goal_distance_m(north, east, goal), bearing
+            return None
+        return goal_geometry(position[0], position[1], heading_units(heading), self.seeker.goal_mm)
 
-    def _command(self, k: int, mode: Mode, class_id: int, steering: float, speed: float) -> SteeringCommand:
-        self._previous_steering = steering
+    def _command(self, k: int, mode: Mode, class_id: int, steering_cdeg: int, speed_mmps: int) -> SteeringCommand:
+        self._previous_cdeg = steering_cdeg
         self.mode_ticks[mode] += 1
-        return SteeringCommand(k, mode, class_id, steering, speed)
+        return SteeringCommand(k, mode, class_id, steering_cdeg / 100, speed_mmps / MM_PER_M)
 
     def _internal_error(self, k: int, error: Exception) -> SteeringCommand:
         """An exception while deciding: counted, and the tick commands STOP."""
@@ -271,7 +270,7 @@ class Controller:
         self.last_error = repr(error)
         self.last_reason = failsafe.INTERNAL_ERROR
         self._policy_class = -1
-        return self._command(k, Mode.STOP, 0, 0.0, 0.0)
+        return self._command(k, Mode.STOP, 0, 0, 0)
 
     def _note_internal(self, k: int, error: Exception) -> None:
         """An exception after deciding (sending): counted; the next tick tries again."""
@@ -349,7 +348,7 @@ class Controller:
         k = self.tick_count
         self.last_reason, self._policy_class, self._reasons = "shutdown", -1, ()
         self.last_distance_m = self._bearing = math.nan
-        command = self._command(k, Mode.STOP, 0, 0.0, 0.0)
+        command = self._command(k, Mode.STOP, 0, 0, 0)
         try:
             sent = self.link.send_command(command)
         except Exception as error:  # same catch-all as tick(): shutting down must finish

@@ -15,7 +15,8 @@ Rules (DESIGN.md, "Runtime contracts"; our reading where it is silent):
   ``[min_range_cm, max_range_cm]``. A MaxBotix sonar that sees nothing reports
   its *maximum* range (e.g. 765 cm for the XL series), which is a plausible
   "far away", so the default maximum is 765 cm.
-* **Position.** Finite, inside the configured workspace, and no farther from
+* **Position.** In whole mm (rounded; the CAN and serial frames carry mm, so exactly what was
+  sent), inside the configured workspace, and no farther from
   the last good fix than the robot can drive in the elapsed ticks
   (``max_speed_mps × period × ticks + position_jump_margin_m``). A rejected fix
   never becomes the reference, so a genuine relocation is accepted once the
@@ -38,7 +39,7 @@ from dataclasses import dataclass
 from typing import Final
 
 from controller import failsafe
-from controller.goal import wrap_pi
+from controller.goal import MM_PER_M, position_mm, to_units, wrap_pi
 from controller.messages import RANGE_MAX_CM, SONAR_MAX_CM, HeadingReading, PositionFix, Reading, Sonar, SonarReading
 
 INVALID_RANGE_CM: Final = RANGE_MAX_CM
@@ -46,6 +47,9 @@ INVALID_RANGE_CM: Final = RANGE_MAX_CM
 
 DEFAULT_MAX_RANGE_CM: Final = SONAR_MAX_CM
 """The largest range a MaxBotix sonar of the family reports (its "nothing seen" value)."""
+
+JUMP_CAP_MM: Final = 1 << 26
+"""The jump allowance saturates here: farther than any two positions of the int24 mm box, and its square fits int64."""
 
 _NEVER: Final = -(2**62)
 """Tick of a sensor never heard from (older than anything)."""
@@ -87,6 +91,7 @@ class SensorLimits:
         n0, n1, e0, e1 = self.workspace_ne_m
         if not (all(math.isfinite(v) for v in self.workspace_ne_m) and n0 < n1 and e0 < e1):
             raise ValueError(f"workspace must be finite with min < max, got {self.workspace_ne_m}")
+        position_mm(n0, e0), position_mm(n1, e1)  # inside the wire's int24 mm
         for name in ("max_speed_mps", "position_jump_margin_m", "period_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
@@ -101,17 +106,20 @@ class SensorState:
         lim = self.limits
         self._stale = lim.stale_ticks
         self._rmin, self._rmax = lim.min_range_cm, lim.max_range_cm
-        self._n0, self._n1, self._e0, self._e1 = lim.workspace_ne_m
-        self._step_m = lim.max_speed_mps * lim.period_s
-        self._margin_m = lim.position_jump_margin_m
+        self._n0, self._e0 = position_mm(lim.workspace_ne_m[0], lim.workspace_ne_m[2])
+        self._n1, self._e1 = position_mm(lim.workspace_ne_m[1], lim.workspace_ne_m[3])
+        self._step_mm = to_units(lim.max_speed_mps * lim.period_s, MM_PER_M)
+        self._margin_mm = to_units(lim.position_jump_margin_m, MM_PER_M)
         self._range: list[int] = [0, 0, 0]
         self._range_tick: list[int] = [_NEVER, _NEVER, _NEVER]
         self._range_ok: list[bool] = [False, False, False]
         self.position: tuple[float, float] | None = None
         """The latest fix received (good or not), for the trace."""
+        self.position_mm: tuple[int, int] | None = None
+        """The same in whole mm (None when not finite or beyond the wire's range): what the geometry uses."""
         self._position_tick = _NEVER
         self._position_ok = False
-        self._good_fix: tuple[float, float, int] | None = None
+        self._good_fix: tuple[int, int, int] | None = None
         self.heading_rad: float | None = None
         """The latest heading received (wrapped when finite), for the trace."""
         self._heading_tick = _NEVER
@@ -142,14 +150,18 @@ class SensorState:
             self.rejected[_IMPLAUSIBLE[index]] += 1
 
     def _take_position(self, fix: PositionFix, tick: int) -> None:
-        north, east = fix.north_m, fix.east_m
-        self.position = (north, east)
+        self.position = (fix.north_m, fix.east_m)
         self._position_tick = tick
-        ok = self._n0 <= north <= self._n1 and self._e0 <= east <= self._e1  # False for NaN
+        try:
+            north, east = self.position_mm = position_mm(fix.north_m, fix.east_m)
+        except ValueError:  # not finite, or beyond any workspace
+            self.position_mm, north, east = None, self._n1 + 1, self._e1 + 1
+        ok = self._n0 <= north <= self._n1 and self._e0 <= east <= self._e1
         good = self._good_fix
-        if ok and good is not None:
-            allowed = self._step_m * max(1, tick - good[2]) + self._margin_m
-            ok = math.hypot(north - good[0], east - good[1]) <= allowed
+        if ok and good is not None:  # squares of mm: exact integers, as in the C step
+            allowed = min(self._step_mm * max(1, tick - good[2]) + self._margin_mm, JUMP_CAP_MM)
+            d_north, d_east = north - good[0], east - good[1]
+            ok = d_north * d_north + d_east * d_east <= allowed * allowed
         self._position_ok = ok
         if ok:
             self._good_fix = (north, east, tick)

@@ -6,8 +6,9 @@
   radians (clockwise-positive, wrapped to (−π, π]), and the goal distance in
   metres. Bearing and distance come from the (optionally noisy) position and
   heading sensors, as the controller would compute them; ``info`` carries the
-  bearing unrounded (``goal_bearing_rad``, float64) for an executor that must
-  match the controller's to the last bit.
+  bearing unrounded (``goal_bearing_rad``, float64) and the sensed pose it came from
+  (``pose_neh``: north m, east m, heading rad) for an executor that must match the
+  controller's integer geometry to the last bit.
 - **Actions** (``Box``, float64, shape (2,)): the plant's command, exactly what
   the controller sends: steering in degrees clockwise (relative turn set-point,
   [−180, 180]) and forward speed in m/s. ``sim_stub`` knows nothing of the
@@ -116,6 +117,7 @@ class NavEnv(gym.Env[Observation, Action]):
         self._steps = 0
         self._held = np.zeros(3)
         self._bearing = 0.0
+        self._pose = (0.0, 0.0, 0.0)
 
     @property
     def scenario(self) -> Scenario:
@@ -193,6 +195,7 @@ class NavEnv(gym.Env[Observation, Action]):
                 self._held[k] = value
         north, east = plant.read_position()
         heading = plant.read_heading()
+        self._pose = (north, east, heading)
         goal = plant.scenario.goal
         d_north, d_east = float(goal[0]) - north, float(goal[1]) - east
         self._bearing = wrap_angle(math.atan2(d_east, d_north) - heading)
@@ -207,6 +210,7 @@ class NavEnv(gym.Env[Observation, Action]):
         return {
             "collision": contact,
             "goal_bearing_rad": self._bearing,
+            "pose_neh": self._pose,
             "collisions_static": plant.collisions_static,
             "collisions_dynamic": plant.collisions_dynamic,
             "distance_m": plant.distance_m,

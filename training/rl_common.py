@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from controller.execute import Execution, execute_class
 from controller.files import write_bytes_atomic, write_text_atomic
+from controller.goal import MM_PER_M, goal_geometry, heading_units, position_mm
 from controller.steering import NUM_CLASSES
 from sim_stub import OBSTACLE_COUNTS, MapType, NavEnv
 from sim_stub.env import Action, Observation
@@ -68,32 +69,40 @@ class ClassActions(gym.Wrapper[Observation, int, Observation, Action]):
     """``Discrete(8)`` actions on a :class:`NavEnv`: each class executed as the controller executes it.
 
     The goal step starts from the previous command (0 at reset), as the controller's does, and uses the
-    environment's unrounded bearing (``info["goal_bearing_rad"]``), as the controller computes it.
+    bearing the controller's integer geometry (``controller.goal.goal_geometry``) gives for the pose the
+    environment sensed (``info["pose_neh"]``), so both command the same centidegrees.
     """
 
     def __init__(self, env: NavEnv, execution: Execution | None = None) -> None:
         super().__init__(env)
         self.execution = execution or Execution()
         self.action_space = spaces.Discrete(NUM_CLASSES)
-        self._previous_deg = 0.0
-        self._bearing = 0.0
+        self._previous_cdeg = 0
+        self._bearing = 0
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Observation, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
-        self._previous_deg, self._bearing = 0.0, float(info["goal_bearing_rad"])
+        self._previous_cdeg, self._bearing = 0, self._integer_bearing(info)
         return obs, info
+
+    def _integer_bearing(self, info: dict[str, Any]) -> int:
+        north, east, heading = info["pose_neh"]
+        goal = self.nav.plant.scenario.goal
+        goal_mm = position_mm(float(goal[0]), float(goal[1]))
+        return goal_geometry(*position_mm(north, east), heading_units(heading), goal_mm)[1]
 
     def command(self, action: int) -> tuple[float, float]:
         """(steering deg, speed m/s) of ``action`` now; raises ``ValueError`` for an action outside 0..7."""
-        return execute_class(int(action), self._bearing, self._previous_deg, self.execution)
+        steering, speed = execute_class(int(action), self._bearing, self._previous_cdeg, self.execution)
+        return steering / 100, speed / MM_PER_M
 
     def step(self, action: int) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
-        steering, speed = self.command(action)
-        self._previous_deg = steering
-        obs, reward, terminated, truncated, info = self.env.step(np.array([steering, speed]))
-        self._bearing = float(info["goal_bearing_rad"])
+        steering, speed = execute_class(int(action), self._bearing, self._previous_cdeg, self.execution)
+        self._previous_cdeg = steering
+        obs, reward, terminated, truncated, info = self.env.step(np.array([steering / 100, speed / MM_PER_M]))
+        self._bearing = self._integer_bearing(info)
         return obs, float(reward), terminated, truncated, info
 
     @property

@@ -11,26 +11,35 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from controller.goal import (
+    ANGLE_PER_RAD,
+    PI_UNITS,
     POLICY_CLEAR_WHILE_BLOCKED,
     POLICY_MANOEUVRE_WHILE_CLEAR,
     TABLE_ANGLE_DEG,
+    TAU_UNITS,
     GoalSeeker,
     arbitrate,
     arbitrate_many,
-    goal_bearing_rad,
-    goal_distance_m,
-    heading_error_deg,
+    atan2_units,
+    div_round,
+    goal_geometry,
+    heading_units,
     limit_step,
+    position_mm,
     table_class,
+    to_units,
+    units_to_cdeg,
     wrap_deg,
     wrap_pi,
+    wrap_units,
 )
 from controller.steering import STEERING_TABLE, classify
 
 
-def test_distance_is_euclidean():
-    assert goal_distance_m(1.0, 2.0, (4.0, 6.0)) == pytest.approx(5.0)
-    assert goal_distance_m(3.0, 3.0, (3.0, 3.0)) == 0.0
+def test_distance_is_euclidean_in_whole_mm():
+    assert goal_geometry(1000, 2000, 0, (4000, 6000))[0] == 5000
+    assert goal_geometry(3000, 3000, 0, (3000, 3000)) == (0, 0)
+    assert goal_geometry(0, 0, 0, (1, 1))[0] == 1  # floored: arrival d < r is exact for an integer radius
 
 
 @pytest.mark.parametrize(
@@ -39,7 +48,8 @@ def test_distance_is_euclidean():
     ids=["north", "east", "west", "south", "north-east"],
 )
 def test_bearing_is_clockwise_from_north(goal, bearing_deg):
-    assert math.degrees(goal_bearing_rad(0.0, 0.0, goal)) == pytest.approx(bearing_deg)
+    _, bearing = goal_geometry(0, 0, 0, position_mm(*goal))
+    assert units_to_cdeg(bearing) == round(bearing_deg * 100)
 
 
 @pytest.mark.parametrize(
@@ -49,11 +59,12 @@ def test_bearing_is_clockwise_from_north(goal, bearing_deg):
         ((1.0, -1.0), 0.0, -45.0),  # goal to the left: turn left (negative)
         ((0.0, 1.0), 90.0, 0.0),  # facing it
         ((-1.0, 0.0), 0.0, 180.0),  # behind: +180, a right turn, like class 7
+        ((-1.0, -0.001), 0.0, -179.94),
     ],
 )
 def test_heading_error_both_sides(goal, heading_deg, error_deg):
-    bearing = goal_bearing_rad(0.0, 0.0, goal)
-    assert heading_error_deg(bearing, math.radians(heading_deg)) == pytest.approx(error_deg)
+    _, bearing = goal_geometry(0, 0, heading_units(math.radians(heading_deg)), position_mm(*goal))
+    assert units_to_cdeg(bearing) == pytest.approx(error_deg * 100, abs=1)
 
 
 @pytest.mark.parametrize(
@@ -61,14 +72,34 @@ def test_heading_error_both_sides(goal, heading_deg, error_deg):
     [(-170.0, 170.0, 20.0), (170.0, -170.0, -20.0), (179.0, -179.0, -2.0), (10.0, 350.0, 20.0)],
 )
 def test_heading_error_wraps_around_180(bearing_deg, heading_deg, error_deg):
-    assert heading_error_deg(math.radians(bearing_deg), math.radians(heading_deg)) == pytest.approx(error_deg)
+    goal = position_mm(math.cos(math.radians(bearing_deg)) * 100, math.sin(math.radians(bearing_deg)) * 100)
+    _, bearing = goal_geometry(0, 0, heading_units(math.radians(heading_deg)), goal)
+    assert units_to_cdeg(bearing) == pytest.approx(error_deg * 100, abs=1)
 
 
-@given(st.floats(-1e6, 1e6))
-def test_wrap_deg_is_in_range_and_congruent(angle):
-    wrapped = wrap_deg(angle)
-    assert -180.0 < wrapped <= 180.0
-    assert math.isclose(math.remainder(wrapped - angle, 360.0), 0.0, abs_tol=1e-6)
+@given(st.integers(-(1 << 25), 1 << 25), st.integers(-(1 << 25), 1 << 25))
+def test_integer_atan2_is_within_one_unit(y, x):
+    error = abs(atan2_units(y, x) - math.atan2(y, x) * ANGLE_PER_RAD)
+    assert min(error, abs(error - TAU_UNITS)) <= 1.2  # table + interpolation; π is 31416 units
+    assert -PI_UNITS <= atan2_units(y, x) <= PI_UNITS  # -π from a tiny negative y: goal_geometry wraps
+
+
+@given(st.integers(-(1 << 20), 1 << 20))
+def test_wrap_units_is_in_range_and_congruent(angle):
+    wrapped = wrap_units(angle)
+    assert -PI_UNITS < wrapped <= PI_UNITS and (wrapped - angle) % TAU_UNITS == 0
+
+
+def test_wrap_edges_and_rounding():
+    assert wrap_units(PI_UNITS) == PI_UNITS and wrap_units(-PI_UNITS) == PI_UNITS
+    assert heading_units(3.1416) == heading_units(-3.1416) == PI_UNITS  # the CAN's ±31416 meet at +π
+    assert units_to_cdeg(PI_UNITS) == 18000 and units_to_cdeg(-PI_UNITS) == -18000
+    assert div_round(5, 10) == 1 and div_round(-5, 10) == -1 and div_round(4, 10) == 0
+    assert to_units(0.0005, 1000) == 1 and to_units(-0.0005, 1000) == -1
+    with pytest.raises(ValueError):
+        position_mm(math.nan, 0.0)
+    with pytest.raises(ValueError):
+        position_mm(9000.0, 0.0)  # beyond the int24 mm of the wire
 
 
 def test_wrap_deg_edges():
@@ -80,6 +111,8 @@ def test_wrap_deg_edges():
 
 
 def test_per_tick_limit():
+    assert limit_step(9000, 0, 3000) == 3000
+    assert limit_step(-17000, 17000, 3000) == 14000
     assert limit_step(90.0, 0.0, 30.0) == 30.0
     assert limit_step(-90.0, 0.0, 30.0) == -30.0
     assert limit_step(20.0, 0.0, 30.0) == 20.0
@@ -97,13 +130,14 @@ def test_goal_steering_ramps_by_the_step():
 
 def test_arrival_is_strict_and_latches_until_a_new_goal():
     seeker = GoalSeeker((0.0, 0.0), arrival_radius_m=0.5)
-    assert not seeker.check_arrival(0.5)
-    assert seeker.check_arrival(0.49)
-    assert seeker.check_arrival(3.0)  # latched
-    assert seeker.check_arrival(math.nan)
+    assert not seeker.check_arrival(500)
+    assert seeker.check_arrival(499)
+    assert seeker.check_arrival(3000)  # latched
+    assert seeker.check_arrival(None)
     seeker.set_goal((5.0, 5.0))
-    assert not seeker.check_arrival(3.0)
-    assert not seeker.check_arrival(math.nan)
+    assert seeker.goal_mm == (5000, 5000)
+    assert not seeker.check_arrival(3000)
+    assert not seeker.check_arrival(None)
 
 
 @pytest.mark.parametrize(

@@ -92,7 +92,7 @@ def test_goal_seeking_wraps_around():
     link, controller = make(goal_ne=(-10.0, -1.0), max_steering_step_deg=None)  # almost behind, to the left
     [command] = run_ticks(link, controller, [readings(heading=math.radians(175.0))])
     expected = math.degrees(math.atan2(-1.0, -10.0)) - 175.0 + 360.0  # ≈ 10.7°, not −349°
-    assert command.steering_deg == pytest.approx(expected)
+    assert command.steering_deg == pytest.approx(expected, abs=0.01)  # integer geometry: 0.01° steps
     assert 0 < command.steering_deg < 20
 
 
@@ -155,7 +155,7 @@ def test_policy_sees_bearing_and_distance_relative_to_heading():
     obs = policy.seen[0]
     assert obs.ranges_cm == (FAR, FAR, FAR)
     assert obs.goal_distance_m == pytest.approx(5.0)
-    assert math.degrees(obs.goal_bearing_rad) == pytest.approx(math.degrees(math.atan2(4.0, 3.0)) - 90.0)
+    assert math.degrees(obs.goal_bearing_rad) == pytest.approx(math.degrees(math.atan2(4.0, 3.0)) - 90.0, abs=0.01)
 
 
 def test_arrival_stops_and_latches():

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import itertools
-import math
 
 import numpy as np
 import pytest
 
 from controller.execute import Execution, execute_class
-from controller.goal import TABLE_ANGLE_DEG, arbitrate, table_class
+from controller.goal import PI_UNITS, TABLE_ANGLE_CDEG, TABLE_ANGLE_DEG, arbitrate, table_class
 from controller.loop import Controller, ControllerConfig
 from controller.messages import Mode
 from controller.policies import Policy, PolicyInput
@@ -85,17 +84,21 @@ def test_one_tick_period():
 
 
 def test_executor_rules():
+    """Integer units: bearing 1e-4 rad, steering centidegrees, speed mm/s."""
     ex = Execution()
     for class_id in range(1, NUM_CLASSES):
-        steering, speed = execute_class(class_id, 1.0, 77.0, ex)
-        assert steering == TABLE_ANGLE_DEG[class_id]
-        assert speed == (0.2 if steering == 0.0 else 0.0)  # turns on the spot, the corridor drives on
-    assert execute_class(0, math.radians(90.0), 0.0, ex) == (30.0, 0.2)
-    assert execute_class(0, math.radians(-170.0), 90.0, ex) == (60.0, 0.2)  # from a manoeuvre's +90
-    assert execute_class(0, math.radians(10.0), 0.0, ex) == pytest.approx((10.0, 0.2))
-    assert execute_class(0, math.radians(90.0), 0.0, Execution(max_steering_step_deg=None))[0] == pytest.approx(90.0)
-    assert execute_class(2, 0.0, 0.0, Execution(avoid_speed_mps=0.1)) == (0.0, 0.1)
+        steering, speed = execute_class(class_id, 10_000, 7_700, ex)
+        assert steering == TABLE_ANGLE_CDEG[class_id] == round(TABLE_ANGLE_DEG[class_id] * 100)
+        assert speed == (200 if steering == 0 else 0)  # turns on the spot, the corridor drives on
+    assert execute_class(0, PI_UNITS // 2, 0, ex) == (3000, 200)
+    assert execute_class(0, -PI_UNITS * 17 // 18, 9000, ex) == (6000, 200)  # from a manoeuvre's +90
+    assert execute_class(0, 1745, 0, ex) == (1000, 200)  # 0.1745 rad = 10.00°
+    assert execute_class(0, PI_UNITS // 2, 0, Execution(max_steering_step_deg=None))[0] == 9000
+    assert execute_class(0, PI_UNITS, 0, Execution(max_steering_step_deg=None))[0] == 18000
+    assert execute_class(2, 0, 0, Execution(avoid_speed_mps=0.1)) == (0, 100)
     with pytest.raises(ValueError):
-        execute_class(8, 0.0, 0.0, ex)
+        execute_class(8, 0, 0, ex)
     with pytest.raises(ValueError):
         Execution(turn_speed_mps=-1.0)
+    with pytest.raises(ValueError):
+        Execution(forward_speed_mps=40.0)  # beyond the wire's int16 mm/s
