@@ -18,7 +18,7 @@ id            frame                from   signals (little endian, DBC units)
 0x100         SONAR_RANGES         robot  Left, Front, Right: uint16 cm (0xFFFF = none)
 0x110         POSITION             robot  North, East: int24, 0.001 m
 0x111         HEADING              robot  Heading: int16, 0.0001 rad, ±3.1416
-0x200         STEERING_CMD         ctrl   Mode uint8 (VAL_), Case uint8 (VAL_: the
+0x200         STEERING_CMD         ctrl   Mode uint8 (VAL_), ClassId uint8 (VAL_: the
                                           steering table), Steering int16 0.01°,
                                           Speed int16 0.001 m/s
 0x210         CONTROLLER_STATUS    ctrl   Mode, Faults (FaultFlag), RejectedFrames,
@@ -41,7 +41,7 @@ ten in-sequence frames is the event ``"reboot"`` (or ``"resync"``).
 
 Rejection reasons: ``"unknown_id"`` (not in the DBC, or a 29-bit id), ``"remote"``,
 ``"error_frame"``, ``"dlc"``, ``"checksum"``, ``"unexpected_type"`` (a frame meant for
-the other end), ``"field"`` (Mode or Case outside its value table, unknown fault bits),
+the other end), ``"field"`` (Mode or ClassId outside its value table, unknown fault bits),
 ``"range"`` (heading or steering outside its limits), ``"alive_repeat"``, ``"alive_backwards"``,
 ``"alive_late"``.
 """
@@ -263,7 +263,7 @@ def encode_command(command: SteeringCommand) -> tuple[int, bytes]:
         raise ValueError(f"bad mode or tick in {command!r}")
     values = {
         "Mode": int(command.mode),
-        "Case": command.class_id,
+        "ClassId": command.class_id,
         "Steering": command.steering_deg,
         "Speed": command.speed_mps,
     }
@@ -428,8 +428,8 @@ class CanCommandDecoder:
 
     @staticmethod
     def _command(spec: FrameLayout, raw: Mapping[str, int]) -> SteeringCommand:
-        if raw["Case"] not in (spec.signals["Case"].choices or ()):
-            raise FrameError("field", f"case {raw['Case']}")
+        if raw["ClassId"] not in (spec.signals["ClassId"].choices or ()):
+            raise FrameError("field", f"class id {raw['ClassId']}")
         steering = spec.signals["Steering"].to_physical(_checked(spec, raw, "Steering"))
         speed = spec.signals["Speed"].to_physical(raw["Speed"])
-        return SteeringCommand(raw[ALIVE], Mode(raw["Mode"]), raw["Case"], steering, speed)
+        return SteeringCommand(raw[ALIVE], Mode(raw["Mode"]), raw["ClassId"], steering, speed)

@@ -41,7 +41,7 @@ def _library_frame(name: str, signals: dict, alive: int) -> tuple[int, bytes]:
 
 
 def test_case_value_table_is_the_steering_table():
-    case = _fresh_db().get_message_by_name("STEERING_CMD").get_signal_by_name("Case")
+    case = _fresh_db().get_message_by_name("STEERING_CMD").get_signal_by_name("ClassId")
     assert {int(k): str(v) for k, v in case.choices.items()} == {r.class_id: r.name for r in STEERING_TABLE}
 
 
@@ -89,7 +89,7 @@ def test_frames_made_by_cantools_decode():
 def test_our_command_frames_decode_with_cantools():
     frame_id, data = cc.encode_command(SteeringCommand(300, Mode.AVOID, 5, -45.0, 0.2))
     decoded = _fresh_db().decode_message(frame_id, data)
-    assert decoded["Mode"] == "AVOID" and decoded["Case"] == "RIGHT"
+    assert decoded["Mode"] == "AVOID" and decoded["ClassId"] == "RIGHT"
     assert decoded["Steering"] == -45.0 and decoded["Speed"] == 0.2
     assert decoded["AliveCounter"] == 300 & 0xFF
     assert decoded["Checksum"] == crc8_sae_j1850(frame_id.to_bytes(2, "little") + data[:7])
@@ -202,9 +202,9 @@ def test_wrong_direction_and_field_checks():
     with pytest.raises(FrameError) as caught:
         cc.CanSensorDecoder().decode(*cc.encode_command(SteeringCommand(0, Mode.GOAL, 0, 0.0, 0.2)))
     assert caught.value.reason == "unexpected_type"
-    bad_case = _library_frame("STEERING_CMD", {"Mode": 1, "Case": 7, "Steering": 0, "Speed": 0}, 0)
+    bad_case = _library_frame("STEERING_CMD", {"Mode": 1, "ClassId": 7, "Steering": 0, "Speed": 0}, 0)
     data = bytearray(bad_case[1])
-    data[1] = 9  # Case outside the value table
+    data[1] = 9  # ClassId outside the value table
     data[7] = crc8_sae_j1850(bad_case[0].to_bytes(2, "little") + bytes(data[:7]))
     with pytest.raises(FrameError) as caught:
         cc.CanCommandDecoder().decode(bad_case[0], bytes(data))
@@ -310,7 +310,7 @@ def test_layout_limits_and_value_tables_are_the_dbc_s():
     [
         ("HEADING", {"Heading": 0}, "Heading", 31417, cc.CanSensorDecoder),
         ("HEADING", {"Heading": 0}, "Heading", -31417, cc.CanSensorDecoder),
-        ("STEERING_CMD", {"Mode": 1, "Case": 1, "Steering": 0, "Speed": 0}, "Steering", 18001, cc.CanCommandDecoder),
+        ("STEERING_CMD", {"Mode": 1, "ClassId": 1, "Steering": 0, "Speed": 0}, "Steering", 18001, cc.CanCommandDecoder),
     ],
 )
 def test_counts_beyond_the_dbc_limits_are_rejected_as_range(name, signals, signal, count, decoder):

@@ -1,0 +1,513 @@
+/*
+ * pqlf_controller.c - one Controller.tick in C99 integer arithmetic (see pqlf_controller.h).
+ *
+ * Each function names the Python it mirrors; the equivalence tests in tests/firmware hold the two
+ * byte-identical. Divisions and shifts work on non-negative values only, so nothing depends on
+ * the implementation-defined rounding of negative operands.
+ */
+#include <string.h>
+
+#define PQLF_CONTROLLER_IMPLEMENTATION
+#include "pqlf_controller.h"
+#include "pqlf_dbc.h"
+
+#ifdef PQLF_CONTROLLER_KERNEL
+#include "pqlf_infer.h"
+#endif
+
+#define NEVER (-((int64_t)1 << 62)) /* tick of a sensor never heard from */
+#define TAU_UNITS (2 * PQLF_PI_UNITS)
+#define MODULUS 256
+#define HALF (MODULUS / 2)
+
+enum { SENSOR_SONAR, SENSOR_POSITION, SENSOR_HEADING };
+
+/* --- integer geometry (controller/goal.py) --------------------------------------------------- */
+
+static int64_t abs64(int64_t v) { return v < 0 ? -v : v; }
+
+/* div_round: numerator / denominator (> 0), rounded half away from zero. */
+static int64_t div_round(int64_t numerator, int64_t denominator)
+{
+    int64_t q = (2 * abs64(numerator) + denominator) / (2 * denominator);
+    return numerator < 0 ? -q : q;
+}
+
+/* wrap_units: to (-PI_UNITS, PI_UNITS]. */
+static int32_t wrap_units(int64_t angle)
+{
+    int64_t r = angle % TAU_UNITS;
+    if (r < 0) {
+        r += TAU_UNITS;
+    }
+    return (int32_t)(r > PQLF_PI_UNITS ? r - TAU_UNITS : r);
+}
+
+/* _atan_ratio: atan(num/den) for 0 <= num <= den, den > 0. */
+static int32_t atan_ratio(uint64_t num, uint64_t den)
+{
+    uint32_t ratio = (uint32_t)((num << 16) / den);
+    uint32_t index = ratio >> 8, frac = ratio & 0xFFu;
+    int32_t low;
+    if (index == PQLF_ATAN_STEPS) {
+        return pqlf_atan_table[PQLF_ATAN_STEPS];
+    }
+    low = pqlf_atan_table[index];
+    return low + (int32_t)(((uint32_t)(pqlf_atan_table[index + 1] - low) * frac + 128u) >> 8);
+}
+
+/* atan2_units. */
+static int32_t atan2_units(int64_t y, int64_t x)
+{
+    uint64_t ay = (uint64_t)abs64(y), ax = (uint64_t)abs64(x);
+    int32_t angle;
+    if (ay == 0 && ax == 0) {
+        return 0;
+    }
+    angle = ay <= ax ? atan_ratio(ay, ax) : PQLF_PI_UNITS / 2 - atan_ratio(ax, ay);
+    if (x < 0) {
+        angle = PQLF_PI_UNITS - angle;
+    }
+    return y < 0 ? -angle : angle;
+}
+
+/* math.isqrt of a 64-bit value, bit by bit. */
+static uint32_t isqrt64(uint64_t v)
+{
+    uint64_t root = 0, bit = (uint64_t)1 << 62;
+    while (bit > v) {
+        bit >>= 2;
+    }
+    while (bit) {
+        if (v >= root + bit) {
+            v -= root + bit;
+            root = (root >> 1) + bit;
+        } else {
+            root >>= 1;
+        }
+        bit >>= 2;
+    }
+    return (uint32_t)root;
+}
+
+/* --- frames --------------------------------------------------------------------------------- */
+
+static uint8_t crc8(uint32_t frame_id, const uint8_t *data)
+{
+    uint8_t crc = 0xFFu;
+    int i;
+    crc = pqlf_crc8_table[crc ^ (uint8_t)(frame_id & 0xFFu)];
+    crc = pqlf_crc8_table[crc ^ (uint8_t)(frame_id >> 8)];
+    for (i = 0; i < 7; ++i) {
+        crc = pqlf_crc8_table[crc ^ data[i]];
+    }
+    return (uint8_t)(crc ^ 0xFFu);
+}
+
+static void finish_frame(pqlf_can_frame *frame, uint32_t frame_id)
+{
+    frame->id = frame_id;
+    frame->flags = 0;
+    frame->dlc = 8;
+    frame->data[7] = crc8(frame_id, frame->data);
+}
+
+/* --- the alive counter (CounterCheck.check, _fault, _confirms) ----------------------------------- */
+
+static int counter_fault(const pqlf_counter *t, int32_t step, int64_t now)
+{
+    if (now - t->due >= HALF) {
+        return PQLF_REJECT_ALIVE_LATE;
+    }
+    if (step >= HALF) {
+        return PQLF_REJECT_ALIVE_BACKWARDS;
+    }
+    if (now - (t->due + step) > PQLF_LATE_TICKS) {
+        return PQLF_REJECT_ALIVE_LATE;
+    }
+    return -1;
+}
+
+static int counter_confirms(pqlf_counter *t, int32_t value, int64_t now, int reason)
+{
+    int32_t step = (value - t->base) & (MODULUS - 1);
+    int64_t lag = now - (t->base_at + step);
+    if (t->run && step > 0 && step < HALF && lag >= 0 && lag <= PQLF_LATE_TICKS) {
+        t->run += 1;
+        t->base_at += step;
+    } else {
+        t->run = 1;
+        t->base_backwards = reason == PQLF_REJECT_ALIVE_BACKWARDS;
+        t->base_at = now;
+    }
+    t->base = value;
+    if (t->run < PQLF_CONFIRM_FRAMES) {
+        return 0;
+    }
+    t->last = value;
+    t->due = now;
+    t->run = 0;
+    return 1;
+}
+
+/* -1 when accepted, else the rejection reason. */
+static int counter_check(pqlf_counter *t, int32_t value, int64_t now)
+{
+    int32_t step;
+    int reason;
+    if (!t->present) {
+        memset(t, 0, sizeof *t);
+        t->present = 1;
+        t->last = value;
+        t->due = now;
+        return -1;
+    }
+    step = (value - t->last) & (MODULUS - 1);
+    if (step == 0) {
+        return PQLF_REJECT_ALIVE_REPEAT;
+    }
+    reason = counter_fault(t, step, now);
+    if (reason < 0) {
+        t->last = value;
+        t->due = now < t->due + step ? now : t->due + step;
+        t->run = 0;
+        return -1;
+    }
+    return counter_confirms(t, value, now, reason) ? -1 : reason;
+}
+
+/* --- the sensor state (SensorState._take_*) --------------------------------------------------- */
+
+static void take_ranges(pqlf_state *s, const struct pqlf_dbc_sonar_ranges_t *m, int64_t tick)
+{
+    const uint16_t values[3] = {m->left, m->front, m->right};
+    int i;
+    for (i = 0; i < 3; ++i) {
+        s->range_cm[i] = values[i];
+        s->range_tick[i] = tick;
+        s->range_ok[i] = values[i] != PQLF_RANGE_INVALID && values[i] >= s->config.min_range_cm &&
+                         values[i] <= s->config.max_range_cm;
+    }
+}
+
+static void take_position(pqlf_state *s, int32_t north, int32_t east, int64_t tick)
+{
+    const pqlf_config *c = &s->config;
+    int ok;
+    s->position_tick = tick;
+    s->position_known = abs64(north) <= PQLF_POSITION_LIMIT_MM && abs64(east) <= PQLF_POSITION_LIMIT_MM;
+    s->position_mm[0] = north;
+    s->position_mm[1] = east;
+    ok = s->position_known && north >= c->workspace_mm[0] && north <= c->workspace_mm[1] &&
+         east >= c->workspace_mm[2] && east <= c->workspace_mm[3];
+    if (ok && s->has_good) {
+        int64_t dt = tick - s->good_tick < 1 ? 1 : tick - s->good_tick, allowed = PQLF_JUMP_CAP_MM;
+        int64_t dn = (int64_t)north - s->good_mm[0], de = (int64_t)east - s->good_mm[1];
+        if (c->jump_step_mm == 0 || dt <= PQLF_JUMP_CAP_MM / c->jump_step_mm) { /* else saturated anyway */
+            allowed = c->jump_step_mm * dt + c->jump_margin_mm;
+            allowed = allowed > PQLF_JUMP_CAP_MM ? PQLF_JUMP_CAP_MM : allowed;
+        }
+        ok = dn * dn + de * de <= allowed * allowed;
+    }
+    s->position_ok = (uint8_t)ok;
+    if (ok) {
+        s->has_good = 1;
+        s->good_mm[0] = north;
+        s->good_mm[1] = east;
+        s->good_tick = tick;
+    }
+}
+
+/* --- one frame (CanSensorDecoder.decode, then SensorState.update) --------------------------------- */
+
+static int sensor_index(uint32_t frame_id)
+{
+    switch (frame_id) {
+    case PQLF_DBC_SONAR_RANGES_FRAME_ID:
+        return SENSOR_SONAR;
+    case PQLF_DBC_POSITION_FRAME_ID:
+        return SENSOR_POSITION;
+    case PQLF_DBC_HEADING_FRAME_ID:
+        return SENSOR_HEADING;
+    case PQLF_DBC_STEERING_CMD_FRAME_ID:
+    case PQLF_DBC_CONTROLLER_STATUS_FRAME_ID:
+        return 3;
+    default:
+        return -1;
+    }
+}
+
+/* -1 when the frame passes its checks (the reading then taken), else why it was rejected. */
+static int take_frame(pqlf_state *s, const pqlf_can_frame *f, int64_t tick)
+{
+    struct pqlf_dbc_sonar_ranges_t sonar;
+    struct pqlf_dbc_position_t position;
+    struct pqlf_dbc_heading_t heading;
+    int index, reason;
+    uint8_t alive;
+    if (f->flags & PQLF_FRAME_ERROR) {
+        return PQLF_REJECT_ERROR_FRAME;
+    }
+    if (f->flags & PQLF_FRAME_REMOTE) {
+        return PQLF_REJECT_REMOTE;
+    }
+    index = (f->flags & PQLF_FRAME_EXTENDED) ? -1 : sensor_index(f->id);
+    if (index < 0) {
+        return PQLF_REJECT_UNKNOWN_ID;
+    }
+    if (f->dlc != 8) {
+        return PQLF_REJECT_DLC;
+    }
+    if (f->data[7] != crc8(f->id, f->data)) {
+        return PQLF_REJECT_CHECKSUM;
+    }
+    if (index == 3) {
+        return PQLF_REJECT_UNEXPECTED_TYPE;
+    }
+    alive = f->data[6];
+    if (index == SENSOR_HEADING) {
+        pqlf_dbc_heading_unpack(&heading, f->data, 8);
+        if (heading.heading < PQLF_HEADING_RAW_MIN || heading.heading > PQLF_HEADING_RAW_MAX) {
+            return PQLF_REJECT_RANGE;
+        }
+    }
+    reason = counter_check(&s->alive[index], alive, s->rx_ticks);
+    if (reason >= 0) {
+        return reason;
+    }
+    if (index == SENSOR_SONAR) {
+        pqlf_dbc_sonar_ranges_unpack(&sonar, f->data, 8);
+        take_ranges(s, &sonar, tick);
+    } else if (index == SENSOR_POSITION) {
+        pqlf_dbc_position_unpack(&position, f->data, 8);
+        take_position(s, position.north, position.east, tick);
+    } else {
+        s->heading = wrap_units(heading.heading);
+        s->heading_tick = tick;
+        s->heading_ok = 1;
+    }
+    return -1;
+}
+
+/* --- the verdict (SensorState.evaluate, loop._faults) ----------------------------------------- */
+
+static int usable(int64_t received, uint8_t ok, int64_t tick, int32_t stale)
+{
+    return received != NEVER && tick - received < stale && ok;
+}
+
+/* The fault bits of every reason to stop; 0 when the data may be used. */
+static uint8_t evaluate(const pqlf_state *s, int64_t tick)
+{
+    const pqlf_config *c = &s->config;
+    uint8_t faults = 0;
+    int i;
+    for (i = 0; i < 3; ++i) {
+        if (!usable(s->range_tick[i], s->range_ok[i], tick, c->stale_ticks)) {
+            faults |= PQLF_FAULT_SONAR;
+        }
+    }
+    if (c->require_position && !usable(s->position_tick, s->position_ok, tick, c->stale_ticks)) {
+        faults |= PQLF_FAULT_POSITION;
+    }
+    if (c->require_heading && !usable(s->heading_tick, s->heading_ok, tick, c->stale_ticks)) {
+        faults |= PQLF_FAULT_HEADING;
+    }
+    return faults;
+}
+
+/* --- deciding (Controller._step) ---------------------------------------------------------------- */
+
+/* Controller._goal_geometry: 1 with (E mm, relative bearing) when position and heading are usable. */
+static int goal_geometry(const pqlf_state *s, int64_t tick, int32_t *distance, int32_t *bearing)
+{
+    const pqlf_config *c = &s->config;
+    int64_t dn, de;
+    if (!s->position_known || s->heading_tick == NEVER || s->position_tick == NEVER) {
+        return 0;
+    }
+    if (!(c->require_position && c->require_heading) &&
+        !(usable(s->position_tick, s->position_ok, tick, c->stale_ticks) &&
+          usable(s->heading_tick, s->heading_ok, tick, c->stale_ticks))) {
+        return 0;
+    }
+    dn = (int64_t)s->config.goal_mm[0] - s->position_mm[0];
+    de = (int64_t)s->config.goal_mm[1] - s->position_mm[1];
+    *distance = (int32_t)isqrt64((uint64_t)(dn * dn + de * de));
+    *bearing = wrap_units((int64_t)atan2_units(de, dn) - s->heading);
+    return 1;
+}
+
+static int table_class(const pqlf_state *s)
+{
+    int32_t t = s->config.threshold_cm;
+    int bits = (s->range_cm[0] < t ? 4 : 0) | (s->range_cm[1] < t ? 2 : 0) | (s->range_cm[2] < t ? 1 : 0);
+    return pqlf_class_by_bits[bits];
+}
+
+static int policy_class(const pqlf_state *s, int table)
+{
+#ifdef PQLF_CONTROLLER_KERNEL
+    if (s->config.use_kernel) {
+        return pqlf_classify_cm(s->range_cm[0], s->range_cm[1], s->range_cm[2]);
+    }
+#endif
+    (void)s;
+    return table;
+}
+
+/* execute_class (controller/execute.py). */
+static void execute(const pqlf_state *s, int class_id, int32_t bearing, pqlf_decision *d)
+{
+    const pqlf_config *c = &s->config;
+    if (class_id == 0) {
+        int32_t target = (int32_t)div_round((int64_t)bearing * PQLF_CDEG_PER_PI, PQLF_PI_UNITS);
+        int32_t prev = s->previous_cdeg;
+        if (c->step_cdeg >= 0 && target > prev + c->step_cdeg) {
+            target = prev + c->step_cdeg;
+        } else if (c->step_cdeg >= 0 && target < prev - c->step_cdeg) {
+            target = prev - c->step_cdeg;
+        }
+        d->steering_cdeg = target;
+        d->speed_mmps = c->forward_mmps;
+        return;
+    }
+    d->steering_cdeg = pqlf_class_cdeg[class_id];
+    d->speed_mmps = d->steering_cdeg ? c->turn_mmps : c->avoid_mmps;
+}
+
+static void decide(pqlf_state *s, int64_t tick, pqlf_decision *d)
+{
+    int32_t distance = -1, bearing = 0;
+    int known, table, chosen;
+    d->faults = evaluate(s, tick);
+    if (d->faults) {
+        s->stop_ticks += 1;
+        return;
+    }
+    known = goal_geometry(s, tick, &distance, &bearing);
+    d->distance_mm = distance;
+    d->bearing = known ? bearing : 0;
+    if (known && distance < s->config.arrival_mm) {
+        s->arrived = 1;
+    }
+    if (s->arrived) {
+        d->mode = PQLF_MODE_ARRIVED;
+        return;
+    }
+    table = table_class(s);
+    chosen = policy_class(s, table);
+    d->policy_class = (int8_t)chosen;
+    if (chosen < 0 || chosen >= PQLF_NUM_CLASSES) {
+        chosen = table;
+    }
+    if (s->config.arbitrate) {
+        chosen = table == 0 ? 0 : (chosen == 0 ? table : chosen);
+    }
+    d->class_id = (uint8_t)chosen;
+    d->mode = chosen ? PQLF_MODE_AVOID : PQLF_MODE_GOAL;
+    execute(s, chosen, d->bearing, d);
+}
+
+/* --- the frames out (encode_command, Controller._send_status) -------------------------------------- */
+
+static void command_frame(const pqlf_decision *d, int64_t tick, pqlf_can_frame *out)
+{
+    struct pqlf_dbc_steering_cmd_t m;
+    m.mode = d->mode;
+    m.class_id = d->class_id;
+    m.steering = (int16_t)d->steering_cdeg;
+    m.speed = (int16_t)d->speed_mmps;
+    m.alive_counter = (uint8_t)(tick & 0xFF);
+    m.checksum = 0;
+    pqlf_dbc_steering_cmd_pack(out->data, &m, 8);
+    finish_frame(out, PQLF_DBC_STEERING_CMD_FRAME_ID);
+}
+
+static void status_frame(pqlf_state *s, const pqlf_decision *d, int64_t tick, pqlf_can_frame *out)
+{
+    struct pqlf_dbc_controller_status_t m;
+    uint8_t faults = d->mode == PQLF_MODE_STOP ? d->faults : 0;
+    if (s->rejected_total > s->status_rejected) {
+        faults |= PQLF_FAULT_FRAME;
+    }
+    if (s->long_loops > s->status_long_loops) {
+        faults |= PQLF_FAULT_LONG_LOOP;
+    }
+    s->status_rejected = s->rejected_total;
+    s->status_long_loops = s->long_loops;
+    m.mode = d->mode;
+    m.faults = faults;
+    m.rejected_frames = (uint16_t)(s->rejected_total > 0xFFFFu ? 0xFFFFu : s->rejected_total);
+    m.long_loops = (uint16_t)(s->long_loops > 0xFFFFu ? 0xFFFFu : s->long_loops);
+    m.alive_counter = (uint8_t)(tick & 0xFF);
+    m.checksum = 0;
+    pqlf_dbc_controller_status_pack(out->data, &m, 8);
+    finish_frame(out, PQLF_DBC_CONTROLLER_STATUS_FRAME_ID);
+}
+
+/* --- the public functions -------------------------------------------------------------------- */
+
+void pqlf_config_defaults(pqlf_config *c)
+{
+    memset(c, 0, sizeof *c);
+    c->arrival_mm = PQLF_DEFAULT_ARRIVAL_MM;
+    c->threshold_cm = PQLF_DEFAULT_THRESHOLD_CM;
+    c->stale_ticks = PQLF_DEFAULT_STALE_TICKS;
+    c->max_range_cm = PQLF_DEFAULT_MAX_RANGE_CM;
+    c->workspace_mm[0] = c->workspace_mm[2] = -PQLF_DEFAULT_WORKSPACE_MM;
+    c->workspace_mm[1] = c->workspace_mm[3] = PQLF_DEFAULT_WORKSPACE_MM;
+    c->jump_step_mm = PQLF_DEFAULT_JUMP_STEP_MM;
+    c->jump_margin_mm = PQLF_DEFAULT_JUMP_MARGIN_MM;
+    c->forward_mmps = PQLF_DEFAULT_FORWARD_MMPS;
+    c->avoid_mmps = PQLF_DEFAULT_AVOID_MMPS;
+    c->turn_mmps = PQLF_DEFAULT_TURN_MMPS;
+    c->step_cdeg = PQLF_DEFAULT_STEP_CDEG;
+    c->status_every = 1;
+    c->require_position = c->require_heading = c->arbitrate = 1;
+}
+
+void pqlf_init(pqlf_state *s, const pqlf_config *config)
+{
+    int i;
+    memset(s, 0, sizeof *s);
+    s->config = *config;
+    for (i = 0; i < 3; ++i) {
+        s->range_tick[i] = NEVER;
+    }
+    s->position_tick = s->heading_tick = s->good_tick = NEVER;
+}
+
+void pqlf_set_goal(pqlf_state *s, int32_t north_mm, int32_t east_mm)
+{
+    s->config.goal_mm[0] = north_mm;
+    s->config.goal_mm[1] = east_mm;
+    s->arrived = 0;
+}
+
+uint8_t pqlf_step(pqlf_state *s, const pqlf_can_frame *frames_in, uint32_t n, int64_t now_tick,
+                  pqlf_can_frame out[2], pqlf_decision *decision)
+{
+    pqlf_decision local;
+    pqlf_decision *d = decision ? decision : &local;
+    uint32_t i;
+    memset(d, 0, sizeof *d);
+    d->policy_class = -1;
+    d->distance_mm = -1;
+    s->rx_ticks += 1;
+    for (i = 0; i < n; ++i) {
+        int reason = take_frame(s, &frames_in[i], now_tick);
+        if (reason >= 0) {
+            s->rejected[reason] += 1;
+            s->rejected_total += 1;
+        }
+    }
+    decide(s, now_tick, d);
+    s->previous_cdeg = d->steering_cdeg;
+    command_frame(d, now_tick, &out[0]);
+    if (s->config.status_every > 0 && now_tick % s->config.status_every == 0) {
+        status_frame(s, d, now_tick, &out[1]);
+        return 2;
+    }
+    return 1;
+}
