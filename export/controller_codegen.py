@@ -155,7 +155,18 @@ def write_controller_sources(out: Path) -> list[Path]:
     return written
 
 
-def copy_kernel(artifacts: Path, out: Path) -> None:
-    """The exported kernel (``pqlf_infer.c/.h``, ``pqlf_model.h``) next to the step, for a kernel build."""
+KERNEL_UNIT: Final = "pqlf_controller_kernel.c"
+
+
+def copy_kernel(artifacts: Path, out: Path) -> list[Path]:
+    """The exported kernel (``pqlf_infer.c/.h``, ``pqlf_model.h``) next to the step, for a kernel build.
+
+    Returns the C files to compile instead of ``pqlf_controller.c``: the kernel and a unit that is the
+    step with ``PQLF_CONTROLLER_KERNEL`` defined (so every compiler, host or ARM, builds it alike).
+    """
     for name in ("pqlf_infer.h", "pqlf_infer.c", "pqlf_model.h"):
         shutil.copyfile(artifacts / name, out / name)
+    unit = write_text_atomic(
+        out / KERNEL_UNIT, '/* The step with the fixed-point kernel. */\n#define PQLF_CONTROLLER_KERNEL\n#include "pqlf_controller.c"\n'
+    )
+    return [unit, out / "pqlf_infer.c"]

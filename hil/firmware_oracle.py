@@ -1,0 +1,300 @@
+"""The equivalence oracle: the C controller step against the Python Controller, frame for frame.
+
+Both get the same CAN frames each tick; their output frames (STEERING_CMD, CONTROLLER_STATUS) must
+be byte-identical and their rejection counts equal. Inputs are seeded traffic of a simulated robot
+(:func:`traffic`) with every kind of bad input mixed in — garbage bytes, truncated and overlong
+frames, repeats, silence, counter jumps, reordering, delayed and replayed frames, position jumps,
+out-of-range values with a valid CRC, foreign ids and flags — under varied configurations
+(:func:`random_config`); the tests add hypothesis-made sequences and recorded bench traffic.
+
+``python -m hil.firmware_oracle --ticks 1000000`` (``make sil-equivalence``) prints the ticks run
+and the differing bytes, and exits 1 on any difference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import sys
+import tempfile
+import time
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Final
+
+from controller.codecs import can_codec
+from controller.codecs.common import SensorBatch
+from controller.files import write_json_atomic
+from controller.link import Link
+from controller.loop import Controller, ControllerConfig
+from controller.messages import HeadingReading, PositionFix
+from controller.policies import Policy, TablePolicy
+from export.controller_sil import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, FirmwareStep, Frame, build_library
+
+SENSOR_NAMES: Final = can_codec.SENSOR_FRAMES
+_IDS: Final = tuple(can_codec.frame_id(name) for name in (*SENSOR_NAMES, *can_codec.CONTROLLER_FRAMES))
+
+
+class FrameLink(Link[Frame]):
+    """An in-memory CAN link for the Python model: frames injected per tick, frames sent kept."""
+
+    name = "can-memory"
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._decoder = can_codec.CanSensorDecoder(self.events, clock=self.poll_count)
+        self.pending: list[Frame] = []
+        self.sent_frames: list[tuple[int, bytes]] = []
+
+    def _receive_raw(self) -> Iterable[Frame]:
+        frames, self.pending = self.pending, []
+        return frames
+
+    def _decode(self, raw: Frame) -> list[object]:  # type: ignore[override]
+        flags = raw.flags
+        return list(
+            self._decoder.decode(
+                raw.arbitration_id,
+                raw.data,
+                is_extended=bool(flags & FLAG_EXTENDED),
+                is_remote=bool(flags & FLAG_REMOTE),
+                is_error=bool(flags & FLAG_ERROR),
+            )
+        )
+
+    def _encode_command(self, command: object) -> list[Frame]:  # type: ignore[override]
+        return [Frame(*can_codec.encode_command(command))]  # type: ignore[arg-type]
+
+    def _encode_status(self, status: object) -> list[Frame]:  # type: ignore[override]
+        return [Frame(*can_codec.encode_status(status))]  # type: ignore[arg-type]
+
+    def _send_raw(self, raw: Frame) -> None:
+        self.sent_frames.append((raw.arbitration_id, bytes(raw.data)))
+
+
+class PythonStep:
+    """The model: a :class:`Controller` over a :class:`FrameLink`, one call per tick."""
+
+    def __init__(self, config: ControllerConfig, policy: Policy | None = None) -> None:
+        self.link = FrameLink()
+        self.controller = Controller(self.link, policy or TablePolicy(config.threshold_cm), config)
+        self._period = config.period_ns
+
+    def step(self, frames: Sequence[Frame], tick: int) -> list[tuple[int, bytes]]:
+        self.link.pending, self.link.sent_frames = list(frames), []
+        self.controller.tick(tick * self._period)
+        return self.link.sent_frames
+
+
+@dataclass
+class Comparison:
+    """What :func:`compare` found."""
+
+    ticks: int = 0
+    frames: int = 0
+    differing_bytes: int = 0
+    first_difference: str | None = None
+    rejected: dict[str, int] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "ticks": self.ticks,
+            "frames_out": self.frames,
+            "differing_bytes": self.differing_bytes,
+            "first_difference": self.first_difference,
+            "rejected": self.rejected,
+        }
+
+
+def frames_difference(a: Sequence[tuple[int, bytes]], b: Sequence[tuple[int, bytes]]) -> int:
+    """Bytes that differ between two ticks' output frames (a missing or extra frame counts 10)."""
+    differing = 10 * abs(len(a) - len(b))
+    for (id_a, data_a), (id_b, data_b) in zip(a, b, strict=False):
+        differing += 2 * (id_a != id_b) + sum(x != y for x, y in zip(data_a, data_b, strict=True))
+    return differing
+
+
+def compare(
+    ticks: Iterable[Sequence[Frame]], config: ControllerConfig, library: Path, policy: Policy | None = None
+) -> Comparison:
+    """Run both steps on ``ticks`` (one frame list per tick); counts the differing output bytes."""
+    model, firmware = PythonStep(config, policy), FirmwareStep(library, config, use_kernel=policy is not None)
+    result = Comparison()
+    for tick, frames in enumerate(ticks):
+        expected, got = model.step(frames, tick), firmware.step(frames, tick)
+        result.ticks += 1
+        result.frames += len(expected)
+        differing = frames_difference(expected, got)
+        if not differing and dict(model.link.rejected) != firmware.rejected:
+            differing = 1
+        if differing and result.first_difference is None:
+            result.first_difference = f"tick {tick}: python {expected} {dict(model.link.rejected)}, " + (
+                f"C {got} {firmware.rejected}; frames in {list(frames)}"
+            )
+        result.differing_bytes += differing
+    result.rejected = firmware.rejected
+    return result
+
+
+# --- seeded traffic -------------------------------------------------------------------------------
+
+
+def random_config(rng: random.Random) -> ControllerConfig:
+    """A configuration around the shipped one: goal, room, staleness, flags and speeds varied."""
+    north, east = rng.uniform(2.0, 30.0), rng.uniform(2.0, 30.0)
+    return ControllerConfig(
+        goal_ne=(rng.uniform(0.0, north), rng.uniform(0.0, east)),
+        workspace_ne_m=(-1.0, north + 1.0, -1.0, east + 1.0),
+        stale_ticks=rng.choice((1, 2, 3, 3, 3, 5)),
+        threshold_cm=rng.choice((20.0, 20.0, 19.5, 35.0)),
+        arrival_radius_m=rng.choice((0.25, 0.25, 1.0)),
+        max_steering_step_deg=rng.choice((30.0, 30.0, 12.5, None)),
+        turn_speed_mps=rng.choice((0.0, 0.0, 0.05)),
+        avoid_speed_mps=rng.choice((None, 0.1)),
+        arbitrate=rng.random() < 0.8,
+        require_position=rng.random() < 0.85,
+        require_heading=rng.random() < 0.85,
+        status_every_ticks=rng.choice((1, 1, 1, 0, 3)),
+        min_range_cm=rng.choice((0, 0, 5)),
+    )
+
+
+def crafted(name: str, raw: dict[str, int], checksum_ok: bool = True) -> Frame:
+    """A frame of DBC message ``name`` with any raw values, its CRC right (or not)."""
+    spec = can_codec.frame(name)
+    values = {signal: 0 for signal in spec.signals} | raw
+    data = spec.pack(values)
+    data[spec.checksum_byte] = spec.checksum(data) ^ (0 if checksum_ok else 0x5A)
+    return Frame(spec.frame_id, bytes(data))
+
+
+class Robot:
+    """A simulated robot's sensor frames: moving pose, ranges around the threshold, its own counters."""
+
+    def __init__(self, rng: random.Random, config: ControllerConfig) -> None:
+        self.rng = rng
+        self.encoder = can_codec.CanSensorEncoder()
+        self.goal = config.goal_ne
+        self.north, self.east = self.goal[0] + rng.uniform(-3, 3), self.goal[1] + rng.uniform(-3, 3)
+        self.heading = rng.uniform(-3.1, 3.1)
+
+    def _range(self) -> int:
+        r = self.rng.random()
+        if r < 0.7:
+            return self.rng.randint(21, 400)
+        if r < 0.96:
+            return self.rng.randint(0, 40)
+        return self.rng.choice((0xFFFF, 765, 766, 1000, 4, 5))
+
+    def frames(self) -> list[Frame]:
+        rng = self.rng
+        jump = rng.choice((-5.0, 5.0)) if rng.random() < 0.01 else 0.0
+        self.north += rng.uniform(-0.02, 0.02) + 0.0015 * (self.goal[0] - self.north) + jump
+        self.east += rng.uniform(-0.02, 0.02) + 0.0015 * (self.goal[1] - self.east)
+        self.heading = (self.heading + rng.uniform(-0.3, 0.3) + 3.14159) % 6.28318 - 3.14159
+        ranges = (self._range(), self._range(), self._range())
+        batch = SensorBatch(ranges, PositionFix(self.north, self.east), HeadingReading(self.heading))
+        return [Frame(i, d) for i, d in self.encoder.encode(batch)]
+
+
+def _garbage(rng: random.Random) -> Frame:
+    kind = rng.randrange(6)
+    if kind == 0:
+        return Frame(rng.randrange(0x800), rng.randbytes(rng.randrange(10)), rng.randrange(8))
+    if kind == 1:
+        return crafted("HEADING", {"Heading": rng.choice((-32768, 31417, 32767, -31417))}, True)
+    if kind == 2:
+        return crafted(rng.choice(can_codec.CONTROLLER_FRAMES), {"Mode": 1})
+    if kind == 3:
+        return crafted(rng.choice(SENSOR_NAMES), {"AliveCounter": rng.randrange(256)}, rng.random() < 0.7)
+    if kind == 4:
+        return Frame(rng.choice(_IDS), rng.randbytes(8))
+    raw = {"North": rng.randrange(-(1 << 23), 1 << 23), "East": rng.choice((0, -(1 << 23), (1 << 23) - 1))}
+    return crafted("POSITION", raw | {"AliveCounter": rng.randrange(256)})
+
+
+def _mutate(rng: random.Random, frame: Frame) -> Frame:
+    data = bytearray(frame.data)
+    kind = rng.randrange(3)
+    if kind == 0 and data:
+        data[rng.randrange(len(data))] ^= 1 << rng.randrange(8)
+    elif kind == 1:
+        data = data[: rng.randrange(len(data) + 1)] if rng.random() < 0.7 else data + b"\x00"
+    else:
+        return frame._replace(flags=rng.choice((FLAG_EXTENDED, FLAG_REMOTE, FLAG_ERROR)))
+    return frame._replace(data=bytes(data))
+
+
+def traffic(rng: random.Random, config: ControllerConfig, ticks: int, fault_rate: float = 0.15) -> Iterator[list[Frame]]:
+    """``ticks`` ticks of a robot's frames with faults mixed in (see the module docstring)."""
+    robot, held, silent = Robot(rng, config), list[Frame](), 0
+    for _ in range(ticks):
+        frames = robot.frames()
+        if silent or rng.random() < 0.01:  # silence: a window of several ticks
+            silent = rng.randint(1, 8) if not silent else silent - 1
+            frames = [f for f in frames if rng.random() < 0.3]
+        out: list[Frame] = []
+        for frame in frames:
+            roll = rng.random()
+            if roll >= fault_rate:
+                out.append(frame)
+            elif roll < fault_rate * 0.2:
+                continue  # dropped
+            elif roll < fault_rate * 0.4:
+                out += [frame, frame]  # repeated
+            elif roll < fault_rate * 0.6:
+                held.append(frame)  # delayed, comes later
+            elif roll < fault_rate * 0.8:
+                out.append(_mutate(rng, frame))
+            else:
+                out.append(frame)
+                robot.encoder.encode(SensorBatch((None, None, None), None, None))  # the counter jumps
+        if held and rng.random() < 0.3:
+            out.insert(rng.randrange(len(out) + 1), held.pop(rng.randrange(len(held))))
+        if rng.random() < fault_rate * 0.5:
+            out.insert(rng.randrange(len(out) + 1), _garbage(rng))
+        if len(out) > 1 and rng.random() < fault_rate * 0.2:
+            out.reverse()
+        yield out
+
+
+def run_oracle(ticks: int, seed: int, library: Path, run_ticks: int = 2000) -> Comparison:
+    """``ticks`` ticks in runs of ``run_ticks``, each with its own configuration; the totals."""
+    total = Comparison()
+    rng = random.Random(f"firmware-oracle:{seed}")
+    while total.ticks < ticks:
+        config = random_config(rng)
+        n = min(run_ticks, ticks - total.ticks)
+        part = compare(traffic(rng, config, n, rng.choice((0.02, 0.15, 0.4))), config, library)
+        total.ticks, total.frames = total.ticks + part.ticks, total.frames + part.frames
+        total.differing_bytes += part.differing_bytes
+        total.first_difference = total.first_difference or part.first_difference
+        for reason, n_rejected in part.rejected.items():
+            total.rejected[reason] = total.rejected.get(reason, 0) + n_rejected
+    return total
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m hil.firmware_oracle", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--ticks", type=int, default=1_000_000, help="ticks to compare (default 1000000)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the traffic (default 0)")
+    parser.add_argument("--sanitize", action="store_true", help="build the C step with ASan/UBSan")
+    parser.add_argument("--json", type=Path, help="write the result as JSON")
+    args = parser.parse_args(argv)
+    started = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="pqlf-oracle-") as folder:
+        library = build_library(Path(folder), sanitize=args.sanitize)
+        result = run_oracle(args.ticks, args.seed, library)
+    seconds = time.perf_counter() - started
+    print(f"C step vs Python Controller: {result.ticks} ticks, {result.frames} frames out, "
+          f"{result.differing_bytes} differing bytes ({seconds:.0f} s); rejected {result.rejected}")  # fmt: skip
+    if result.first_difference:
+        print(f"first difference: {result.first_difference}", file=sys.stderr)
+    if args.json is not None:
+        write_json_atomic(args.json, result.to_dict() | {"seconds": round(seconds, 1)})
+    return 1 if result.differing_bytes else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
