@@ -23,14 +23,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Final
 
+import can
+
 from controller.codecs import can_codec
 from controller.codecs.common import SensorBatch
 from controller.files import write_json_atomic
-from controller.link import Link
+from controller.link import ControllerStatus, Link
 from controller.loop import Controller, ControllerConfig
-from controller.messages import HeadingReading, PositionFix
+from controller.messages import HeadingReading, PositionFix, Reading, SteeringCommand
 from controller.policies import Policy, TablePolicy
 from export.controller_sil import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, FirmwareStep, Frame, build_library
+from hil.recording import read_log, sensor_frames_by_tick
 
 SENSOR_NAMES: Final = can_codec.SENSOR_FRAMES
 _IDS: Final = tuple(can_codec.frame_id(name) for name in (*SENSOR_NAMES, *can_codec.CONTROLLER_FRAMES))
@@ -51,23 +54,21 @@ class FrameLink(Link[Frame]):
         frames, self.pending = self.pending, []
         return frames
 
-    def _decode(self, raw: Frame) -> list[object]:  # type: ignore[override]
+    def _decode(self, raw: Frame) -> list[Reading]:
         flags = raw.flags
-        return list(
-            self._decoder.decode(
-                raw.arbitration_id,
-                raw.data,
-                is_extended=bool(flags & FLAG_EXTENDED),
-                is_remote=bool(flags & FLAG_REMOTE),
-                is_error=bool(flags & FLAG_ERROR),
-            )
+        return self._decoder.decode(
+            raw.arbitration_id,
+            raw.data,
+            is_extended=bool(flags & FLAG_EXTENDED),
+            is_remote=bool(flags & FLAG_REMOTE),
+            is_error=bool(flags & FLAG_ERROR),
         )
 
-    def _encode_command(self, command: object) -> list[Frame]:  # type: ignore[override]
-        return [Frame(*can_codec.encode_command(command))]  # type: ignore[arg-type]
+    def _encode_command(self, command: SteeringCommand) -> list[Frame]:
+        return [Frame(*can_codec.encode_command(command))]
 
-    def _encode_status(self, status: object) -> list[Frame]:  # type: ignore[override]
-        return [Frame(*can_codec.encode_status(status))]  # type: ignore[arg-type]
+    def _encode_status(self, status: ControllerStatus) -> list[Frame]:
+        return [Frame(*can_codec.encode_status(status))]
 
     def _send_raw(self, raw: Frame) -> None:
         self.sent_frames.append((raw.arbitration_id, bytes(raw.data)))
@@ -226,7 +227,9 @@ def _mutate(rng: random.Random, frame: Frame) -> Frame:
     return frame._replace(data=bytes(data))
 
 
-def traffic(rng: random.Random, config: ControllerConfig, ticks: int, fault_rate: float = 0.15) -> Iterator[list[Frame]]:
+def traffic(
+    rng: random.Random, config: ControllerConfig, ticks: int, fault_rate: float = 0.15
+) -> Iterator[list[Frame]]:
     """``ticks`` ticks of a robot's frames with faults mixed in (see the module docstring)."""
     robot, held, silent = Robot(rng, config), list[Frame](), 0
     for _ in range(ticks):
@@ -257,6 +260,41 @@ def traffic(rng: random.Random, config: ControllerConfig, ticks: int, fault_rate
         if len(out) > 1 and rng.random() < fault_rate * 0.2:
             out.reverse()
         yield out
+
+
+def recorded_ticks(path: Path, period_ns: int) -> tuple[list[list[Frame]], list[tuple[int, bytes]]]:
+    """A bench recording (``python -m hil --record``): each tick's sensor frames as they were on the wire,
+    and the controller's frames in order (without the final shutdown STOP and its status)."""
+    messages = read_log(path)
+    by_tick = sensor_frames_by_tick(messages, period_ns)
+    out_ids = {can_codec.frame_id(name) for name in can_codec.CONTROLLER_FRAMES}
+    sent = [(m.arbitration_id, bytes(m.data)) for m in messages if m.arbitration_id in out_ids and _intact(m)]
+    ticks = sum(1 for frame_id, _ in sent if frame_id == can_codec.frame_id("STEERING_CMD")) - 1
+    inputs = [[_frame(m) for m in by_tick.get(tick, ())] for tick in range(ticks)]
+    return inputs, sent
+
+
+def _intact(message: can.Message) -> bool:
+    """A frame that passes its DLC and CRC checks (the robot's garbage may carry the controller's ids)."""
+    data = bytes(message.data)
+    return len(data) == 8 and not message.is_extended_id and data[7] == can_codec.checksum(message.arbitration_id, data)
+
+
+def _frame(message: can.Message) -> Frame:
+    flags = (
+        (FLAG_EXTENDED if message.is_extended_id else 0)
+        | (FLAG_REMOTE if message.is_remote_frame else 0)
+        | (FLAG_ERROR if message.is_error_frame else 0)
+    )
+    return Frame(message.arbitration_id, bytes(message.data), flags)
+
+
+def replay_recording(path: Path, config: ControllerConfig, library: Path) -> tuple[int, int]:
+    """(ticks, differing bytes) of the C step on a recording against the frames the Python controller sent."""
+    inputs, sent = recorded_ticks(path, config.period_ns)
+    firmware = FirmwareStep(library, config)
+    produced = [frame for tick, frames in enumerate(inputs) for frame in firmware.step(frames, tick)]
+    return len(inputs), frames_difference(sent[: len(produced)], produced)
 
 
 def run_oracle(ticks: int, seed: int, library: Path, run_ticks: int = 2000) -> Comparison:
