@@ -178,7 +178,7 @@ class CanOracle:
         if self._alive.get(msg.arbitration_id) == data[6]:
             return f"accepted a repeated alive counter: {msg}"
         self._alive[msg.arbitration_id] = data[6]
-        decoded = _DB.decode_message(msg.arbitration_id, data, scaling=True, decode_choices=False)  # 0xFFFF has a value name
+        decoded = _DB.decode_message(msg.arbitration_id, data, decode_choices=False)  # 0xFFFF has a value name
         if _can_values(readings) != _cantools_values(msg.arbitration_id, decoded):
             return f"readings {readings} differ from cantools {decoded}"
         return None

@@ -225,7 +225,8 @@ class CanBench(Bench):
             data = bytes(message.data)
             assert data[7] == crc8_sae_j1850(command_id.to_bytes(2, "little") + data[:7])
             values = self.db.decode_message(command_id, data, decode_choices=False)
-            got.append(Got(values["AliveCounter"], values["Mode"], values["ClassId"], values["Steering"], values["Speed"]))
+            fields = ("AliveCounter", "Mode", "ClassId", "Steering", "Speed")
+            got.append(Got(*(values[name] for name in fields)))
         return got
 
     def close(self):
