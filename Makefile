@@ -116,3 +116,12 @@ fuzz: setup ## fuzz every decoder and link receive path, 10^6 inputs each, 0 esc
 # every fault kind x link in lockstep: ticks to STOP, to resume, escapes -> $(HIL)/fault_matrix.json + .md
 fault-matrix: setup ## every fault kind x link in lockstep: ticks to STOP/resume, escapes -> build/hil/
 	$(PY) -m hil.fault_matrix --json $(BUILD)/hil/fault_matrix.json
+
+# --- the controller step in C (SIL) ---------------------------------------------------------------
+
+.PHONY: sil-equivalence
+
+SIL_TICKS ?= 1000000
+
+sil-equivalence: setup ## the C controller step vs the Python Controller, 10^6 ticks of faulty traffic, 0 differing bytes
+	$(PY) -m hil.firmware_oracle --ticks $(SIL_TICKS) --seed $(SEED) --json $(BUILD)/firmware/sil_equivalence.json
