@@ -24,11 +24,11 @@ from typing import Any, Final
 
 from controller import links
 from controller.cli_args import bounded_int, finite_float, output_file
-from controller.errors import LinkError, ModelError
+from controller.errors import ExportError, LinkError, ModelError
 from controller.link import Link
 from controller.loop import Controller, ControllerConfig, LoopStats, MonotonicClock, run_loop
 from controller.messages import Mode, SteeringCommand
-from controller.policies import DEFAULT_MODEL_DIR, DEFAULT_POLICY, POLICY_NAMES, make_policy
+from controller.policies import DEFAULT_MODEL_DIR, DEFAULT_POLICY, POLICY_NAMES, Policy, make_policy
 from controller.replay import REPLAY_SCHEME, open_replay
 from controller.sensor_state import DEFAULT_MAX_RANGE_CM
 from controller.steering import DEFAULT_THRESHOLD_CM
@@ -100,6 +100,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=POLICY_NAMES,
         default=DEFAULT_POLICY,
         help=f"decision backend (default {DEFAULT_POLICY}: the fixed-point reference the firmware runs)",
+    )
+    add(
+        "--firmware",
+        choices=("python", "host"),
+        default="python",
+        help="the step: python (this model) or host (the C step, export/c/pqlf_controller.c, built for this "
+        "machine and run through ctypes; CAN links, table or fixed policy) (default python)",
     )
     add(
         "--model",
@@ -294,10 +301,17 @@ def run(args: argparse.Namespace) -> int:
         link.close()
         print(f"error: cannot write the trace {args.trace}: {error.strerror or error}", file=sys.stderr)
         return 1
+    try:
+        controller = _controller(args, link, policy, config, trace)
+    except (ValueError, ExportError) as error:  # --firmware host: not this link or policy, or no compiler
+        link.close()
+        if trace is not None:
+            trace.close()
+        print(f"error: {error}", file=sys.stderr)
+        return 2 if isinstance(error, ValueError) else 1
     stop = _StopFlag()
     previous = {sig: signal.signal(sig, stop.handle) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        controller = Controller(link, policy, config, trace)
         stats, stop_sent = _loop(controller, args, stop)
     finally:
         for sig, handler in previous.items():
@@ -315,6 +329,17 @@ def run(args: argparse.Namespace) -> int:
     for failure in failures:
         print(f"error: {failure}", file=sys.stderr)
     return 1 if failures else 0
+
+
+def _controller(
+    args: argparse.Namespace, link: Link[Any], policy: Policy, config: ControllerConfig, trace: Trace | None
+) -> Controller:
+    """The Python step, or the C step when ``--firmware host`` (imported only then: it builds C)."""
+    if args.firmware == "python":
+        return Controller(link, policy, config, trace)
+    from hil.firmware_step import make_controller
+
+    return make_controller(args.firmware, link, policy, config, trace, args.model)
 
 
 def _trace_failure(trace: Trace) -> list[str]:

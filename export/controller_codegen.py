@@ -20,6 +20,7 @@ from typing import Final
 from cantools.database.can.c_source import generate
 
 from controller import goal
+from controller.artifacts import KERNEL_HEADER, KERNEL_SOURCE, MODEL_HEADER
 from controller.codecs import can_codec
 from controller.codecs.common import CONFIRM_FRAMES, LATE_TICKS, crc8_sae_j1850_update
 from controller.files import write_text_atomic
@@ -166,10 +167,10 @@ def copy_kernel(artifacts: Path, out: Path) -> list[Path]:
     Returns the C files to compile instead of ``pqlf_controller.c``: the kernel and a unit that is the
     step with ``PQLF_CONTROLLER_KERNEL`` defined (so every compiler, host or ARM, builds it alike).
     """
-    for name in ("pqlf_infer.h", "pqlf_infer.c", "pqlf_model.h"):
+    for name in (KERNEL_HEADER, KERNEL_SOURCE, MODEL_HEADER):
         shutil.copyfile(artifacts / name, out / name)
     unit = write_text_atomic(
         out / KERNEL_UNIT,
         '/* The step with the fixed-point kernel. */\n#define PQLF_CONTROLLER_KERNEL\n#include "pqlf_controller.c"\n',
     )
-    return [unit, out / "pqlf_infer.c"]
+    return [unit, out / KERNEL_SOURCE]

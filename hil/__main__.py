@@ -27,6 +27,7 @@ from hil import fault_matrix
 from hil import faults as faults_module
 from hil.bench import BenchOptions, run_bench, table
 from hil.faults import FaultConfig
+from hil.firmware_step import FIRMWARE_CHOICES
 from hil.recording import check_record_path
 from hil.trial import DEFAULT_STEP_LIMIT
 from hil.wiring import LINK_KINDS
@@ -62,6 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
     add("--trace-dir", type=output_dir, metavar="DIR",
         help="controller traces, one JSONL per trial (default: <json stem>.traces/ or build/hil/traces/)")  # fmt: skip
     add("--plot", type=output_dir, metavar="DIR", help="draw each trial's map, obstacles and path as PNG")
+    add("--firmware", choices=FIRMWARE_CHOICES, default="python",
+        help="the controller step: python (the model) or host (the C step through ctypes; CAN, lockstep) "
+        "(default python)")  # fmt: skip
     add("--no-progress", action="store_true", help="no progress bar (there is one only on a terminal anyway)")
     add("--fault-matrix", action="store_true",
         help="instead of trials: every fault kind x link (can, serial, mavlink) in lockstep, a PASS/FAIL row each "
@@ -74,6 +78,8 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
     """Raises ``ValueError`` for inconsistent arguments."""
     if args.trials < 1 or args.obstacles < 0 or args.steps < 1 or args.seed < 0:
         raise ValueError("--trials and --steps must be positive, --obstacles and --seed non-negative")
+    if args.firmware != "python" and (args.realtime or args.link != "can"):
+        raise ValueError("--firmware host runs the C step in lockstep over --link can")
     if args.record is not None:
         check_record_path(args.record)
         if args.link != "can":
@@ -83,6 +89,7 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
         policy=args.policy, realtime=args.realtime, step_limit=args.steps,
         faults=FaultConfig.parse(args.faults, args.seed), json_path=args.json, record_path=args.record,
         trace_dir=args.trace_dir, plot_dir=args.plot, progress=False if args.no_progress else None,
+        firmware=args.firmware, model_dir=args.model,
     )  # fmt: skip
 
 

@@ -48,6 +48,8 @@ class BenchOptions:
     plot_dir: Path | None = None
     progress: bool | None = None
     """None = a progress bar only when stderr is a terminal."""
+    firmware: str = "python"
+    model_dir: Path | None = None
 
     def spec(self, index: int) -> TrialSpec:
         seed = self.seed + index
@@ -60,7 +62,7 @@ class BenchOptions:
         faults = replace(self.faults, seed=seed)
         return TrialSpec(
             self.world, self.obstacles, seed, self.link, self.step_limit, faults, self.plant,
-            trace, record, log_movers=self.plot_dir is not None,
+            trace, record, log_movers=self.plot_dir is not None, firmware=self.firmware, model_dir=self.model_dir,
         )  # fmt: skip
 
 

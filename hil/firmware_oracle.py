@@ -33,6 +33,7 @@ from controller.loop import Controller, ControllerConfig
 from controller.messages import HeadingReading, PositionFix, Reading, SteeringCommand
 from controller.policies import Policy, TablePolicy
 from export.controller_sil import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, FirmwareStep, Frame, build_library
+from hil.firmware_step import frame_of
 from hil.recording import read_log, sensor_frames_by_tick
 
 SENSOR_NAMES: Final = can_codec.SENSOR_FRAMES
@@ -270,7 +271,7 @@ def recorded_ticks(path: Path, period_ns: int) -> tuple[list[list[Frame]], list[
     out_ids = {can_codec.frame_id(name) for name in can_codec.CONTROLLER_FRAMES}
     sent = [(m.arbitration_id, bytes(m.data)) for m in messages if m.arbitration_id in out_ids and _intact(m)]
     ticks = sum(1 for frame_id, _ in sent if frame_id == can_codec.frame_id("STEERING_CMD")) - 1
-    inputs = [[_frame(m) for m in by_tick.get(tick, ())] for tick in range(ticks)]
+    inputs = [[frame_of(m) for m in by_tick.get(tick, ())] for tick in range(ticks)]
     return inputs, sent
 
 
@@ -278,15 +279,6 @@ def _intact(message: can.Message) -> bool:
     """A frame that passes its DLC and CRC checks (the robot's garbage may carry the controller's ids)."""
     data = bytes(message.data)
     return len(data) == 8 and not message.is_extended_id and data[7] == can_codec.checksum(message.arbitration_id, data)
-
-
-def _frame(message: can.Message) -> Frame:
-    flags = (
-        (FLAG_EXTENDED if message.is_extended_id else 0)
-        | (FLAG_REMOTE if message.is_remote_frame else 0)
-        | (FLAG_ERROR if message.is_error_frame else 0)
-    )
-    return Frame(message.arbitration_id, bytes(message.data), flags)
 
 
 def replay_recording(path: Path, config: ControllerConfig, library: Path) -> tuple[int, int]:

@@ -36,6 +36,7 @@ from controller.policies import Policy
 from controller.replay import MemoryLink
 from controller.steering import NUM_CLASSES
 from hil.faults import FaultInjector, FaultyLink
+from hil.firmware_step import make_controller
 from hil.recording import CanTap
 from hil.robot_side import RobotSide
 from hil.trial import (
@@ -89,7 +90,7 @@ def run_lockstep(spec: TrialSpec, policy: Policy) -> dict[str, Any]:
                 raise ValueError("--record needs the CAN link (python-can's logger)")
             tap = CanTap(pair.controller_url.split(":", 2)[2], spec.record_path)
         robot = RobotSide(plant, FaultyLink(pair.robot, injector), pair)
-        controller = Controller(pair.controller, policy, config, trace)
+        controller = make_controller(spec.firmware, pair.controller, policy, config, trace, spec.model_dir)
         observer = Observer()
 
         def advance(now_ns: int) -> None:

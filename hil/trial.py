@@ -42,6 +42,10 @@ class TrialSpec:
     log_movers: bool = False
     stop_at_goal: bool = True
     """End the trial when the plant reaches the goal (off: run all ``step_limit`` ticks)."""
+    firmware: str = "python"
+    """The controller step: ``"python"`` (the model) or ``"host"`` (the C step, ``hil.firmware_step``)."""
+    model_dir: Path | None = None
+    """The artefacts folder whose kernel the C step links in for the fixed policy."""
 
     def scenario(self) -> Scenario:
         return Scenario.generate(self.world, self.obstacles, self.seed)

@@ -28,3 +28,17 @@ def sanitizer_env() -> dict[str, str]:
         "ASAN_OPTIONS": "detect_leaks=0:abort_on_error=0",
         "UBSAN_OPTIONS": "halt_on_error=1:print_stacktrace=1",
     }
+
+
+@pytest.fixture(scope="session")
+def kernel_export(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A briefly trained perceptron, exported (fixed_point.json, pqlf_model.h, the kernel): its folder."""
+    from export.__main__ import export_model
+    from tests.export.conftest import train_into
+
+    artifacts = tmp_path_factory.mktemp("kernel") / "artifacts"
+    model_dir = artifacts / "perceptron"
+    model_dir.mkdir(parents=True)
+    train_into(model_dir, seed=0, max_epochs=40)
+    export_model(model_dir, artifacts)
+    return artifacts

@@ -14,8 +14,8 @@ from hypothesis import strategies as st
 
 from controller.codecs import can_codec
 from controller.loop import ControllerConfig
-from controller.policies import TablePolicy
-from export.controller_sil import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, FirmwareStep, Frame
+from controller.policies import TablePolicy, make_policy
+from export.controller_sil import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, FirmwareStep, Frame, build_library
 from hil.faults import FaultConfig
 from hil.firmware_oracle import (
     PythonStep,
@@ -179,3 +179,17 @@ def test_the_step_is_clean_under_asan_and_ubsan(tmp_path: Path) -> None:
     done = subprocess.run(command, capture_output=True, text=True, env=sanitizer_env(), timeout=300, check=False)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "0 differing bytes" in done.stdout and "runtime error" not in done.stderr
+
+
+# --- the fixed-point kernel inside the step ---------------------------------------------------
+
+
+def test_the_step_with_the_perceptron_kernel_is_byte_identical(kernel_export: Path, tmp_path: Path) -> None:
+    """pqlf_classify_cm called from the step ≡ FixedPointPolicy in the Controller (arbitration included)."""
+    kernel_library = build_library(tmp_path / "kernel", kernel_artifacts=kernel_export)
+    policy = make_policy("fixed", kernel_export)
+    rng = random.Random(11)
+    for _ in range(4):
+        config = replace(random_config(rng), arbitrate=rng.random() < 0.5)
+        result = compare(traffic(rng, config, 2500), config, kernel_library, policy)
+        assert result.differing_bytes == 0, result.first_difference

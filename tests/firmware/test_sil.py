@@ -1,0 +1,66 @@
+"""Software in the loop: the C step in place of the Python step over the same CAN link, same outcome."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from controller.policies import TablePolicy
+from hil.faults import FaultConfig
+from hil.firmware_step import FirmwareController
+from hil.lockstep import run_lockstep
+from hil.trial import TrialSpec
+
+
+@pytest.mark.parametrize(("seed", "faults"), [(0, ""), (1, ""), (2, "drop=0.05,corrupt=0.05,stuck=0.01/4")])
+def test_a_sil_trial_commands_what_the_model_commands_tick_by_tick(seed: int, faults: str) -> None:
+    spec = TrialSpec("free", 50, seed, "can", step_limit=700, faults=FaultConfig.parse(faults, seed))
+    model = run_lockstep(spec, TablePolicy())
+    firmware = run_lockstep(replace(spec, firmware="host"), TablePolicy())
+    assert firmware["_commands"] == model["_commands"] and len(model["_commands"]) > 100
+    assert firmware["reached_goal"] == model["reached_goal"]
+    assert firmware["controller"]["link_rejected"] == model["controller"]["link_rejected"]
+
+
+def _run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=180, check=False)
+
+
+def test_the_controller_cli_runs_the_c_step() -> None:
+    done = _run("-m", "controller", "--link", "can:virtual:sil", "--goal", "5,3", "--policy", "table",
+                "--firmware", "host", "--ticks", "5", "--period-ms", "10")  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert '"sonar": 5' in done.stdout  # nothing on the bus: the C step stopped every tick, for the sonars
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("-m", "controller", "--link", "serial:loop://", "--goal", "1,1", "--policy", "table", "--firmware", "host"),
+         "CAN only"),
+        (("-m", "hil", "--link", "serial", "--firmware", "host", "--trials", "1"), "--link can"),
+    ],
+)  # fmt: skip
+def test_firmware_host_elsewhere_is_a_clear_usage_error(args: tuple[str, ...], message: str) -> None:
+    done = _run(*args)
+    assert done.returncode == 2 and message in done.stderr
+
+
+def test_the_sil_controller_is_the_c_step(tmp_path: Path) -> None:
+    """The bench really built the C step (not the Python one) for --firmware host."""
+    from controller.links.can_link import CanLink
+    from controller.loop import ControllerConfig
+    from hil.firmware_step import make_controller
+
+    link = CanLink.open(channel="sil-kind")
+    try:
+        controller = make_controller("host", link, TablePolicy(), ControllerConfig(goal_ne=(1.0, 1.0)))
+        assert isinstance(controller, FirmwareController)
+        controller.tick(0)
+        assert controller.firmware.state.rx_ticks == 1
+    finally:
+        link.close()
