@@ -123,5 +123,5 @@ fault-matrix: setup ## every fault kind x link in lockstep: ticks to STOP/resume
 
 SIL_TICKS ?= 1000000
 
-sil-equivalence: setup ## the C controller step vs the Python Controller, 10^6 ticks of faulty traffic, 0 differing bytes
-	$(PY) -m hil.firmware_oracle --ticks $(SIL_TICKS) --seed $(SEED) --json $(BUILD)/firmware/sil_equivalence.json
+sil-equivalence: setup ## C step vs Python Controller: 10^6 ticks of faulty traffic + 30 Free-50 bench trials, 0 differences
+	$(PY) -m hil.firmware_oracle --ticks $(SIL_TICKS) --trials 30 --seed $(SEED) --json $(BUILD)/firmware/sil_equivalence.json

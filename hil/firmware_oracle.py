@@ -19,7 +19,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Final
 
@@ -34,7 +34,9 @@ from controller.messages import HeadingReading, PositionFix, Reading, SteeringCo
 from controller.policies import Policy, TablePolicy
 from export.controller_sil import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, FirmwareStep, Frame, build_library
 from hil.firmware_step import frame_of
+from hil.lockstep import run_lockstep
 from hil.recording import read_log, sensor_frames_by_tick
+from hil.trial import TrialSpec
 
 SENSOR_NAMES: Final = can_codec.SENSOR_FRAMES
 _IDS: Final = tuple(can_codec.frame_id(name) for name in (*SENSOR_NAMES, *can_codec.CONTROLLER_FRAMES))
@@ -305,25 +307,45 @@ def run_oracle(ticks: int, seed: int, library: Path, run_ticks: int = 2000) -> C
     return total
 
 
+def compare_trials(trials: int, world: str = "free", obstacles: int = 50) -> tuple[int, int, int]:
+    """Lockstep trials run by the Python step and by the C step (``--firmware host``) over CAN.
+
+    Returns (trials, trials whose commands differ at some tick or whose success differs, ticks).
+    """
+    differing = ticks = 0
+    for seed in range(trials):
+        spec = TrialSpec(world, obstacles, seed, "can")
+        model, firmware = run_lockstep(spec, TablePolicy()), run_lockstep(replace(spec, firmware="host"), TablePolicy())
+        ticks += len(model["_commands"])
+        same = model["_commands"] == firmware["_commands"] and model["reached_goal"] == firmware["reached_goal"]
+        differing += not same
+    return trials, differing, ticks
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hil.firmware_oracle", description=__doc__.split("\n\n")[0])
     parser.add_argument("--ticks", type=int, default=1_000_000, help="ticks to compare (default 1000000)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the traffic (default 0)")
     parser.add_argument("--sanitize", action="store_true", help="build the C step with ASan/UBSan")
     parser.add_argument("--json", type=Path, help="write the result as JSON")
+    parser.add_argument("--trials", type=int, default=0, help="also N Free-50 bench trials, C vs Python (default 0)")
     args = parser.parse_args(argv)
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="pqlf-oracle-") as folder:
         library = build_library(Path(folder), sanitize=args.sanitize)
         result = run_oracle(args.ticks, args.seed, library)
+    trials = compare_trials(args.trials) if args.trials > 0 else (0, 0, 0)
     seconds = time.perf_counter() - started
+    if args.trials > 0:
+        print(f"bench trials (free50, lockstep, CAN): {trials[0]} run, {trials[2]} ticks, {trials[1]} differing")
     print(f"C step vs Python Controller: {result.ticks} ticks, {result.frames} frames out, "
           f"{result.differing_bytes} differing bytes ({seconds:.0f} s); rejected {result.rejected}")  # fmt: skip
     if result.first_difference:
         print(f"first difference: {result.first_difference}", file=sys.stderr)
     if args.json is not None:
-        write_json_atomic(args.json, result.to_dict() | {"seconds": round(seconds, 1)})
-    return 1 if result.differing_bytes else 0
+        extra = {"seconds": round(seconds, 1), "trials": trials[0], "trials_differing": trials[1]}
+        write_json_atomic(args.json, result.to_dict() | extra)
+    return 1 if result.differing_bytes or trials[1] else 0
 
 
 if __name__ == "__main__":
