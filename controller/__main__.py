@@ -24,7 +24,8 @@ from typing import Any, Final
 
 from controller import links
 from controller.cli_args import bounded_int, finite_float, output_file
-from controller.errors import ExportError, LinkError, ModelError
+from controller.errors import LinkError, ModelError
+from controller.firmware import DEFAULT_LIBRARY, FIRMWARE_CHOICES, make_controller
 from controller.link import Link
 from controller.loop import Controller, ControllerConfig, LoopStats, MonotonicClock, run_loop
 from controller.messages import Mode, SteeringCommand
@@ -103,10 +104,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add(
         "--firmware",
-        choices=("python", "host"),
+        choices=FIRMWARE_CHOICES,
         default="python",
-        help="the step: python (this model) or host (the C step, export/c/pqlf_controller.c, built for this "
-        "machine and run through ctypes; CAN links, table or fixed policy) (default python)",
+        help="the step: python (this model) or host (the C step, export/c/pqlf_controller.c, run through "
+        "ctypes; CAN links, table or fixed policy; build it with `make sil-lib`) (default python)",
+    )
+    add(
+        "--firmware-lib",
+        type=Path,
+        default=DEFAULT_LIBRARY,
+        metavar="FILE",
+        help=f"the C step's shared library for --firmware host (default {DEFAULT_LIBRARY})",
     )
     add(
         "--model",
@@ -303,12 +311,12 @@ def run(args: argparse.Namespace) -> int:
         return 1
     try:
         controller = _controller(args, link, policy, config, trace)
-    except (ValueError, ExportError) as error:  # --firmware host: not this link or policy, or no compiler
+    except ValueError as error:  # --firmware host: not this link or policy, or no library
         link.close()
         if trace is not None:
             trace.close()
         print(f"error: {error}", file=sys.stderr)
-        return 2 if isinstance(error, ValueError) else 1
+        return 2
     stop = _StopFlag()
     previous = {sig: signal.signal(sig, stop.handle) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -334,12 +342,8 @@ def run(args: argparse.Namespace) -> int:
 def _controller(
     args: argparse.Namespace, link: Link[Any], policy: Policy, config: ControllerConfig, trace: Trace | None
 ) -> Controller:
-    """The Python step, or the C step when ``--firmware host`` (imported only then: it builds C)."""
-    if args.firmware == "python":
-        return Controller(link, policy, config, trace)
-    from hil.firmware_step import make_controller
-
-    return make_controller(args.firmware, link, policy, config, trace, args.model)
+    """The Python step, or the C step of ``--firmware-lib`` when ``--firmware host``."""
+    return make_controller(args.firmware, link, policy, config, trace, args.firmware_lib)
 
 
 def _trace_failure(trace: Trace) -> list[str]:

@@ -46,6 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.steering import CLEAR_CLASS, STEERING_TABLE
+from controller.units import round_half_away
 
 NumberT = TypeVar("NumberT", int, float)
 POLICY_CLEAR_WHILE_BLOCKED: Final = "policy_clear_while_blocked"
@@ -118,13 +119,7 @@ ATAN_TABLE: Final[tuple[int, ...]] = tuple(round(math.atan(i / ATAN_STEPS) * ANG
 
 def to_units(value: float, per_unit: int) -> int:
     """``value · per_unit`` rounded half away from zero (C ``lround``); raises ``ValueError`` if not finite."""
-    scaled = value * per_unit
-    if not math.isfinite(scaled):
-        raise ValueError(f"cannot convert {value!r} to an integer unit")
-    whole = math.trunc(scaled)
-    if abs(scaled - whole) >= 0.5:
-        whole += 1 if scaled > 0 else -1
-    return whole
+    return round_half_away(value * per_unit)
 
 
 def div_round(numerator: int, denominator: int) -> int:

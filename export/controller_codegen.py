@@ -24,6 +24,7 @@ from controller.artifacts import KERNEL_HEADER, KERNEL_SOURCE, MODEL_HEADER
 from controller.codecs import can_codec
 from controller.codecs.common import CONFIRM_FRAMES, LATE_TICKS, crc8_sae_j1850_update
 from controller.files import write_text_atomic
+from controller.firmware import threshold_cm
 from controller.link import FaultFlag
 from controller.loop import ControllerConfig
 from controller.messages import RANGE_MAX_CM, Mode
@@ -80,12 +81,6 @@ def _defaults() -> list[str]:
         _define("PQLF_DEFAULT_THRESHOLD_CM", threshold_cm(config.threshold_cm), "blocked: range < this"),
         _define("PQLF_DEFAULT_WORKSPACE_MM", goal.to_units(config.workspace_ne_m[1], goal.MM_PER_M), "+/-"),
     ]
-
-
-def threshold_cm(threshold: float) -> int:
-    """The integer threshold of a float one: for whole-cm ranges, ``r < t`` exactly when ``r < ceil(t)``."""
-    whole = int(threshold)
-    return whole if whole == threshold else whole + 1
 
 
 def _frame_limits() -> list[str]:

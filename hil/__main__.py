@@ -22,12 +22,12 @@ from pathlib import Path
 
 from controller.cli_args import output_dir, output_file
 from controller.errors import LinkError, ModelError
+from controller.firmware import FIRMWARE_CHOICES
 from controller.policies import DEFAULT_MODEL_DIR, POLICY_NAMES, make_policy
 from hil import fault_matrix
 from hil import faults as faults_module
 from hil.bench import BenchOptions, run_bench, table
 from hil.faults import FaultConfig
-from hil.firmware_step import FIRMWARE_CHOICES
 from hil.recording import check_record_path
 from hil.trial import DEFAULT_STEP_LIMIT
 from hil.wiring import LINK_KINDS

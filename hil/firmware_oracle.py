@@ -28,12 +28,12 @@ import can
 from controller.codecs import can_codec
 from controller.codecs.common import SensorBatch
 from controller.files import write_json_atomic
+from controller.firmware import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, FirmwareStep, Frame, frame_of
 from controller.link import ControllerStatus, Link
 from controller.loop import Controller, ControllerConfig
 from controller.messages import HeadingReading, PositionFix, Reading, SteeringCommand
 from controller.policies import Policy, TablePolicy
-from export.controller_sil import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, FirmwareStep, Frame, build_library
-from hil.firmware_step import frame_of
+from export.controller_sil import build_library
 from hil.lockstep import run_lockstep
 from hil.recording import read_log, sensor_frames_by_tick
 from hil.trial import TrialSpec

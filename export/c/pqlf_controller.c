@@ -448,6 +448,15 @@ static void status_frame(pqlf_state *s, const pqlf_decision *d, int64_t tick, pq
 
 /* --- the public functions -------------------------------------------------------------------- */
 
+uint8_t pqlf_kernel_linked(void)
+{
+#ifdef PQLF_CONTROLLER_KERNEL
+    return 1;
+#else
+    return 0;
+#endif
+}
+
 void pqlf_config_defaults(pqlf_config *c)
 {
     memset(c, 0, sizeof *c);

@@ -122,6 +122,9 @@ typedef struct {
     uint8_t faults;
 } pqlf_decision;
 
+/* 1 when the fixed-point kernel is linked in (built with PQLF_CONTROLLER_KERNEL), else 0. */
+uint8_t pqlf_kernel_linked(void);
+
 /* The shipped defaults (ControllerConfig), goal (0, 0). */
 void pqlf_config_defaults(pqlf_config *config);
 

@@ -13,9 +13,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from controller.codecs import can_codec
+from controller.firmware import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, REJECT_REASONS, FirmwareStep, Frame
 from controller.loop import ControllerConfig
 from controller.policies import TablePolicy, make_policy
-from export.controller_sil import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, FirmwareStep, Frame, build_library
+from export.controller_sil import build_library
 from hil.faults import FaultConfig
 from hil.firmware_oracle import (
     PythonStep,
@@ -43,18 +44,7 @@ def test_seeded_faulty_traffic_is_byte_identical(library: Path) -> None:
     result = run_oracle(30_000, seed=1, library=library)
     assert result.differing_bytes == 0, result.first_difference
     assert result.ticks == 30_000 and result.frames > 30_000
-    assert set(result.rejected) == {
-        "error_frame",
-        "remote",
-        "unknown_id",
-        "dlc",
-        "checksum",
-        "unexpected_type",
-        "range",
-        "alive_repeat",
-        "alive_backwards",
-        "alive_late",
-    }  # every check of the step was exercised
+    assert set(result.rejected) == set(REJECT_REASONS)  # every check of the step was exercised
 
 
 def test_every_mode_occurs_in_the_traffic() -> None:

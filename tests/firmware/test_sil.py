@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
+from controller.firmware import FirmwareController
 from controller.policies import TablePolicy
 from hil.faults import FaultConfig
-from hil.firmware_step import FirmwareController
 from hil.lockstep import run_lockstep
 from hil.trial import TrialSpec
 
@@ -30,11 +30,13 @@ def _run(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=180, check=False)
 
 
-def test_the_controller_cli_runs_the_c_step() -> None:
-    done = _run("-m", "controller", "--link", "can:virtual:sil", "--goal", "5,3", "--policy", "table",
-                "--firmware", "host", "--ticks", "5", "--period-ms", "10")  # fmt: skip
+def test_the_controller_cli_runs_the_c_step(library: Path, tmp_path: Path) -> None:
+    base = ("-m", "controller", "--link", "can:virtual:sil", "--goal", "5,3", "--policy", "table", "--firmware", "host")
+    done = _run(*base, "--firmware-lib", str(library), "--ticks", "5", "--period-ms", "10")
     assert done.returncode == 0, done.stderr
     assert '"sonar": 5' in done.stdout  # nothing on the bus: the C step stopped every tick, for the sonars
+    missing = _run(*base, "--firmware-lib", str(tmp_path / "none.so"), "--ticks", "1")
+    assert missing.returncode == 2 and "make sil-lib" in missing.stderr
 
 
 @pytest.mark.parametrize(

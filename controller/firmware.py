@@ -1,0 +1,319 @@
+"""The C controller step (``export/c/pqlf_controller.c``) driven through ctypes: software in the loop.
+
+:class:`FirmwareStep` is one ``pqlf_state`` in a shared library built by ``python -m
+export.controller_sil`` (``make sil-lib``): CAN frames in, frames out, the rejection counts by the
+Python link's reason names. :func:`integer_config` is the one conversion of a
+:class:`~controller.loop.ControllerConfig` into the step's integer units.
+:class:`FirmwareController` is a :class:`~controller.loop.Controller` whose tick is the C step on a
+CAN link's raw frames (``--firmware host``): the link layer stays Python, the step's frames go out
+as they are. Its counters are the step's: rejections by reason, stops by fault flag (``"sonar"``,
+``"position"``, ``"heading"``), ticks by mode; its trace has the decision but no sensor fields (the
+step keeps the sensor state). CAN only: the step's serial protocol is not written yet.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Final, NamedTuple
+
+import can
+
+from controller import goal
+from controller.errors import LinkError
+from controller.link import FaultFlag, Link
+from controller.links.can_link import CanLink
+from controller.loop import Controller, ControllerConfig
+from controller.messages import Mode, SteeringCommand
+from controller.policies import FixedPointPolicy, Policy, TablePolicy
+from controller.trace import Trace
+
+FIRMWARE_CHOICES: Final = ("python", "host")
+"""``--firmware``: the Python step (the model) or the C step built for this machine."""
+DEFAULT_LIBRARY: Final = Path("build/firmware/sil") / "libpqlf_controller.so"
+_perf_ns = time.perf_counter_ns
+_FAULT_REASONS: Final = ((FaultFlag.SONAR, "sonar"), (FaultFlag.POSITION, "position"), (FaultFlag.HEADING, "heading"))
+"""The fault bits of a STOP as the failsafe's reasons."""
+REJECT_REASONS: Final = (
+    "error_frame",
+    "remote",
+    "unknown_id",
+    "dlc",
+    "checksum",
+    "unexpected_type",
+    "range",
+    "alive_repeat",
+    "alive_backwards",
+    "alive_late",
+)
+"""``enum pqlf_reject`` in order: the names ``Link.rejected`` counts them under."""
+FLAG_EXTENDED, FLAG_REMOTE, FLAG_ERROR = 0x01, 0x02, 0x04
+
+_I32, _I64, _U8, _U16, _U32, _I8 = (
+    ctypes.c_int32,
+    ctypes.c_int64,
+    ctypes.c_uint8,
+    ctypes.c_uint16,
+    ctypes.c_uint32,
+    ctypes.c_int8,
+)
+
+
+class Frame(NamedTuple):
+    """One classic CAN frame as the step sees it."""
+
+    arbitration_id: int
+    data: bytes
+    flags: int = 0
+
+
+class CanFrame(ctypes.Structure):
+    _fields_ = [("id", _U32), ("flags", _U8), ("dlc", _U8), ("data", _U8 * 8)]
+
+
+class Config(ctypes.Structure):
+    _fields_ = [
+        ("goal_mm", _I32 * 2),
+        ("arrival_mm", _I32),
+        ("threshold_cm", _I32),
+        ("stale_ticks", _I32),
+        ("min_range_cm", _I32),
+        ("max_range_cm", _I32),
+        ("workspace_mm", _I32 * 4),
+        ("jump_step_mm", _I32),
+        ("jump_margin_mm", _I32),
+        ("forward_mmps", _I32),
+        ("avoid_mmps", _I32),
+        ("turn_mmps", _I32),
+        ("step_cdeg", _I32),
+        ("status_every", _I32),
+        ("require_position", _U8),
+        ("require_heading", _U8),
+        ("arbitrate", _U8),
+        ("use_kernel", _U8),
+    ]
+
+
+class _Counter(ctypes.Structure):
+    _fields_ = [
+        ("due", _I64),
+        ("base_at", _I64),
+        ("last", _I32),
+        ("base", _I32),
+        ("run", _I32),
+        ("base_backwards", _U8),
+        ("present", _U8),
+    ]
+
+
+class State(ctypes.Structure):
+    _fields_ = [
+        ("config", Config),
+        ("alive", _Counter * 3),
+        ("rx_ticks", _I64),
+        ("range_tick", _I64 * 3),
+        ("position_tick", _I64),
+        ("good_tick", _I64),
+        ("heading_tick", _I64),
+        ("position_mm", _I32 * 2),
+        ("good_mm", _I32 * 2),
+        ("heading", _I32),
+        ("previous_cdeg", _I32),
+        ("rejected", _U32 * len(REJECT_REASONS)),
+        ("rejected_total", _U32),
+        ("status_rejected", _U32),
+        ("long_loops", _U32),
+        ("status_long_loops", _U32),
+        ("stop_ticks", _U32),
+        ("range_cm", _U16 * 3),
+        ("range_ok", _U8 * 3),
+        ("position_known", _U8),
+        ("position_ok", _U8),
+        ("has_good", _U8),
+        ("heading_ok", _U8),
+        ("arrived", _U8),
+    ]
+
+
+class Decision(ctypes.Structure):
+    _fields_ = [
+        ("steering_cdeg", _I32),
+        ("speed_mmps", _I32),
+        ("distance_mm", _I32),
+        ("bearing", _I32),
+        ("mode", _U8),
+        ("class_id", _U8),
+        ("policy_class", _I8),
+        ("faults", _U8),
+    ]
+
+
+def integer_config(config: ControllerConfig, use_kernel: bool = False) -> Config:
+    """``config`` in the step's integer units, converted as the Python model converts it."""
+    execution = config.execution()
+    limits = config.sensor_limits()
+    step = execution.step_cdeg
+    n0, e0 = goal.position_mm(config.workspace_ne_m[0], config.workspace_ne_m[2])
+    n1, e1 = goal.position_mm(config.workspace_ne_m[1], config.workspace_ne_m[3])
+    out = Config()
+    out.goal_mm[:] = goal.position_mm(*config.goal_ne)
+    out.arrival_mm = goal.to_units(config.arrival_radius_m, goal.MM_PER_M)
+    out.threshold_cm = threshold_cm(config.threshold_cm)
+    out.stale_ticks, out.min_range_cm, out.max_range_cm = config.stale_ticks, config.min_range_cm, config.max_range_cm
+    out.workspace_mm[:] = (n0, n1, e0, e1)
+    out.jump_step_mm = goal.to_units(limits.max_speed_mps * limits.period_s, goal.MM_PER_M)
+    out.jump_margin_mm = goal.to_units(limits.position_jump_margin_m, goal.MM_PER_M)
+    out.forward_mmps, out.avoid_mmps, out.turn_mmps = execution.speeds_mmps
+    out.step_cdeg = -1 if step is None else step
+    out.status_every = config.status_every_ticks
+    out.require_position, out.require_heading = config.require_position, config.require_heading
+    out.arbitrate, out.use_kernel = config.arbitrate, use_kernel
+    return out
+
+
+def threshold_cm(threshold: float) -> int:
+    """The integer threshold of a float one: for whole-cm ranges, ``r < t`` exactly when ``r < ceil(t)``."""
+    whole = int(threshold)
+    return whole if whole == threshold else whole + 1
+
+
+def make_controller(
+    firmware: str,
+    link: Link[Any],
+    policy: Policy,
+    config: ControllerConfig,
+    trace: Trace | None = None,
+    library: Path = DEFAULT_LIBRARY,
+) -> Controller:
+    """The Python :class:`Controller` (``"python"``) or a :class:`FirmwareController` (``"host"``) on ``library``.
+
+    Raises ``ValueError`` for an unknown choice, a link other than CAN, a policy the step lacks (only
+    the table and the perceptron's kernel), a library that is missing or was built without the kernel
+    the fixed policy needs.
+    """
+    if firmware == "python":
+        return Controller(link, policy, config, trace)
+    if firmware != "host":
+        raise ValueError(f"--firmware must be one of {', '.join(FIRMWARE_CHOICES)}, got {firmware!r}")
+    if not isinstance(link, CanLink):
+        raise ValueError(f"--firmware host runs over CAN only (no serial protocol in the step yet), got {link.name}")
+    use_kernel = not isinstance(policy, TablePolicy)
+    if use_kernel and not (isinstance(policy, FixedPointPolicy) and policy.model.n_inputs == 3):
+        raise ValueError(f"the C step runs the table or the perceptron's fixed-point kernel, not {policy.name!r}")
+    if not Path(library).is_file():
+        raise ValueError(f"no C step at {library}: build it with `make sil-lib` (python -m export.controller_sil)")
+    step = FirmwareStep(Path(library), config, use_kernel)
+    if use_kernel and not step.has_kernel:
+        raise ValueError(f"{library} was built without the kernel: `make sil-lib` builds it with build/artifacts")
+    return FirmwareController(link, policy, config, trace, step)
+
+
+class FirmwareStep:
+    """One C controller (``pqlf_state``) loaded from a built library."""
+
+    def __init__(self, library: Path, config: ControllerConfig, use_kernel: bool = False) -> None:
+        self._lib = lib = ctypes.CDLL(str(library))
+        lib.pqlf_step.restype = _U8
+        lib.pqlf_step.argtypes = [
+            ctypes.POINTER(State),
+            ctypes.POINTER(CanFrame),
+            _U32,
+            _I64,
+            ctypes.POINTER(CanFrame),
+            ctypes.POINTER(Decision),
+        ]
+        self.state = State()
+        self.decision = Decision()
+        self._config = integer_config(config, use_kernel)
+        lib.pqlf_init(ctypes.byref(self.state), ctypes.byref(self._config))
+        self._out = (CanFrame * 2)()
+        self._in = (CanFrame * 64)()
+
+    def step(self, frames: Sequence[Frame], tick: int) -> list[tuple[int, bytes]]:
+        """One tick: ``frames`` in; the STEERING_CMD (and the status when due) out as (id, data)."""
+        if len(frames) > len(self._in):
+            self._in = (CanFrame * len(frames))()
+        for slot, frame in zip(self._in, frames, strict=False):
+            data = frame.data[:8]
+            slot.id, slot.flags, slot.dlc = frame.arbitration_id, frame.flags, min(len(frame.data), 255)
+            ctypes.memmove(slot.data, data, len(data))
+        count = self._lib.pqlf_step(
+            ctypes.byref(self.state), self._in, len(frames), tick, self._out, ctypes.byref(self.decision)
+        )
+        return [(self._out[i].id, bytes(self._out[i].data)) for i in range(count)]
+
+    @property
+    def has_kernel(self) -> bool:
+        """Whether the library was built with the fixed-point kernel."""
+        return bool(self._lib.pqlf_kernel_linked())
+
+    @property
+    def rejected(self) -> dict[str, int]:
+        """Frames rejected so far, by reason (only the reasons that occurred)."""
+        return {name: int(n) for name, n in zip(REJECT_REASONS, self.state.rejected, strict=True) if n}
+
+
+class FirmwareController(Controller):
+    """A :class:`Controller` whose tick is the C step on the link's raw frames (module docstring)."""
+
+    def __init__(
+        self, link: CanLink, policy: Policy, config: ControllerConfig, trace: Trace | None, step: FirmwareStep
+    ) -> None:
+        super().__init__(link, policy, config, trace)
+        self.can_link = link
+        self.firmware = step
+
+    def tick(self, now_ns: int) -> SteeringCommand:
+        """One tick of the C step: receive, step, send the command, then the status. Never raises."""
+        started = _perf_ns()
+        k = self.tick_count
+        out = self.firmware.step(self._receive(), k)
+        self.firmware.state.long_loops = self.long_loops
+        sent = self._send(out[0])
+        self.last_compute_ns = compute_ns = _perf_ns() - started
+        if len(out) > 1:
+            self._send(out[1])
+        command = self._account(k)
+        self._finish(k, now_ns, command, sent, compute_ns)
+        return command
+
+    def _receive(self) -> list[Frame]:
+        link = self.can_link
+        link.rx_ticks += 1
+        try:
+            messages = list(link._receive_raw())  # the raw frames: the step does every check itself
+        except LinkError:
+            link.rejected["link_error"] += 1
+            return []
+        return [frame_of(message) for message in messages]
+
+    def _send(self, frame: tuple[int, bytes]) -> bool:
+        link = self.can_link
+        return link._transmit(lambda: [link._message(frame)])
+
+    def _account(self, k: int) -> SteeringCommand:
+        """The step's decision as a command, and its counts in the Controller's counters."""
+        decision = self.firmware.decision
+        for reason, n in self.firmware.rejected.items():
+            self.link.rejected[reason] = n
+        mode = Mode(decision.mode)
+        reasons = tuple(name for flag, name in _FAULT_REASONS if decision.faults & flag) if mode is Mode.STOP else ()
+        self.failsafe.assess(reasons)
+        self.last_reason = ",".join(reasons) or mode.name.lower()
+        self._policy_class = decision.policy_class
+        known = decision.distance_mm >= 0
+        self.last_distance_m = decision.distance_mm / 1000 if known else float("nan")
+        self._bearing = decision.bearing / 10_000 if known else float("nan")
+        return self._command(k, mode, decision.class_id, decision.steering_cdeg, decision.speed_mmps)
+
+
+def frame_of(message: can.Message) -> Frame:
+    """A python-can message as the step's frame."""
+    flags = (
+        (FLAG_EXTENDED if message.is_extended_id else 0)
+        | (FLAG_REMOTE if message.is_remote_frame else 0)
+        | (FLAG_ERROR if message.is_error_frame else 0)
+    )
+    return Frame(message.arbitration_id, bytes(message.data), flags)
