@@ -22,6 +22,7 @@ from typing import Any, Final, NamedTuple
 import can
 
 from controller import goal
+from controller.codecs import serial_codec
 from controller.errors import LinkError
 from controller.link import FaultFlag, Link
 from controller.links.can_link import CanLink
@@ -47,9 +48,20 @@ REJECT_REASONS: Final = (
     "alive_repeat",
     "alive_backwards",
     "alive_late",
+    "garbage",
+    "truncated",
+    "length",
+    "unknown_type",
+    "field",
+    "seq_repeat",
+    "seq_backwards",
+    "seq_late",
 )
 """``enum pqlf_reject`` in order: the names ``Link.rejected`` counts them under."""
 FLAG_EXTENDED, FLAG_REMOTE, FLAG_ERROR = 0x01, 0x02, 0x04
+SERIAL_MAX_FRAME: Final = serial_codec.HEADER_LEN + serial_codec.MAX_PAYLOAD + serial_codec.CRC_LEN + 1
+"""``PQLF_SERIAL_MAX_FRAME``: the held partial frame's buffer."""
+_SERIAL_OUT: Final = 2 * (serial_codec.HEADER_LEN + serial_codec.PAYLOAD_LEN[serial_codec.FrameType.COMMAND] + 2)
 
 _I32, _I64, _U8, _U16, _U32, _I8 = (
     ctypes.c_int32,
@@ -134,6 +146,9 @@ class State(ctypes.Structure):
         ("has_good", _U8),
         ("heading_ok", _U8),
         ("arrived", _U8),
+        ("seq", _Counter * 2),
+        ("held", _U8 * SERIAL_MAX_FRAME),
+        ("n_held", _U8),
     ]
 
 
@@ -229,6 +244,17 @@ class FirmwareStep:
         self._config = integer_config(config, use_kernel)
         lib.pqlf_init(ctypes.byref(self.state), ctypes.byref(self._config))
         self._out = (CanFrame * 2)()
+        self._serial_out = (_U8 * _SERIAL_OUT)()
+        lib.pqlf_step_serial.restype = _U32
+        lib.pqlf_step_serial.argtypes = [
+            ctypes.POINTER(State),
+            ctypes.c_char_p,
+            _U32,
+            _I64,
+            ctypes.POINTER(_U8),
+            _U32,
+            ctypes.POINTER(Decision),
+        ]
         self._in = (CanFrame * 64)()
 
     def step(self, frames: Sequence[Frame], tick: int) -> list[tuple[int, bytes]]:
@@ -243,6 +269,13 @@ class FirmwareStep:
             ctypes.byref(self.state), self._in, len(frames), tick, self._out, ctypes.byref(self.decision)
         )
         return [(self._out[i].id, bytes(self._out[i].data)) for i in range(count)]
+
+    def step_serial(self, data: bytes, tick: int) -> bytes:
+        """One tick over the binary serial protocol: ``data`` read since the last tick in, frames out."""
+        count = self._lib.pqlf_step_serial(
+            ctypes.byref(self.state), data, len(data), tick, self._serial_out, _SERIAL_OUT, ctypes.byref(self.decision)
+        )
+        return bytes(self._serial_out[:count])
 
     @property
     def has_kernel(self) -> bool:

@@ -18,7 +18,7 @@ import random
 import sys
 import tempfile
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Final
@@ -191,15 +191,19 @@ class Robot:
             return self.rng.randint(0, 40)
         return self.rng.choice((0xFFFF, 765, 766, 1000, 4, 5))
 
-    def frames(self) -> list[Frame]:
+    def batch(self) -> SensorBatch:
+        """This cycle's readings: the pose moves, the ranges are drawn anew."""
         rng = self.rng
         jump = rng.choice((-5.0, 5.0)) if rng.random() < 0.01 else 0.0
         self.north += rng.uniform(-0.02, 0.02) + 0.0015 * (self.goal[0] - self.north) + jump
         self.east += rng.uniform(-0.02, 0.02) + 0.0015 * (self.goal[1] - self.east)
         self.heading = (self.heading + rng.uniform(-0.3, 0.3) + 3.14159) % 6.28318 - 3.14159
         ranges = (self._range(), self._range(), self._range())
-        batch = SensorBatch(ranges, PositionFix(self.north, self.east), HeadingReading(self.heading))
-        return [Frame(i, d) for i, d in self.encoder.encode(batch)]
+        return SensorBatch(ranges, PositionFix(self.north, self.east), HeadingReading(self.heading))
+
+    def frames(self) -> list[Frame]:
+        """This cycle's CAN frames."""
+        return [Frame(i, d) for i, d in self.encoder.encode(self.batch())]
 
 
 def _garbage(rng: random.Random) -> Frame:
@@ -291,14 +295,23 @@ def replay_recording(path: Path, config: ControllerConfig, library: Path) -> tup
     return len(inputs), frames_difference(sent[: len(produced)], produced)
 
 
-def run_oracle(ticks: int, seed: int, library: Path, run_ticks: int = 2000) -> Comparison:
-    """``ticks`` ticks in runs of ``run_ticks``, each with its own configuration; the totals."""
+RunFn = Callable[[random.Random, ControllerConfig, int, float, Path], "Comparison"]
+"""One run of the oracle: (rng, configuration, ticks, fault rate, library) → its comparison."""
+
+
+def _can_run(rng: random.Random, config: ControllerConfig, ticks: int, rate: float, library: Path) -> Comparison:
+    return compare(traffic(rng, config, ticks, rate), config, library)
+
+
+def run_oracle(
+    ticks: int, seed: int, library: Path, run_ticks: int = 2000, run: RunFn = _can_run, name: str = "can"
+) -> Comparison:
+    """``ticks`` ticks in runs of ``run_ticks``, each with its own configuration and fault rate; the totals."""
     total = Comparison()
-    rng = random.Random(f"firmware-oracle:{seed}")
+    rng = random.Random(f"firmware-oracle:{name}:{seed}")
     while total.ticks < ticks:
         config = random_config(rng)
-        n = min(run_ticks, ticks - total.ticks)
-        part = compare(traffic(rng, config, n, rng.choice((0.02, 0.15, 0.4))), config, library)
+        part = run(rng, config, min(run_ticks, ticks - total.ticks), rng.choice((0.02, 0.15, 0.4)), library)
         total.ticks, total.frames = total.ticks + part.ticks, total.frames + part.frames
         total.differing_bytes += part.differing_bytes
         total.first_difference = total.first_difference or part.first_difference
@@ -329,16 +342,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sanitize", action="store_true", help="build the C step with ASan/UBSan")
     parser.add_argument("--json", type=Path, help="write the result as JSON")
     parser.add_argument("--trials", type=int, default=0, help="also N Free-50 bench trials, C vs Python (default 0)")
+    parser.add_argument("--link", choices=("can", "serial"), default="can", help="the protocol (default can)")
     args = parser.parse_args(argv)
+    run: RunFn = _can_run
+    if args.link == "serial":
+        from hil.firmware_serial_oracle import serial_run  # it builds on this module
+
+        run = serial_run
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="pqlf-oracle-") as folder:
         library = build_library(Path(folder), sanitize=args.sanitize)
-        result = run_oracle(args.ticks, args.seed, library)
+        result = run_oracle(args.ticks, args.seed, library, run=run, name=args.link)
     trials = compare_trials(args.trials) if args.trials > 0 else (0, 0, 0)
     seconds = time.perf_counter() - started
     if args.trials > 0:
         print(f"bench trials (free50, lockstep, CAN): {trials[0]} run, {trials[2]} ticks, {trials[1]} differing")
-    print(f"C step vs Python Controller: {result.ticks} ticks, {result.frames} frames out, "
+    print(f"C step vs Python Controller ({args.link}): {result.ticks} ticks, {result.frames} frames out, "
           f"{result.differing_bytes} differing bytes ({seconds:.0f} s); rejected {result.rejected}")  # fmt: skip
     if result.first_difference:
         print(f"first difference: {result.first_difference}", file=sys.stderr)

@@ -9,6 +9,7 @@
 
 #define PQLF_CONTROLLER_IMPLEMENTATION
 #include "pqlf_controller.h"
+#include "pqlf_controller_internal.h"
 #include "pqlf_dbc.h"
 
 #ifdef PQLF_CONTROLLER_KERNEL
@@ -150,8 +151,7 @@ static int counter_confirms(pqlf_counter *t, int32_t value, int64_t now, int rea
     return 1;
 }
 
-/* -1 when accepted, else the rejection reason. */
-static int counter_check(pqlf_counter *t, int32_t value, int64_t now)
+int pqlf_i_counter_check(pqlf_counter *t, int32_t value, int64_t now)
 {
     int32_t step;
     int reason;
@@ -178,9 +178,8 @@ static int counter_check(pqlf_counter *t, int32_t value, int64_t now)
 
 /* --- the sensor state (SensorState._take_*) --------------------------------------------------- */
 
-static void take_ranges(pqlf_state *s, const struct pqlf_dbc_sonar_ranges_t *m, int64_t tick)
+void pqlf_i_take_ranges(pqlf_state *s, const uint16_t values[3], int64_t tick)
 {
-    const uint16_t values[3] = {m->left, m->front, m->right};
     int i;
     for (i = 0; i < 3; ++i) {
         s->range_cm[i] = values[i];
@@ -190,7 +189,7 @@ static void take_ranges(pqlf_state *s, const struct pqlf_dbc_sonar_ranges_t *m, 
     }
 }
 
-static void take_position(pqlf_state *s, int32_t north, int32_t east, int64_t tick)
+void pqlf_i_take_position(pqlf_state *s, int32_t north, int32_t east, int64_t tick)
 {
     const pqlf_config *c = &s->config;
     int ok;
@@ -216,6 +215,13 @@ static void take_position(pqlf_state *s, int32_t north, int32_t east, int64_t ti
         s->good_mm[1] = east;
         s->good_tick = tick;
     }
+}
+
+void pqlf_i_take_heading(pqlf_state *s, int32_t raw, int64_t tick)
+{
+    s->heading = wrap_units(raw);
+    s->heading_tick = tick;
+    s->heading_ok = 1;
 }
 
 /* --- one frame (CanSensorDecoder.decode, then SensorState.update) --------------------------------- */
@@ -271,20 +277,22 @@ static int take_frame(pqlf_state *s, const pqlf_can_frame *f, int64_t tick)
             return PQLF_REJECT_RANGE;
         }
     }
-    reason = counter_check(&s->alive[index], alive, s->rx_ticks);
+    reason = pqlf_i_counter_check(&s->alive[index], alive, s->rx_ticks);
     if (reason >= 0) {
         return reason;
     }
     if (index == SENSOR_SONAR) {
+        uint16_t ranges[3];
         pqlf_dbc_sonar_ranges_unpack(&sonar, f->data, 8);
-        take_ranges(s, &sonar, tick);
+        ranges[0] = sonar.left;
+        ranges[1] = sonar.front;
+        ranges[2] = sonar.right;
+        pqlf_i_take_ranges(s, ranges, tick);
     } else if (index == SENSOR_POSITION) {
         pqlf_dbc_position_unpack(&position, f->data, 8);
-        take_position(s, position.north, position.east, tick);
+        pqlf_i_take_position(s, position.north, position.east, tick);
     } else {
-        s->heading = wrap_units(heading.heading);
-        s->heading_tick = tick;
-        s->heading_ok = 1;
+        pqlf_i_take_heading(s, heading.heading, tick);
     }
     return -1;
 }
@@ -424,9 +432,8 @@ static void command_frame(const pqlf_decision *d, int64_t tick, pqlf_can_frame *
     finish_frame(out, PQLF_DBC_STEERING_CMD_FRAME_ID);
 }
 
-static void status_frame(pqlf_state *s, const pqlf_decision *d, int64_t tick, pqlf_can_frame *out)
+uint8_t pqlf_i_status_faults(pqlf_state *s, const pqlf_decision *d)
 {
-    struct pqlf_dbc_controller_status_t m;
     uint8_t faults = d->mode == PQLF_MODE_STOP ? d->faults : 0;
     if (s->rejected_total > s->status_rejected) {
         faults |= PQLF_FAULT_FRAME;
@@ -436,14 +443,49 @@ static void status_frame(pqlf_state *s, const pqlf_decision *d, int64_t tick, pq
     }
     s->status_rejected = s->rejected_total;
     s->status_long_loops = s->long_loops;
+    return faults;
+}
+
+uint16_t pqlf_i_saturate16(uint32_t v) { return (uint16_t)(v > 0xFFFFu ? 0xFFFFu : v); }
+
+static void status_frame(pqlf_state *s, const pqlf_decision *d, int64_t tick, pqlf_can_frame *out)
+{
+    struct pqlf_dbc_controller_status_t m;
     m.mode = d->mode;
-    m.faults = faults;
-    m.rejected_frames = (uint16_t)(s->rejected_total > 0xFFFFu ? 0xFFFFu : s->rejected_total);
-    m.long_loops = (uint16_t)(s->long_loops > 0xFFFFu ? 0xFFFFu : s->long_loops);
+    m.faults = pqlf_i_status_faults(s, d);
+    m.rejected_frames = pqlf_i_saturate16(s->rejected_total);
+    m.long_loops = pqlf_i_saturate16(s->long_loops);
     m.alive_counter = (uint8_t)(tick & 0xFF);
     m.checksum = 0;
     pqlf_dbc_controller_status_pack(out->data, &m, 8);
     finish_frame(out, PQLF_DBC_CONTROLLER_STATUS_FRAME_ID);
+}
+
+/* --- shared by both protocols (pqlf_controller_internal.h) ------------------------------------------ */
+
+void pqlf_i_begin(pqlf_state *s, pqlf_decision *d)
+{
+    memset(d, 0, sizeof *d);
+    d->policy_class = -1;
+    d->distance_mm = -1;
+    s->rx_ticks += 1;
+}
+
+void pqlf_i_reject(pqlf_state *s, int reason)
+{
+    s->rejected[reason] += 1;
+    s->rejected_total += 1;
+}
+
+void pqlf_i_decide(pqlf_state *s, int64_t tick, pqlf_decision *d)
+{
+    decide(s, tick, d);
+    s->previous_cdeg = d->steering_cdeg;
+}
+
+int pqlf_i_status_due(const pqlf_state *s, int64_t tick)
+{
+    return s->config.status_every > 0 && tick % s->config.status_every == 0;
 }
 
 /* --- the public functions -------------------------------------------------------------------- */
@@ -500,21 +542,16 @@ uint8_t pqlf_step(pqlf_state *s, const pqlf_can_frame *frames_in, uint32_t n, in
     pqlf_decision local;
     pqlf_decision *d = decision ? decision : &local;
     uint32_t i;
-    memset(d, 0, sizeof *d);
-    d->policy_class = -1;
-    d->distance_mm = -1;
-    s->rx_ticks += 1;
+    pqlf_i_begin(s, d);
     for (i = 0; i < n; ++i) {
         int reason = take_frame(s, &frames_in[i], now_tick);
         if (reason >= 0) {
-            s->rejected[reason] += 1;
-            s->rejected_total += 1;
+            pqlf_i_reject(s, reason);
         }
     }
-    decide(s, now_tick, d);
-    s->previous_cdeg = d->steering_cdeg;
+    pqlf_i_decide(s, now_tick, d);
     command_frame(d, now_tick, &out[0]);
-    if (s->config.status_every > 0 && now_tick % s->config.status_every == 0) {
+    if (pqlf_i_status_due(s, now_tick)) {
         status_frame(s, d, now_tick, &out[1]);
         return 2;
     }

@@ -27,6 +27,7 @@ extern "C" {
 #define PQLF_FRAME_REMOTE 0x02u
 #define PQLF_FRAME_ERROR 0x04u
 
+
 /* One classic CAN frame, in or out. dlc is the payload length (data beyond 8 bytes is never read). */
 typedef struct {
     uint32_t id;
@@ -47,6 +48,14 @@ enum pqlf_reject {
     PQLF_REJECT_ALIVE_REPEAT,
     PQLF_REJECT_ALIVE_BACKWARDS,
     PQLF_REJECT_ALIVE_LATE,
+    PQLF_REJECT_GARBAGE,       /* serial: bytes outside any frame (one per run) */
+    PQLF_REJECT_TRUNCATED,
+    PQLF_REJECT_LENGTH,
+    PQLF_REJECT_UNKNOWN_TYPE,
+    PQLF_REJECT_FIELD,
+    PQLF_REJECT_SEQ_REPEAT,
+    PQLF_REJECT_SEQ_BACKWARDS,
+    PQLF_REJECT_SEQ_LATE,
     PQLF_REJECT_COUNT
 };
 
@@ -108,6 +117,9 @@ typedef struct {
     uint8_t has_good;
     uint8_t heading_ok;
     uint8_t arrived;
+    pqlf_counter seq[2];     /* serial SONAR, POSE sequence numbers */
+    uint8_t held[PQLF_SERIAL_MAX_FRAME]; /* serial: the start of a frame not complete yet */
+    uint8_t n_held;
 } pqlf_state;
 
 /* What the step decided (for the caller's trace; the frames carry the same). */
@@ -139,6 +151,14 @@ void pqlf_set_goal(pqlf_state *state, int32_t north_mm, int32_t east_mm);
  * frames it wrote (1 or 2). decision may be NULL. Never fails: bad frames are counted. */
 uint8_t pqlf_step(pqlf_state *state, const pqlf_can_frame *frames_in, uint32_t n, int64_t now_tick,
                   pqlf_can_frame out[2], pqlf_decision *decision);
+
+/* The same tick over the binary serial protocol (controller/codecs/serial_codec.py): bytes_in[0..n-1]
+ * as read since the last tick (any split, any garbage; n = 0 is a silent period), deframed with
+ * resynchronisation; writes the COMMAND frame and, when due, the STATUS frame into out[0..cap-1]
+ * (PQLF_SERIAL_OUT_BYTES is always enough) and returns the bytes written (0 when cap is too small).
+ * Use one pqlf_state for one protocol. */
+uint32_t pqlf_step_serial(pqlf_state *state, const uint8_t *bytes_in, uint32_t n, int64_t now_tick, uint8_t *out,
+                          uint32_t cap, pqlf_decision *decision);
 
 #ifdef __cplusplus
 }

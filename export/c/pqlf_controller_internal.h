@@ -1,0 +1,26 @@
+/*
+ * pqlf_controller_internal.h - what pqlf_controller.c shares with pqlf_controller_serial.c (not API).
+ */
+#ifndef PQLF_CONTROLLER_INTERNAL_H
+#define PQLF_CONTROLLER_INTERNAL_H
+
+#include <stdint.h>
+
+#include "pqlf_controller.h"
+
+/* CounterCheck.check: -1 when accepted, else PQLF_REJECT_ALIVE_* (the caller maps the prefix). */
+int pqlf_i_counter_check(pqlf_counter *t, int32_t value, int64_t now);
+/* SensorState._take_range x3, _take_position (whole mm), _take_heading (1e-4 rad, in the wire's range). */
+void pqlf_i_take_ranges(pqlf_state *s, const uint16_t values[3], int64_t tick);
+void pqlf_i_take_position(pqlf_state *s, int32_t north, int32_t east, int64_t tick);
+void pqlf_i_take_heading(pqlf_state *s, int32_t raw, int64_t tick);
+/* A tick: begin (decision cleared, the receive clock advanced), reject (counted), decide (and remember
+ * the steering), whether a status is due, the status's fault bits (and its counters' new baseline). */
+void pqlf_i_begin(pqlf_state *s, pqlf_decision *d);
+void pqlf_i_reject(pqlf_state *s, int reason);
+void pqlf_i_decide(pqlf_state *s, int64_t tick, pqlf_decision *d);
+int pqlf_i_status_due(const pqlf_state *s, int64_t tick);
+uint8_t pqlf_i_status_faults(pqlf_state *s, const pqlf_decision *d);
+uint16_t pqlf_i_saturate16(uint32_t v);
+
+#endif /* PQLF_CONTROLLER_INTERNAL_H */
