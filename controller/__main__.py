@@ -107,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=FIRMWARE_CHOICES,
         default="python",
         help="the step: python (this model) or host (the C step, export/c/pqlf_controller.c, run through "
-        "ctypes; CAN links, table or fixed policy; build it with `make sil-lib`) (default python)",
+        "ctypes; CAN or binary serial links, table or fixed policy; build it with `make sil-lib`) (default python)",
     )
     add(
         "--firmware-lib",

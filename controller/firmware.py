@@ -1,14 +1,15 @@
 """The C controller step (``export/c/pqlf_controller.c``) driven through ctypes: software in the loop.
 
 :class:`FirmwareStep` is one ``pqlf_state`` in a shared library built by ``python -m
-export.controller_sil`` (``make sil-lib``): CAN frames in, frames out, the rejection counts by the
-Python link's reason names. :func:`integer_config` is the one conversion of a
+export.controller_sil`` (``make sil-lib``): CAN frames (or serial bytes) in, frames out, the
+rejection counts by the Python link's reason names. :func:`integer_config` is the one conversion of a
 :class:`~controller.loop.ControllerConfig` into the step's integer units.
 :class:`FirmwareController` is a :class:`~controller.loop.Controller` whose tick is the C step on a
-CAN link's raw frames (``--firmware host``): the link layer stays Python, the step's frames go out
-as they are. Its counters are the step's: rejections by reason, stops by fault flag (``"sonar"``,
-``"position"``, ``"heading"``), ticks by mode; its trace has the decision but no sensor fields (the
-step keeps the sensor state). CAN only: the step's serial protocol is not written yet.
+CAN link's raw frames, or on the bytes a binary serial link read (``--firmware host``): the link
+layer stays Python, the step's frames go out as they are. Its counters are the step's: rejections
+by reason, stops by fault flag (``"sonar"``, ``"position"``, ``"heading"``), ticks by mode; its trace
+has the decision but no sensor fields (the step keeps the sensor state). Not MAVLink, not MaxBotix
+ASCII: the step has neither.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from controller.codecs import serial_codec
 from controller.errors import LinkError
 from controller.link import FaultFlag, Link
 from controller.links.can_link import CanLink
+from controller.links.serial_link import MAIN, Chunk, SerialLink
 from controller.loop import Controller, ControllerConfig
 from controller.messages import Mode, SteeringCommand
 from controller.policies import FixedPointPolicy, Policy, TablePolicy
@@ -212,8 +214,9 @@ def make_controller(
         return Controller(link, policy, config, trace)
     if firmware != "host":
         raise ValueError(f"--firmware must be one of {', '.join(FIRMWARE_CHOICES)}, got {firmware!r}")
-    if not isinstance(link, CanLink):
-        raise ValueError(f"--firmware host runs over CAN only (no serial protocol in the step yet), got {link.name}")
+    if not (isinstance(link, CanLink) or (isinstance(link, SerialLink) and link.format == "binary")):
+        what = "MaxBotix ASCII" if isinstance(link, SerialLink) else link.name
+        raise ValueError(f"--firmware host runs over CAN or binary serial frames, not {what}")
     use_kernel = not isinstance(policy, TablePolicy)
     if use_kernel and not (isinstance(policy, FixedPointPolicy) and policy.model.n_inputs == 3):
         raise ValueError(f"the C step runs the table or the perceptron's fixed-point kernel, not {policy.name!r}")
@@ -292,39 +295,57 @@ class FirmwareController(Controller):
     """A :class:`Controller` whose tick is the C step on the link's raw frames (module docstring)."""
 
     def __init__(
-        self, link: CanLink, policy: Policy, config: ControllerConfig, trace: Trace | None, step: FirmwareStep
+        self,
+        link: CanLink | SerialLink,
+        policy: Policy,
+        config: ControllerConfig,
+        trace: Trace | None,
+        step: FirmwareStep,
     ) -> None:
         super().__init__(link, policy, config, trace)
-        self.can_link = link
+        self.wire = link
         self.firmware = step
 
     def tick(self, now_ns: int) -> SteeringCommand:
         """One tick of the C step: receive, step, send the command, then the status. Never raises."""
         started = _perf_ns()
         k = self.tick_count
-        out = self.firmware.step(self._receive(), k)
         self.firmware.state.long_loops = self.long_loops
-        sent = self._send(out[0])
+        self.wire.rx_ticks += 1
+        units = self._exchange_serial(k) if isinstance(self.wire, SerialLink) else self._exchange_can(k)
+        sent = self._send(units[0])
         self.last_compute_ns = compute_ns = _perf_ns() - started
-        if len(out) > 1:
-            self._send(out[1])
+        for unit in units[1:]:
+            self._send(unit)
         command = self._account(k)
         self._finish(k, now_ns, command, sent, compute_ns)
         return command
 
-    def _receive(self) -> list[Frame]:
-        link = self.can_link
-        link.rx_ticks += 1
+    def _exchange_can(self, k: int) -> list[Any]:
+        """The raw frames received (the step does every check itself) through the step; its frames out."""
+        link = self.wire
+        assert isinstance(link, CanLink)
         try:
-            messages = list(link._receive_raw())  # the raw frames: the step does every check itself
+            frames = [frame_of(message) for message in link._receive_raw()]
         except LinkError:
             link.rejected["link_error"] += 1
-            return []
-        return [frame_of(message) for message in messages]
+            frames = []
+        return [link._message(frame) for frame in self.firmware.step(frames, k)]
 
-    def _send(self, frame: tuple[int, bytes]) -> bool:
-        link = self.can_link
-        return link._transmit(lambda: [link._message(frame)])
+    def _exchange_serial(self, k: int) -> list[Any]:
+        """The bytes read (the step deframes them) through the step; its COMMAND and STATUS frames out."""
+        link = self.wire
+        assert isinstance(link, SerialLink)
+        try:
+            data = link._read_all(link.ports[MAIN])
+        except LinkError:
+            link.rejected["link_error"] += 1
+            data = b""
+        out = self.firmware.step_serial(data, k)
+        return [Chunk(MAIN, out[i : i + _SERIAL_OUT // 2]) for i in range(0, len(out), _SERIAL_OUT // 2)]
+
+    def _send(self, unit: Any) -> bool:
+        return self.wire._transmit(lambda: [unit])
 
     def _account(self, k: int) -> SteeringCommand:
         """The step's decision as a command, and its counts in the Controller's counters."""

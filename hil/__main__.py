@@ -64,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="controller traces, one JSONL per trial (default: <json stem>.traces/ or build/hil/traces/)")  # fmt: skip
     add("--plot", type=output_dir, metavar="DIR", help="draw each trial's map, obstacles and path as PNG")
     add("--firmware", choices=FIRMWARE_CHOICES, default="python",
-        help="the controller step: python (the model) or host (the C step through ctypes; CAN, lockstep) "
+        help="the controller step: python (the model) or host (the C step through ctypes; CAN or serial, lockstep) "
         "(default python)")  # fmt: skip
     add("--no-progress", action="store_true", help="no progress bar (there is one only on a terminal anyway)")
     add("--fault-matrix", action="store_true",
@@ -78,8 +78,8 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
     """Raises ``ValueError`` for inconsistent arguments."""
     if args.trials < 1 or args.obstacles < 0 or args.steps < 1 or args.seed < 0:
         raise ValueError("--trials and --steps must be positive, --obstacles and --seed non-negative")
-    if args.firmware != "python" and (args.realtime or args.link != "can"):
-        raise ValueError("--firmware host runs the C step in lockstep over --link can")
+    if args.firmware != "python" and (args.realtime or args.link not in ("can", "serial")):
+        raise ValueError("--firmware host runs the C step in lockstep over --link can or serial")
     if args.record is not None:
         check_record_path(args.record)
         if args.link != "can":

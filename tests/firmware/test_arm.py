@@ -18,9 +18,10 @@ pytestmark = pytest.mark.skipif(
 @pytest.mark.parametrize("cpu", ["cortex-m0", "cortex-m4"])
 def test_the_step_builds_for_cortex_m_without_floating_point(tmp_path: Path, cpu: str) -> None:
     write_controller_sources(tmp_path)
-    step = arm_compile(tmp_path, tmp_path, cpu, "pqlf_controller.c")
+    objects = [arm_compile(tmp_path, tmp_path, cpu, name) for name in ("pqlf_controller.c", "pqlf_controller_serial.c")]
     arm_compile(tmp_path, tmp_path, cpu, "pqlf_dbc.c")
-    assert float_symbols(step) == []
-    sizes = section_sizes(step)
-    assert sizes["data"] == sizes["bss"] == 0  # no globals: all state is the caller's pqlf_state
-    assert sizes["text"] + sizes["rodata"] < 6 * 1024
+    for step in objects:
+        assert float_symbols(step) == []
+        sizes = section_sizes(step)
+        assert sizes["data"] == sizes["bss"] == 0  # no globals: all state is the caller's pqlf_state
+        assert sizes["text"] + sizes["rodata"] < 6 * 1024

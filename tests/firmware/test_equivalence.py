@@ -163,9 +163,10 @@ def test_recorded_bench_traffic_with_every_fault_kind(library: Path, tmp_path: P
 # --- sanitizers -------------------------------------------------------------------------------
 
 
-def test_the_step_is_clean_under_asan_and_ubsan(tmp_path: Path) -> None:
-    """The oracle's traffic (garbage, truncation, overlong frames) through an ASan/UBSan build."""
-    command = [sys.executable, "-m", "hil.firmware_oracle", "--ticks", "4000", "--seed", "7", "--sanitize"]
+@pytest.mark.parametrize("link", ["can", "serial"])
+def test_the_step_is_clean_under_asan_and_ubsan(link: str) -> None:
+    """The oracle's traffic (garbage, truncation, overlong frames, split streams) through an ASan/UBSan build."""
+    command = [sys.executable, "-m", "hil.firmware_oracle", "--ticks", "3000", "--sanitize", "--link", link]
     done = subprocess.run(command, capture_output=True, text=True, env=sanitizer_env(), timeout=300, check=False)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "0 differing bytes" in done.stdout and "runtime error" not in done.stderr

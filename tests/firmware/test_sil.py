@@ -16,9 +16,13 @@ from hil.lockstep import run_lockstep
 from hil.trial import TrialSpec
 
 
-@pytest.mark.parametrize(("seed", "faults"), [(0, ""), (1, ""), (2, "drop=0.05,corrupt=0.05,stuck=0.01/4")])
-def test_a_sil_trial_commands_what_the_model_commands_tick_by_tick(seed: int, faults: str) -> None:
-    spec = TrialSpec("free", 50, seed, "can", step_limit=700, faults=FaultConfig.parse(faults, seed))
+@pytest.mark.parametrize(
+    ("link", "seed", "faults"),
+    [("can", 0, ""), ("can", 2, "drop=0.05,corrupt=0.05,stuck=0.01/4"), ("serial", 1, ""),
+     ("serial", 3, "drop=0.05,corrupt=0.05,duplicate=0.05,garbage=@40+10")],
+)  # fmt: skip
+def test_a_sil_trial_commands_what_the_model_commands_tick_by_tick(link: str, seed: int, faults: str) -> None:
+    spec = TrialSpec("free", 50, seed, link, step_limit=700, faults=FaultConfig.parse(faults, seed))
     model = run_lockstep(spec, TablePolicy())
     firmware = run_lockstep(replace(spec, firmware="host"), TablePolicy())
     assert firmware["_commands"] == model["_commands"] and len(model["_commands"]) > 100
@@ -42,9 +46,9 @@ def test_the_controller_cli_runs_the_c_step(library: Path, tmp_path: Path) -> No
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (("-m", "controller", "--link", "serial:loop://", "--goal", "1,1", "--policy", "table", "--firmware", "host"),
-         "CAN only"),
-        (("-m", "hil", "--link", "serial", "--firmware", "host", "--trials", "1"), "--link can"),
+        (("-m", "controller", "--link", "serial:maxbotix?left=loop://&front=loop://&right=loop://&cmd=loop://",
+          "--goal", "1,1", "--policy", "table", "--firmware", "host"), "not MaxBotix ASCII"),
+        (("-m", "hil", "--link", "mavlink", "--firmware", "host", "--trials", "1"), "--link can or serial"),
     ],
 )  # fmt: skip
 def test_firmware_host_elsewhere_is_a_clear_usage_error(args: tuple[str, ...], message: str) -> None:
