@@ -16,7 +16,7 @@ from typing import Final
 
 from controller.errors import ExportError
 from controller.firmware import DEFAULT_LIBRARY
-from export.controller_codegen import copy_kernel, write_controller_sources
+from export.controller_codegen import EXAMPLE, copy_kernel, write_controller_sources
 from export.host_c import compile_host
 
 LIBRARY: Final = "libpqlf_controller.so"
@@ -30,7 +30,7 @@ def build_library(out: Path, *, sanitize: bool = False, kernel_artifacts: Path |
     (``PQLF_CONTROLLER_KERNEL``). Raises :class:`~controller.errors.ExportError` when gcc fails.
     """
     sources = write_controller_sources(out)
-    c_files = [path for path in sources if path.suffix == ".c"]
+    c_files = [path for path in sources if path.suffix == ".c" and path.name != EXAMPLE]
     if kernel_artifacts is not None:
         c_files = [*(path for path in c_files if path.name != "pqlf_controller.c"), *copy_kernel(kernel_artifacts, out)]
     return compile_host(c_files, out / LIBRARY, include=[out], sanitize=sanitize, shared=True)

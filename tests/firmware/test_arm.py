@@ -20,6 +20,7 @@ def test_the_step_builds_for_cortex_m_without_floating_point(tmp_path: Path, cpu
     write_controller_sources(tmp_path)
     objects = [arm_compile(tmp_path, tmp_path, cpu, name) for name in ("pqlf_controller.c", "pqlf_controller_serial.c")]
     arm_compile(tmp_path, tmp_path, cpu, "pqlf_dbc.c")
+    arm_compile(tmp_path, tmp_path, cpu, "pqlf_controller_example.c")  # the README's example
     for step in objects:
         assert float_symbols(step) == []
         sizes = section_sizes(step)
