@@ -18,7 +18,7 @@ import ctypes
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Final, NamedTuple
+from typing import Any, Final, NamedTuple, Protocol
 
 import can
 
@@ -228,6 +228,21 @@ def make_controller(
     return FirmwareController(link, policy, config, trace, step)
 
 
+class Step(Protocol):
+    """What :class:`FirmwareController` drives: the C step here (:class:`FirmwareStep`) or on a target."""
+
+    decision: Decision
+
+    @property
+    def rejected(self) -> dict[str, int]: ...
+
+    def step(self, frames: Sequence[Frame], tick: int) -> list[tuple[int, bytes]]: ...
+
+    def step_serial(self, data: bytes, tick: int) -> bytes: ...
+
+    def set_long_loops(self, count: int) -> None: ...
+
+
 class FirmwareStep:
     """One C controller (``pqlf_state``) loaded from a built library."""
 
@@ -280,6 +295,10 @@ class FirmwareStep:
         )
         return bytes(self._serial_out[:count])
 
+    def set_long_loops(self, count: int) -> None:
+        """The loop's long-loop count, reported in the step's next status frame."""
+        self.state.long_loops = min(count, 0xFFFFFFFF)
+
     @property
     def has_kernel(self) -> bool:
         """Whether the library was built with the fixed-point kernel."""
@@ -300,7 +319,7 @@ class FirmwareController(Controller):
         policy: Policy,
         config: ControllerConfig,
         trace: Trace | None,
-        step: FirmwareStep,
+        step: Step,
     ) -> None:
         super().__init__(link, policy, config, trace)
         self.wire = link
@@ -310,7 +329,7 @@ class FirmwareController(Controller):
         """One tick of the C step: receive, step, send the command, then the status. Never raises."""
         started = _perf_ns()
         k = self.tick_count
-        self.firmware.state.long_loops = self.long_loops
+        self.firmware.set_long_loops(self.long_loops)
         self.wire.rx_ticks += 1
         units = self._exchange_serial(k) if isinstance(self.wire, SerialLink) else self._exchange_can(k)
         sent = self._send(units[0])

@@ -15,8 +15,11 @@ from pathlib import Path
 from typing import Final
 
 from controller.errors import ExportError
+from controller.files import write_text_atomic
 from controller.firmware import DEFAULT_LIBRARY
-from export.controller_codegen import EXAMPLE, copy_kernel, write_controller_sources
+from export.build import arm_compile, arm_link
+from export.c_codegen import static_source
+from export.controller_codegen import EXAMPLE, PIL_MAIN, copy_kernel, write_controller_sources
 from export.host_c import compile_host
 
 LIBRARY: Final = "libpqlf_controller.so"
@@ -30,10 +33,26 @@ def build_library(out: Path, *, sanitize: bool = False, kernel_artifacts: Path |
     (``PQLF_CONTROLLER_KERNEL``). Raises :class:`~controller.errors.ExportError` when gcc fails.
     """
     sources = write_controller_sources(out)
-    c_files = [path for path in sources if path.suffix == ".c" and path.name != EXAMPLE]
+    c_files = [path for path in sources if path.suffix == ".c" and path.name not in (EXAMPLE, PIL_MAIN)]
     if kernel_artifacts is not None:
         c_files = [*(path for path in c_files if path.name != "pqlf_controller.c"), *copy_kernel(kernel_artifacts, out)]
     return compile_host(c_files, out / LIBRARY, include=[out], sanitize=sanitize, shared=True)
+
+
+PIL_CPU: Final = "cortex-m4"
+_PIL_UNITS: Final = ("startup.c", "pqlf_dbc.c", "pqlf_controller.c", "pqlf_controller_serial.c", PIL_MAIN)
+
+
+def build_pil_image(out: Path) -> Path:
+    """The bare-metal Cortex-M4 image for QEMU mps2-an386 that runs the step in lockstep over UART0.
+
+    Raises :class:`~controller.errors.ExportError` when the ARM toolchain is missing or fails.
+    """
+    write_controller_sources(out)
+    for name in ("startup.c", "semihost.h", "mps2.ld"):
+        write_text_atomic(out / name, static_source(name))
+    objects = [arm_compile(out, out, PIL_CPU, name) for name in _PIL_UNITS]
+    return arm_link(out, objects, out / "pqlf_controller_pil.elf", PIL_CPU)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -22,12 +22,12 @@ from pathlib import Path
 
 from controller.cli_args import output_dir, output_file
 from controller.errors import LinkError, ModelError
-from controller.firmware import FIRMWARE_CHOICES
 from controller.policies import DEFAULT_MODEL_DIR, POLICY_NAMES, make_policy
 from hil import fault_matrix
 from hil import faults as faults_module
 from hil.bench import BenchOptions, run_bench, table
 from hil.faults import FaultConfig
+from hil.firmware_step import BENCH_FIRMWARE
 from hil.recording import check_record_path
 from hil.trial import DEFAULT_STEP_LIMIT
 from hil.wiring import LINK_KINDS
@@ -63,9 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
     add("--trace-dir", type=output_dir, metavar="DIR",
         help="controller traces, one JSONL per trial (default: <json stem>.traces/ or build/hil/traces/)")  # fmt: skip
     add("--plot", type=output_dir, metavar="DIR", help="draw each trial's map, obstacles and path as PNG")
-    add("--firmware", choices=FIRMWARE_CHOICES, default="python",
-        help="the controller step: python (the model) or host (the C step through ctypes; CAN or serial, lockstep) "
-        "(default python)")  # fmt: skip
+    add("--firmware", choices=BENCH_FIRMWARE, default="python",
+        help="the controller step: python (the model), host (the C step through ctypes; CAN or serial) or "
+        "qemu-m4 (the C step on QEMU's Cortex-M4 over its UART; serial, table); lockstep (default python)")  # fmt: skip
     add("--no-progress", action="store_true", help="no progress bar (there is one only on a terminal anyway)")
     add("--fault-matrix", action="store_true",
         help="instead of trials: every fault kind x link (can, serial, mavlink) in lockstep, a PASS/FAIL row each "
@@ -80,6 +80,8 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
         raise ValueError("--trials and --steps must be positive, --obstacles and --seed non-negative")
     if args.firmware != "python" and (args.realtime or args.link not in ("can", "serial")):
         raise ValueError("--firmware host runs the C step in lockstep over --link can or serial")
+    if args.firmware == "qemu-m4" and (args.link != "serial" or args.policy != "table"):
+        raise ValueError("--firmware qemu-m4 runs the table policy over --link serial")
     if args.record is not None:
         check_record_path(args.record)
         if args.link != "can":

@@ -1,0 +1,114 @@
+"""Processor in the loop: the C step on an emulated Cortex-M4 (QEMU mps2-an386), in lockstep over its UART.
+
+``python -m hil --firmware qemu-m4 --link serial`` builds the bare-metal image
+(``export.controller_sil.build_pil_image``: the step, the serial protocol and
+``export/c/pqlf_controller_pil.c``), starts ``qemu-system-arm -M mps2-an386 -icount shift=0
+-serial stdio`` and, each tick, sends the bytes the controller's serial link read and waits for the
+image's COMMAND/STATUS frames and decision (the message format is in the image's source). Instruction
+counting (``-icount``) makes the emulation deterministic. QEMU missing, an image that does not build
+or does not answer within :data:`ANSWER_TIMEOUT_S`: :class:`~controller.errors.LinkError`, with the
+reason. The image keeps no rejection counts for the bench (the frames it sends do).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import select
+import subprocess
+import tempfile
+import weakref
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Final
+
+from controller.errors import ExportError, LinkError
+from controller.firmware import Decision, Frame, integer_config
+from controller.loop import ControllerConfig
+from export.build import QEMU_MACHINE
+from export.controller_sil import build_pil_image
+from export.host_c import tool
+
+ANSWER_TIMEOUT_S: Final = 10.0
+_DECISION_BYTES: Final = 20
+
+
+@functools.cache
+def pil_image() -> Path:
+    """The image, built once per process; raises :class:`LinkError` when the ARM toolchain fails."""
+    try:
+        return build_pil_image(Path(tempfile.mkdtemp(prefix="pqlf-pil-")))
+    except ExportError as error:
+        raise LinkError(f"cannot build the Cortex-M4 image: {error}") from error
+
+
+def _stop(process: subprocess.Popen[bytes]) -> None:
+    if process.poll() is None:
+        process.kill()
+    process.wait(timeout=5)
+    for stream in (process.stdin, process.stdout, process.stderr):
+        if stream is not None:
+            stream.close()
+
+
+class QemuStep:
+    """The step inside QEMU: one emulated controller, fed one tick per call (serial protocol only)."""
+
+    def __init__(self, config: ControllerConfig, image: Path | None = None) -> None:
+        try:
+            qemu = tool("qemu-system-arm")
+        except ExportError as error:
+            raise LinkError(str(error)) from error
+        command = [qemu, "-M", QEMU_MACHINE, "-display", "none", "-monitor", "none", "-semihosting",
+                   "-icount", "shift=0", "-serial", "stdio", "-kernel", str(image or pil_image())]  # fmt: skip
+        self.process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        self._finalizer = weakref.finalize(self, _stop, self.process)
+        self.decision = Decision()
+        self._send(b"C" + bytes(integer_config(config)))
+
+    def _send(self, data: bytes) -> None:
+        stdin = self.process.stdin
+        assert stdin is not None
+        try:
+            stdin.write(data)
+            stdin.flush()
+        except OSError as error:
+            raise LinkError(f"the QEMU image stopped listening: {error}") from error
+
+    def _read(self, count: int) -> bytes:
+        stdout = self.process.stdout
+        assert stdout is not None
+        data = b""
+        while len(data) < count:
+            ready, _, _ = select.select([stdout], [], [], ANSWER_TIMEOUT_S)
+            piece = os.read(stdout.fileno(), count - len(data)) if ready else b""
+            if not piece:
+                raise LinkError(f"the QEMU image did not answer within {ANSWER_TIMEOUT_S} s")
+            data += piece
+        return data
+
+    def step_serial(self, data: bytes, tick: int) -> bytes:
+        """One tick (``tick`` is the image's own count of ticks); its frames out."""
+        self._send(b"T" + len(data).to_bytes(2, "little") + data)
+        head = self._read(2)
+        if head[:1] != b"R":
+            raise LinkError(f"the QEMU image answered {head!r}")
+        out = self._read(head[1])
+        raw = self._read(_DECISION_BYTES)
+        d = self.decision
+        d.steering_cdeg, d.speed_mmps, d.distance_mm, d.bearing = (
+            int.from_bytes(raw[i : i + 4], "little", signed=True) for i in range(0, 16, 4)
+        )
+        d.mode, d.class_id, d.faults = raw[16], raw[17], raw[19]
+        d.policy_class = int.from_bytes(raw[18:19], "little", signed=True)
+        return out
+
+    def step(self, frames: Sequence[Frame], tick: int) -> list[tuple[int, bytes]]:
+        raise LinkError("the PIL image speaks the serial protocol: use --link serial")
+
+    @property
+    def rejected(self) -> dict[str, int]:
+        return {}
+
+    def set_long_loops(self, count: int) -> None:
+        """Lockstep has no long loops; the image is not told."""
