@@ -320,17 +320,19 @@ def run_oracle(
     return total
 
 
-def compare_trials(trials: int, world: str = "free", obstacles: int = 50) -> tuple[int, int, int]:
-    """Lockstep trials run by the Python step and by the C step (``--firmware host``) over CAN.
+def compare_trials(
+    trials: int, link: str = "can", firmware: str = "host", world: str = "free", obstacles: int = 50
+) -> tuple[int, int, int]:
+    """Lockstep trials run by the Python step and by the C step (``firmware``: host or qemu-m4) over ``link``.
 
     Returns (trials, trials whose commands differ at some tick or whose success differs, ticks).
     """
     differing = ticks = 0
     for seed in range(trials):
-        spec = TrialSpec(world, obstacles, seed, "can")
-        model, firmware = run_lockstep(spec, TablePolicy()), run_lockstep(replace(spec, firmware="host"), TablePolicy())
+        spec = TrialSpec(world, obstacles, seed, link)
+        model, target = run_lockstep(spec, TablePolicy()), run_lockstep(replace(spec, firmware=firmware), TablePolicy())
         ticks += len(model["_commands"])
-        same = model["_commands"] == firmware["_commands"] and model["reached_goal"] == firmware["reached_goal"]
+        same = model["_commands"] == target["_commands"] and model["reached_goal"] == target["reached_goal"]
         differing += not same
     return trials, differing, ticks
 
@@ -343,6 +345,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="write the result as JSON")
     parser.add_argument("--trials", type=int, default=0, help="also N Free-50 bench trials, C vs Python (default 0)")
     parser.add_argument("--link", choices=("can", "serial"), default="can", help="the protocol (default can)")
+    parser.add_argument("--trials-firmware", choices=("host", "qemu-m4"), default="host",
+                        help="the trials' C step: host (SIL) or qemu-m4 (PIL, serial) (default host)")  # fmt: skip
     args = parser.parse_args(argv)
     run: RunFn = _can_run
     if args.link == "serial":
@@ -353,10 +357,11 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="pqlf-oracle-") as folder:
         library = build_library(Path(folder), sanitize=args.sanitize)
         result = run_oracle(args.ticks, args.seed, library, run=run, name=args.link)
-    trials = compare_trials(args.trials) if args.trials > 0 else (0, 0, 0)
+    trials = compare_trials(args.trials, args.link, args.trials_firmware) if args.trials > 0 else (0, 0, 0)
     seconds = time.perf_counter() - started
     if args.trials > 0:
-        print(f"bench trials (free50, lockstep, CAN): {trials[0]} run, {trials[2]} ticks, {trials[1]} differing")
+        print(f"bench trials (free50, lockstep, {args.link}, {args.trials_firmware}): {trials[0]} run, "
+              f"{trials[2]} ticks, {trials[1]} differing")  # fmt: skip
     print(f"C step vs Python Controller ({args.link}): {result.ticks} ticks, {result.frames} frames out, "
           f"{result.differing_bytes} differing bytes ({seconds:.0f} s); rejected {result.rejected}")  # fmt: skip
     if result.first_difference:

@@ -44,7 +44,8 @@ def test_seeded_faulty_traffic_is_byte_identical(library: Path) -> None:
     result = run_oracle(30_000, seed=1, library=library)
     assert result.differing_bytes == 0, result.first_difference
     assert result.ticks == 30_000 and result.frames > 30_000
-    assert set(result.rejected) == set(REJECT_REASONS)  # every check of the step was exercised
+    can_reasons = REJECT_REASONS[: REJECT_REASONS.index("garbage")]  # the serial protocol's come after
+    assert set(result.rejected) == set(can_reasons)  # every check of the CAN step was exercised
 
 
 def test_every_mode_occurs_in_the_traffic() -> None:
