@@ -70,3 +70,21 @@ def test_the_sil_controller_is_the_c_step(tmp_path: Path) -> None:
         assert controller.firmware.state.rx_ticks == 1
     finally:
         link.close()
+
+
+def test_the_fixed_policy_needs_a_library_with_the_kernel(library: Path, kernel_export: Path, tmp_path: Path) -> None:
+    from controller.firmware import make_controller
+    from controller.links.can_link import CanLink
+    from controller.loop import ControllerConfig
+    from controller.policies import make_policy
+    from export.controller_sil import build_library
+
+    policy, config = make_policy("fixed", kernel_export), ControllerConfig(goal_ne=(1.0, 1.0))
+    link = CanLink.open(channel="sil-kernel")
+    try:
+        with pytest.raises(ValueError, match="without the kernel"):
+            make_controller("host", link, policy, config, library=library)
+        with_kernel = build_library(tmp_path / "k", kernel_artifacts=kernel_export)
+        assert isinstance(make_controller("host", link, policy, config, library=with_kernel), FirmwareController)
+    finally:
+        link.close()
