@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import binascii
 import re
 import shutil
 from collections.abc import Sequence
@@ -171,6 +172,8 @@ def _tables(crc_table: Sequence[int]) -> list[str]:
         *c_array("int16_t", "pqlf_class_cdeg", goal.TABLE_ANGLE_CDEG),
         "/* CRC-8/SAE-J1850 (poly 0x1D) */",
         *c_array("uint8_t", "pqlf_crc8_table", crc_table),
+        "/* CRC-16/CCITT-FALSE (poly 0x1021): the register after one byte from 0 */",
+        *c_array("uint16_t", "pqlf_crc16_table", [binascii.crc_hqx(bytes([b]), 0) for b in range(256)]),
     ]
 
 

@@ -8,6 +8,7 @@
  */
 #include <string.h>
 
+#define PQLF_CONTROLLER_IMPLEMENTATION
 #include "pqlf_controller.h"
 #include "pqlf_controller_internal.h"
 
@@ -46,15 +47,10 @@ static int64_t find_sync(const stream *b, uint32_t from, uint32_t to)
     return -1;
 }
 
-/* CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF). */
+/* CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF), a table byte at a time. */
 static uint16_t crc16_update(uint16_t crc, uint8_t byte)
 {
-    int k;
-    crc ^= (uint16_t)(byte << 8);
-    for (k = 0; k < 8; ++k) {
-        crc = (uint16_t)(crc & 0x8000u ? ((uint32_t)crc << 1) ^ 0x1021u : (uint32_t)crc << 1);
-    }
-    return crc;
+    return (uint16_t)(((uint32_t)crc << 8) ^ pqlf_crc16_table[((crc >> 8) ^ byte) & 0xFFu]);
 }
 
 /* Whether the frame of `total` bytes at `start` has a good CRC over LEN, TYPE, SEQ and the payload. */
