@@ -8,19 +8,23 @@ Examples::
     python -m hil --link mavlink --realtime --trials 1
     python -m hil --fault-matrix --json build/hil/fault_matrix.json
 
-Exit status 0 when every trial ran (whatever its outcome), 1 when a model or link
-cannot be opened, 2 for bad arguments. ``--fault-matrix``: 0 when every row passes, 1 when
+Exit status 0 when every trial ran and the share of successful trials is at least
+``--min-success`` (default 0: any outcome), 1 below it or when a model or link cannot be
+opened, 2 for bad arguments. ``--fault-matrix``: 0 when every row passes, 1 when
 one fails (see ``python -m hil.fault_matrix --help``).
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-from controller.cli_args import output_dir, output_file
+from controller.cli_args import HelpFormatter, add_verbosity, finite_float, output_dir, output_file, setup_logging
 from controller.errors import LinkError, ModelError
 from controller.policies import DEFAULT_MODEL_DIR, POLICY_NAMES, make_policy
 from hil import fault_matrix
@@ -33,13 +37,15 @@ from hil.trial import DEFAULT_STEP_LIMIT
 from hil.wiring import LINK_KINDS
 from sim_stub.maps import OBSTACLE_COUNTS, MapType
 
+log = logging.getLogger("hil")  # not __name__: that is "__main__" under python -m
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m hil",
         description=__doc__.split("\n\n")[0],
         epilog="fault spec:\n" + (faults_module.__doc__ or "").split("\n\n", 1)[1].split("\n\nSeeded")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     add = parser.add_argument
     add("--world", choices=[m.value for m in MapType], default="free", help="map type (default free)")
@@ -49,7 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     add("--seed", type=int, default=0, metavar="N", help="first scenario seed; also seeds the faults (default 0)")
     add("--link", choices=LINK_KINDS, default="can",
         help="can: python-can virtual; serial: a pty pair; mavlink: UDP on 127.0.0.1 (default can)")  # fmt: skip
-    add("--policy", choices=POLICY_NAMES, default="table", help="controller policy (default table)")
+    add("--policy", choices=POLICY_NAMES, default="fixed",
+        help="controller policy (default fixed: the fixed-point network the firmware runs)")  # fmt: skip
     add("--model", type=Path, default=DEFAULT_MODEL_DIR, metavar="DIR",
         help=f"artefacts folder for mlp/fixed/onnx (default {DEFAULT_MODEL_DIR})")  # fmt: skip
     add("--realtime", action="store_true",
@@ -66,11 +73,14 @@ def build_parser() -> argparse.ArgumentParser:
     add("--firmware", choices=BENCH_FIRMWARE, default="python",
         help="the controller step: python (the model), host (the C step through ctypes; CAN or serial) or "
         "qemu-m4 (the C step on QEMU's Cortex-M4 over its UART; serial, table); lockstep (default python)")  # fmt: skip
+    add("--min-success", type=finite_float(0.0, 1.0), default=0.0, metavar="FRACTION",
+        help="exit 1 when fewer than this share of trials succeed, e.g. 1.0: all (default 0: any outcome)")  # fmt: skip
     add("--no-progress", action="store_true", help="no progress bar (there is one only on a terminal anyway)")
     add("--fault-matrix", action="store_true",
         help="instead of trials: every fault kind x link (can, serial, mavlink) in lockstep, a PASS/FAIL row each "
         "(ticks to STOP, to resume, escapes); --json is its report (default build/hil/fault_matrix.json), "
         "--seed its seed")  # fmt: skip
+    add_verbosity(parser)
     return parser
 
 
@@ -97,26 +107,65 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    setup_logging(args.verbosity)
     if args.fault_matrix:
         return fault_matrix.main(["--seed", str(args.seed), *(["--json", str(args.json)] if args.json else [])])
     try:
         options = options_from_args(args)
     except ValueError as error:
-        print(f"error: {error}", file=sys.stderr)
+        log.error("%s", error)
         return 2
     try:
         policy = make_policy(args.policy, args.model)
         report = run_bench(options, policy)
-    except (ModelError, LinkError) as error:
-        print(f"error: {error}", file=sys.stderr)
+    except ModelError as error:
+        log.error("%s (`make export` builds the artefacts; --policy table needs none)", error)
+        return 1
+    except LinkError as error:
+        log.error("%s", error)
         return 1
     except OSError as error:  # an output failed after the check (disk full, a folder removed)
-        print(f"error: cannot write {error.filename or 'an output'}: {error.strerror or error}", file=sys.stderr)
+        log.error("cannot write %s: %s", error.filename or "an output", error.strerror or error)
         return 1
     print(table(report), flush=True)
+    for line in explain(report, options):
+        print(line, flush=True)
+    for trial in report["trials"]:
+        recorded = f", CAN recording {trial['record']}" if trial.get("record") else ""
+        log.info("%s: trace %s%s", trial["scenario"], trial["trace"], recorded)
     if args.json is not None:
-        print(f"wrote {args.json}", flush=True)
-    return 0
+        log.info("wrote %s", args.json)
+    return success_status(report["aggregate"], args.min_success)
+
+
+def explain(report: dict[str, Any], options: BenchOptions) -> list[str]:
+    """What the table's ``stops`` column counts, and where its STOPs came from."""
+    reasons: Counter[str] = Counter()
+    for trial in report["trials"]:
+        reasons.update({k: v for k, v in trial["controller"]["failsafe"].items() if ":" in k})
+    if not reasons:
+        return []
+    top = ", ".join(f"{reason} {count}" for reason, count in reasons.most_common(4))
+    lines = [f"stops: STOP events (the failsafe: a sensor missing, stale or implausible), by reason: {top}"]
+    if not options.faults.rules:
+        dropout = options.plant.sonar.dropout_prob
+        lines.append(
+            f"  no fault was injected: the plant's sonars drop a reading with probability {dropout:g} each "
+            "(sim_stub SonarConfig.dropout_prob), sent as 0xFFFF 'no measurement'; the controller stops "
+            "for that tick and resumes on the next good one"
+        )
+    return lines
+
+
+def success_status(aggregate: dict[str, Any], min_success: float) -> int:
+    """1 (and why, on stderr) when the trials' success rate is below ``min_success``, else 0."""
+    rate = aggregate["success_rate"] or 0.0
+    if rate >= min_success:
+        return 0
+    log.error(
+        "%d/%d trials succeeded, below --min-success %g", aggregate["successes"], aggregate["trials"], min_success
+    )
+    return 1
 
 
 if __name__ == "__main__":

@@ -74,9 +74,10 @@ class ClassActions(gym.Wrapper[Observation, int, Observation, Action]):
     """
 
     def __init__(self, env: NavEnv, execution: Execution | None = None) -> None:
-        super().__init__(env)
+        # gymnasium 1.x types Wrapper.env with the wrapper's own (obs, action) types, not the wrapped env's
+        super().__init__(env)  # type: ignore[arg-type]
         self.execution = execution or Execution()
-        self.action_space = spaces.Discrete(NUM_CLASSES)
+        self.action_space = spaces.Discrete(NUM_CLASSES)  # type: ignore[assignment]
         self._previous_cdeg = 0
         self._bearing = 0
 
@@ -89,7 +90,9 @@ class ClassActions(gym.Wrapper[Observation, int, Observation, Action]):
 
     def _integer_bearing(self, info: dict[str, Any]) -> int:
         north, east, heading = info["pose_neh"]
-        goal = self.nav.plant.scenario.goal
+        plant = self.nav.plant
+        assert plant is not None, "info comes from a reset or a step: the plant exists"
+        goal = plant.scenario.goal
         goal_mm = position_mm(float(goal[0]), float(goal[1]))
         return goal_geometry(*position_mm(north, east), heading_units(heading), goal_mm)[1]
 
@@ -101,7 +104,8 @@ class ClassActions(gym.Wrapper[Observation, int, Observation, Action]):
     def step(self, action: int) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
         steering, speed = execute_class(int(action), self._bearing, self._previous_cdeg, self.execution)
         self._previous_cdeg = steering
-        obs, reward, terminated, truncated, info = self.env.step(np.array([steering / 100, speed / MM_PER_M]))
+        command = np.array([steering / 100, speed / MM_PER_M])
+        obs, reward, terminated, truncated, info = self.env.step(command)  # type: ignore[arg-type]
         self._bearing = self._integer_bearing(info)
         return obs, float(reward), terminated, truncated, info
 
@@ -201,6 +205,6 @@ def progress_bar(total: int, initial: int, desc: str, mode: str = "auto") -> Any
     """A tqdm bar on stderr when it is a terminal (``mode`` "auto"), always ("on") or never ("off")."""
     if mode == "off" or (mode == "auto" and not sys.stderr.isatty()):
         return None
-    from tqdm import tqdm
+    from tqdm import tqdm  # type: ignore[import-untyped]
 
     return tqdm(total=total, initial=initial, unit="ep", desc=desc, file=sys.stderr)
