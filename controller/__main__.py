@@ -25,10 +25,11 @@ from typing import Any, Final
 from controller import links
 from controller.cli_args import HelpFormatter, bounded_int, finite_float, output_file
 from controller.errors import LinkError, ModelError
+from controller.firmware import DEFAULT_LIBRARY, FIRMWARE_CHOICES, make_controller
 from controller.link import Link
 from controller.loop import Controller, ControllerConfig, LoopStats, MonotonicClock, run_loop
 from controller.messages import RANGE_MAX_CM, Mode, SteeringCommand
-from controller.policies import DEFAULT_MODEL_DIR, DEFAULT_POLICY, POLICY_NAMES, make_policy
+from controller.policies import DEFAULT_MODEL_DIR, DEFAULT_POLICY, POLICY_NAMES, Policy, make_policy
 from controller.replay import REPLAY_SCHEME, open_replay
 from controller.sensor_state import DEFAULT_MAX_RANGE_CM
 from controller.steering import DEFAULT_THRESHOLD_CM
@@ -100,6 +101,20 @@ def build_parser() -> argparse.ArgumentParser:
         choices=POLICY_NAMES,
         default=DEFAULT_POLICY,
         help=f"decision backend (default {DEFAULT_POLICY}: the fixed-point reference the firmware runs)",
+    )
+    add(
+        "--firmware",
+        choices=FIRMWARE_CHOICES,
+        default="python",
+        help="the step: python (this model) or host (the C step, export/c/pqlf_controller.c, run through "
+        "ctypes; CAN or binary serial links, table or fixed policy; build it with `make sil-lib`) (default python)",
+    )
+    add(
+        "--firmware-lib",
+        type=Path,
+        default=DEFAULT_LIBRARY,
+        metavar="FILE",
+        help=f"the C step's shared library for --firmware host (default {DEFAULT_LIBRARY})",
     )
     add(
         "--model",
@@ -295,10 +310,17 @@ def run(args: argparse.Namespace) -> int:
         link.close()
         print(f"error: cannot write the trace {args.trace}: {error.strerror or error}", file=sys.stderr)
         return 1
+    try:
+        controller = _controller(args, link, policy, config, trace)
+    except ValueError as error:  # --firmware host: not this link or policy, or no library
+        link.close()
+        if trace is not None:
+            trace.close()
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     stop = _StopFlag()
     previous = {sig: signal.signal(sig, stop.handle) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        controller = Controller(link, policy, config, trace)
         stats, stop_sent = _loop(controller, args, stop)
     finally:
         for sig, handler in previous.items():
@@ -316,6 +338,13 @@ def run(args: argparse.Namespace) -> int:
     for failure in failures:
         print(f"error: {failure}", file=sys.stderr)
     return 1 if failures else 0
+
+
+def _controller(
+    args: argparse.Namespace, link: Link[Any], policy: Policy, config: ControllerConfig, trace: Trace | None
+) -> Controller:
+    """The Python step, or the C step of ``--firmware-lib`` when ``--firmware host``."""
+    return make_controller(args.firmware, link, policy, config, trace, args.firmware_lib)
 
 
 def _trace_failure(trace: Trace) -> list[str]:

@@ -31,6 +31,7 @@ from hil import fault_matrix
 from hil import faults as faults_module
 from hil.bench import BenchOptions, run_bench, table
 from hil.faults import FaultConfig
+from hil.firmware_step import BENCH_FIRMWARE
 from hil.recording import check_record_path
 from hil.trial import DEFAULT_STEP_LIMIT
 from hil.wiring import LINK_KINDS
@@ -69,6 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
     add("--trace-dir", type=output_dir, metavar="DIR",
         help="controller traces, one JSONL per trial (default: <json stem>.traces/ or build/hil/traces/)")  # fmt: skip
     add("--plot", type=output_dir, metavar="DIR", help="draw each trial's map, obstacles and path as PNG")
+    add("--firmware", choices=BENCH_FIRMWARE, default="python",
+        help="the controller step: python (the model), host (the C step through ctypes; CAN or serial) or "
+        "qemu-m4 (the C step on QEMU's Cortex-M4 over its UART; serial, table); lockstep (default python)")  # fmt: skip
     add("--min-success", type=finite_float(0.0, 1.0), default=0.0, metavar="FRACTION",
         help="exit 1 when fewer than this share of trials succeed, e.g. 1.0: all (default 0: any outcome)")  # fmt: skip
     add("--no-progress", action="store_true", help="no progress bar (there is one only on a terminal anyway)")
@@ -84,6 +88,10 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
     """Raises ``ValueError`` for inconsistent arguments."""
     if args.trials < 1 or args.obstacles < 0 or args.steps < 1 or args.seed < 0:
         raise ValueError("--trials and --steps must be positive, --obstacles and --seed non-negative")
+    if args.firmware != "python" and (args.realtime or args.link not in ("can", "serial")):
+        raise ValueError("--firmware host runs the C step in lockstep over --link can or serial")
+    if args.firmware == "qemu-m4" and (args.link != "serial" or args.policy != "table"):
+        raise ValueError("--firmware qemu-m4 runs the table policy over --link serial")
     if args.record is not None:
         check_record_path(args.record)
         if args.link != "can":
@@ -93,6 +101,7 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
         policy=args.policy, realtime=args.realtime, step_limit=args.steps,
         faults=FaultConfig.parse(args.faults, args.seed), json_path=args.json, record_path=args.record,
         trace_dir=args.trace_dir, plot_dir=args.plot, progress=False if args.no_progress else None,
+        firmware=args.firmware, model_dir=args.model,
     )  # fmt: skip
 
 

@@ -1,0 +1,76 @@
+"""Build the C controller step for the host (software in the loop): a shared library for ctypes.
+
+:func:`build_library` writes the step's sources (``export.controller_codegen``) and compiles them
+with the project's strict host flags (``export.host_c``), optionally under ASan/UBSan or with the
+fixed-point kernel of an export folder; ``controller.firmware`` loads it.
+
+``python -m export.controller_sil --out build/firmware/sil [--kernel build/artifacts]`` (``make sil-lib``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Final
+
+from controller.errors import ExportError
+from controller.files import write_text_atomic
+from controller.firmware import DEFAULT_LIBRARY
+from export.build import arm_compile, arm_link
+from export.c_codegen import static_source
+from export.controller_codegen import EXAMPLE, PIL_MAIN, copy_kernel, write_controller_sources
+from export.host_c import compile_host
+
+LIBRARY: Final = "libpqlf_controller.so"
+DEFAULT_OUT: Final = DEFAULT_LIBRARY.parent
+
+
+def build_library(out: Path, *, sanitize: bool = False, kernel_artifacts: Path | None = None) -> Path:
+    """The step's sources into ``out`` and ``out/libpqlf_controller.so`` built from them.
+
+    With ``kernel_artifacts`` (an export folder) the exported fixed-point kernel is linked in
+    (``PQLF_CONTROLLER_KERNEL``). Raises :class:`~controller.errors.ExportError` when gcc fails.
+    """
+    sources = write_controller_sources(out)
+    c_files = [path for path in sources if path.suffix == ".c" and path.name not in (EXAMPLE, PIL_MAIN)]
+    if kernel_artifacts is not None:
+        c_files = [*(path for path in c_files if path.name != "pqlf_controller.c"), *copy_kernel(kernel_artifacts, out)]
+    return compile_host(c_files, out / LIBRARY, include=[out], sanitize=sanitize, shared=True)
+
+
+PIL_CPU: Final = "cortex-m4"
+_PIL_UNITS: Final = ("startup.c", "pqlf_dbc.c", "pqlf_controller.c", "pqlf_controller_serial.c", PIL_MAIN)
+
+
+def build_pil_image(out: Path) -> Path:
+    """The bare-metal Cortex-M4 image for QEMU mps2-an386 that runs the step in lockstep over UART0.
+
+    Raises :class:`~controller.errors.ExportError` when the ARM toolchain is missing or fails.
+    """
+    write_controller_sources(out)
+    for name in ("startup.c", "semihost.h", "mps2.ld"):
+        write_text_atomic(out / name, static_source(name))
+    objects = [arm_compile(out, out, PIL_CPU, name) for name in _PIL_UNITS]
+    return arm_link(out, objects, out / "pqlf_controller_pil.elf", PIL_CPU)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m export.controller_sil", description=__doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--out", type=Path, default=Path("build/firmware/sil"), help="folder (default build/firmware/sil)"
+    )
+    parser.add_argument("--kernel", type=Path, metavar="DIR", help="link in the kernel exported to DIR (fixed policy)")
+    parser.add_argument("--sanitize", action="store_true", help="build with ASan/UBSan")
+    args = parser.parse_args(argv)
+    try:
+        library = build_library(args.out, sanitize=args.sanitize, kernel_artifacts=args.kernel)
+    except (ExportError, OSError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 1
+    print(f"wrote {library}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
