@@ -90,6 +90,8 @@ class PlannerConfig:
     """... for this many ticks."""
     mark_radius_m: float = ROBOT_RADIUS_M + 0.2
     check_ahead_m: float = 1.2
+    static_echo_m: float = 0.15
+    """An echo this near a static box is the map's, not a moving obstacle's: it is not marked."""
     wait_ticks: int = 20
     local_window_m: float = 2.5
 
@@ -144,6 +146,8 @@ class ReplanningNavigator(Navigator):
             a = obs.heading_rad + angle
             p = np.array([obs.position_ne[0] + d * math.cos(a), obs.position_ne[1] + d * math.sin(a)])
             i0, j0 = self.grid.cell_of(p)
+            if self.grid.clearance[i0, j0] < c.static_echo_m:
+                continue  # the static map explains this echo: marking it would block the path along every wall
             span = math.ceil(c.mark_radius_m / self.grid.cell_m)
             ni, nj = self.grid.shape
             for i in range(max(0, i0 - span), min(ni, i0 + span + 1)):
@@ -196,11 +200,14 @@ class ReplanningNavigator(Navigator):
         left, front, right = obs.ranges_cm
         limit, steering = self.config.guard_cm, command.steering_deg
         if front < limit:
-            return Command(steering if steering else 45.0, 0.0)
-        if left < limit / 2 and steering <= 0.0:
-            return Command(45.0, 0.0)
-        if right < limit / 2 and steering >= 0.0:
-            return Command(-45.0, 0.0)
+            if abs(steering) >= 20.0:
+                return Command(steering, 0.0)
+            return Command(45.0 if right >= left else -45.0, 0.0)
+        # A disc turns on the spot without touching anything: a near side only stops driving towards it (it
+        # used to force a turn away, which fought the pursuit's turn back every other tick: a livelock).
+        toward_near_side = (left < limit / 2 and steering <= 0.0) or (right < limit / 2 and steering >= 0.0)
+        if toward_near_side and command.speed_mps > 0.0 and abs(steering) < 20.0:
+            return Command(45.0 if left < right else -45.0, 0.0)
         return command
 
     def _local_detour(self, cell: tuple[int, int], k: int, blocked: int) -> None:
