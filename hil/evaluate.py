@@ -34,11 +34,12 @@ import csv
 import functools
 import io
 import json
+import math
 import os
 import shutil
 import subprocess
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -53,43 +54,45 @@ from controller.policies import FixedPointPolicy, Policy, TablePolicy
 from controller.steering import NUM_CLASSES
 from hil import baselines as bl
 from hil import figures
+from hil import paper_stats as ps
 from hil import paper_tables as pt
 from hil.lockstep import ControllerRun, drive_controller
-from hil.paper_tables import BASELINES, CONFIGS, METHODS, done_when, metric_table
+from hil.paper_stats import done_when
+from hil.paper_tables import BASELINES, CONFIGS, METHODS, metric_table
+from hil.paper_training import (
+    FULL,
+    QUICK,
+    Budget,
+    regular100_curves,
+    sensitivity_defaults,
+    sensitivity_variants,
+    train_models,
+    training_jobs,
+)
 from hil.paper_values import TABLE2_MOVING_COST, TABLE3_DETOUR_PCT, TABLE4_TIME_S, TABLE5_SUCCESS_PCT
-from hil.trial import controller_config
+from hil.progress import Progress
+from hil.trial import GridSteps, controller_config, detour_pct, grid_steps
 from sim_stub import TICK_S, Plant, Scenario
 
 __all__ = ["BASELINES", "CONFIGS", "METHODS", "Trial", "TrialResult", "done_when", "drive", "metric_table",
            "run_trial", "run_trials"]  # fmt: skip
 
-CLASS_METHODS: Final = ("table", "mlp", "ql", "pqlf")
+ABLATED: Final = "-ablated"
+"""Suffix of a learned method run without the table fallback (``ControllerConfig(arbitrate=False)``)."""
+CLASS_METHODS: Final = ("table", "mlp", "ql", "pqlf", *(f"{m}{ABLATED}" for m in pt.LEARNED))
 """The methods that run through the controller; the others are navigators."""
 NETWORK_FOLDERS: Final = {"mlp": "perceptron", "pqlf": "pqlf"}
 """Where each network method's model lives under the models folder."""
+SEED_RANGES: Final = {"development": 10_000, "evaluation": 0, "confirmation": 20_000}
+"""First scenario seed of each range; trial k of a configuration uses first + k. Development and tuning use
+only the development range; nothing is chosen on the evaluation or confirmation seeds."""
+CONFIRM_METHODS: Final = ("table", "pqlf", *(f"{m}{ABLATED}" for m in pt.LEARNED))
+"""The methods of the confirmation run (the claim's): on the nine configurations, confirmation seeds."""
 
 UNSEEN: Final = ("random", 125)
 """Fig. 12's unseen environment: an obstacle count no method was trained on."""
 SENSITIVITY_CONFIG: Final = ("regular", 100)
 """The paper's Table 12 environment."""
-
-
-@dataclass(frozen=True)
-class Budget:
-    """How much is trained and run: the full evaluation or ``--quick``."""
-
-    trials: int
-    max_ticks: int
-    perceptron_epochs: int
-    ql_episodes: int
-    pqlf_episodes: int
-    train_max_steps: int
-
-
-FULL: Final = Budget(trials=30, max_ticks=3000, perceptron_epochs=1000, ql_episodes=600, pqlf_episodes=400,
-                     train_max_steps=1000)  # fmt: skip
-QUICK: Final = Budget(trials=1, max_ticks=500, perceptron_epochs=20, ql_episodes=9, pqlf_episodes=2,
-                      train_max_steps=150)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -102,7 +105,7 @@ class Trial:
     """Folder with perceptron/model.json, ql/qtable.json, pqlf/model.json."""
     max_ticks: int = 3000
     variant: str = ""
-    """A sensitivity variant's name ("" for the main models)."""
+    """A sensitivity variant's name, "confirm" for the confirmation run ("" for the main runs)."""
 
 
 @dataclass
@@ -127,6 +130,12 @@ class TrialResult:
     """... and on which the executed class differed from the table's."""
     class_pairs: tuple[int, ...] = field(default=(), repr=False)
     """Class methods: 8 × 8 counts (table class, executed class), row-major."""
+    overrides: int = 0
+    """Class methods: ticks on which the controller's arbitration overrode the policy's class."""
+    grid_steps: int = 0
+    """The run on the 4-connected grid (``hil.trial.grid_steps``): steps, Manhattan cells, A* steps."""
+    grid_manhattan: int = 0
+    grid_astar: int = 0
 
     @property
     def moving_cost(self) -> float:
@@ -134,7 +143,18 @@ class TrialResult:
 
     @property
     def detour_pct(self) -> float:
-        return 100.0 * (self.travelled_m - self.shortest_m) / self.shortest_m
+        """Against the shortest path to the goal circle (the bench's function)."""
+        value = detour_pct(self.travelled_m, self.shortest_m)
+        return math.nan if value is None else value
+
+    @property
+    def moving_cost_grid(self) -> float:
+        return math.nan if self.grid_manhattan <= 0 else self.grid_steps / self.grid_manhattan
+
+    @property
+    def detour_grid_pct(self) -> float:
+        value = GridSteps(self.grid_steps, self.grid_manhattan, self.grid_astar).detour_pct
+        return math.nan if value is None else value
 
 
 def fixed_point_model(folder: Path) -> FixedPointModel:
@@ -168,6 +188,7 @@ def prepare_fixed_point(models: Path, sensitivity: bool) -> None:
 @functools.lru_cache(maxsize=32)
 def shipped_policy(method: str, models: Path) -> Policy:
     """The shipped policy backend of a class method (stateless, so kept per worker process)."""
+    method = method.removesuffix(ABLATED)
     if method == "table":
         return TablePolicy()
     if method in NETWORK_FOLDERS:
@@ -218,136 +239,59 @@ def run_trial(trial: Trial) -> TrialResult:
     """One seeded trial (see the module docstring)."""
     scenario = Scenario.generate(trial.map_type, trial.n_obstacles, trial.seed)
     pairs: tuple[int, ...] = ()
+    overrides = 0
     if trial.method in CLASS_METHODS:
-        run = run_controller(scenario, shipped_policy(trial.method, Path(trial.models)), trial.max_ticks)
+        policy = shipped_policy(trial.method, Path(trial.models))
+        run = run_controller(scenario, policy, trial.max_ticks, arbitrate=not trial.method.endswith(ABLATED))
         plant, spent_ns = run.plant, run.compute_ns
         pairs = tuple(int(v) for v in run.class_pairs.ravel())
+        overrides = sum(run.controller.overrides.values())
     else:
         plant, spent_ns = drive(scenario, make_navigator(trial.method), trial.max_ticks)
     counts = np.reshape(pairs, (NUM_CLASSES, NUM_CLASSES)) if pairs else np.zeros((NUM_CLASSES, NUM_CLASSES))
     blocked = int(counts[1:].sum())
     deviating = int(counts.sum() - np.trace(counts))
     at_goal = plant.at_goal()
+    grid = grid_steps(scenario, plant.trajectory[:, 1:3])
     return TrialResult(trial.method, f"{trial.map_type}{trial.n_obstacles}", trial.seed, at_goal and not plant.collided,
                        at_goal, plant.collisions_static > 0, plant.collisions_dynamic > 0, plant.ticks,
                        plant.distance_m, scenario.manhattan_m, scenario.straight_m, scenario.shortest_m,
-                       spent_ns / 1e9 / max(plant.ticks, 1), trial.variant, blocked, deviating, pairs)  # fmt: skip
+                       spent_ns / 1e9 / max(plant.ticks, 1), trial.variant, blocked, deviating, pairs, overrides,
+                       grid.steps, grid.manhattan, grid.astar)  # fmt: skip
 
 
-def run_trials(trials: Sequence[Trial], executor: Executor | None = None, workers: int = 2) -> list[TrialResult]:
+def run_trials(trials: Sequence[Trial], executor: Executor | None = None, workers: int = 2,
+               progress: Progress | None = None) -> list[TrialResult]:  # fmt: skip
     """All trials, in order, through ``executor`` (a process pool of ``workers`` by default)."""
     if executor is not None:
-        return list(executor.map(run_trial, trials, chunksize=4))
+        return _collect(executor.map(run_trial, trials, chunksize=4), progress)
     if workers <= 1:
-        return [run_trial(t) for t in trials]
+        return _collect(map(run_trial, trials), progress)
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(run_trial, trials, chunksize=4))
+        return _collect(pool.map(run_trial, trials, chunksize=4), progress)
+
+
+def _collect(results: Iterable[TrialResult], progress: Progress | None) -> list[TrialResult]:
+    out = []
+    for result in results:
+        out.append(result)
+        if progress is not None:
+            progress.update()
+    return out
+
+
+DERIVED: Final = ("moving_cost", "detour_pct", "moving_cost_grid", "detour_grid_pct")
 
 
 def results_csv(results: Sequence[TrialResult]) -> str:
     out = io.StringIO()
     w = csv.writer(out, lineterminator="\n")
     names = [k for k in (asdict(results[0]) if results else {}) if k != "class_pairs"]
-    w.writerow([*names, "moving_cost", "detour_pct"])
+    w.writerow([*names, "cause", *DERIVED])
     for r in results:
         row = asdict(r)
-        w.writerow([*(row[k] for k in names), f"{r.moving_cost:.6f}", f"{r.detour_pct:.6f}"])
+        w.writerow([*(row[k] for k in names), ps.cause(r), *(f"{getattr(r, k):.6f}" for k in DERIVED)])
     return out.getvalue()
-
-
-# --- training the learned methods ----------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class TrainJob:
-    algo: str
-    """"ql" or "pqlf"."""
-    out: str
-    """Folder the model (and its curves) go to."""
-    seed: int
-    episodes: int
-    max_steps: int
-    perceptron: str = ""
-    overrides: tuple[tuple[str, float], ...] = ()
-    """PQLF hyperparameters changed from the defaults (sensitivity variants)."""
-
-
-def train_job(job: TrainJob) -> dict[str, Any]:
-    """Train one model into ``job.out``; returns its summary (wall seconds included)."""
-    from controller.mlp import DenseReluNetwork
-    from training import pqlf, qlearning
-    from training.rl_common import write_curves
-
-    started = time.perf_counter()
-    out = Path(job.out)
-    if job.algo == "ql":
-        ql_cfg = replace(qlearning.QLearningConfig(), episodes=job.episodes, max_steps=job.max_steps)
-        ql_state = qlearning.train(ql_cfg, job.seed)
-        ql_state.table.save(out / "qtable.json")
-        write_curves(ql_state.history, out, "Q-learning")
-        history = ql_state.history
-    else:
-        pq_cfg = replace(pqlf.PqlfConfig(), episodes=job.episodes, max_steps=job.max_steps, **dict(job.overrides))
-        pq_state = pqlf.train(pq_cfg, job.seed, DenseReluNetwork.load(Path(job.perceptron)))
-        network = pqlf.to_network(pq_state.params, pq_state.prior, pq_cfg, job.seed, pq_state.episodes_done)
-        network.save(out / "model.json")
-        write_curves(pq_state.history, out, "PQLF")
-        history = pq_state.history
-    last = history[-50:]
-    return {"algo": job.algo, "out": job.out, "overrides": dict(job.overrides), "episodes": len(history),
-            "seconds": round(time.perf_counter() - started, 1),
-            "last50_success": float(np.mean([r.success for r in last])) if last else None}  # fmt: skip
-
-
-def sensitivity_variants() -> list[tuple[str, tuple[tuple[str, float], ...]]]:
-    """(name, overrides) of every Table 12 value that is not already our default."""
-    from training.pqlf import PqlfConfig
-
-    defaults = sensitivity_defaults()
-    field_of = {"alpha": "learning_rate", "gamma": "gamma", "epsilon": "epsilon"}
-    assert set(field_of) == set(pt.TABLE12_SENSITIVITY) and PqlfConfig
-    return [(pt.variant_name(param, value), ((field_of[param], value),))
-            for param, values in pt.TABLE12_SENSITIVITY.items() for value in values
-            if not np.isclose(value, defaults[param])]  # fmt: skip
-
-
-def sensitivity_defaults() -> dict[str, float]:
-    from training.pqlf import PqlfConfig
-
-    c = PqlfConfig()
-    return {"alpha": c.learning_rate, "gamma": c.gamma, "epsilon": c.epsilon}
-
-
-def train_perceptron_into(folder: Path, epochs: int, seed: int) -> None:
-    """The supervised perceptron with its accuracy history (Fig. 7's data) and plot."""
-    from training.perceptron import PerceptronConfig
-    from training.perceptron import train as train_perceptron
-    from training.report import plot_accuracy, write_history
-
-    result = train_perceptron(replace(PerceptronConfig(), max_epochs=epochs), seed)
-    result.network.save(folder / "model.json")
-    write_history(result.history, folder / "history.csv")
-    plot_accuracy(result.history, folder / "accuracy.png")
-
-
-def train_models(models: Path, budget: Budget, seed: int, workers: int, sensitivity: bool) -> list[dict[str, Any]]:
-    """Perceptron (if missing), then Q-learning, PQLF and the sensitivity variants in parallel jobs."""
-    started = time.perf_counter()
-    perceptron_dir = models / "perceptron"
-    if not (perceptron_dir / "model.json").is_file():
-        train_perceptron_into(perceptron_dir, budget.perceptron_epochs, seed)
-    summaries = [{"algo": "perceptron", "seconds": round(time.perf_counter() - started, 1)}]
-    common = {"seed": seed, "max_steps": budget.train_max_steps, "perceptron": str(perceptron_dir)}
-    jobs = [TrainJob("pqlf", str(models / "pqlf"), episodes=budget.pqlf_episodes, **common)]  # type: ignore[arg-type]
-    if sensitivity:
-        jobs += [TrainJob("pqlf", str(models / "sensitivity" / name / "pqlf"), episodes=budget.pqlf_episodes,
-                          overrides=overrides, **common)  # type: ignore[arg-type]
-                 for name, overrides in sensitivity_variants()]  # fmt: skip
-    jobs.append(TrainJob("ql", str(models / "ql"), episodes=budget.ql_episodes, **common))  # type: ignore[arg-type]
-    if workers <= 1:
-        return summaries + [train_job(j) for j in jobs]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        return summaries + list(pool.map(train_job, jobs))
 
 
 # --- the run ---------------------------------------------------------------------------------------
@@ -362,26 +306,43 @@ def git_commit() -> str:
         return "unknown"
 
 
-def build_trials(methods: Sequence[str], models: Path, budget: Budget, sensitivity: bool) -> list[Trial]:
-    """Main trials (methods × nine configurations), the unseen configuration, the sensitivity variants."""
-    seeds = range(budget.trials)
+def build_trials(methods: Sequence[str], models: Path, budget: Budget, sensitivity: bool,
+                 seed_range: str = "evaluation", confirm: bool = False) -> list[Trial]:  # fmt: skip
+    """Main trials (methods × nine configurations), the unseen configuration, the sensitivity variants, and the
+    confirmation run (variant "confirm") of :data:`CONFIRM_METHODS` on the confirmation seeds."""
+    seeds = range(SEED_RANGES[seed_range], SEED_RANGES[seed_range] + budget.trials)
     trials = [Trial(meth, m, n, s, str(models), budget.max_ticks) for meth in methods for m, n in CONFIGS
               for s in seeds]  # fmt: skip
     trials += [Trial(meth, *UNSEEN, s, str(models), budget.max_ticks) for meth in methods for s in seeds]
     if sensitivity:
         trials += [Trial("pqlf", *SENSITIVITY_CONFIG, s, str(models / "sensitivity" / name), budget.max_ticks, name)
                    for name, _ in sensitivity_variants() for s in seeds]  # fmt: skip
+    if confirm:
+        first = SEED_RANGES["confirmation"]
+        trials += [Trial(meth, m, n, s, str(models), budget.max_ticks, "confirm")
+                   for meth in CONFIRM_METHODS if meth in methods for m, n in CONFIGS
+                   for s in range(first, first + budget.trials)]  # fmt: skip
     return trials
 
 
 def paper_tables(results: Sequence[TrialResult], out: Path, sensitivity: bool) -> list[str]:
     """Tables 2–6, 11, 12 and the outcome breakdown: Markdown sections, CSVs written into ``out``."""
     sections = [pt.failure_table(results)]
+    present = [m for m in METHODS if pt.select(results, m, pt.CONFIG_NAMES)]
+    failed = ps.failures(results, present)
+    write_text_atomic(out / "failures.csv", pt.rows_csv(failed))
+    sections.append(ps.failure_section(failed, present))
     for name, metric, paper, fmt, note in (
-        ("Table 2 — moving cost (travelled / Manhattan)", "moving_cost", TABLE2_MOVING_COST, ".2f",
+        ("Table 2 — moving cost, grid (4-connected steps / Manhattan cells; the paper's)", "moving_cost_grid",
+         TABLE2_MOVING_COST, ".2f", "Mean over successful trials; the robot's cell sequence on the scenario's "
+         "0.2 m grid, a diagonal cell change counting two steps."),
+        ("Table 2b — moving cost, continuous (travelled m / Manhattan m)", "moving_cost", TABLE2_MOVING_COST, ".2f",
          "Mean over successful trials. In continuous space travelled / Manhattan can fall below 1."),
-        ("Table 3 — detour % (vs the shortest collision-free path)", "detour_pct", TABLE3_DETOUR_PCT, ".1f",
-         "Mean over successful trials."),
+        ("Table 3 — detour %, grid ((steps − A* steps) / A* steps; the paper's)", "detour_grid_pct",
+         TABLE3_DETOUR_PCT, ".1f", "Mean over successful trials; 4-connected A* on the grid inflated by the robot "
+         "radius, to the nearest cell touching the goal circle (a run ends on entering it)."),
+        ("Table 3b — detour %, continuous (vs the shortest path to the goal circle)", "detour_pct",
+         TABLE3_DETOUR_PCT, ".1f", "Mean over successful trials; the bench's function (`hil.trial.detour_pct`)."),
         ("Table 4 — computation time per step (s)", "mean_decide_s", TABLE4_TIME_S, ".2e",
          "Mean decision time per 100 ms tick, Python on this machine (the paper: MATLAB); for the class methods "
          "the controller's whole tick (poll, decide, send)."),
@@ -391,6 +352,8 @@ def paper_tables(results: Sequence[TrialResult], out: Path, sensitivity: bool) -
         table = metric_table(results, metric)
         write_text_atomic(out / f"{metric}.csv", pt.table_csv(table))
         sections.append(pt.markdown_table(name, table, paper, fmt, note))
+    sections.append(ps.upper_bound_section(ps.upper_bound(results, present)))
+    sections.append(ps.override_section(results, present))
     text6, rows6 = pt.table6(results)
     write_text_atomic(out / "table6.json", json.dumps(rows6, indent=1, default=float) + "\n")
     text11, rows11 = pt.table11(results)
@@ -403,11 +366,19 @@ def paper_tables(results: Sequence[TrialResult], out: Path, sensitivity: bool) -
     return sections
 
 
+def fig5_curves(models: Path, path: Path, seeds: int = 100) -> None:
+    """Fig. 5: reward per Regular100 training episode, mean ± SD over the training seeds that were trained."""
+    curves = {algo: c for algo in ("ql", "pqlf") if (c := regular100_curves(models, seeds, algo)).size}
+    if curves:
+        figures.curves_mean_sd(curves, path, "Fig. 5 — training reward on Regular100 (mean ± SD over seeds)",
+                               "episode reward")  # fmt: skip
+
+
 def write_figures(results: Sequence[TrialResult], models: Path, out: Path) -> list[str]:
     """Figs. 5, 7, 8 (copied from training) and 9–13 (from the trials) into ``out``; returns the file names."""
     out.mkdir(parents=True, exist_ok=True)
-    for src, name in ((models / "pqlf" / "reward.png", "fig5_reward.png"),
-                      (models / "perceptron" / "accuracy.png", "fig7_accuracy.png"),
+    fig5_curves(models, out / "fig5_reward.png")
+    for src, name in ((models / "perceptron" / "accuracy.png", "fig7_accuracy.png"),
                       (models / "pqlf" / "max_q.png", "fig8_max_q.png")):  # fmt: skip
         if src.is_file():
             shutil.copyfile(src, out / name)
@@ -471,21 +442,29 @@ SETTING_NOTES: Final = """## Where our setting differs from the paper's
 """
 
 
+def claim_lines(checks: dict[str, Any]) -> list[str]:
+    """The headline: each claim's success rates and its two exact tests, named."""
+    lines = []
+    for c in checks.get("claims", []):
+        sa, sb = c["success_a"], c["success_b"]
+        lines.append(f"- success {c['a']} {sa['k']}/{sa['n']} ({100 * sa['rate']:.1f} %) vs {c['b']} {sb['k']}/"
+                     f"{sb['n']} ({100 * sb['rate']:.1f} %): Fisher exact p = {c['fisher_p']:.3g}, Barnard exact "
+                     f"p = {c['barnard_p']:.3g}")  # fmt: skip
+    return lines
+
+
 def report(header: dict[str, Any], sections: Sequence[str], checks: dict[str, Any]) -> str:
     lines = ["# Evaluation", "", f"commit: {header['commit']}", "",
              f"trials per configuration: {header['trials']}; wall time {header['seconds']:.0f} s "
              f"(training {header['train_seconds']:.0f} s, trials {header['trial_seconds']:.0f} s) on "
-             f"{header['workers']} worker(s)", "",
+             f"{header['workers']} worker(s); scenario seeds {header['seeds']}", "",
              "Methods run in-process on the sim_stub plant (not over the bus); the class methods through the "
              "controller with the shipped (fixed-point) policy.", ""]  # fmt: skip
-    for t in checks.get("success_tests", []):
-        lines.append(f"- success {t['a']} {100 * t['rate_a']:.1f} % vs {t['b']} {100 * t['rate_b']:.1f} % "
-                     f"(n {t['n_a']}/{t['n_b']}): Welch t = {t['t']:.3f}, p = {t['p']:.3g}")  # fmt: skip
+    lines += claim_lines(checks)
     if checks:
-        tests = checks.get("success_tests", [])
-        significant = bool(tests) and all(t["p"] < 0.05 for t in tests)
-        lines += [f"- PQLF's success rate higher than table's and Q-learning's: {checks['pqlf_beats_table_and_ql']}"
-                  f" ({'significant' if significant else 'not significant'} at the 5 % level)",
+        lines += [f"- PQLF's success higher than ablated Q-learning-only and MLP-only: {checks['pqlf_beats_ablations']}"
+                  f" (significant at the 5 % level by Fisher's exact test: "
+                  f"{checks['pqlf_beats_ablations_significantly']})",
                   f"- static collisions ≤ 5 % in every Free configuration: "
                   f"{checks['free_static_collisions_within_5pct']}", ""]  # fmt: skip
     return "\n".join(lines) + "\n" + SETTING_NOTES + "\n" + "\n".join(sections)
@@ -501,6 +480,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of methods")
     p.add_argument("--seed", type=int, default=0, help="training seed of the learned methods")
     p.add_argument("--no-sensitivity", action="store_true", help="skip Table 12 (its six PQLF trainings)")
+    p.add_argument("--seed-range", choices=("evaluation", "development"), default="evaluation",
+                   help="scenario seeds of the main trials: evaluation (0+, the report's) or development "
+                        "(10000+, for tuning: make every choice there)")  # fmt: skip
+    p.add_argument("--no-confirm", action="store_true", help="skip the confirmation run (seeds 20000+)")
     return p.parse_args(argv)
 
 
@@ -520,27 +503,40 @@ def main(argv: list[str] | None = None) -> int:
         sensitivity = False
     training = []
     if args.models is None:  # a --models folder is read, never written: its workers quantise in memory
-        training = train_models(models, budget, args.seed, args.workers, sensitivity)
+        jobs = Progress(len(training_jobs(models, budget, args.seed, sensitivity)), "training")
+        training = train_models(models, budget, args.seed, args.workers, sensitivity, jobs.update)
+        jobs.close()
         prepare_fixed_point(models, sensitivity)
     trained = time.perf_counter()
-    results = run_trials(build_trials(methods, models, budget, sensitivity), workers=args.workers)
+    confirm = not args.no_confirm and args.seed_range == "evaluation"
+    trials = build_trials(methods, models, budget, sensitivity, args.seed_range, confirm)
+    progress = Progress(len(trials), "trials")
+    results = run_trials(trials, workers=args.workers, progress=progress)
+    progress.close()
     ran = time.perf_counter()
     write_text_atomic(out / "trials.csv", results_csv(results))
     sections = paper_tables(results, out, sensitivity)
+    if confirm:
+        sections.append(ps.confirmation_section(results, CONFIRM_METHODS, SEED_RANGES, budget.trials))
+    checks = done_when(results)
+    sections.insert(0, ps.claim_section(checks["claims"], "Does PQLF beat the ablations? (Table 11's claim)",
+                                        "All main trials (nine configurations × evaluation seeds). Two-sided tests; "
+                                        "path metrics over successful trials."))  # fmt: skip
     sections += [deviation_section(results, m) for m in ("pqlf", "ql", "mlp") if m in methods]
     pngs = write_figures(results, models, out / "figures")
-    checks = done_when(results)
+    first = SEED_RANGES[args.seed_range]
     header = {"commit": git_commit(), "trials": budget.trials, "workers": args.workers,
               "seconds": time.perf_counter() - started, "train_seconds": trained - started,
-              "trial_seconds": ran - trained}  # fmt: skip
+              "trial_seconds": ran - trained,
+              "seeds": f"{args.seed_range} {first}–{first + budget.trials - 1}"
+                       + (f", confirmation {SEED_RANGES['confirmation']}+" if confirm else "")}  # fmt: skip
     write_text_atomic(out / "report.md", report(header, sections, checks))
-    write_json_atomic(out / "done_when.json", checks)
+    write_json_atomic(out / "done_when.json", ps.json_safe(checks))
     write_json_atomic(out / "summary.json", {**header, "budget": asdict(budget), "methods": methods,
                                              "training": training, "figures": pngs, "n_results": len(results),
                                              "time_note": "wall time; not part of any artefact hash"})  # fmt: skip
-    for t in checks.get("success_tests", []):
-        print(f"success {t['a']} {100 * t['rate_a']:.1f} % vs {t['b']} {100 * t['rate_b']:.1f} % "
-              f"(n {t['n_a']}/{t['n_b']}): Welch t = {t['t']:.3f}, p = {t['p']:.3g}")  # fmt: skip
+    for line in claim_lines(checks):
+        print(line)
     print(f"evaluation: {len(results)} trials, {header['seconds']:.0f} s in all "
           f"(training {header['train_seconds']:.0f} s); report in {out}/report.md")  # fmt: skip
     return 0

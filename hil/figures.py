@@ -88,3 +88,19 @@ def success_by_map(ours: Mapping[str, Mapping[str, float]], paper: Mapping[str, 
     for ax in (left, right):
         ax.set_ylim(0, 105)
     return _save(fig, path)
+
+
+def curves_mean_sd(curves: Mapping[str, np.ndarray], path: Path, title: str, ylabel: str) -> Path:
+    """Fig. 5: per label, the mean curve over training seeds (rows) with a ± SD band."""
+    fig, (ax,) = _new()
+    for label, values in curves.items():
+        x = np.arange(1, values.shape[1] + 1)
+        mean, sd = values.mean(axis=0), values.std(axis=0, ddof=1) if len(values) > 1 else np.zeros(values.shape[1])
+        ax.plot(x, mean, label=f"{label} (n = {len(values)} seeds)")
+        ax.fill_between(x, mean - sd, mean + sd, alpha=0.25)
+    ax.set_xlabel("Regular100 training episode")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    return _save(fig, path)

@@ -21,11 +21,20 @@ from hil.paper_values import TABLE6_SUCCESS_STATS, TABLE11_ABLATION, TABLE12_SEN
 
 CONFIGS: Final = tuple((m, n) for m in ("regular", "random", "free") for n in (50, 100, 150))
 CONFIG_NAMES: Final = tuple(f"{m}{n}" for m, n in CONFIGS)
-METHODS: Final = ("local", "global", "naive", "bug2", "table", "mlp", "ql", "pqlf")
-BASELINES: Final = ("local", "global", "naive", "bug2", "table", "mlp", "ql")
+LEARNED: Final = ("mlp", "ql", "pqlf")
+"""The learned methods: each is also run ablated (``<name>-ablated``: no table fallback)."""
+METHODS: Final = ("local", "global", "naive", "bug2", "table", "mlp", "ql", "pqlf", "mlp-ablated", "ql-ablated",
+                  "pqlf-ablated")  # fmt: skip
+BASELINES: Final = ("local", "global", "naive", "bug2", "table", "mlp", "ql", "mlp-ablated", "ql-ablated")
+NOT_REPRODUCED: Final = {
+    "g2rl": "G2RL: a trained DRL agent on its own grid world; its code and weights are not part of this project",
+    "discrete_orca": "Discrete-ORCA: a multi-agent velocity-obstacle planner; not implemented here",
+    "primal": "PRIMAL: a multi-agent RL planner trained on its own maps; not implemented here",
+}
+"""The paper's columns with no counterpart here, and why (Tables 2–5 mark them "not reproduced")."""
 ABLATION_CONFIGS: Final = ("regular100", "random100", "free100")
 """The paper's Table 11 averages over these."""
-PATH_METRICS: Final = ("moving_cost", "detour_pct")
+PATH_METRICS: Final = ("moving_cost", "detour_pct", "moving_cost_grid", "detour_grid_pct")
 
 
 class Result(Protocol):
@@ -33,6 +42,7 @@ class Result(Protocol):
 
     method: str
     config: str
+    seed: int
     variant: str
     success: bool
     collision_static: bool
@@ -43,6 +53,10 @@ class Result(Protocol):
     def moving_cost(self) -> float: ...
     @property
     def detour_pct(self) -> float: ...
+    @property
+    def moving_cost_grid(self) -> float: ...
+    @property
+    def detour_grid_pct(self) -> float: ...
 
 
 def _mean(values: Iterable[float]) -> float:
@@ -64,7 +78,7 @@ def metric_value(rows: Sequence[Result], metric: str) -> float:
         return _mean(100.0 * r.success for r in rows)
     if metric in PATH_METRICS:
         rows = [r for r in rows if r.success]
-    return _mean(getattr(r, metric) for r in rows)
+    return _mean(v for v in (getattr(r, metric) for r in rows) if not math.isnan(v))
 
 
 def metric_table(results: Sequence[Result], metric: str, configs: Sequence[str] = CONFIG_NAMES,
@@ -79,7 +93,8 @@ def markdown_table(title: str, ours: Mapping[str, Mapping[str, float]],
     """Our values per configuration and method, the paper's beside them (``paper`` columns prefixed)."""
     methods = [m for m in METHODS if any(not math.isnan(row.get(m, math.nan)) for row in ours.values())]
     paper_cols = list(next(iter(paper.values())).keys()) if paper else []
-    head = ["config", *methods, *(f"paper {p}" for p in paper_cols)]
+    head = ["config", *methods, *(f"paper {p}" + (" (not reproduced)" if p in NOT_REPRODUCED else "")
+                                  for p in paper_cols)]  # fmt: skip
     lines = [f"### {title}", "", note, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for cfg, row in ours.items():
         cells = [cfg, *(_fmt(row[m], fmt) for m in methods)]
@@ -106,36 +121,41 @@ def table_csv(ours: Mapping[str, Mapping[str, float]]) -> str:
 # --- success statistics (Tables 5, 6) --------------------------------------------------------------
 
 
+def proportion(k: int, n: int) -> dict[str, Any]:
+    """k of n with Wilson and Clopper–Pearson 95 % intervals (as rates in [0, 1])."""
+    if n == 0:
+        return {"k": 0, "n": 0, "rate": math.nan, "wilson": (math.nan, math.nan), "clopper_pearson": (math.nan,) * 2}
+    test = stats.binomtest(k, n)
+    wilson, exact = test.proportion_ci(method="wilson"), test.proportion_ci(method="exact")
+    return {"k": k, "n": n, "rate": k / n, "wilson": (float(wilson.low), float(wilson.high)),
+            "clopper_pearson": (float(exact.low), float(exact.high))}  # fmt: skip
+
+
+def compare_proportions(ka: int, na: int, kb: int, nb: int) -> dict[str, float]:
+    """Two-sided p of Fisher's exact test and of Barnard's exact test on the 2 × 2 table."""
+    if na == 0 or nb == 0:
+        return {"fisher_p": math.nan, "barnard_p": math.nan}
+    table = np.array([[ka, na - ka], [kb, nb - kb]])
+    fisher = float(stats.fisher_exact(table).pvalue)
+    # Barnard's test is undefined (nan) for a table with an empty column: identical all-or-nothing outcomes
+    barnard = 1.0 if ka + kb in (0, na + nb) else float(stats.barnard_exact(table).pvalue)
+    return {"fisher_p": fisher, "barnard_p": barnard}
+
+
 def success_stats(rows: Sequence[Result]) -> dict[str, float]:
-    """n, mean %, SD %, and a t-based 95 % CI (clipped to [0, 100]) of the 0/1 success outcomes."""
+    """n, mean %, SD % of the 0/1 success outcomes and the Wilson 95 % interval (%)."""
     x = 100.0 * np.array([r.success for r in rows], dtype=float)
     n = len(x)
     if n == 0:
         return {"n": 0, "mean": math.nan, "sd": math.nan, "ci_low": math.nan, "ci_high": math.nan}
-    sd = float(x.std(ddof=1)) if n > 1 else 0.0
-    half = float(stats.t.ppf(0.975, n - 1)) * sd / math.sqrt(n) if n > 1 else math.nan
-    mean = float(x.mean())
-    return {"n": n, "mean": mean, "sd": sd, "ci_low": max(0.0, mean - half), "ci_high": min(100.0, mean + half)}
+    low, high = proportion(int(x.sum() // 100), n)["wilson"]
+    return {"n": n, "mean": float(x.mean()), "sd": float(x.std(ddof=1)) if n > 1 else 0.0, "ci_low": 100 * low,
+            "ci_high": 100 * high}  # fmt: skip
 
 
-def welch(a: Sequence[Result], b: Sequence[Result]) -> tuple[float, float]:
-    """Welch's t statistic and two-sided p-value of success(a) − success(b); (0, 1) when both are constant alike."""
-    xa = np.array([r.success for r in a], dtype=float)
-    xb = np.array([r.success for r in b], dtype=float)
-    if len(xa) < 2 or len(xb) < 2:
-        return math.nan, math.nan
-    if xa.var() == 0 and xb.var() == 0:
-        return (0.0, 1.0) if xa.mean() == xb.mean() else (math.copysign(math.inf, xa.mean() - xb.mean()), 0.0)
-    t, p = stats.ttest_ind(xa, xb, equal_var=False)
-    return float(t), float(p)
-
-
-def success_test(results: Sequence[Result], a: str, b: str) -> dict[str, Any]:
-    """Success of ``a`` and ``b`` over all main trials and Welch's t-test on the 0/1 outcomes."""
-    ra, rb = select(results, a, CONFIG_NAMES), select(results, b, CONFIG_NAMES)
-    t, p = welch(ra, rb)
-    return {"a": a, "b": b, "rate_a": _mean(r.success for r in ra), "rate_b": _mean(r.success for r in rb),
-            "n_a": len(ra), "n_b": len(rb), "t": t, "p": p}  # fmt: skip
+def fisher(a: Sequence[Result], b: Sequence[Result]) -> float:
+    """Two-sided p of Fisher's exact test on the success counts of ``a`` and ``b``."""
+    return compare_proportions(sum(r.success for r in a), len(a), sum(r.success for r in b), len(b))["fisher_p"]
 
 
 def strongest_baseline(results: Sequence[Result]) -> str:
@@ -151,21 +171,21 @@ def table6(results: Sequence[Result], method: str = "pqlf") -> tuple[str, list[d
     for cfg in (*CONFIG_NAMES, "all"):
         cfgs = CONFIG_NAMES if cfg == "all" else (cfg,)
         ours, theirs = select(results, method, cfgs), select(results, base, cfgs)
-        t, p = welch(ours, theirs)
-        rows.append({"config": cfg, method: success_stats(ours), base: success_stats(theirs), "t": t, "p": p})
+        rows.append({"config": cfg, method: success_stats(ours), base: success_stats(theirs),
+                     "fisher_p": fisher(ours, theirs)})  # fmt: skip
     lines = [f"### Table 6 — success statistics: {method} vs the strongest baseline ({base})", "",
-             "Per configuration: mean and SD of the 0/1 success outcome (%), t-based 95 % CI, Welch's t-test "
-             f"({method} − {base}). Paper (G2RL vs PQLF) beside it where the paper gives the configuration.", "",
-             f"| config | {method} mean ± SD [95 % CI] | {base} mean ± SD [95 % CI] | t | p | "
-             "paper G2RL | paper PQLF |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+             "Per configuration: mean and SD of the 0/1 success outcome (%), Wilson 95 % interval, two-sided "
+             f"Fisher exact test ({method} vs {base}). Paper (G2RL, not reproduced, vs PQLF) beside it where the "
+             "paper gives the configuration.", "",
+             f"| config | {method} mean ± SD [Wilson 95 % CI] | {base} mean ± SD [Wilson 95 % CI] | Fisher p | "
+             "paper G2RL | paper PQLF |", "|---|---|---|---|---|---|"]  # fmt: skip
     for row in rows:
         paper = [TABLE6_SUCCESS_STATS.get((row["config"], k)) for k in ("g2rl", "pqlf")]
         cells = [
             row["config"],
             _stats_cell(row[method]),
             _stats_cell(row[base]),
-            _fmt(row["t"], ".3f"),
-            _fmt(row["p"], ".3g"),
+            _fmt(row["fisher_p"], ".3g"),
             *("—" if v is None else f"{v[0]} ± {v[1]} [{v[2]}, {v[3]}]" for v in paper),
         ]
         lines.append("| " + " | ".join(cells) + " |")
@@ -181,26 +201,28 @@ def _stats_cell(s: Mapping[str, float]) -> str:
 # --- ablation and sensitivity (Tables 11, 12) ------------------------------------------------------
 
 
+TABLE11_ROWS: Final = ("ql-ablated", "mlp-ablated", "pqlf", "pqlf-ablated", "ql", "mlp", "table")
+TABLE11_METRICS: Final = ("moving_cost_grid", "detour_grid_pct", "moving_cost", "detour_pct", "success",
+                          "mean_decide_s")  # fmt: skip
+
+
 def table11(results: Sequence[Result]) -> tuple[str, dict[str, dict[str, float]]]:
-    """QL / MLP / PQLF on Regular100, Random100, Free100: moving cost, detour, success, time per step."""
-    ours = {}
-    for m in ("ql", "mlp", "pqlf"):
-        rows = select(results, m, ABLATION_CONFIGS)
-        ours[m] = {k: metric_value(rows, k) for k in ("moving_cost", "detour_pct", "success", "mean_decide_s")}
+    """Ablated and as-deployed learned methods on Regular100, Random100, Free100, beside the paper's Table 11."""
+    ours = {m: {k: metric_value(rows, k) for k in TABLE11_METRICS}
+            for m in TABLE11_ROWS if (rows := select(results, m, ABLATION_CONFIGS))}  # fmt: skip
     lines = ["### Table 11 — ablation (Regular100, Random100, Free100)", "",
-             "Moving cost and detour over successful trials; time = mean decision time per step (s).", "",
-             "| model | moving cost | detour % | success % | time s | paper moving cost | paper detour % | "
-             "paper success % | paper time s |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+             "`-ablated`: the learned policy alone picks among the seven manoeuvres while a sonar is blocked (no "
+             "table fallback); without suffix: as deployed (the controller's arbitration). Grid metrics as the "
+             "paper's (4-connected steps), continuous ones beside them; path metrics over successful trials; time "
+             "= mean decision time per step (s). The paper's row is beside the row of the same model (QL-only and "
+             "MLP-only are the ablated ones).", "",
+             "| model | moving cost (grid) | detour % (grid) | moving cost (m) | detour % (m) | success % | time s | "
+             "paper moving cost | paper detour % | paper success % | paper time s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for m, row in ours.items():
-        paper = TABLE11_ABLATION[m]
-        cells = [
-            m,
-            _fmt(row["moving_cost"], ".2f"),
-            _fmt(row["detour_pct"], ".1f"),
-            _fmt(row["success"], ".1f"),
-            _fmt(row["mean_decide_s"], ".2e"),
-            *(str(v) for v in paper),
-        ]
+        paper = TABLE11_ABLATION.get(m.removesuffix("-ablated") if m != "pqlf-ablated" else "", ("—",) * 4)
+        cells = [m, *(_fmt(row[k], f) for k, f in zip(TABLE11_METRICS, (".2f", ".1f", ".2f", ".1f", ".1f", ".2e"),
+                                                      strict=True)), *(str(v) for v in paper)]  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n", ours
 
@@ -253,14 +275,10 @@ def free_static_rates(results: Sequence[Result]) -> dict[str, float]:
             for m in METHODS for cfg in ("free50", "free100", "free150") if select(results, m, [cfg])}  # fmt: skip
 
 
-def done_when(results: Sequence[Result]) -> dict[str, Any]:
-    """The issue's measurable checks: PQLF beats table and QL on success; Free static collisions ≤ 5 %."""
-    names = {r.method for r in results}
-    tests = [success_test(results, "pqlf", other) for other in ("table", "ql") if {"pqlf", other} <= names]
-    free_static = free_static_rates(results)
-    return {
-        "pqlf_beats_table_and_ql": bool(tests) and all(t["rate_a"] > t["rate_b"] for t in tests),
-        "success_tests": tests,
-        "free_static_collision_rate": free_static,
-        "free_static_collisions_within_5pct": all(v <= 0.05 for v in free_static.values() if not math.isnan(v)),
-    }
+def rows_csv(rows: Sequence[Mapping[str, Any]]) -> str:
+    """CSV of flat dict rows (the keys of the first as the header)."""
+    out = io.StringIO()
+    w = csv.DictWriter(out, fieldnames=list(rows[0]) if rows else ["none"], lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return out.getvalue()

@@ -12,12 +12,16 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Final
 
+import numpy as np
+
 from controller.files import write_text_atomic
 from controller.loop import Controller, ControllerConfig, LoopStats
 from controller.messages import Mode
 from controller.trace import Trace
 from hil.faults import FaultConfig, FaultWindow
 from hil.metrics import percentiles_us, ratio
+from sim_stub.geometry import FloatArray
+from sim_stub.grid import path_steps, steps_4connected
 from sim_stub.maps import Scenario
 from sim_stub.plant import DEFAULT_GOAL_RADIUS_M, Plant, PlantConfig
 
@@ -111,15 +115,59 @@ def controller_report(controller: Controller) -> dict[str, Any]:
     }
 
 
+def detour_pct(travelled_m: float, shortest_m: float, goal_radius_m: float = DEFAULT_GOAL_RADIUS_M) -> float | None:
+    """Detour % against the shortest path to the goal *circle* (a run ends on entering it); None if degenerate."""
+    to_circle = shortest_m - goal_radius_m
+    return None if to_circle <= 0 else (travelled_m - to_circle) / to_circle * 100.0
+
+
+@dataclass(frozen=True)
+class GridSteps:
+    """A run on the 4-connected grid of the paper (after G2RL): cells of the scenario's occupancy grid."""
+
+    steps: int
+    """4-connected steps of the robot's cell sequence."""
+    manhattan: int
+    """Manhattan distance start cell → goal cell."""
+    astar: int
+    """Fewest 4-connected steps from the start cell to a cell touching the goal circle (−1: none)."""
+
+    @property
+    def moving_cost(self) -> float | None:
+        """steps / Manhattan cells (the paper's moving cost)."""
+        return self.steps / self.manhattan if self.manhattan > 0 else None
+
+    @property
+    def detour_pct(self) -> float | None:
+        """(steps − A* steps) / A* steps × 100 (the paper's detour), to the goal circle as the run is."""
+        return (self.steps - self.astar) / self.astar * 100.0 if self.astar > 0 else None
+
+
+def grid_steps(scenario: Scenario, north_east: FloatArray, goal_radius_m: float = DEFAULT_GOAL_RADIUS_M) -> GridSteps:
+    """The paper's grid metrics of a run whose robot centres per tick are ``north_east`` (n, 2)."""
+    grid = scenario.grid
+    cells = np.asarray([grid.cell_of(p) for p in north_east], dtype=np.int64).reshape(-1, 2)
+    start, goal = grid.cell_of(scenario.start), grid.cell_of(scenario.goal)
+    free = grid.free(scenario.config.robot_radius_m)
+    free[start] = True
+    dist = steps_4connected(free, start)
+    centres = grid.centre_of(np.argwhere(np.ones(grid.shape, dtype=bool))).reshape(*grid.shape, 2)
+    # a cell touches the circle when its nearest point is inside it
+    half = grid.cell_m / 2
+    gap = np.maximum(np.abs(centres - scenario.goal) - half, 0.0)
+    touching = (np.hypot(gap[..., 0], gap[..., 1]) < goal_radius_m - 1e-9) & (dist >= 0)
+    astar = int(dist[touching].min()) if touching.any() else -1
+    manhattan = abs(start[0] - goal[0]) + abs(start[1] - goal[1])
+    return GridSteps(path_steps(cells), manhattan, astar)
+
+
 def plant_record(spec: TrialSpec, plant: Plant) -> dict[str, Any]:
     """The trial's outcome as the world saw it."""
     scenario = plant.scenario
     travelled = plant.distance_m
     reached = plant.at_goal(DEFAULT_GOAL_RADIUS_M)
     shortest = scenario.shortest_m
-    # the run ends on entering the goal circle: compare with the shortest path to that circle
-    to_circle = shortest - DEFAULT_GOAL_RADIUS_M
-    detour = None if to_circle <= 0 else (travelled - to_circle) / to_circle * 100.0
+    grid = grid_steps(scenario, plant.trajectory[:, 1:3])
     return {
         "scenario": scenario.name,
         "world": scenario.map_type.value,
@@ -139,10 +187,13 @@ def plant_record(spec: TrialSpec, plant: Plant) -> dict[str, Any]:
         "straight_m": scenario.straight_m,
         "manhattan_m": scenario.manhattan_m,
         "shortest_m": shortest,
-        "shortest_to_goal_circle_m": to_circle,
+        "shortest_to_goal_circle_m": shortest - DEFAULT_GOAL_RADIUS_M,
         "moving_cost_manhattan": ratio(travelled, scenario.manhattan_m),
         "moving_cost_straight": ratio(travelled, scenario.straight_m),
-        "detour_pct": detour,
+        "detour_pct": detour_pct(travelled, shortest),
+        "grid_steps": grid.steps,
+        "moving_cost_grid": grid.moving_cost,
+        "detour_grid_pct": grid.detour_pct,
         "final_goal_distance_m": plant.goal_distance(),
     }
 

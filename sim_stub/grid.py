@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import heapq
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -251,3 +252,35 @@ def _adjacency(free: BoolArray, cell_m: float) -> csr_matrix:
     add(ortho, idx[:-1, 1:], idx[1:, :-1], cell_m * SQRT2)
     r, c, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(weights)
     return csr_matrix((w, (r, c)), shape=(ni * nj, ni * nj))
+
+
+# --- the paper's grid metrics (after G2RL: 4-connected moves, one step per cell) -----------------------
+
+
+def steps_4connected(free: BoolArray, start: tuple[int, int]) -> IntArray:
+    """Fewest 4-connected moves from ``start`` to every cell over ``free`` (−1 where unreachable).
+
+    Breadth-first search: on a unit-cost grid it is A* with a zero heuristic, so its counts are A*'s.
+    """
+    ni, nj = free.shape
+    flat = free.ravel().tolist()
+    dist = [-1] * (ni * nj)
+    first = start[0] * nj + start[1]
+    dist[first] = 0
+    frontier = deque([first])
+    while frontier:
+        node = frontier.popleft()
+        i, j = divmod(node, nj)
+        for a, b in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
+            nbr = a * nj + b
+            if 0 <= a < ni and 0 <= b < nj and flat[nbr] and dist[nbr] < 0:
+                dist[nbr] = dist[node] + 1
+                frontier.append(nbr)
+    return np.asarray(dist, dtype=np.int64).reshape(ni, nj)
+
+
+def path_steps(cells: IntArray) -> int:
+    """4-connected steps of a cell sequence: a move to a diagonal neighbour (or farther) counts its Manhattan length."""
+    if len(cells) < 2:
+        return 0
+    return int(np.abs(np.diff(cells, axis=0)).sum())

@@ -32,3 +32,9 @@ def test_global_replanning_reaches_the_goal_on_an_easy_map(tmp_path):
 def test_observation_bearing_is_the_controllers():
     obs = bl.Observation((300.0, 300.0, 300.0), (0.0, 0.0), 0.0, (-5.0, 0.0))  # exactly behind
     assert obs.goal_bearing_rad == math.pi  # (−π, π]: a right turn, as the controller computes it
+
+
+def test_global_replanning_does_not_livelock_beside_a_wall(tmp_path):
+    # development seed where the side guard and the pursuit used to fight (a turn away, a turn back, forever)
+    result = run_trial(Trial("global", "regular", 100, 10_002, str(tmp_path), max_ticks=1000))
+    assert result.success

@@ -35,31 +35,38 @@ def test_any_executor_and_tables(tmp_path):
     assert "free_static_collisions_within_5pct" in done_when(results)
 
 
-def test_success_statistics_and_welch():
+def test_success_statistics_fisher_and_the_claim():
     ours = [outcome("pqlf", "free50", k < 27) for k in range(30)]
     theirs = [outcome("table", "free50", k < 18) for k in range(30)]
     s = pt.success_stats(ours)
     assert s["n"] == 30 and math.isclose(s["mean"], 90.0) and s["ci_low"] < 90.0 < s["ci_high"] <= 100.0
-    t, p = pt.welch(ours, theirs)
-    assert t > 0 and 0 < p < 0.05
-    assert pt.welch(ours[:27], theirs[:18]) == (0.0, 1.0)  # both all-successful: no difference
-    checks = done_when([*ours, *theirs, *(outcome("ql", "free50", False, static=k < 3) for k in range(30))])
-    assert checks["pqlf_beats_table_and_ql"] and not checks["free_static_collisions_within_5pct"]
+    assert 0 < pt.fisher(ours, theirs) < 0.05 and pt.fisher(ours[:27], theirs[:18]) == 1.0
+    ablated = [outcome("ql-ablated", "free50", False, static=k < 3) for k in range(30)]
+    checks = done_when([*ours, *theirs, *ablated])
+    assert checks["pqlf_beats_ablations"] and not checks["free_static_collisions_within_5pct"]
+    assert [(c["a"], c["b"]) for c in checks["claims"]] == [("pqlf", "ql-ablated"), ("pqlf", "table")]
     assert pt.strongest_baseline([*ours, *theirs]) == "table"
 
 
 def test_quick_run_writes_every_table_figure_and_check(tmp_path):
     assert main(["--quick", "--out", str(tmp_path), "--workers", "1"]) == 0
-    for name in ("report.md", "trials.csv", "moving_cost.csv", "detour_pct.csv", "mean_decide_s.csv", "success.csv",
-                 "table6.json", "table11.csv", "table12.json", "done_when.json", "summary.json"):  # fmt: skip
+    for name in ("report.md", "trials.csv", "moving_cost.csv", "detour_pct.csv", "moving_cost_grid.csv",
+                 "detour_grid_pct.csv", "mean_decide_s.csv", "success.csv", "failures.csv", "table6.json",
+                 "table11.csv", "table12.json", "done_when.json", "summary.json"):  # fmt: skip
         assert (tmp_path / name).stat().st_size > 0, name
     figures = {p.name for p in (tmp_path / "figures").glob("*.png")}
     assert {f"fig{k}" for k in (5, 7, 8, 9, 10, 11, 12, 13)} == {name.split("_")[0] for name in figures}
+    assert (tmp_path / "models" / "seeds" / "s1" / "pqlf" / "history.csv").is_file()  # Fig. 5's second seed
     checks = json.loads((tmp_path / "done_when.json").read_text())
-    assert {"pqlf_beats_table_and_ql", "success_tests", "free_static_collisions_within_5pct"} <= set(checks)
-    assert [t["b"] for t in checks["success_tests"]] == ["table", "ql"]
+    assert {"pqlf_beats_ablations", "claims", "free_static_collisions_within_5pct"} <= set(checks)
+    assert {c["b"] for c in checks["claims"]} == {"ql-ablated", "mlp-ablated", "table"}
     report = (tmp_path / "report.md").read_text()
-    for heading in ("Table 2", "Table 3", "Table 4", "Table 5", "Table 6", "Table 11", "Table 12", "Tables 9–10"):
+    for heading in ("Table 2 —", "Table 2b", "Table 3 —", "Table 3b", "Table 4", "Table 5", "Table 6", "Table 11",
+                    "Table 12", "Tables 9–10", "Does PQLF beat the ablations", "Failures by cause",
+                    "Per-scenario upper bound", "Arbitration overrides", "Confirmation run", "Barnard", "Wilson",
+                    "not reproduced", "pqlf-ablated", "20000–20000"):  # fmt: skip
         assert heading in report, heading
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["seconds"] > 0 and summary["commit"]
+    trials = (tmp_path / "trials.csv").read_text().splitlines()
+    assert ",confirm," in "\n".join(trials) and "cause" in trials[0]
