@@ -90,7 +90,7 @@ class PlannerConfig:
     """... for this many ticks."""
     mark_radius_m: float = ROBOT_RADIUS_M + 0.2
     check_ahead_m: float = 1.2
-    static_echo_m: float = 0.15
+    static_echo_m: float = 0.3
     """An echo this near a static box is the map's, not a moving obstacle's: it is not marked."""
     wait_ticks: int = 20
     local_window_m: float = 2.5
