@@ -61,8 +61,11 @@ from hil.paper_stats import done_when
 from hil.paper_tables import BASELINES, CONFIGS, METHODS, metric_table
 from hil.paper_training import (
     FULL,
+    PAPER_R100,
     QUICK,
     Budget,
+    paper_defaults,
+    paper_r100_folder,
     regular100_curves,
     sensitivity_defaults,
     sensitivity_variants,
@@ -79,15 +82,18 @@ __all__ = ["BASELINES", "CONFIGS", "METHODS", "Trial", "TrialResult", "done_when
 
 ABLATED: Final = "-ablated"
 """Suffix of a learned method run without the table fallback (``ControllerConfig(arbitrate=False)``)."""
-CLASS_METHODS: Final = ("table", "mlp", "ql", "pqlf", *(f"{m}{ABLATED}" for m in pt.LEARNED))
+CLASS_METHODS: Final = ("table", *pt.LEARNED, *(f"{m}{ABLATED}" for m in pt.LEARNED))
 """The methods that run through the controller; the others are navigators."""
-NETWORK_FOLDERS: Final = {"mlp": "perceptron", "pqlf": "pqlf"}
+NETWORK_FOLDERS: Final = {"mlp": "perceptron", "pqlf": "pqlf", "pqlf-paper": "pqlf-paper"}
 """Where each network method's model lives under the models folder."""
 SEED_RANGES: Final = {"development": 10_000, "evaluation": 0, "confirmation": 20_000}
 """First scenario seed of each range; trial k of a configuration uses first + k. Development and tuning use
 only the development range; nothing is chosen on the evaluation or confirmation seeds."""
-CONFIRM_METHODS: Final = ("table", "pqlf", *(f"{m}{ABLATED}" for m in pt.LEARNED))
+CONFIRM_METHODS: Final = ("table", "pqlf", "pqlf-paper", "mlp-ablated", "ql-ablated")
 """The methods of the confirmation run (the claim's): on the nine configurations, confirmation seeds."""
+
+PAPER_VARIANT: Final = "paper:"
+"""Variant prefix of the Regular100-only pqlf-paper runs (Table 12's rows)."""
 
 UNSEEN: Final = ("random", 125)
 """Fig. 12's unseen environment: an obstacle count no method was trained on."""
@@ -180,6 +186,7 @@ def prepare_fixed_point(models: Path, sensitivity: bool) -> None:
     folders = [models / name for name in NETWORK_FOLDERS.values()]
     if sensitivity:
         folders += sorted((models / "sensitivity").glob("*/pqlf"))
+    folders += sorted((models / PAPER_R100).glob("*/pqlf-paper"))
     for folder in folders:
         if (folder / "model.json").is_file() and not (folder / FIXED_POINT_FILENAME).is_file():
             fixed_point_model(folder).save(folder / FIXED_POINT_FILENAME)
@@ -313,10 +320,15 @@ def build_trials(methods: Sequence[str], models: Path, budget: Budget, sensitivi
     seeds = range(SEED_RANGES[seed_range], SEED_RANGES[seed_range] + budget.trials)
     trials = [Trial(meth, m, n, s, str(models), budget.max_ticks) for meth in methods for m, n in CONFIGS
               for s in seeds]  # fmt: skip
-    trials += [Trial(meth, *UNSEEN, s, str(models), budget.max_ticks) for meth in methods for s in seeds]
-    if sensitivity:
+    trials += [Trial(meth, *UNSEEN, s, str(models), budget.max_ticks) for meth in methods for s in seeds
+               if not meth.endswith(ABLATED)]  # fmt: skip
+    if sensitivity and "pqlf" in methods:
         trials += [Trial("pqlf", *SENSITIVITY_CONFIG, s, str(models / "sensitivity" / name), budget.max_ticks, name)
                    for name, _ in sensitivity_variants() for s in seeds]  # fmt: skip
+    if sensitivity and "pqlf-paper" in methods:
+        names = ["s0", *(name for name, _ in sensitivity_variants(paper_defaults()))]
+        trials += [Trial("pqlf-paper", *SENSITIVITY_CONFIG, s, str(paper_r100_folder(models, name)), budget.max_ticks,
+                         PAPER_VARIANT + name) for name in names for s in seeds]  # fmt: skip
     if confirm:
         first = SEED_RANGES["confirmation"]
         trials += [Trial(meth, m, n, s, str(models), budget.max_ticks, "confirm")
@@ -360,15 +372,18 @@ def paper_tables(results: Sequence[TrialResult], out: Path, sensitivity: bool) -
     write_text_atomic(out / "table11.csv", pt.table_csv(rows11))
     sections += [text6, text11]
     if sensitivity:
-        text12, rows12 = pt.table12(results, "".join(map(str, SENSITIVITY_CONFIG)), sensitivity_defaults())
-        write_text_atomic(out / "table12.json", json.dumps(rows12, indent=1, default=float) + "\n")
-        sections.append(text12)
+        config = "".join(map(str, SENSITIVITY_CONFIG))
+        text12, rows12 = pt.table12(results, config, sensitivity_defaults())
+        text12p, rows12p = pt.table12(results, config, paper_defaults(), "pqlf-paper", PAPER_VARIANT, "s0")
+        write_text_atomic(out / "table12.json", json.dumps({"pqlf": rows12, "pqlf-paper": rows12p}, indent=1,
+                                                           default=float) + "\n")  # fmt: skip
+        sections += [text12, text12p]
     return sections
 
 
 def fig5_curves(models: Path, path: Path, seeds: int = 100) -> None:
     """Fig. 5: reward per Regular100 training episode, mean ± SD over the training seeds that were trained."""
-    curves = {algo: c for algo in ("ql", "pqlf") if (c := regular100_curves(models, seeds, algo)).size}
+    curves = {algo: c for algo in ("ql", "pqlf", "pqlf-paper") if (c := regular100_curves(models, seeds, algo)).size}
     if curves:
         figures.curves_mean_sd(curves, path, "Fig. 5 — training reward on Regular100 (mean ± SD over seeds)",
                                "episode reward")  # fmt: skip
@@ -498,13 +513,14 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         raise SystemExit(f"unknown methods {unknown}; choose from {', '.join(METHODS)}")
     models = args.models or out / "models"
-    sensitivity = "pqlf" in methods and not args.no_sensitivity
+    sensitivity = bool({"pqlf", "pqlf-paper"} & set(methods)) and not args.no_sensitivity
     if args.models is not None and sensitivity and not (models / "sensitivity").is_dir():
         sensitivity = False
     training = []
     if args.models is None:  # a --models folder is read, never written: its workers quantise in memory
-        jobs = Progress(len(training_jobs(models, budget, args.seed, sensitivity)), "training")
-        training = train_models(models, budget, args.seed, args.workers, sensitivity, jobs.update)
+        paper = "pqlf-paper" in methods
+        jobs = Progress(len(training_jobs(models, budget, args.seed, sensitivity, paper)), "training")
+        training = train_models(models, budget, args.seed, args.workers, sensitivity, jobs.update, paper)
         jobs.close()
         prepare_fixed_point(models, sensitivity)
     trained = time.perf_counter()

@@ -157,7 +157,9 @@ def upper_bound(results: Sequence[Result], methods: Sequence[str]) -> dict[str, 
 
 
 CLAIM_PAIRS: Final = (("pqlf", "ql-ablated"), ("pqlf", "mlp-ablated"), ("pqlf", "table"),
-                      ("pqlf-ablated", "ql-ablated"), ("pqlf-ablated", "mlp-ablated"))  # fmt: skip
+                      ("pqlf-ablated", "ql-ablated"), ("pqlf-ablated", "mlp-ablated"), ("pqlf-paper", "ql-ablated"),
+                      ("pqlf-paper", "mlp-ablated"), ("pqlf-paper", "table"), ("pqlf-paper-ablated", "ql-ablated"),
+                      ("pqlf-paper-ablated", "mlp-ablated"))  # fmt: skip
 """Table 11's claim: PQLF (as deployed and ablated) against Q-learning only and MLP only (ablated), and the table."""
 
 
@@ -182,7 +184,7 @@ def done_when(results: Sequence[Result], pairs: Sequence[tuple[str, str]] = CLAI
         for cfg in ("free50", "free100", "free150")
         if (rows := select(results, m, [cfg]))
     }
-    wins = [c for c in claims if c["a"] == "pqlf" and c["b"].endswith("-ablated")]
+    wins = [c for c in claims if c["a"] in ("pqlf", "pqlf-paper") and c["b"].endswith("-ablated")]
     return {
         "claims": claims,
         "pqlf_beats_ablations": bool(wins) and all(c["success_a"]["rate"] > c["success_b"]["rate"] for c in wins),

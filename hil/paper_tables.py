@@ -21,10 +21,10 @@ from hil.paper_values import TABLE6_SUCCESS_STATS, TABLE11_ABLATION, TABLE12_SEN
 
 CONFIGS: Final = tuple((m, n) for m in ("regular", "random", "free") for n in (50, 100, 150))
 CONFIG_NAMES: Final = tuple(f"{m}{n}" for m, n in CONFIGS)
-LEARNED: Final = ("mlp", "ql", "pqlf")
+LEARNED: Final = ("mlp", "ql", "pqlf", "pqlf-paper")
 """The learned methods: each is also run ablated (``<name>-ablated``: no table fallback)."""
-METHODS: Final = ("local", "global", "naive", "bug2", "table", "mlp", "ql", "pqlf", "mlp-ablated", "ql-ablated",
-                  "pqlf-ablated")  # fmt: skip
+METHODS: Final = ("local", "global", "naive", "bug2", "table", "mlp", "ql", "pqlf", "pqlf-paper", "mlp-ablated",
+                  "ql-ablated", "pqlf-ablated", "pqlf-paper-ablated")  # fmt: skip
 BASELINES: Final = ("local", "global", "naive", "bug2", "table", "mlp", "ql", "mlp-ablated", "ql-ablated")
 NOT_REPRODUCED: Final = {
     "g2rl": "G2RL: a trained DRL agent on its own grid world; its code and weights are not part of this project",
@@ -201,7 +201,10 @@ def _stats_cell(s: Mapping[str, float]) -> str:
 # --- ablation and sensitivity (Tables 11, 12) ------------------------------------------------------
 
 
-TABLE11_ROWS: Final = ("ql-ablated", "mlp-ablated", "pqlf", "pqlf-ablated", "ql", "mlp", "table")
+TABLE11_ROWS: Final = ("ql-ablated", "mlp-ablated", "pqlf", "pqlf-ablated", "pqlf-paper", "pqlf-paper-ablated", "ql",
+                        "mlp", "table")  # fmt: skip
+PAPER_ROW_OF: Final = {"ql-ablated": "ql", "mlp-ablated": "mlp", "pqlf": "pqlf", "pqlf-paper": "pqlf"}
+"""Which of the paper's Table 11 rows stands beside ours."""
 TABLE11_METRICS: Final = ("moving_cost_grid", "detour_grid_pct", "moving_cost", "detour_pct", "success",
                           "mean_decide_s")  # fmt: skip
 
@@ -220,7 +223,7 @@ def table11(results: Sequence[Result]) -> tuple[str, dict[str, dict[str, float]]
              "paper moving cost | paper detour % | paper success % | paper time s |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for m, row in ours.items():
-        paper = TABLE11_ABLATION.get(m.removesuffix("-ablated") if m != "pqlf-ablated" else "", ("—",) * 4)
+        paper = TABLE11_ABLATION.get(PAPER_ROW_OF.get(m, ""), ("—",) * 4)
         cells = [m, *(_fmt(row[k], f) for k, f in zip(TABLE11_METRICS, (".2f", ".1f", ".2f", ".1f", ".1f", ".2e"),
                                                       strict=True)), *(str(v) for v in paper)]  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
@@ -231,19 +234,29 @@ def variant_name(param: str, value: float) -> str:
     return f"{param}={value:g}"
 
 
-def table12(results: Sequence[Result], config: str, defaults: Mapping[str, float]) -> tuple[str, list[dict[str, Any]]]:
-    """PQLF success on ``config`` per α, γ, ε value (the others at ``defaults``; the default's row is the main run)."""
+def table12(results: Sequence[Result], config: str, defaults: Mapping[str, float], method: str = "pqlf",
+            prefix: str = "", default_variant: str = "") -> tuple[str, list[dict[str, Any]]]:  # fmt: skip
+    """``method``'s success on ``config`` per α, γ, ε value, the others at ``defaults``.
+
+    A value's trials carry variant ``prefix + variant_name(param, value)``; the default's row is
+    ``prefix + default_variant`` ("" for the tuned PQLF: its main run).
+    """
     rows: list[dict[str, Any]] = []
     for param, paper in TABLE12_SENSITIVITY.items():
         for value, paper_pct in paper.items():
-            variant = "" if math.isclose(value, defaults[param]) else variant_name(param, value)
-            s = success_stats(select(results, "pqlf", [config], variant))
+            name = default_variant if math.isclose(value, defaults[param]) else variant_name(param, value)
+            s = success_stats(select(results, method, [config], (prefix + name) if name else ""))
             rows.append({"param": param, "value": value, "success": s["mean"], "n": s["n"], "paper": paper_pct})
-    lines = [f"### Table 12 — sensitivity of PQLF ({config}, success %)", "",
-             "One hyperparameter varied at a time, the others at our defaults "
-             f"({', '.join(f'{k} {v:g}' for k, v in defaults.items())}); every variant trained from scratch. "
-             "ε is the exploration rate on clear ticks (the paper's); on blocked ticks PQLF explores at its own "
-             "per-decision rate (`blocked_epsilon`), so the ε rows say little about exploration where it matters.",
+    what = {
+        "pqlf": "the tuned PQLF, every variant trained like it (400 episodes, the nine configurations)",
+        "pqlf-paper": "the paper's recipe, every row (the default's too) trained on Regular100 alone for "
+        "fewer episodes than the evaluated pqlf-paper model (see the budget in summary.json)",
+    }
+    lines = [f"### Table 12 — sensitivity of {method} ({config}, success %)", "",
+             f"One hyperparameter varied at a time, the others at {method}'s defaults "
+             f"({', '.join(f'{k} {v:g}' for k, v in defaults.items())}): {what.get(method, method)}. "
+             "For the tuned PQLF ε is the exploration rate on clear ticks; on blocked ticks it explores at its own "
+             "per-decision rate (`blocked_epsilon`).",
              "", "| parameter | value | success % | n | paper success % |", "|---|---|---|---|---|"]  # fmt: skip
     for row in rows:
         lines.append(f"| {row['param']} | {row['value']:g} | {_fmt(row['success'], '.1f')} | {row['n']} | "
