@@ -414,6 +414,23 @@ def write_figures(results: Sequence[TrialResult], models: Path, out: Path) -> li
     return sorted(p.name for p in out.glob("*.png"))
 
 
+def agreement_section(models: Path) -> str:
+    """Float vs fixed point (what ships) of every evaluated network, on ``python -m export``'s uniform sample."""
+    from controller.mlp import DenseReluNetwork
+    from export.__main__ import sample_agreement
+
+    lines = ["### Float ↔ fixed point agreement of the evaluated networks", "",
+             "The trials run the fixed-point network (`fixed` backend); the share of uniformly drawn integer "
+             "states on which its class equals the float network's (seeded sample of `python -m export`).", "",
+             "| network | states | agreement % | max output error |", "|---|---|---|---|"]  # fmt: skip
+    for method, folder in NETWORK_FOLDERS.items():
+        if (models / folder / "model.json").is_file():
+            a = sample_agreement(DenseReluNetwork.load(models / folder), fixed_point_model(models / folder))
+            lines.append(f"| {method} | {a['n']} | {100 * a['float_fixed_agreement']:.3f} | "
+                         f"{a['max_abs_output_diff']:.3g} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
 def deviation_section(results: Sequence[TrialResult], method: str) -> str:
     """Where ``method`` acted otherwise than the table: executed class per table class, over the main trials."""
     rows = [r for r in pt.select(results, method, pt.CONFIG_NAMES) if r.class_pairs]
@@ -538,7 +555,8 @@ def main(argv: list[str] | None = None) -> int:
     sections.insert(0, ps.claim_section(checks["claims"], "Does PQLF beat the ablations? (Table 11's claim)",
                                         "All main trials (nine configurations × evaluation seeds). Two-sided tests; "
                                         "path metrics over successful trials."))  # fmt: skip
-    sections += [deviation_section(results, m) for m in ("pqlf", "ql", "mlp") if m in methods]
+    sections += [agreement_section(models), *(deviation_section(results, m) for m in ("pqlf", "pqlf-paper", "ql", "mlp")
+                                                if m in methods)]  # fmt: skip
     pngs = write_figures(results, models, out / "figures")
     first = SEED_RANGES[args.seed_range]
     header = {"commit": git_commit(), "trials": budget.trials, "workers": args.workers,

@@ -64,7 +64,8 @@ def test_quick_run_writes_every_table_figure_and_check(tmp_path):
     for heading in ("Table 2 —", "Table 2b", "Table 3 —", "Table 3b", "Table 4", "Table 5", "Table 6", "Table 11",
                     "Table 12", "Tables 9–10", "Does PQLF beat the ablations", "Failures by cause",
                     "Per-scenario upper bound", "Arbitration overrides", "Confirmation run", "Barnard", "Wilson",
-                    "not reproduced", "pqlf-ablated", "20000–20000"):  # fmt: skip
+                    "not reproduced", "pqlf-ablated", "20000–20000", "Float ↔ fixed point agreement",
+                    "sensitivity of pqlf-paper"):  # fmt: skip
         assert heading in report, heading
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["seconds"] > 0 and summary["commit"]
