@@ -282,11 +282,12 @@ class Bug2Navigator(Navigator):
                 return Command(steering, SPEED_MPS)
         self.follow_ticks += 1
         bearing_deg = math.degrees(obs.goal_bearing_rad)
-        if (self.follow_ticks > 20 and self._on_m_line(obs) and obs.goal_distance_m < self.hit_distance - 0.2
-                and front >= self.hit_cm and abs(bearing_deg) < 60):  # fmt: skip
+        # Bug2 leaves the boundary where it meets the m-line closer to the goal, whatever its heading there
+        # (a heading test kept it circling a box: it crosses the line on the far side going sideways).
+        if self.follow_ticks > 20 and self._on_m_line(obs) and obs.goal_distance_m < self.hit_distance - 0.2:
             self.following = False
             self._previous = 0.0
-            return Command(0.0, SPEED_MPS)
+            return Command(max(-90.0, min(90.0, bearing_deg)), 0.0)  # turn to the goal on the spot first
         # Keep the obstacle on the left at follow_cm: turn right when the front closes.
         if front < self.hit_cm:
             steering = 45.0

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from hil import baselines as bl
-from hil.evaluate import Trial, run_trial
+from hil.evaluate import Trial, drive, run_trial
 from sim_stub import Scenario
+from sim_stub.geometry import Boxes
 
 
 @pytest.mark.parametrize("method", ["local", "global", "naive", "bug2"])
@@ -38,3 +40,11 @@ def test_global_replanning_does_not_livelock_beside_a_wall(tmp_path):
     # development seed where the side guard and the pursuit used to fight (a turn away, a turn back, forever)
     result = run_trial(Trial("global", "regular", 100, 10_002, str(tmp_path), max_ticks=1000))
     assert result.success
+
+
+def test_bug2_leaves_the_boundary_where_it_meets_the_m_line_whatever_its_heading():
+    # one box across the start-goal line: the follower meets the line on the far side going sideways
+    box = Boxes(np.array([(2.4, 1.2)]), np.array([(3.2, 2.9)]))
+    scenario = Scenario.from_layout((6.0, 4.0), box, (1.0, 2.0), (5.2, 2.05))
+    plant, _ = drive(scenario, bl.Bug2Navigator(), 1000)  # it took 1652 ticks, a lap and more, with a heading test
+    assert plant.at_goal() and not plant.collided
