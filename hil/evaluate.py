@@ -516,6 +516,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="scenario seeds of the main trials: evaluation (0+, the report's) or development "
                         "(10000+, for tuning: make every choice there)")  # fmt: skip
     p.add_argument("--no-confirm", action="store_true", help="skip the confirmation run (seeds 20000+)")
+    p.add_argument("--curve-seeds", type=int, help="training seeds of Fig. 5's mean ± SD (default 5; quick 2)")
     return p.parse_args(argv)
 
 
@@ -524,7 +525,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     out: Path = args.out
     budget = QUICK if args.quick else FULL
-    budget = replace(budget, trials=args.trials or budget.trials)
+    budget = replace(budget, trials=args.trials or budget.trials, curve_seeds=args.curve_seeds or budget.curve_seeds)
     methods = [m for m in args.methods.split(",") if m]
     unknown = sorted(set(methods) - set(METHODS))
     if unknown:
