@@ -95,8 +95,9 @@ hil: export ## HIL demo over virtual CAN (recorded, plotted), lockstep speed, 60
 PAPER := $(BUILD)/paper
 .PHONY: paper
 
-# train perceptron, Q-learning, PQLF (+ the six Table 12 variants), run every method on the nine
-# configurations x 30 trials, write Tables 2-6, 11, 12, Figs. 5, 7-13 and report.md into $(PAPER)/;
+# train perceptron, Q-learning, PQLF, pqlf-paper (+ Table 12's variants of both, Fig. 5's training seeds), run
+# every method (learned ones as deployed and ablated) on the nine configurations x 30 evaluation seeds and the
+# claim's methods on 30 confirmation seeds, write Tables 2-6, 11, 12, failures, Figs. 5, 7-13 and report.md;
 # then the trained PQLF network through the export path and its checks (ONNX parity, host C, QEMU M4)
 paper: setup ## the paper's evaluation: train QL/PQLF, every method x 9 configurations, report into build/paper/
 	$(PY) -m hil.evaluate --trials 30 --workers 2 --out $(PAPER)

@@ -467,6 +467,21 @@ SETTING_NOTES: Final = """## Where our setting differs from the paper's
   drives the controller and the training environment side by side).
 - Reward (paper's G2RL form): k1 = −0.01 per step, +0.1 per guidance cell advanced, collision k1 + k2 with
   k2 = −1 (the paper's R_obs is "a large negative reward"; a collision ends the episode), goal +1.
+- Seeds: trial k of a configuration uses scenario seed k (evaluation, 0–29); development and tuning use
+  10 000+ (`--seed-range development`), the confirmation run 20 000+; training episodes use 1 000 000+.
+  No choice is made on the evaluation or confirmation seeds.
+- Ablation: `<method>-ablated` runs the controller with `arbitrate=False`: the policy's class is executed as
+  answered, "clear" while a sonar is blocked included (as deployed, the table's class replaces it and the
+  override is counted). The MLP agrees with the table on every clamped input, so MLP-only ablated is the table.
+- Planners (what limits each, found on development seeds): two defects of ours were fixed — the sonar guard
+  forced a turn away from a near side that the pursuit turned back into on the next tick (a livelock beside
+  a wall), and echoes of the mapped static boxes were marked as obstacles, blocking the path along every
+  wall. Global re-plans the whole path when a seen obstacle is on the next 1.2 m; Local re-plans a detour
+  inside a 2.5 m window (and falls back to Global's plan when there is none); Naïve waits 2 s and then
+  re-plans, so moving obstacles that keep crossing its path cost it timeouts (the method's limit). Bug2 has no
+  map and three sonars: it follows boundaries with the obstacle on its left and leaves where it meets the
+  start–goal line closer to the goal (a heading condition that kept it lapping a box was removed); in
+  cluttered rooms the boundary of a cluster is long and it times out (the method's limit).
 - Tables 9–10 (energy in kWh and energy cost) are **not reproduced**: they do not belong to a
   robot-navigation task (the figures match an energy-management paper's), and nothing in this plant consumes
   or prices energy. Table 7 (vision comparison) and Table 8 / Fig. 14 (other DRL agents) are not reproduced
