@@ -8,7 +8,7 @@ time. Fig. 5 needs the training curves of several seeds: seed 0 is the evaluated
 from __future__ import annotations
 
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Final
@@ -187,11 +187,12 @@ def train_models(models: Path, budget: Budget, seed: int, workers: int, sensitiv
                 progress(1)
         return summaries
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        for summary in pool.map(train_job, jobs):
-            summaries.append(summary)
+        futures = [pool.submit(train_job, job) for job in jobs]
+        for future in as_completed(futures):  # counted as they finish; reported in job order
+            future.result()
             if progress is not None:
                 progress(1)
-    return summaries
+    return summaries + [f.result() for f in futures]
 
 
 def regular100_curves(models: Path, seeds: int, algo: str) -> np.ndarray:
