@@ -30,6 +30,7 @@ from export.build import (
     toolchain_version,
 )
 from export.c_codegen import KERNEL_HEADER, KERNEL_SOURCE, MODEL_HEADER, model_header, static_source
+from export.controller_cost import controller_figures
 from export.dataset_file import DATASET_FILENAME, LabelledSplit, read_dataset_csv
 from export.domain_check import ALLOW_FLAG, check_export, fixed_outputs
 from export.manifest import MANIFEST_FILENAME, build_manifest
@@ -150,9 +151,11 @@ def firmware_sizes(out: Path) -> dict[str, Any]:
         work = Path(scratch)
         src = prepare_sources(out, work / "src")
         cortex = {cpu: build_cortex(src, work, cpu) for cpu in CPUS}
+        controller = controller_figures(out, work / "controller")
     for sizes in cortex.values():
         sizes.pop("object", None)
-    return {"toolchain": toolchain_version(), "cflags": [*ARM_CFLAGS, "-mcpu=<cpu>"], "cortex": cortex}
+    firmware = {"toolchain": toolchain_version(), "cflags": [*ARM_CFLAGS, "-mcpu=<cpu>"], "cortex": cortex}
+    return firmware | {"controller": controller}
 
 
 def quantize_for_export(network: DenseReluNetwork, data: LabelledSplit | None, model_sha: str) -> FixedPointModel:

@@ -240,7 +240,7 @@ def helper_stack(elf: Path, names: Sequence[str]) -> dict[str, int]:
             push = re.search(r"\bpush(?:\.w)?\s+\{([^}]*)\}", line)
             if push:
                 regs = [r.strip() for r in push.group(1).split(",")]
-                total += 4 * sum(_register_count(r) for r in regs)
+                total += 4 * sum(register_count(r) for r in regs)
             sub = re.search(r"\bsub(?:\.w)?\s+sp,\s*(?:sp,\s*)?#(\d+)", line)
             if sub:
                 total += int(sub.group(1))
@@ -248,7 +248,7 @@ def helper_stack(elf: Path, names: Sequence[str]) -> dict[str, int]:
     return result
 
 
-def _register_count(spec: str) -> int:
+def register_count(spec: str) -> int:
     if "-" in spec:
         first, last = (int(r.strip().lstrip("r")) for r in spec.split("-"))
         return last - first + 1
@@ -411,6 +411,7 @@ def build_all(
     summary["cortex"] = {cpu: build_cortex(src, out, cpu) for cpu in CPUS}
     image = build_qemu_image(src, out, reference_vectors_header(model, vectors))
     summary["qemu_image"] = image.name
+    summary["controller"] = whole_controller(artifacts, out / "controller")
     if verify:
         expected = [model.predict(v) for v in vectors]
         host = [row[0] for row in run_host(runner, vectors)]
@@ -427,6 +428,20 @@ def build_all(
             raise ExportError(f"firmware disagrees with the Python reference: {summary['verify']}")
         summary["verify"]["domain"] = check_host(runner, model, allow_domain_disagreement)
     return summary
+
+
+def whole_controller(artifacts: Path, work: Path) -> dict[str, Any]:
+    """The whole controller's sizes and instructions per step, the README's example built for M0 and M4,
+    and cantools' C of the DBC built with the strict host flags (``export.controller_cost``)."""
+    from controller.codecs.can_codec import DBC_PATH
+    from export import controller_cost  # it builds on this module's ARM helpers
+
+    figures = controller_cost.controller_figures(artifacts, work)
+    if "skipped" in figures:
+        return figures
+    figures["example_objects"] = controller_cost.compile_example(work / "src", work)
+    figures["cantools_c"] = str(controller_cost.compile_cantools_c(DBC_PATH, work / "cantools").relative_to(work))
+    return figures
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -472,6 +487,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{cpu}: flash {sizes['flash_bytes']} B (kernel+model+libgcc), RAM {sizes['ram_bytes']} B "
             f"(stack {sizes['worst_stack_bytes']} B), float symbols: {sizes['float_symbols'] or 'none'}"
         )
+    _print_controller(summary["controller"])
     if "verify" in summary:
         print(f"{summary['n_vectors']} vectors: host, sanitized host and QEMU {QEMU_MACHINE} agree with the reference")
         domain = summary["verify"]["domain"]
@@ -482,6 +498,21 @@ def main(argv: list[str] | None = None) -> int:
             )
     print(f"firmware in {args.out}/ (summary: firmware.json)")
     return 0
+
+
+def _print_controller(figures: dict[str, Any]) -> None:
+    if "skipped" in figures:
+        print(f"whole controller: not built ({figures['skipped']})")
+        return
+    for cpu, sizes in figures["cortex"].items():
+        print(
+            f"whole controller, {cpu}: flash {sizes['flash_bytes']} B, RAM {sizes['ram_bytes']} B "
+            f"(state {sizes['state_bytes']} B + stack {sizes['worst_stack_bytes']} B)"
+        )
+    ticks = figures["instructions"]["ticks"]
+    print("cortex-m4 instructions per step: " + ", ".join(f"{k} {v['instructions']}" for k, v in ticks.items()))
+    missed = [name for name, target in figures["targets"].items() if not target["met"]]
+    print(f"size and cost targets: {'all met' if not missed else 'missed: ' + ', '.join(missed)}")
 
 
 if __name__ == "__main__":

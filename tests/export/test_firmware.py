@@ -6,6 +6,7 @@ import subprocess
 
 import pytest
 
+from controller.messages import Mode
 from export.build import CPUS, FLOAT_SYMBOL, arm_compile, arm_link, float_symbols
 
 FLASH_BUDGET = 4096
@@ -84,3 +85,59 @@ def test_every_host_build_is_strict_and_the_ctypes_library_loads(tmp_path):
     (tmp_path / "ok.c").write_text("int twice(int x) { return 2 * x; }\n")
     library = ctypes.CDLL(str(compile_host([tmp_path / "ok.c"], tmp_path / "libok.so", shared=True)))
     assert library.twice(21) == 42
+
+
+# --- the whole controller (step + kernel + model + state): export.controller_cost -----------------------
+
+
+@pytest.mark.parametrize("cpu", CPUS)
+def test_whole_controller_sizes_are_in_the_manifest_and_add_up(default_export, cpu):
+    controller = default_export.manifest["firmware"]["controller"]
+    sizes, kernel = controller["cortex"][cpu], default_export.manifest["firmware"]["cortex"][cpu]
+    image = sizes["image"]
+    assert sizes["flash_bytes"] == image["text"] + image["rodata"] + image["data"]
+    assert sizes["flash_bytes"] > kernel["flash_bytes"] + 2048  # the step is in there, not only the kernel
+    assert sizes["state_bytes"] >= 400  # one pqlf_state
+    assert sizes["ram_bytes"] == sizes["state_bytes"] + sizes["worst_stack_bytes"]
+    # The step calls the kernel: its stack is deeper than the kernel's own worst.
+    assert sizes["worst_stack_bytes"] == sizes["stack_bytes"]["pqlf_step"] > kernel["worst_stack_bytes"]
+    assert sizes["image_ram_bytes"] >= sizes["ram_bytes"]
+    assert sizes["float_symbols"] == []
+    assert (
+        controller["targets"][f"{cpu} flash_bytes <= {8192 if cpu == 'cortex-m4' else 12288}"]["value"]
+        == (sizes["flash_bytes"])
+    )
+
+
+def test_instructions_per_step_on_the_emulated_m4(default_export):
+    instructions = default_export.manifest["firmware"]["controller"]["instructions"]
+    kernel, table = instructions["ticks"], instructions["ticks_table_policy"]
+    assert set(kernel) == set(table) == {"clear", "blocked", "stop"}
+    assert kernel["blocked"]["class_id"] != 0 and kernel["clear"]["class_id"] == 0
+    # STOP skips the policy; the kernel costs more than the table lookup on a tick that asks the policy.
+    assert 100 < kernel["stop"]["instructions"] < table["blocked"]["instructions"] < kernel["blocked"]["instructions"]
+    assert kernel["blocked"]["instructions"] < 20_000
+    target = default_export.manifest["firmware"]["controller"]["targets"]["cortex-m4 blocked tick <= 4000 instructions"]
+    assert target == {"value": kernel["blocked"]["instructions"], "met": kernel["blocked"]["instructions"] <= 4000}
+
+
+def test_a_tick_in_the_wrong_mode_is_refused():
+    from controller.errors import ExportError
+    from export.controller_cost import instructions
+
+    measured = {"blocked": (1, Mode.AVOID)}
+    rows = "".join(f"tick {kernel} {k} 100 {int(Mode.GOAL)} 0\n" for kernel in (0, 1) for k in (0, 1))
+    with pytest.raises(ExportError, match="mode"):
+        instructions("cal 0 800 1000\n" + rows, measured)
+    assert instructions("cal 0 800 1000\n" + rows.replace(" 2 0\n", " 1 3\n"), measured)["ticks"]["blocked"] == {
+        "tick": 1,
+        "instructions": 125,
+        "class_id": 3,
+    }
+
+
+def test_make_firmware_builds_the_example_for_m0_and_m4_and_cantools_c(default_export):
+    work = default_export.firmware / "controller"
+    for cpu in CPUS:
+        assert (work / f"example-{cpu}" / "pqlf_controller_example.o").is_file()
+    assert (work / "cantools" / "libpqlf_dbc.so").is_file()

@@ -2,21 +2,16 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 from controller.codecs import can_codec
 from export.controller_codegen import config_header, dbc_sources, write_controller_sources
-from export.host_c import tool
+from export.controller_cost import compile_cantools_c
 
 
 def test_cantools_generate_c_source_compiles_with_wall_werror(tmp_path: Path) -> None:
-    """Fails on the DBC with the signal ``Case`` (cantools emits ``uint8_t case;``)."""
-    command = [sys.executable, "-m", "cantools", "generate_c_source", str(can_codec.DBC_PATH), "-o", str(tmp_path)]
-    subprocess.run(command, check=True, capture_output=True)
-    flags = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-c"]
-    subprocess.run([tool("gcc"), *flags, str(tmp_path / "pqlf.c"), "-o", str(tmp_path / "pqlf.o")], check=True)
+    """Fails on the DBC with the signal ``Case`` (cantools emits ``uint8_t case;``); ``make firmware`` runs it too."""
+    assert compile_cantools_c(can_codec.DBC_PATH, tmp_path).is_file()
 
 
 def test_cycle_times_and_the_no_measurement_value_name() -> None:

@@ -1,0 +1,81 @@
+/*
+ * pqlf_controller_cost.c - instructions per pqlf_step on QEMU mps2-an386 (Cortex-M4) under -icount:
+ * replays the recorded ticks of pqlf_cost_frames.h (written by export/controller_cost.py) and times
+ * each step with SysTick. Reports over semihosting:
+ *   "cal <empty> <nops>"            SysTick counts of an empty span and of PQLF_COST_NOPS nops
+ *   "tick <kernel> <k> <count> <mode> <class>"  per tick, with the fixed-point kernel (1) and the
+ *                                   table (0); the Python side scales counts to instructions.
+ */
+#include <stdint.h>
+
+#include "pqlf_controller.h"
+#include "pqlf_cost_frames.h"
+#include "semihost.h"
+
+#define SYST_CSR (*(volatile uint32_t *)0xE000E010u)
+#define SYST_RVR (*(volatile uint32_t *)0xE000E014u)
+#define SYST_CVR (*(volatile uint32_t *)0xE000E018u)
+#define PQLF_COST_NOPS 1000
+
+static pqlf_state controller;
+static char line[96];
+
+static uint32_t elapsed(uint32_t before, uint32_t after)
+{
+    return (before - after) & 0xFFFFFFu; /* SysTick counts down, 24 bits */
+}
+
+static void report(const char *what, const int32_t *values, int n)
+{
+    char *p = fmt_str(line, what);
+    int i;
+    for (i = 0; i < n; ++i) {
+        p = fmt_i32(fmt_str(p, " "), values[i]);
+    }
+    (void)fmt_str(p, "\n");
+    semihost_write0(line);
+}
+
+static void calibrate(void)
+{
+    uint32_t t0 = SYST_CVR, t1 = SYST_CVR, t2;
+    __asm__ volatile(".rept 1000\n\tnop\n\t.endr" ::: "memory");
+    t2 = SYST_CVR;
+    const int32_t values[3] = {(int32_t)elapsed(t0, t1), (int32_t)elapsed(t1, t2), PQLF_COST_NOPS};
+    report("cal", values, 3);
+}
+
+static void replay(uint8_t use_kernel)
+{
+    pqlf_config config;
+    pqlf_can_frame out[2];
+    pqlf_decision decision;
+    uint32_t k;
+    pqlf_config_defaults(&config);
+    config.goal_mm[0] = PQLF_COST_GOAL_NORTH_MM;
+    config.goal_mm[1] = PQLF_COST_GOAL_EAST_MM;
+    config.use_kernel = use_kernel;
+    pqlf_init(&controller, &config);
+    for (k = 0; k < PQLF_COST_TICKS; ++k) {
+        const uint32_t first = pqlf_cost_start[k], n = pqlf_cost_start[k + 1u] - first;
+        uint32_t before = SYST_CVR, after;
+        (void)pqlf_step(&controller, &pqlf_cost_frames[first], n, (int64_t)k, out, &decision);
+        after = SYST_CVR;
+        {
+            const int32_t values[5] = {use_kernel, (int32_t)k, (int32_t)elapsed(before, after), decision.mode,
+                                       decision.class_id};
+            report("tick", values, 5);
+        }
+    }
+}
+
+int main(void)
+{
+    SYST_RVR = 0xFFFFFFu;
+    SYST_CVR = 0u;
+    SYST_CSR = 5u; /* enabled, processor clock, no interrupt */
+    calibrate();
+    replay(1u);
+    replay(0u);
+    return 0;
+}

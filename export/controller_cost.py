@@ -1,0 +1,299 @@
+"""The whole controller on the target: flash, RAM and worst stack per Cortex-M, instructions per step on the M4.
+
+The image measured is the CAN step with the fixed-point kernel, its model and one ``pqlf_state``
+(``export/c/pqlf_controller_size.c``), linked with the start-up code and ``memcpy``/``memset``:
+
+- ``flash_bytes`` = text + rodata + initialised data of the linked image (vectors, start-up and the
+  measuring ``main`` included);
+- ``ram_bytes`` = the controller's data + bss (none: no globals) + one ``pqlf_state`` + the worst
+  stack below any of its entry points (``-fcallgraph-info``; libgcc helpers bounded by their pushes);
+  ``image_ram_bytes`` is the whole image's, the measuring ``main``'s locals and inputs included.
+
+Instructions: ``export/c/pqlf_controller_cost.c`` replays recorded CAN ticks (clear, then a blocked
+front sonar, then silence until STOP) on QEMU ``mps2-an386`` under ``-icount`` and times each
+``pqlf_step`` with SysTick; a block of 1,000 ``nop`` calibrates SysTick counts to instructions.
+:func:`controller_figures` is what ``make firmware`` and the export's manifest record.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Final
+
+from controller.codecs.can_codec import CanSensorEncoder
+from controller.codecs.common import SensorBatch
+from controller.errors import ExportError
+from controller.files import write_text_atomic
+from controller.firmware import Frame
+from controller.fixed_point import FixedPointModel
+from controller.messages import HeadingReading, Mode, PositionFix
+from export.build import (
+    QEMU_MACHINE,
+    CallGraph,
+    arm_compile,
+    arm_link,
+    defined_symbols,
+    float_symbols,
+    linked_helpers,
+    register_count,
+    section_sizes,
+)
+from export.c_codegen import c_array, static_source
+from export.controller_codegen import EXAMPLE, KERNEL_UNIT, copy_kernel, write_controller_sources
+from export.host_c import compile_host, run, tool
+
+CPUS: Final = ("cortex-m4", "cortex-m0")
+BUDGETS: Final = {"cortex-m4": {"flash_bytes": 8192, "ram_bytes": 1024}, "cortex-m0": {"flash_bytes": 12288}}
+"""Issue 11's targets for the whole controller image."""
+BLOCKED_TICK_BUDGET: Final = 4000
+COST_QEMU_ICOUNT: Final = "shift=5"
+"""32 ns per instruction: finer than SysTick's 40 ns at the machine's 25 MHz, so a count resolves one instruction."""
+GOAL_MM: Final = (5000, 3000)
+PHASES: Final = (("clear", 15, (300, 300, 300), Mode.GOAL), ("blocked", 6, (300, 10, 300), Mode.AVOID))
+SILENT_TICKS: Final = 6
+_STATIC: Final = (
+    "startup.c",
+    "semihost.h",
+    "mps2.ld",
+    "pqlf_mem.c",
+    "pqlf_controller_size.c",
+    "pqlf_controller_cost.c",
+)
+_UNITS: Final = ("startup.c", "pqlf_dbc.c", KERNEL_UNIT, "pqlf_infer.c", "pqlf_mem.c")
+_CONTROLLER_UNITS: Final = ("pqlf_dbc", Path(KERNEL_UNIT).stem, "pqlf_infer")
+ENTRY_POINTS: Final = ("pqlf_step", "pqlf_init", "pqlf_config_defaults", "pqlf_set_goal")
+"""The controller's calls: the worst stack of any of them is what the caller's stack must leave free."""
+COST_FRAMES_HEADER: Final = "pqlf_cost_frames.h"
+
+
+def prepare(artifacts: Path, src: Path) -> Path:
+    """The step, the exported kernel and the bare-metal files in ``src``; returns ``src``."""
+    write_controller_sources(src)
+    copy_kernel(artifacts, src)
+    for name in _STATIC:
+        write_text_atomic(src / name, static_source(name))
+    return src
+
+
+def _link(src: Path, work: Path, cpu: str, main: str) -> tuple[Path, list[Path]]:
+    work.mkdir(parents=True, exist_ok=True)
+    objects = [arm_compile(src, work, cpu, name) for name in (*_UNITS, main)]
+    return arm_link(src, objects, work / f"{Path(main).stem}.elf", cpu), objects
+
+
+def image_sizes(src: Path, work: Path, cpu: str) -> dict[str, Any]:
+    """Flash, RAM and worst stack of the whole controller image for ``cpu`` (see the module docstring)."""
+    elf, objects = _link(src, work, cpu, "pqlf_controller_size.c")
+    ours = set().union(*(defined_symbols(obj) for obj in objects))
+    helpers = linked_helpers(elf, ours)
+    graph = CallGraph()
+    for obj in objects:
+        graph.read(obj.with_suffix(".ci"))
+    external = library_stack_bound(elf, ours)
+    linked = set(defined_symbols(elf)) | set(external)
+    # An edge to a name the linked image does not define was expanded inline (e.g. division on the M4).
+    external |= {c: 0 for callees in graph.edges.values() for c in callees if c not in linked and c not in graph.frames}
+    stack = {name: graph.worst(name, external) for name in ENTRY_POINTS}
+    image = section_sizes(elf)
+    state = defined_symbols(elf)["controller"][1]
+    controller = [section_sizes(obj) for obj in objects if obj.stem in _CONTROLLER_UNITS]
+    statics = sum(sizes["data"] + sizes["bss"] for sizes in controller)
+    return {
+        "cpu": cpu,
+        "image": image,
+        "libgcc_helpers": helpers,
+        "flash_bytes": image["text"] + image["rodata"] + image["data"],
+        "state_bytes": state,
+        "stack_bytes": stack,
+        "worst_stack_bytes": max(stack.values()),
+        "ram_bytes": statics + state + max(stack.values()),
+        "image_ram_bytes": image["data"] + image["bss"] + graph.worst("reset_handler", external),
+        "float_symbols": float_symbols(elf),
+    }
+
+
+_PUSH: Final = re.compile(r"\bpush(?:\.w)?\s+\{([^}]*)\}")
+_SUB_SP: Final = re.compile(r"\bsub(?:\.w)?\s+sp,\s*(?:sp,\s*)?#(\d+)")
+_PRE_DECREMENT: Final = re.compile(r"\bstr\w*\s+[^\[]*\[sp,\s*#-(\d+)\]!")
+
+
+def library_stack_bound(elf: Path, ours: set[str]) -> dict[str, int]:
+    """Every library function of ``elf`` → the sum of all library functions' stack (pushes, ``sub sp``,
+    pre-decrement stores): a bound for any chain of them, whatever calls whatever (libgcc's 64-bit
+    division helpers have no symbol size and save registers with ``strd ..., [sp, #-16]!``)."""
+    listing = run([tool("arm-none-eabi-objdump"), "-d", "--no-show-raw-insn", str(elf)])
+    total, name = 0, ""
+    for line in listing.splitlines():
+        label = re.match(r"[0-9a-f]+ <([^>]+)>:$", line)
+        if label:
+            name = label.group(1)
+        elif name and name not in ours:
+            push = _PUSH.search(line)
+            total += 4 * sum(register_count(r.strip()) for r in push.group(1).split(",")) if push else 0
+            total += sum(int(m.group(1)) for m in (_SUB_SP.search(line), _PRE_DECREMENT.search(line)) if m)
+    names = {*defined_symbols(elf), *re.findall(r"<([^>+]+)>:", listing)} - ours
+    return dict.fromkeys(names, total)
+
+
+# --- instructions per step --------------------------------------------------------------------------
+
+
+def cost_ticks() -> tuple[list[list[Frame]], dict[str, tuple[int, Mode]]]:
+    """The recorded ticks and, per kind of tick, the index measured (each phase's last) and its mode."""
+    encoder = CanSensorEncoder()
+    pose = PositionFix(0.0, 0.0), HeadingReading(0.0)
+    ticks: list[list[Frame]] = []
+    measured: dict[str, tuple[int, Mode]] = {}
+    for name, count, ranges, mode in PHASES:
+        for _ in range(count):
+            ticks.append([Frame(i, d) for i, d in encoder.encode(SensorBatch(ranges, *pose))])
+        measured[name] = (len(ticks) - 1, mode)
+    ticks += [[] for _ in range(SILENT_TICKS)]
+    measured["stop"] = (len(ticks) - 1, Mode.STOP)
+    return ticks, measured
+
+
+def cost_frames_header(ticks: Sequence[Sequence[Frame]]) -> str:
+    """``pqlf_cost_frames.h``: every tick's frames in one array and where each tick starts."""
+    frames = [frame for tick in ticks for frame in tick]
+    starts = [0]
+    for tick in ticks:
+        starts.append(starts[-1] + len(tick))
+    rows = [
+        f"    {{0x{f.arbitration_id:X}u, {f.flags}u, {len(f.data)}u, {{{', '.join(map(str, f.data))}}}}},"
+        for f in frames
+    ]
+    return "\n".join(
+        [
+            "/* pqlf_cost_frames.h - generated by export/controller_cost.py; do not edit. */",
+            f"#define PQLF_COST_TICKS {len(ticks)}u",
+            f"#define PQLF_COST_GOAL_NORTH_MM {GOAL_MM[0]}",
+            f"#define PQLF_COST_GOAL_EAST_MM {GOAL_MM[1]}",
+            f"static const pqlf_can_frame pqlf_cost_frames[{max(len(frames), 1)}] = {{",
+            *rows,
+            "};",
+            *c_array("uint32_t", "pqlf_cost_start", starts),
+            "",
+        ]
+    )
+
+
+def run_cost_image(image: Path, timeout: float = 120.0) -> str:
+    """The image's semihosting output on QEMU under ``-icount``; raises :class:`ExportError` when it fails."""
+    command = [tool("qemu-system-arm"), "-M", QEMU_MACHINE, "-nographic", "-semihosting", "-icount",
+               COST_QEMU_ICOUNT, "-monitor", "none", "-serial", "none", "-kernel", str(image)]  # fmt: skip
+    try:
+        done = subprocess.run(
+            command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            text=True, timeout=timeout, check=False,
+        )  # fmt: skip
+    except subprocess.TimeoutExpired as error:
+        raise ExportError(f"the cost image did not finish within {timeout} s") from error
+    if done.returncode != 0:
+        raise ExportError(f"the cost image failed ({done.returncode}): {done.stdout[-500:]}")
+    return done.stdout
+
+
+def instructions(output: str, measured: dict[str, tuple[int, Mode]]) -> dict[str, Any]:
+    """Instructions of each measured tick, kernel and table, from the image's report.
+
+    Raises :class:`ExportError` when the report is incomplete or a tick's mode is not the one meant.
+    """
+    rows: dict[tuple[int, int], tuple[int, int, int]] = {}
+    calibration: list[int] = []
+    for line in output.splitlines():
+        parts = line.split()
+        if parts[:1] == ["cal"]:
+            calibration = [int(v) for v in parts[1:]]
+        elif parts[:1] == ["tick"]:
+            kernel, k, count, mode, class_id = (int(v) for v in parts[1:6])
+            rows[kernel, k] = (count, mode, class_id)
+    if len(calibration) != 3 or len(rows) != 2 * (max(index for index, _ in measured.values()) + 1):
+        raise ExportError(f"the cost image's report is incomplete: {output[-300:]}")
+    empty, nops, n_nops = calibration
+    scale = n_nops / (nops - empty)
+    out: dict[str, Any] = {}
+    for policy, kernel in (("kernel", 1), ("table", 0)):
+        for name, (index, mode) in measured.items():
+            count, got_mode, class_id = rows[kernel, index]
+            if got_mode != mode:
+                raise ExportError(f"the {name} tick (#{index}, {policy}) ran in mode {got_mode}, not {mode.name}")
+            out.setdefault(policy, {})[name] = {
+                "tick": index,
+                "instructions": round((count - empty) * scale),
+                "class_id": class_id,
+            }
+    return {
+        "ticks": out["kernel"],
+        "ticks_table_policy": out["table"],
+        "method": f"SysTick around pqlf_step on QEMU {QEMU_MACHINE} -icount {COST_QEMU_ICOUNT}, "
+        f"scaled by a {n_nops}-nop block ({nops - empty} counts), empty span ({empty}) subtracted",
+        "policy": "ticks: the fixed-point kernel decides (use_kernel=1, the firmware's path); "
+        "ticks_table_policy: the steering table; CAN, 3 frames in, 2 out",
+    }
+
+
+def step_instructions(src: Path, work: Path) -> dict[str, Any]:
+    """Instructions per step on the emulated Cortex-M4 for a clear, a blocked and a STOP tick."""
+    ticks, measured = cost_ticks()
+    write_text_atomic(src / COST_FRAMES_HEADER, cost_frames_header(ticks))
+    elf, _ = _link(src, work, "cortex-m4", "pqlf_controller_cost.c")
+    return instructions(run_cost_image(elf), measured)
+
+
+# --- what make firmware also compiles ----------------------------------------------------------------
+
+
+def compile_example(src: Path, work: Path) -> list[str]:
+    """``pqlf_controller_example.c`` (the README's) compiled for every CPU; returns the objects' names."""
+    built = []
+    for cpu in CPUS:
+        folder = work / f"example-{cpu}"
+        folder.mkdir(parents=True, exist_ok=True)
+        built.append(str(arm_compile(src, folder, cpu, EXAMPLE).relative_to(work)))
+    return built
+
+
+def compile_cantools_c(dbc: Path, work: Path) -> Path:
+    """cantools' ``generate_c_source`` of ``dbc`` built with the strict host flags (a shared library); returns it."""
+    work.mkdir(parents=True, exist_ok=True)
+    command = [sys.executable, "-m", "cantools", "generate_c_source", str(dbc), "-o", str(work)]
+    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise ExportError(f"cantools generate_c_source failed: {done.stderr.strip()[-500:]}")
+    source = work / f"{dbc.stem}.c"
+    return compile_host([source], work / f"lib{dbc.stem}_dbc.so", shared=True)
+
+
+def targets(figures: dict[str, Any]) -> dict[str, Any]:
+    """Issue 11's size and cost targets, each with its figure and whether it is met."""
+    out: dict[str, Any] = {}
+    for cpu, budget in BUDGETS.items():
+        for key, limit in budget.items():
+            value = figures["cortex"][cpu][key]
+            out[f"{cpu} {key} <= {limit}"] = {"value": value, "met": value <= limit}
+    blocked = figures["instructions"]["ticks"]["blocked"]["instructions"]
+    out[f"cortex-m4 blocked tick <= {BLOCKED_TICK_BUDGET} instructions"] = {
+        "value": blocked,
+        "met": blocked <= BLOCKED_TICK_BUDGET,
+    }
+    return out
+
+
+def controller_figures(artifacts: Path, work: Path) -> dict[str, Any]:
+    """Sizes per CPU and instructions per step of the whole controller with the kernel exported to ``artifacts``.
+
+    Only for a classifier of the three ranges (what the C step calls); another model gets ``skipped``.
+    """
+    n_inputs = FixedPointModel.load(artifacts).n_inputs
+    if n_inputs != 3:
+        return {"skipped": f"the C step calls a classifier of the 3 ranges; this model has {n_inputs} inputs"}
+    src = prepare(artifacts, work / "src")
+    figures: dict[str, Any] = {"cortex": {cpu: image_sizes(src, work / cpu, cpu) for cpu in CPUS}}
+    figures["instructions"] = step_instructions(src, work / "cost")
+    figures["targets"] = targets(figures)
+    return figures
