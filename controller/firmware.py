@@ -333,6 +333,7 @@ class FirmwareController(Controller):
         self.wire.rx_ticks += 1
         units = self._exchange_serial(k) if isinstance(self.wire, SerialLink) else self._exchange_can(k)
         sent = self._send(units[0])
+        self.wire.sent += sent  # the command, counted as Link.send_command counts it
         self.last_compute_ns = compute_ns = _perf_ns() - started
         for unit in units[1:]:
             self._send(unit)

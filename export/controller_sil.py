@@ -40,7 +40,7 @@ def build_library(out: Path, *, sanitize: bool = False, kernel_artifacts: Path |
 
 
 PIL_CPU: Final = "cortex-m4"
-_PIL_UNITS: Final = ("startup.c", "pqlf_dbc.c", "pqlf_controller.c", "pqlf_controller_serial.c", PIL_MAIN)
+_PIL_UNITS: Final = ("startup.c", "pqlf_mem.c", "pqlf_dbc.c", "pqlf_controller.c", "pqlf_controller_serial.c", PIL_MAIN)
 
 
 def build_pil_image(out: Path) -> Path:
@@ -49,7 +49,7 @@ def build_pil_image(out: Path) -> Path:
     Raises :class:`~controller.errors.ExportError` when the ARM toolchain is missing or fails.
     """
     write_controller_sources(out)
-    for name in ("startup.c", "semihost.h", "mps2.ld"):
+    for name in ("startup.c", "semihost.h", "mps2.ld", "pqlf_mem.c"):  # no C library: pqlf_mem.c has memcpy/memset
         write_text_atomic(out / name, static_source(name))
     objects = [arm_compile(out, out, PIL_CPU, name) for name in _PIL_UNITS]
     return arm_link(out, objects, out / "pqlf_controller_pil.elf", PIL_CPU)

@@ -102,23 +102,3 @@ int main(void)
         }
     }
 }
-
-/* The image has no C library: the two functions the step and the struct copies need. */
-void *memcpy(void *dst, const void *src, size_t n)
-{
-    uint8_t *d = dst;
-    const uint8_t *s = src;
-    while (n--) {
-        *d++ = *s++;
-    }
-    return dst;
-}
-
-void *memset(void *dst, int value, size_t n)
-{
-    uint8_t *d = dst;
-    while (n--) {
-        *d++ = (uint8_t)value;
-    }
-    return dst;
-}

@@ -1,6 +1,6 @@
 /*
  * pqlf_mem.c - the two C library functions the controller step and its struct copies need, for the
- * bare-metal images that link no C library (the size and cost images of export/controller_cost.py).
+ * bare-metal images that link no C library (the PIL image, the size and cost images).
  */
 #include <stddef.h>
 #include <stdint.h>

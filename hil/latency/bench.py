@@ -18,7 +18,8 @@ from controller.messages import (
 )
 from controller.policies import Policy, PolicyInput
 from export.host_c import host_flags
-from hil.latency.config import FORMAT, PAPER_TABLE4_S, Options
+from hil.latency import c_step
+from hil.latency.config import C_STEP, FORMAT, PAPER_TABLE4_S, Options
 from hil.latency.firmware import build_kernel_library, firmware_figures, instruction_count, make_backend
 from hil.latency.loop import measure_loop
 from hil.latency.ort_call import OrtCall
@@ -72,8 +73,9 @@ def run_bench(options: Options, log: Callable[[str], None] = print) -> dict[str,
         with watch.window():
             result["timer"]["jitter_reference"] = jitter_reference(max(options.steps, 1000))
         policies = _load_backends(options, result)
+        step_library = _c_step_library(options, policies, missing)
         stream = input_stream(options.warmup + options.steps * (2 if options.profile else 1), options.seed)
-        cells = _build_cells(options, policies, stream, missing)
+        cells = _build_cells(options, policies, stream, missing, step_library)
         observations = policy_inputs(stream)
         ort_call = _ort_call(options.artifacts, observations[0], missing)
         log(
@@ -98,6 +100,9 @@ def run_bench(options: Options, log: Callable[[str], None] = print) -> dict[str,
     result["onnxruntime_call_us"] = None if ort_call is None else result["onnxruntime"]["p50_us"]
     if options.profile:
         result["profile"] = profile_cell(options.profile, cells, options.steps)
+    if step_library is not None:
+        log(f"latency: the C step, {c_step.HARNESS_STEPS} steps in the C harness and {options.steps} through ctypes")
+        result["c_step"] = _c_step_rows(options, step_library, cells, missing)
     for cell in cells:
         cell.controller.link.close()
 
@@ -162,10 +167,44 @@ def _load_backends(options: Options, result: dict[str, Any]) -> dict[str, Policy
     return policies
 
 
+def _c_step_library(options: Options, policies: dict[str, Policy], missing: dict[str, str]) -> Path | None:
+    """The C step with the kernel (needs the fixed backend: the policy it runs), or None and why in ``missing``."""
+    if not options.c_step or "fixed" not in policies:
+        missing["c_step"] = "not asked (--no-c-step) or no fixed backend (the policy the C step runs)"
+        return None
+    try:
+        return c_step.build(options.artifacts, options.work)
+    except (OSError, ExportError) as error:
+        missing["c_step"] = str(error)
+        return None
+
+
+def _c_step_rows(options: Options, library: Path, cells: Sequence[StepCell], missing: dict[str, str]) -> dict[str, Any]:
+    """The C harness and the ctypes rows over the CAN cells' frames (the same stream as every cell)."""
+    can_cells = [cell for cell in cells if cell.link == "can"]
+    if not can_cells:
+        missing["c_step"] = "no CAN link: the C step's rows replay its frames"
+        return {}
+    ticks = c_step.can_ticks(can_cells[0].frames)
+    config = make_config(_period_ns(options))
+    out: dict[str, Any] = {"library": str(library)}
+    try:
+        out["harness"] = c_step.run_harness(library, ticks, config, c_step.HARNESS_STEPS)
+    except ExportError as error:
+        missing["c_step_harness"] = str(error)
+    out["ctypes"] = c_step.time_ctypes(library, ticks, config, options.steps)
+    return out
+
+
 def _build_cells(
-    options: Options, policies: dict[str, Policy], stream: list[list[Reading]], missing: dict[str, str]
+    options: Options,
+    policies: dict[str, Policy],
+    stream: list[list[Reading]],
+    missing: dict[str, str],
+    step_library: Path | None = None,
 ) -> list[StepCell]:
-    """Pre-encode the stream once per link (robot end), then one controller per backend × link."""
+    """Pre-encode the stream once per link (robot end), then one controller per backend × link, and the
+    host controller with the C core (backend ``c_step``) on CAN and serial."""
     encoded: dict[str, list[list[Any]]] = {}
     for name in options.links:
         try:
@@ -178,6 +217,12 @@ def _build_cells(
             link, transport = memory_end(name, "controller")
             controller = Controller(link, policy, make_config(_period_ns(options)))
             cells.append(StepCell(backend, name, controller, transport, frames))
+    for name in ("can", "serial"):
+        if step_library is not None and name in encoded:
+            link, transport = memory_end(name, "controller")
+            config = make_config(_period_ns(options))
+            controller = c_step.c_step_controller(link, policies["fixed"], config, step_library)
+            cells.append(StepCell(C_STEP, name, controller, transport, encoded[name]))
     return cells
 
 
@@ -235,10 +280,11 @@ def _firmware_parts(options: Options, result: dict[str, Any], log: Callable[[str
 def _consistency(steps: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Cross-checks: the C kernel and the fixed reference decide the same on every link; each link agrees."""
     out: dict[str, Any] = {}
-    fixed, c = steps.get("fixed", {}), steps.get("c", {})
-    for link in fixed:
-        if link in c:
-            out[f"c_equals_fixed_{link}"] = fixed[link]["classes_sha256"] == c[link]["classes_sha256"]
+    fixed = steps.get("fixed", {})
+    for other in ("c", C_STEP):
+        for link, cell in steps.get(other, {}).items():
+            if link in fixed:
+                out[f"{other}_equals_fixed_{link}"] = fixed[link]["classes_sha256"] == cell["classes_sha256"]
     for backend, by_link in steps.items():
         hashes = {cell["classes_sha256"] for cell in by_link.values()}
         out[f"{backend}_same_classes_on_every_link"] = len(hashes) == 1

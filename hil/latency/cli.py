@@ -43,6 +43,9 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
     parser.add_argument("--period-ms", type=float, default=100.0, help="loop period (default 100 ms)")
     parser.add_argument("--no-loop", action="store_true", help="skip the real-time loop")
     parser.add_argument(
+        "--no-c-step", action="store_true", help="skip the C step's rows (C harness, ctypes, C-core controller)"
+    )
+    parser.add_argument(
         "--realtime",
         action="store_true",
         help="run the loop (only the loop) under SCHED_FIFO, as a deployed controller would; needs root "
@@ -90,6 +93,7 @@ def parse_args(argv: Sequence[str] | None = None) -> Options:
         seed=args.seed,
         profile=args.profile,
         loop=not args.no_loop,
+        c_step=not args.no_c_step,
         realtime=args.realtime,
         check=args.check,
     )

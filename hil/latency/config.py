@@ -11,6 +11,8 @@ BACKENDS: Final = ("table", "mlp", "fixed", "onnx", "c")
 """Policy backends: the four of ``controller.policies`` and the host C kernel through ctypes."""
 PYTHON_BACKENDS: Final = ("table", "mlp", "fixed")
 """Backends whose decision is computed by Python code (the onnx and c ones call into native code)."""
+C_STEP: Final = "c_step"
+"""The step table's row of the host controller with the C core (python-can receive + C step + send)."""
 LINKS: Final = ("can", "serial", "mavlink")
 NO_CODEC: Final = "none"
 """Diagnostic link: ``controller.replay.MemoryLink`` with the readings handed over as objects (no codec)."""
@@ -41,6 +43,9 @@ TARGETS: Final = {
     "loop_long_loops": 0,
     "flash_bytes": 4096,
     "ram_bytes": 512,
+    "c_harness_p99_us": 5.0,
+    "c_harness_over_onnxruntime": 1.0,
+    "c_ctypes_over_onnxruntime": 3.0,
 }
 
 
@@ -62,6 +67,8 @@ class Options:
     seed: int = 0
     profile: str | None = None
     loop: bool = True
+    c_step: bool = True
+    """The C step's rows (the C harness, ctypes, and the host controller with the C core)."""
     realtime: bool = False
     check: bool = False
     """``--check``: a missed target makes the exit status 1."""

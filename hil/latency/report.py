@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 from hil.latency.config import LINKS, NO_CODEC, PAPER_TABLE4_S, PYTHON_BACKENDS, TARGETS
@@ -84,7 +85,22 @@ def evaluate_targets(result: dict[str, Any]) -> list[dict[str, Any]]:
     for key in ("flash_bytes", "ram_bytes"):
         value = firmware.get(key)
         add(f"Cortex-M4 kernel + model {key}", value, TARGETS[key], _le(value, TARGETS[key]))
+    _c_step_targets(result, add)
     return targets
+
+
+def _c_step_targets(result: dict[str, Any], add: Callable[[str, Any, Any, bool | None], None]) -> None:
+    """Issue 11's: the C step in the C harness p99 ≤ 5 µs and ≤ 1 × onnxruntime; through ctypes ≤ 3 ×."""
+    harness, ctypes_row = _get(result, "c_step", "harness"), _get(result, "c_step", "ctypes")
+    ort = result.get("onnxruntime")
+    p99 = None if harness is None else harness["p99_us"]
+    add("C step in the C harness, p99 (µs)", p99, TARGETS["c_harness_p99_us"], _le(p99, TARGETS["c_harness_p99_us"]))
+    for name, row, key in (("C harness", harness, "c_harness"), ("C step through ctypes", ctypes_row, "c_ctypes")):
+        ratio = None
+        if row is not None and ort is not None and ort["p99_us"] > 0:
+            ratio = round(row["p99_us"] / ort["p99_us"], 3)
+        limit = TARGETS[f"{key}_over_onnxruntime"]
+        add(f"{name} p99 / bare onnxruntime call p99", ratio, limit, _le(ratio, limit))
 
 
 def _le(value: float | None, limit: float) -> bool | None:
@@ -110,6 +126,7 @@ def markdown(result: dict[str, Any]) -> str:
         _md_table4(result.get("steps", {})),
         _md_steps(result.get("steps", {}), ort_p50),
         _md_decide(result, ort, ort_p50),
+        _md_c_step(result.get("c_step", {}), ort),
         _md_loop(result.get("loop", {})),
         _md_firmware(result.get("firmware", {}), result.get("c_kernel", {})),
         _md_targets(result),
@@ -210,6 +227,29 @@ def _md_decide(result: dict[str, Any], ort: dict[str, Any] | None, ort_p50: floa
         f"{empty['mean_us']:.3f} | {empty['n']} | — |"
     )
     return lines + _md_jitter(result["timer"].get("jitter_reference"))
+
+
+def _md_c_step(rows: dict[str, Any], ort: dict[str, Any] | None) -> list[str]:
+    """The C step's rows beside the bare onnxruntime call (the step-table row ``c_step`` is the third)."""
+    named = [("C step in a C harness (no Python)", rows.get("harness")), ("C step through ctypes", rows.get("ctypes"))]
+    shown = [(name, row) for name, row in named if row]
+    if not shown:
+        return []
+    lines = [
+        "",
+        "## The C controller step (fixed-point kernel, CAN frames in → command frame out), µs",
+        "",
+        "| what | p50 | p99 | max | n | STOPs | p99 / ORT call p99 |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    ort_p99 = None if ort is None else ort["p99_us"]
+    for name, row in shown:
+        lines.append(
+            f"| {name} | {row['p50_us']:.3f} | {row['p99_us']:.3f} | {row['max_us']:.1f} | {row['n']} | "
+            f"{row['stops']} | {_ratio(row['p99_us'], ort_p99)} |"
+        )
+    note = "The host controller with the C core (python-can receive + C step + send) is the `c_step` row."
+    return [*lines, "", note]
 
 
 def _md_jitter(jitter: dict[str, Any] | None) -> list[str]:

@@ -137,3 +137,26 @@ def test_check_fails_on_a_missed_target_only(report: tuple[dict, str]) -> None:
     missed = {**met, "targets": [{**met["targets"][0], "met": False}, *met["targets"][1:]]}
     assert exit_status(missed, check=True) == 1
     assert exit_status(missed, check=False) == 0
+
+
+def test_the_c_step_rows_have_the_promised_shape(report: tuple[dict, str]) -> None:
+    """Issue 11: the C step in a C harness (≥ 10⁵ steps), through ctypes, and as the host controller's core."""
+    data, markdown = report
+    harness, through_ctypes = data["c_step"]["harness"], data["c_step"]["ctypes"]
+    assert harness["n"] >= 100_000 and harness["stops"] == 0 and harness["valid"]
+    assert harness["frames_out"] >= harness["n"]  # a STEERING_CMD every step
+    assert through_ctypes["n"] == STEPS and through_ctypes["valid"]
+    for row in (harness, through_ctypes):
+        assert 0 < row["p50_us"] <= row["p99_us"] <= row["max_us"]
+    for link in ("can", "serial"):
+        cell = data["steps"]["c_step"][link]
+        assert cell["n"] == STEPS and cell["valid"] and cell["commands_sent"] > 0
+        assert data["consistency"][f"c_step_equals_fixed_{link}"]  # the C core decides as the Python model
+    targets = {t["target"]: t for t in data["targets"]}
+    for name in (
+        "C step in the C harness, p99 (µs)",
+        "C harness p99 / bare onnxruntime call p99",
+        "C step through ctypes p99 / bare onnxruntime call p99",
+    ):
+        assert isinstance(targets[name]["met"], bool) and name in markdown
+    assert "C step in a C harness (no Python)" in markdown and "| c_step | can |" in markdown
