@@ -25,7 +25,10 @@
    per inference of the host C kernel under ``valgrind --tool=callgrind`` (a driver run with K
    inferences minus one with none, divided by K; the inclusive count of ``pqlf_classify_cm``
    per call is reported beside it).
-5. **A Markdown table** (printed, and saved next to the JSON) with the paper's Table 4 beside
+5. **The C controller step** (``hil.latency.c_step``; fixed-point kernel, CAN frames in → command
+   frame out): in a C harness with no Python (10⁵ steps), through ctypes, and as the core of the
+   host controller (the ``c_step`` cells of part 1, on CAN and serial), with issue 11's targets.
+6. **A Markdown table** (printed, and saved next to the JSON) with the paper's Table 4 beside
    ours and the ratios.
 
 Honesty rules kept by the code: ``gc.collect()`` before and ``gc.disable()`` during every
