@@ -112,13 +112,15 @@ hil: export ## HIL demo over virtual CAN (recorded, plotted), lockstep speed, 60
 
 # --- the paper's evaluation ----------------------------------------------------------
 PAPER := $(BUILD)/paper
+# where the trials run: process, dask:local or dask:tcp://HOST:PORT (README, "Across machines")
+EXECUTOR ?= process
 .PHONY: paper
 
 # train perceptron, Q-learning, PQLF (+ the six Table 12 variants), run every method on the nine
 # configurations x 30 trials, write Tables 2-6, 11, 12, Figs. 5, 7-13 and report.md into $(PAPER)/;
 # then the trained PQLF network through the export path and its checks (ONNX parity, host C, QEMU M4)
 paper: setup ## the paper's evaluation: train QL/PQLF, every method x 9 configurations, report into build/paper/
-	$(PY) -m hil.evaluate --trials 30 --workers 2 --out $(PAPER)
+	$(PY) -m hil.evaluate --trials 30 --workers 2 --executor $(EXECUTOR) --out $(PAPER)
 	$(PY) -m export --model $(PAPER)/models/pqlf --out $(PAPER)/pqlf_artefacts
 	$(PY) -m export.build --artifacts $(PAPER)/pqlf_artefacts --out $(PAPER)/pqlf_firmware
 

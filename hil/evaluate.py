@@ -55,6 +55,7 @@ from controller.steering import NUM_CLASSES
 from hil import baselines as bl
 from hil import figures
 from hil import paper_tables as pt
+from hil.executors import PROCESS, check_spec, open_executor
 from hil.lockstep import ControllerRun, drive_controller
 from hil.paper_tables import BASELINES, CONFIGS, METHODS, done_when, metric_table
 from hil.paper_values import TABLE2_MOVING_COST, TABLE3_DETOUR_PCT, TABLE4_TIME_S, TABLE5_SUCCESS_PCT
@@ -504,6 +505,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--models", type=Path, help="use trained models from here instead of training them")
     p.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of methods")
     p.add_argument("--seed", type=int, default=0, help="training seed of the learned methods")
+    p.add_argument(
+        "--executor",
+        type=check_spec,
+        default=PROCESS,
+        help="where trials run: 'process' (a pool of --workers), 'dask:local' (a LocalCluster on "
+        "127.0.0.1 of --workers processes) or 'dask:tcp://HOST:PORT' (a running dask scheduler)",
+    )
     p.add_argument("--no-sensitivity", action="store_true", help="skip Table 12 (its six PQLF trainings)")
     return p.parse_args(argv)
 
@@ -527,7 +535,8 @@ def main(argv: list[str] | None = None) -> int:
         training = train_models(models, budget, args.seed, args.workers, sensitivity)
         prepare_fixed_point(models, sensitivity)
     trained = time.perf_counter()
-    results = run_trials(build_trials(methods, models, budget, sensitivity), workers=args.workers)
+    with open_executor(args.executor, args.workers) as executor:
+        results = run_trials(build_trials(methods, models, budget, sensitivity), executor, args.workers)
     ran = time.perf_counter()
     write_text_atomic(out / "trials.csv", results_csv(results))
     sections = paper_tables(results, out, sensitivity)
