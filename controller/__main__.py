@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import signal
 import sys
@@ -23,7 +24,7 @@ from types import FrameType
 from typing import Any, Final
 
 from controller import links
-from controller.cli_args import HelpFormatter, bounded_int, finite_float, output_file
+from controller.cli_args import HelpFormatter, add_verbosity, bounded_int, finite_float, output_file, setup_logging
 from controller.errors import LinkError, ModelError
 from controller.firmware import DEFAULT_LIBRARY, FIRMWARE_CHOICES, make_controller
 from controller.link import Link
@@ -34,6 +35,8 @@ from controller.replay import REPLAY_SCHEME, open_replay
 from controller.sensor_state import DEFAULT_MAX_RANGE_CM
 from controller.steering import DEFAULT_THRESHOLD_CM
 from controller.trace import Trace
+
+log = logging.getLogger("controller")  # not __name__: that is "__main__" under python -m
 
 MAX_PERIOD_MS: Final = 60_000.0
 """Longest tick period accepted (a minute; the paper's is 100 ms)."""
@@ -130,6 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="leave compute times out of the trace (byte-identical traces for identical runs)",
     )
+    add_verbosity(parser)
     add("--ticks", type=bounded_int(0), metavar="N", help="stop after N ticks (default: run until SIGINT/SIGTERM)")
     add(
         "--period-ms",
@@ -295,12 +299,12 @@ def run(args: argparse.Namespace) -> int:
         config = config_from_args(args)
         policy = make_policy(args.policy, args.model, threshold_cm=args.threshold_cm)
     except (ValueError, ModelError) as error:
-        print(f"error: {error}", file=sys.stderr)
+        log.error("%s", error)
         return 1 if isinstance(error, ModelError) else 2
     try:
         link = open_link(args.link)
     except LinkError as error:
-        print(f"error: {error}", file=sys.stderr)
+        log.error("%s", error)
         return 2 if isinstance(error.__cause__, ValueError) else 1  # a bad URL is a usage error
     try:
         trace = None
@@ -308,7 +312,7 @@ def run(args: argparse.Namespace) -> int:
             trace = Trace(args.trace, fmt=args.trace_format, deterministic=args.deterministic_trace)
     except OSError as error:
         link.close()
-        print(f"error: cannot write the trace {args.trace}: {error.strerror or error}", file=sys.stderr)
+        log.error("cannot write the trace %s: %s", args.trace, error.strerror or error)
         return 1
     try:
         controller = _controller(args, link, policy, config, trace)
@@ -316,7 +320,7 @@ def run(args: argparse.Namespace) -> int:
         link.close()
         if trace is not None:
             trace.close()
-        print(f"error: {error}", file=sys.stderr)
+        log.error("%s", error)
         return 2
     stop = _StopFlag()
     previous = {sig: signal.signal(sig, stop.handle) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -336,7 +340,7 @@ def run(args: argparse.Namespace) -> int:
     if args.stats_json is not None:
         failures += _write_stats(args.stats_json, report)
     for failure in failures:
-        print(f"error: {failure}", file=sys.stderr)
+        log.error("%s", failure)
     return 1 if failures else 0
 
 
@@ -383,10 +387,11 @@ def _loop(controller: Controller, args: argparse.Namespace, stop: _StopFlag) -> 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    setup_logging(args.verbosity)
     started = time.monotonic()
     code = run(args)
     if code == 0:
-        print(f"ran {time.monotonic() - started:.2f} s", flush=True)
+        log.info("ran %.2f s", time.monotonic() - started)
     return code
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import sys
+import logging
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.artifacts import ONNX_FILENAME
-from controller.cli_args import output_dir
+from controller.cli_args import HelpFormatter, add_verbosity, output_dir, setup_logging
 from controller.errors import ExportError, PqlfError
 from controller.files import write_bytes_atomic, write_json_atomic, write_text_atomic
 from controller.fixed_point import FIXED_POINT_FILENAME, FixedPointModel
@@ -35,6 +35,8 @@ from export.domain_check import ALLOW_FLAG, check_export, fixed_outputs
 from export.manifest import MANIFEST_FILENAME, build_manifest
 from export.onnx_export import onnx_bytes, parity
 from export.quantize import quantize, units_per_input
+
+log = logging.getLogger("export")  # not __name__: that is "__main__" under python -m
 
 ONNX_TOLERANCE: Final = 1e-5
 CALIBRATION_SAMPLES: Final = 20_000
@@ -234,7 +236,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         prog="python -m export",
         description="Export a trained dense ReLU model: ONNX, fixed-point parameters, C header and kernel, "
         "manifest.json with sha256 of every artefact, accuracies and Cortex-M sizes.",
+        formatter_class=HelpFormatter,
     )
+    add_verbosity(parser)
     parser.add_argument("--model", type=Path, required=True, help="model folder (with model.json) or the file")
     parser.add_argument(
         "--out", type=output_dir, required=True, help="artefact folder, e.g. build/artifacts (checked writable first)"
@@ -293,6 +297,7 @@ def print_summary(result: ExportResult, out: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    setup_logging(args.verbosity)
     try:
         result = export_model(
             args.model,
@@ -302,10 +307,10 @@ def main(argv: list[str] | None = None) -> int:
             allow_domain_disagreement=args.allow_domain_disagreement,
         )
     except PqlfError as error:
-        print(f"export: {error}", file=sys.stderr)
+        log.error("%s", error)
         return 1
     except OSError as error:  # writing an artefact failed after the check (disk full, a folder removed)
-        print(f"export: cannot write into {args.out}: {error}", file=sys.stderr)
+        log.error("cannot write into %s: %s", args.out, error)
         return 1
     print_summary(result, args.out)
     return 0

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
+from controller.cli_args import HelpFormatter
 from controller.errors import ExportError
 from controller.files import write_json_atomic, write_text_atomic
 from controller.fixed_point import FixedPointModel
@@ -434,6 +435,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         prog="python -m export.build",
         description="Build the host runner, Cortex-M4/M0 objects and the QEMU test image from exported "
         "artefacts, and check them against the Python integer reference.",
+        formatter_class=HelpFormatter,
     )
     parser.add_argument("--artifacts", type=Path, required=True, help="folder written by `python -m export`")
     parser.add_argument("--out", type=Path, required=True, help="build folder (e.g. build/firmware)")

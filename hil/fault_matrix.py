@@ -46,7 +46,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
-from controller.cli_args import output_file
+from controller.cli_args import HelpFormatter, output_file
 from controller.codecs.common import CONFIRM_FRAMES
 from controller.files import write_json_atomic, write_text_atomic
 from controller.policies import TablePolicy
@@ -306,7 +306,9 @@ def markdown(report: dict[str, Any]) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m hil.fault_matrix", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m hil.fault_matrix", description=__doc__.split("\n\n")[0], formatter_class=HelpFormatter
+    )
     parser.add_argument("--json", type=output_file, default=Path("build/hil/fault_matrix.json"), metavar="FILE",
                         help="report (default build/hil/fault_matrix.json; the table beside it as .md)")  # fmt: skip
     parser.add_argument("--links", nargs="+", choices=LINK_KINDS, default=list(LINK_KINDS), help="links (default all)")

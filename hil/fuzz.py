@@ -43,7 +43,7 @@ from typing import Any, Final, TypeVar, cast
 import can
 from pymavlink.dialects.v20 import common as mavlink2
 
-from controller.cli_args import bounded_int, output_file
+from controller.cli_args import HelpFormatter, bounded_int, output_file
 from controller.codecs import can_codec, serial_codec
 from controller.codecs.common import SensorBatch, crc8_sae_j1850, crc16_ccitt_false
 from controller.codecs.mavlink_codec import MavlinkSensorDecoder, encode_sensor_messages
@@ -566,9 +566,9 @@ def run(target: str, n: int, seed: int) -> Result:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m hil.fuzz", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--inputs", type=bounded_int(1), default=1_000_000, metavar="N",
-                        help="inputs per target (default 10^6)")  # fmt: skip
+    parser = argparse.ArgumentParser(prog="python -m hil.fuzz", formatter_class=HelpFormatter,
+                                     description=__doc__.split("\n\n")[0])  # fmt: skip
+    parser.add_argument("--inputs", type=bounded_int(1), default=1_000_000, metavar="N", help="inputs per target")
     parser.add_argument("--seed", type=bounded_int(0), default=0, metavar="N", help="seed (default 0)")
     parser.add_argument("--targets", nargs="+", choices=TARGETS, default=list(TARGETS), metavar="T",
                         help=f"targets (default all: {', '.join(TARGETS)})")  # fmt: skip

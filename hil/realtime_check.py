@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from controller.cli_args import output_file
+from controller.cli_args import HelpFormatter, output_file
 from controller.errors import ModelError
 from controller.files import write_json_atomic
 from controller.policies import DEFAULT_MODEL_DIR, POLICY_NAMES, make_policy
@@ -53,7 +53,9 @@ def summary(record: dict[str, Any]) -> dict[str, Any]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m hil.realtime_check", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m hil.realtime_check", description=__doc__.split("\n\n")[0], formatter_class=HelpFormatter
+    )
     parser.add_argument("--ticks", type=int, default=600, help="ticks of 100 ms (default 600 = 60 s)")
     parser.add_argument("--link", choices=LINK_KINDS, default="can", help="link (default can)")
     parser.add_argument("--policy", choices=POLICY_NAMES, default="fixed", help="policy (default fixed)")

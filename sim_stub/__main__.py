@@ -7,6 +7,7 @@ python -m sim_stub bench --ticks 5000
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -16,17 +17,46 @@ from sim_stub.maps import OBSTACLE_COUNTS, MapType, Scenario
 from sim_stub.plant import TICK_S, Plant
 from sim_stub.plot import plot_scenario
 
+log = logging.getLogger("sim_stub")  # not __name__: that is "__main__" under python -m
+
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sim_stub", description=__doc__.split("\n")[0].replace("``", ""))
     sub = parser.add_subparsers(dest="command", required=True)
     plot = sub.add_parser("plot", help="draw one scenario (map, obstacles, A* guidance path) to a PNG")
     _scenario_args(plot)
+    _verbosity(plot)
     plot.add_argument("--out", required=True, type=_png_path, help="PNG file to write")
     bench = sub.add_parser("bench", help="plant ticks per second (step + sonar, position, heading reads)")
     bench.add_argument("--ticks", type=_count(1), default=5000, help="ticks per configuration (default 5000)")
     bench.add_argument("--seed", type=_count(0), default=0, help="scenario seed (default 0)")
+    _verbosity(bench)
     return parser
+
+
+def _verbosity(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("-q", "--quiet", action="store_const", const=logging.WARNING, dest="level",
+                       default=logging.INFO, help="only warnings and errors on stderr")  # fmt: skip
+    group.add_argument("-v", "--verbose", action="store_const", const=logging.DEBUG, dest="level",
+                       help="also debug messages on stderr")  # fmt: skip
+
+
+class _Formatter(logging.Formatter):
+    """Information as it is, warnings and errors with their level ("warning: ...")."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = record.getMessage()
+        return text if record.levelno < logging.WARNING else f"{record.levelname.lower()}: {text}"
+
+
+# sim_stub imports nothing of the project, so not controller.cli_args.setup_logging either: its own handler.
+def _log_to_stderr() -> None:
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_Formatter())
+    log.handlers[:] = [handler]
+    log.setLevel(logging.INFO)
+    log.propagate = False
 
 
 def _scenario_args(parser: argparse.ArgumentParser) -> None:
@@ -46,7 +76,7 @@ class _DeprecatedAlias(argparse.Action):
 
     def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: object,
                  option_string: str | None = None) -> None:  # fmt: skip
-        print(f"warning: {option_string} is deprecated, use --{self.dest}", file=sys.stderr)
+        log.warning("%s is deprecated, use --%s", option_string, self.dest)
         setattr(namespace, self.dest, values)
 
 
@@ -85,16 +115,18 @@ def bench_ticks_per_second(map_type: MapType, n_obstacles: int, seed: int, ticks
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status."""
+    _log_to_stderr()  # before parsing: a deprecated option is reported while parsing
     args = _parser().parse_args(argv)
+    log.setLevel(args.level)
     if args.command == "plot":
         scenario = Scenario.generate(args.world, args.obstacles, args.seed)
         try:
             out = plot_scenario(scenario, args.out)
         except OSError as error:
-            print(f"error: cannot write {args.out}: {error.strerror or error}", file=sys.stderr)
+            log.error("cannot write %s: %s", args.out, error.strerror or error)
             return 1
         print(f"{scenario.name}: straight {scenario.straight_m:.2f} m, shortest {scenario.shortest_m:.2f} m")
-        print(f"wrote {out}")
+        log.info("wrote %s", out)
         return 0
     for map_type in MapType:
         for n in OBSTACLE_COUNTS:
