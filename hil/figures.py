@@ -19,6 +19,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 
 from controller.files import write_bytes_atomic
 
@@ -52,27 +53,56 @@ def _bars(ax: Axes, table: Mapping[str, Mapping[str, float]], methods: Sequence[
     ax.grid(True, axis="y", alpha=0.3)
 
 
+NO_BAR_NOTE = "no bar: no trial to average there (path metrics average the successful trials only)"
+
+
 def grouped_bars(table: Mapping[str, Mapping[str, float]], methods: Sequence[str], path: Path, title: str,
                  ylabel: str, log: bool = False) -> Path:  # fmt: skip
     """One group of bars per configuration (Figs. 9–11)."""
     fig, (ax,) = _new()
     _bars(ax, table, methods, ylabel, log)
+    missing = any(not np.isfinite(row.get(m, np.nan)) for row in table.values() for m in methods)
+    ax.set_xlabel("configuration (map type, obstacle elements)" + (f"\n{NO_BAR_NOTE}" if missing else ""))
     ax.set_title(title)
-    ax.legend(loc="best", fontsize="small", ncol=4)
+    ax.legend(loc="best", fontsize="small", ncol=4, title="method", title_fontsize="small")
     return _save(fig, path)
 
 
 def unseen_bars(moving_cost: Mapping[str, float], detour: Mapping[str, float], path: Path, title: str) -> Path:
-    """Fig. 12: moving cost and detour per method on the unseen configuration, side by side."""
+    """Fig. 12: moving cost and detour per method on the unseen configuration, side by side.
+
+    A method without a successful trial there has no path metric: it gets an "n/a" in place of its bar, and a
+    panel where no method succeeded says so instead of showing empty axes."""
     fig, (left, right) = _new(cols=2)
-    for ax, values, label in ((left, moving_cost, "moving cost"), (right, detour, "detour %")):
-        names = list(values)
-        ax.bar(names, [values[n] for n in names], color="tab:blue")
-        ax.set_ylabel(label)
-        ax.tick_params(axis="x", rotation=30)
-        ax.grid(True, axis="y", alpha=0.3)
+    for ax, values, label in (
+        (left, moving_cost, "moving cost (travelled / Manhattan)"),
+        (right, detour, "detour (%)"),
+    ):
+        unseen_panel(ax, values, label)
     fig.suptitle(title)
     return _save(fig, path)
+
+
+def unseen_panel(ax: Axes, values: Mapping[str, float], ylabel: str) -> None:
+    """One of Fig. 12's panels: a bar per method, "n/a" where a method has no value, a note when none has."""
+    names = list(values)
+    heights = np.array([values[n] for n in names], dtype=float)
+    finite = np.isfinite(heights)
+    x = np.arange(len(names))
+    ax.bar(x[finite], heights[finite], color="tab:blue")
+    for k in np.flatnonzero(~finite):
+        ax.text(x[k], 0, "n/a", ha="center", va="bottom", fontsize="small", color="0.35")
+    if not finite.any():
+        ax.set_ylim(0, 1)
+        ax.text(0.5, 0.5, "no method reached the goal here:\nno path to measure", transform=ax.transAxes,
+                ha="center", va="center", color="0.35")  # fmt: skip
+    ax.set_xticks(x, names, rotation=30, ha="right")
+    ax.set_xlabel("method")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(handles=[Patch(color="tab:blue", label="mean over successful trials"),
+                       Patch(color="white", label="n/a: no successful trial")], loc="upper left",
+              fontsize="small")  # fmt: skip
 
 
 def success_by_map(ours: Mapping[str, Mapping[str, float]], paper: Mapping[str, Mapping[str, float]],
@@ -85,6 +115,8 @@ def success_by_map(ours: Mapping[str, Mapping[str, float]], paper: Mapping[str, 
     _bars(right, paper, list(next(iter(paper.values()))), "success %")
     right.set_title("paper, Table 5")
     right.legend(loc="lower left", fontsize="small")
+    left.set_xlabel("map type (50, 100 and 150 obstacle elements pooled)")
+    right.set_xlabel("map type")
     for ax in (left, right):
         ax.set_ylim(0, 105)
     return _save(fig, path)

@@ -49,12 +49,14 @@ def plot_accuracy(history: Sequence[EpochRecord], path: Path, title: str = "Perc
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     epochs = [r.epoch for r in history]
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=100)
     ax.plot(epochs, [100 * r.train_accuracy for r in history], label="train (fit part)")
     ax.plot(epochs, [100 * r.test_accuracy for r in history], label="test (held out)")
     ax.set_xlabel("epoch")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # epochs are whole: no 2.5 ticks
     ax.set_ylabel("accuracy (%)")
     ax.set_title(title)
     ax.grid(True, alpha=0.3)

@@ -175,6 +175,7 @@ def plot_curve(history: Sequence[EpisodeRecord], field: str, path: Path, title: 
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     episodes = [r.episode for r in history]
     values = [float(getattr(r, field)) for r in history]
@@ -182,6 +183,7 @@ def plot_curve(history: Sequence[EpisodeRecord], field: str, path: Path, title: 
     ax.plot(episodes, values, color="tab:blue", alpha=0.5, label="per episode")
     ax.plot(episodes, smoothed(values), color="tab:red", label="moving average (20)")
     ax.set_xlabel("training episode")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # episodes are whole: no 0.2 ticks on a short run
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
