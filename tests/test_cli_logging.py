@@ -19,6 +19,7 @@ import sim_stub.__main__ as sim_stub_cli
 from controller.cli_args import HelpFormatter
 from controller.messages import HeadingReading, PositionFix, Sonar, SonarReading
 from controller.replay import ReplayTick, write_recording
+from pqlf.cli import main as pqlf_main
 
 
 def recording(folder: Path) -> Path:
@@ -35,6 +36,14 @@ def test_controller_results_on_stdout_diagnostics_logged(tmp_path, capsys, quiet
     out, err = capsys.readouterr()
     assert "stopped by ticks; final STOP sent: yes" in out and "ran " not in out
     assert ("ran " in err) != quiet
+
+
+def test_pqlf_forwards_quiet_to_the_controller(tmp_path, capsys):
+    argv = ["-q", "controller", "--link", f"replay:{recording(tmp_path)}", "--goal", "5,0", "--policy", "table",
+            "--ticks", "2", "--period-ms", "5"]  # fmt: skip
+    assert pqlf_main(argv) == 0
+    out, err = capsys.readouterr()
+    assert "stopped by ticks" in out and "ran " not in err
 
 
 def test_controller_errors_are_logged(capsys):
