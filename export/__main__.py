@@ -234,7 +234,7 @@ def export_model(
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m export",
-        description="Export a trained dense ReLU model: ONNX, fixed-point parameters, C header and kernel, "
+        description="Export a trained dense ReLU model: ONNX, fixed-point parameters, C header and kernel,\n"
         "manifest.json with sha256 of every artefact, accuracies and Cortex-M sizes.",
         formatter_class=HelpFormatter,
     )

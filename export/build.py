@@ -433,7 +433,7 @@ def build_all(
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m export.build",
-        description="Build the host runner, Cortex-M4/M0 objects and the QEMU test image from exported "
+        description="Build the host runner, Cortex-M4/M0 objects and the QEMU test image from exported\n"
         "artefacts, and check them against the Python integer reference.",
         formatter_class=HelpFormatter,
     )
