@@ -112,6 +112,8 @@ hil: export ## HIL demo over virtual CAN (recorded, plotted), lockstep speed, 60
 
 # --- the paper's evaluation ----------------------------------------------------------
 PAPER := $(BUILD)/paper
+# where the trials run: process, dask:local or dask:tcp://HOST:PORT (README, "Across machines")
+EXECUTOR ?= process
 .PHONY: paper
 
 # train perceptron, Q-learning, PQLF, pqlf-paper (+ Table 12's variants of both, Fig. 5's training seeds), run
@@ -119,7 +121,7 @@ PAPER := $(BUILD)/paper
 # claim's methods on 30 confirmation seeds, write Tables 2-6, 11, 12, failures, Figs. 5, 7-13 and report.md;
 # then the trained PQLF network through the export path and its checks (ONNX parity, host C, QEMU M4)
 paper: setup ## the paper's evaluation: train QL/PQLF, every method x 9 configurations, report into build/paper/
-	$(PY) -m hil.evaluate --trials 30 --workers 2 --out $(PAPER)
+	$(PY) -m hil.evaluate --trials 30 --workers 2 --executor $(EXECUTOR) --out $(PAPER)
 	$(PY) -m export --model $(PAPER)/models/pqlf --out $(PAPER)/pqlf_artefacts
 	$(PY) -m export.build --artifacts $(PAPER)/pqlf_artefacts --out $(PAPER)/pqlf_firmware
 

@@ -43,7 +43,7 @@ from collections.abc import Iterable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Final, cast
+from typing import Final, cast
 
 import numpy as np
 
@@ -57,7 +57,9 @@ from hil import baselines as bl
 from hil import figures
 from hil import paper_stats as ps
 from hil import paper_tables as pt
+from hil.executors import PROCESS, check_spec, open_executor
 from hil.lockstep import ControllerRun, drive_controller
+from hil.paper_report import claim_lines, report
 from hil.paper_stats import done_when
 from hil.paper_tables import BASELINES, CONFIGS, METHODS, metric_table
 from hil.paper_training import (
@@ -450,74 +452,6 @@ def deviation_section(results: Sequence[TrialResult], method: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-SETTING_NOTES: Final = """## Where our setting differs from the paper's
-
-- World: our own `sim_stub` plant (Regular / Random / Free rooms, 10 % moving obstacles, sonar noise and
-  dropouts), not CoppeliaSim; the paper's baseline numbers come from G2RL's grid world [25]. The paper's
-  columns are printed beside ours for orientation, not as a like-for-like comparison.
-- Kinematics: 0.2 m/s, yaw rate limited to 90°/s. Manoeuvres that turn do so on the spot and the corridor
-  class drives on; goal steering is rate-limited to 30° per tick (the controller's rule). At 0.2 m/s a
-  manoeuvre turning at 90°/s sweeps a circle of 0.36 m radius around its centre and grazes what the sonars
-  saw at 20 cm.
-- Execution: the class-based methods (table, MLP, Q-learning, PQLF) are the firmware model itself: the
-  controller (`controller.loop.Controller`, in lockstep over an in-memory link) with the policy backend that
-  ships — the fixed-point integer network (`fixed`) for MLP and PQLF, the Q-table as a policy backend. The
-  controller's arbitration lets them choose the manoeuvre while a sonar is blocked (< 20 cm); while nothing is
-  blocked it steers to the goal. A sonar dropout is a reading not delivered: the controller keeps the last one
-  (stopping if it grows stale). Training executes a class with the same executor (`controller.execute`; a test
-  drives the controller and the training environment side by side).
-- Reward (paper's G2RL form): k1 = −0.01 per step, +0.1 per guidance cell advanced, collision k1 + k2 with
-  k2 = −1 (the paper's R_obs is "a large negative reward"; a collision ends the episode), goal +1.
-- Seeds: trial k of a configuration uses scenario seed k (evaluation, 0–29); development and tuning use
-  10 000+ (`--seed-range development`), the confirmation run 20 000+; training episodes use 1 000 000+.
-  No choice is made on the evaluation or confirmation seeds.
-- Ablation: `<method>-ablated` runs the controller with `arbitrate=False`: the policy's class is executed as
-  answered, "clear" while a sonar is blocked included (as deployed, the table's class replaces it and the
-  override is counted). The MLP agrees with the table on every clamped input, so MLP-only ablated is the table.
-- Planners (what limits each, found on development seeds): two defects of ours were fixed — the sonar guard
-  forced a turn away from a near side that the pursuit turned back into on the next tick (a livelock beside
-  a wall), and echoes of the mapped static boxes were marked as obstacles, blocking the path along every
-  wall. Global re-plans the whole path when a seen obstacle is on the next 1.2 m; Local re-plans a detour
-  inside a 2.5 m window (and falls back to Global's plan when there is none); Naïve waits 2 s and then
-  re-plans, so moving obstacles that keep crossing its path cost it timeouts (the method's limit). Bug2 has no
-  map and three sonars: it follows boundaries with the obstacle on its left and leaves where it meets the
-  start–goal line closer to the goal (a heading condition that kept it lapping a box was removed); in
-  cluttered rooms the boundary of a cluster is long and it times out (the method's limit).
-- Tables 9–10 (energy in kWh and energy cost) are **not reproduced**: they do not belong to a
-  robot-navigation task (the figures match an energy-management paper's), and nothing in this plant consumes
-  or prices energy. Table 7 (vision comparison) and Table 8 / Fig. 14 (other DRL agents) are not reproduced
-  either: they compare against agents we do not have.
-"""
-
-
-def claim_lines(checks: dict[str, Any]) -> list[str]:
-    """The headline: each claim's success rates and its two exact tests, named."""
-    lines = []
-    for c in checks.get("claims", []):
-        sa, sb = c["success_a"], c["success_b"]
-        lines.append(f"- success {c['a']} {sa['k']}/{sa['n']} ({100 * sa['rate']:.1f} %) vs {c['b']} {sb['k']}/"
-                     f"{sb['n']} ({100 * sb['rate']:.1f} %): Fisher exact p = {c['fisher_p']:.3g}, Barnard exact "
-                     f"p = {c['barnard_p']:.3g}")  # fmt: skip
-    return lines
-
-
-def report(header: dict[str, Any], sections: Sequence[str], checks: dict[str, Any]) -> str:
-    lines = ["# Evaluation", "", f"commit: {header['commit']}", "",
-             f"trials per configuration: {header['trials']}; wall time {header['seconds']:.0f} s "
-             f"(training {header['train_seconds']:.0f} s, trials {header['trial_seconds']:.0f} s) on "
-             f"{header['workers']} worker(s); scenario seeds {header['seeds']}", "",
-             "Methods run in-process on the sim_stub plant (not over the bus); the class methods through the "
-             "controller with the shipped (fixed-point) policy.", ""]  # fmt: skip
-    lines += claim_lines(checks)
-    if checks:
-        lines += [f"- PQLF's success higher than ablated Q-learning-only and MLP-only: {checks['pqlf_beats_ablations']}"
-                  f" (significant at the 5 % level by Fisher's exact test: "
-                  f"{checks['pqlf_beats_ablations_significantly']})",
-                  f"- static collisions ≤ 5 % in every Free configuration: "
-                  f"{checks['free_static_collisions_within_5pct']}", ""]  # fmt: skip
-    return "\n".join(lines) + "\n" + SETTING_NOTES + "\n" + "\n".join(sections)
-
-
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         prog="python -m hil.evaluate", description=__doc__.splitlines()[0], formatter_class=HelpFormatter
@@ -529,6 +463,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--models", type=Path, help="use trained models from here instead of training them")
     p.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset of methods")
     p.add_argument("--seed", type=int, default=0, help="training seed of the learned methods")
+    p.add_argument(
+        "--executor",
+        type=check_spec,
+        default=PROCESS,
+        help="where trials run: 'process' (a pool of --workers), 'dask:local' (a LocalCluster on "
+        "127.0.0.1 of --workers processes) or 'dask:tcp://HOST:PORT' (a running dask scheduler)",
+    )
     p.add_argument("--no-sensitivity", action="store_true", help="skip Table 12 (its six PQLF trainings)")
     p.add_argument("--seed-range", choices=("evaluation", "development"), default="evaluation",
                    help="scenario seeds of the main trials: evaluation (0+, the report's) or development "
@@ -563,7 +504,8 @@ def main(argv: list[str] | None = None) -> int:
     confirm = not args.no_confirm and args.seed_range == "evaluation"
     trials = build_trials(methods, models, budget, sensitivity, args.seed_range, confirm)
     progress = Progress(len(trials), "trials")
-    results = run_trials(trials, workers=args.workers, progress=progress)
+    with open_executor(args.executor, args.workers) as executor:
+        results = run_trials(trials, executor, args.workers, progress=progress)
     progress.close()
     ran = time.perf_counter()
     write_text_atomic(out / "trials.csv", results_csv(results))
