@@ -5,7 +5,8 @@ builds from the exported sources in ARTIFACTS and checks them against the Python
 reference (``controller.fixed_point``): the host runner, the same runner under
 ``-fsanitize=undefined,address``, and the Cortex-M4 image under ``qemu-system-arm -M mps2-an386``.
 
-Sizes (per CPU, ``arm-none-eabi-gcc -mthumb -Os``):
+Sizes (per CPU, ``arm-none-eabi-gcc -mthumb -O2``; -O2 rather than -Os because the step must fit an
+instruction budget per tick: the whole controller is ~0.3 KiB larger, its blocked tick ~10 % cheaper):
 - ``flash_bytes`` = text + rodata of ``pqlf_infer.o`` (kernel + model tables) + the libgcc
   helpers it pulls in (measured in a minimal linked image);
 - ``ram_bytes`` = data + bss of ``pqlf_infer.o`` + the worst-case stack of the deepest entry point,
@@ -65,7 +66,7 @@ ARM_CFLAGS: Final = (
     "-Wextra",
     "-Werror",
     "-mthumb",
-    "-Os",
+    "-O2",
     "-ffreestanding",
     "-ffunction-sections",
     "-fdata-sections",
