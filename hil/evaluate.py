@@ -63,20 +63,21 @@ from hil.paper_report import claim_lines, report
 from hil.paper_stats import done_when
 from hil.paper_tables import BASELINES, CONFIGS, METHODS, metric_table
 from hil.paper_training import (
+    CURVE_ALGOS,
     FULL,
-    PAPER_R100,
     QUICK,
+    REGULAR100,
     Budget,
-    paper_defaults,
-    paper_r100_folder,
+    r100_folder,
     regular100_curves,
-    sensitivity_defaults,
     sensitivity_variants,
+    table12_defaults,
     train_models,
     training_jobs,
 )
 from hil.paper_values import TABLE2_MOVING_COST, TABLE3_DETOUR_PCT, TABLE4_TIME_S, TABLE5_SUCCESS_PCT
 from hil.progress import Progress
+from hil.shadow import ShadowedPolicy
 from hil.trial import GridSteps, controller_config, detour_pct, grid_steps
 from sim_stub import TICK_S, Plant, Scenario
 
@@ -92,11 +93,12 @@ NETWORK_FOLDERS: Final = {"mlp": "perceptron", "pqlf": "pqlf", "pqlf-paper": "pq
 SEED_RANGES: Final = {"development": 10_000, "evaluation": 0, "confirmation": 20_000}
 """First scenario seed of each range; trial k of a configuration uses first + k. Development and tuning use
 only the development range; nothing is chosen on the evaluation or confirmation seeds."""
-CONFIRM_METHODS: Final = ("table", "pqlf", "pqlf-paper", "mlp-ablated", "ql-ablated")
-"""The methods of the confirmation run (the claim's): on the nine configurations, confirmation seeds."""
+CONFIRM_METHODS: Final = ("table", "pqlf", "pqlf-paper", "ql-ablated")
+"""The methods of the confirmation run (the claim's): on the nine configurations, confirmation seeds. MLP-only
+ablated is left out: it answers as the table on every input (``python -m export`` refuses it otherwise)."""
 
-PAPER_VARIANT: Final = "paper:"
-"""Variant prefix of the Regular100-only pqlf-paper runs (Table 12's rows)."""
+SENSITIVITY_PREFIX: Final = {"pqlf": "tuned:", "pqlf-paper": "paper:"}
+"""Variant prefix of each algorithm's Table 12 rows (Regular100-only runs; the default's row is ``s0``)."""
 
 UNSEEN: Final = ("random", 125)
 """Fig. 12's unseen environment: an obstacle count no method was trained on."""
@@ -145,6 +147,10 @@ class TrialResult:
     """The run on the 4-connected grid (``hil.trial.grid_steps``): steps, Manhattan cells, A* steps."""
     grid_manhattan: int = 0
     grid_astar: int = 0
+    decisions: int = 0
+    """Network methods: the decisions the shipped (fixed-point) network took ..."""
+    float_disagreements: int = 0
+    """... and on how many of them its float network would have answered otherwise."""
 
     @property
     def moving_cost(self) -> float:
@@ -184,15 +190,28 @@ def fixed_point_model(folder: Path) -> FixedPointModel:
     return quantize_for_export(DenseReluNetwork.load(model_file), None, sha)
 
 
-def prepare_fixed_point(models: Path, sensitivity: bool) -> None:
-    """Write ``fixed_point.json`` beside every trained network, once, before the trials load them."""
+def sensitivity_runs(algo: str) -> list[str]:
+    """The Regular100 runs of ``algo``'s Table 12: ``s0`` (the defaults, Fig. 5's seed 0) and each variant."""
+    return ["s0", *(name for name, _ in sensitivity_variants(table12_defaults(algo)))]
+
+
+def prepare_fixed_point(models: Path, sensitivity: Sequence[str]) -> None:
+    """Write ``fixed_point.json`` beside every evaluated network, once, before the trials load them."""
     folders = [models / name for name in NETWORK_FOLDERS.values()]
-    if sensitivity:
-        folders += sorted((models / "sensitivity").glob("*/pqlf"))
-    folders += sorted((models / PAPER_R100).glob("*/pqlf-paper"))
+    folders += [r100_folder(models, run) / algo for algo in sensitivity for run in sensitivity_runs(algo)]
     for folder in folders:
         if (folder / "model.json").is_file() and not (folder / FIXED_POINT_FILENAME).is_file():
             fixed_point_model(folder).save(folder / FIXED_POINT_FILENAME)
+
+
+@functools.lru_cache(maxsize=32)
+def float_policy(method: str, models: Path) -> Policy | None:
+    """The float network a network method's fixed-point one was quantised from (None for table and QL)."""
+    from controller.mlp import DenseReluNetwork
+    from controller.policies import FloatMlpPolicy
+
+    folder = NETWORK_FOLDERS.get(method.removesuffix(ABLATED))
+    return None if folder is None else FloatMlpPolicy(DenseReluNetwork.load(models / folder))
 
 
 @functools.lru_cache(maxsize=32)
@@ -250,8 +269,11 @@ def run_trial(trial: Trial) -> TrialResult:
     scenario = Scenario.generate(trial.map_type, trial.n_obstacles, trial.seed)
     pairs: tuple[int, ...] = ()
     overrides = 0
+    shadow: ShadowedPolicy | None = None
     if trial.method in CLASS_METHODS:
         policy = shipped_policy(trial.method, Path(trial.models))
+        if (reference := float_policy(trial.method, Path(trial.models))) is not None:
+            policy = shadow = ShadowedPolicy(policy, reference)
         run = run_controller(scenario, policy, trial.max_ticks, arbitrate=not trial.method.endswith(ABLATED))
         plant, spent_ns = run.plant, run.compute_ns
         pairs = tuple(int(v) for v in run.class_pairs.ravel())
@@ -267,7 +289,8 @@ def run_trial(trial: Trial) -> TrialResult:
                        at_goal, plant.collisions_static > 0, plant.collisions_dynamic > 0, plant.ticks,
                        plant.distance_m, scenario.manhattan_m, scenario.straight_m, scenario.shortest_m,
                        spent_ns / 1e9 / max(plant.ticks, 1), trial.variant, blocked, deviating, pairs, overrides,
-                       grid.steps, grid.manhattan, grid.astar)  # fmt: skip
+                       grid.steps, grid.manhattan, grid.astar, shadow.decisions if shadow else 0,
+                       shadow.disagreements if shadow else 0)  # fmt: skip
 
 
 def run_trials(trials: Sequence[Trial], executor: Executor | None = None, workers: int = 2,
@@ -316,7 +339,7 @@ def git_commit() -> str:
         return "unknown"
 
 
-def build_trials(methods: Sequence[str], models: Path, budget: Budget, sensitivity: bool,
+def build_trials(methods: Sequence[str], models: Path, budget: Budget, sensitivity: Sequence[str],
                  seed_range: str = "evaluation", confirm: bool = False) -> list[Trial]:  # fmt: skip
     """Main trials (methods × nine configurations), the unseen configuration, the sensitivity variants, and the
     confirmation run (variant "confirm") of :data:`CONFIRM_METHODS` on the confirmation seeds."""
@@ -325,13 +348,9 @@ def build_trials(methods: Sequence[str], models: Path, budget: Budget, sensitivi
               for s in seeds]  # fmt: skip
     trials += [Trial(meth, *UNSEEN, s, str(models), budget.max_ticks) for meth in methods for s in seeds
                if not meth.endswith(ABLATED)]  # fmt: skip
-    if sensitivity and "pqlf" in methods:
-        trials += [Trial("pqlf", *SENSITIVITY_CONFIG, s, str(models / "sensitivity" / name), budget.max_ticks, name)
-                   for name, _ in sensitivity_variants() for s in seeds]  # fmt: skip
-    if sensitivity and "pqlf-paper" in methods:
-        names = ["s0", *(name for name, _ in sensitivity_variants(paper_defaults()))]
-        trials += [Trial("pqlf-paper", *SENSITIVITY_CONFIG, s, str(paper_r100_folder(models, name)), budget.max_ticks,
-                         PAPER_VARIANT + name) for name in names for s in seeds]  # fmt: skip
+    trials += [Trial(algo, *SENSITIVITY_CONFIG, s, str(r100_folder(models, run)), budget.max_ticks,
+                     SENSITIVITY_PREFIX[algo] + run)
+               for algo in sensitivity if algo in methods for run in sensitivity_runs(algo) for s in seeds]  # fmt: skip
     if confirm:
         first = SEED_RANGES["confirmation"]
         trials += [Trial(meth, m, n, s, str(models), budget.max_ticks, "confirm")
@@ -340,7 +359,7 @@ def build_trials(methods: Sequence[str], models: Path, budget: Budget, sensitivi
     return trials
 
 
-def paper_tables(results: Sequence[TrialResult], out: Path, sensitivity: bool) -> list[str]:
+def paper_tables(results: Sequence[TrialResult], out: Path, sensitivity: Sequence[str]) -> list[str]:
     """Tables 2–6, 11, 12 and the outcome breakdown: Markdown sections, CSVs written into ``out``."""
     sections = [pt.failure_table(results)]
     present = [m for m in METHODS if pt.select(results, m, pt.CONFIG_NAMES)]
@@ -374,13 +393,13 @@ def paper_tables(results: Sequence[TrialResult], out: Path, sensitivity: bool) -
     text11, rows11 = pt.table11(results)
     write_text_atomic(out / "table11.csv", pt.table_csv(rows11))
     sections += [text6, text11]
-    if sensitivity:
-        config = "".join(map(str, SENSITIVITY_CONFIG))
-        text12, rows12 = pt.table12(results, config, sensitivity_defaults())
-        text12p, rows12p = pt.table12(results, config, paper_defaults(), "pqlf-paper", PAPER_VARIANT, "s0")
-        write_text_atomic(out / "table12.json", json.dumps({"pqlf": rows12, "pqlf-paper": rows12p}, indent=1,
-                                                           default=float) + "\n")  # fmt: skip
-        sections += [text12, text12p]
+    rows12 = {}
+    for algo in sensitivity:
+        text12, rows12[algo] = pt.table12(results, REGULAR100, table12_defaults(algo), algo, SENSITIVITY_PREFIX[algo],
+                                          "s0")  # fmt: skip
+        sections.append(text12)
+    if rows12:
+        write_text_atomic(out / "table12.json", json.dumps(rows12, indent=1, default=float) + "\n")
     return sections
 
 
@@ -417,20 +436,41 @@ def write_figures(results: Sequence[TrialResult], models: Path, out: Path) -> li
     return sorted(p.name for p in out.glob("*.png"))
 
 
-def agreement_section(models: Path) -> str:
-    """Float vs fixed point (what ships) of every evaluated network, on ``python -m export``'s uniform sample."""
+def recorded_agreement(results: Sequence[TrialResult]) -> dict[str, dict[str, float]]:
+    """Per network method (as deployed and ablated, main trials): decisions taken by the fixed-point network,
+    those on which the float network would have answered otherwise, and the agreement %."""
+    out = {}
+    for method in NETWORK_FOLDERS:
+        rows = [r for r in results if r.variant == "" and r.method in (method, method + ABLATED)]
+        decisions, differ = sum(r.decisions for r in rows), sum(r.float_disagreements for r in rows)
+        if decisions:
+            share = 100 * (1 - differ / decisions)
+            out[method] = {"decisions": decisions, "disagreements": differ, "agreement_pct": share}
+    return out
+
+
+def agreement_section(models: Path, results: Sequence[TrialResult]) -> str:
+    """Float vs fixed point (what ships) of every evaluated network: on ``python -m export``'s uniform sample,
+    and on the decisions the fixed-point network took in this evaluation's main trials (as deployed and
+    ablated)."""
     from controller.mlp import DenseReluNetwork
     from export.__main__ import sample_agreement
 
     lines = ["### Float ↔ fixed point agreement of the evaluated networks", "",
-             "The trials run the fixed-point network (`fixed` backend); the share of uniformly drawn integer "
-             "states on which its class equals the float network's (seeded sample of `python -m export`).", "",
-             "| network | states | agreement % | max output error |", "|---|---|---|---|"]  # fmt: skip
+             "The trials run the fixed-point network (`fixed` backend). Uniform: the share of uniformly drawn "
+             "integer states on which its class equals the float network's (seeded sample of `python -m export`). "
+             "Recorded: every decision the fixed-point network took in the main trials, the float network asked "
+             "the same observation (`hil.shadow`).", "",
+             "| network | uniform states | uniform agreement % | max output error | recorded decisions | "
+             "recorded agreement % |", "|---|---|---|---|---|---|"]  # fmt: skip
+    recorded = recorded_agreement(results)
     for method, folder in NETWORK_FOLDERS.items():
         if (models / folder / "model.json").is_file():
             a = sample_agreement(DenseReluNetwork.load(models / folder), fixed_point_model(models / folder))
+            rec = recorded.get(method, {"decisions": 0, "agreement_pct": math.nan})
             lines.append(f"| {method} | {a['n']} | {100 * a['float_fixed_agreement']:.3f} | "
-                         f"{a['max_abs_output_diff']:.3g} |")  # fmt: skip
+                         f"{a['max_abs_output_diff']:.3g} | {rec['decisions']:.0f} | "
+                         f"{rec['agreement_pct']:.4f} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
@@ -470,7 +510,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="where trials run: 'process' (a pool of --workers), 'dask:local' (a LocalCluster on "
         "127.0.0.1 of --workers processes) or 'dask:tcp://HOST:PORT' (a running dask scheduler)",
     )
-    p.add_argument("--no-sensitivity", action="store_true", help="skip Table 12 (its six PQLF trainings)")
+    p.add_argument("--no-sensitivity", action="store_true", help="skip Table 12 (its Regular100 trainings)")
+    p.add_argument("--tuned-sensitivity", action="store_true",
+                   help="Table 12 for the tuned PQLF too (six more Regular100 runs; not in make paper)")  # fmt: skip
     p.add_argument("--seed-range", choices=("evaluation", "development"), default="evaluation",
                    help="scenario seeds of the main trials: evaluation (0+, the report's) or development "
                         "(10000+, for tuning: make every choice there)")  # fmt: skip
@@ -490,14 +532,15 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         raise SystemExit(f"unknown methods {unknown}; choose from {', '.join(METHODS)}")
     models = args.models or out / "models"
-    sensitivity = bool({"pqlf", "pqlf-paper"} & set(methods)) and not args.no_sensitivity
-    if args.models is not None and sensitivity and not (models / "sensitivity").is_dir():
-        sensitivity = False
+    sensitivity = [] if args.no_sensitivity else [a for a in ("pqlf-paper", "pqlf") if a in methods and
+                                                  (a == "pqlf-paper" or args.tuned_sensitivity)]  # fmt: skip
+    if args.models is not None:  # Table 12 of the algorithms whose runs the folder holds
+        sensitivity = [a for a in sensitivity if (r100_folder(models, "s0") / a / "model.json").is_file()]
     training = []
     if args.models is None:  # a --models folder is read, never written: its workers quantise in memory
-        paper = "pqlf-paper" in methods
-        jobs = Progress(len(training_jobs(models, budget, args.seed, sensitivity, paper)), "training")
-        training = train_models(models, budget, args.seed, args.workers, sensitivity, jobs.update, paper)
+        algos = [a for a in CURVE_ALGOS if a != "pqlf-paper" or any(m.startswith(a) for m in methods)]
+        jobs = Progress(len(training_jobs(models, budget, args.seed, sensitivity, algos)), "training")
+        training = train_models(models, budget, args.seed, args.workers, sensitivity, jobs.update, algos)
         jobs.close()
         prepare_fixed_point(models, sensitivity)
     trained = time.perf_counter()
@@ -512,12 +555,12 @@ def main(argv: list[str] | None = None) -> int:
     sections = paper_tables(results, out, sensitivity)
     if confirm:
         sections.append(ps.confirmation_section(results, CONFIRM_METHODS, SEED_RANGES, budget.trials))
-    checks = done_when(results)
+    checks = {**done_when(results), "fixed_float_recorded_agreement": recorded_agreement(results)}
     sections.insert(0, ps.claim_section(checks["claims"], "Does PQLF beat the ablations? (Table 11's claim)",
                                         "All main trials (nine configurations × evaluation seeds). Two-sided tests; "
                                         "path metrics over successful trials."))  # fmt: skip
-    sections += [agreement_section(models), *(deviation_section(results, m) for m in ("pqlf", "pqlf-paper", "ql", "mlp")
-                                                if m in methods)]  # fmt: skip
+    sections.append(agreement_section(models, results))
+    sections += [deviation_section(results, m) for m in ("pqlf", "pqlf-paper", "ql", "mlp") if m in methods]
     pngs = write_figures(results, models, out / "figures")
     first = SEED_RANGES[args.seed_range]
     header = {"commit": git_commit(), "trials": budget.trials, "workers": args.workers,

@@ -166,6 +166,8 @@ def strongest_baseline(results: Sequence[Result]) -> str:
 
 def table6(results: Sequence[Result], method: str = "pqlf") -> tuple[str, list[dict[str, Any]]]:
     """Mean, SD, 95 % CI of success per configuration for ``method`` and the strongest baseline, with the t-test."""
+    if not any(select(results, m, CONFIG_NAMES) for m in BASELINES):
+        return "### Table 6 — not run: no baseline among the evaluated methods\n", []
     base = strongest_baseline(results)
     rows: list[dict[str, Any]] = []
     for cfg in (*CONFIG_NAMES, "all"):
@@ -248,13 +250,14 @@ def table12(results: Sequence[Result], config: str, defaults: Mapping[str, float
             s = success_stats(select(results, method, [config], (prefix + name) if name else ""))
             rows.append({"param": param, "value": value, "success": s["mean"], "n": s["n"], "paper": paper_pct})
     what = {
-        "pqlf": "the tuned PQLF, every variant trained like it (400 episodes, the nine configurations)",
-        "pqlf-paper": "the paper's recipe, every row (the default's too) trained on Regular100 alone for "
-        "fewer episodes than the evaluated pqlf-paper model (see the budget in summary.json)",
+        "pqlf": "the tuned PQLF's recipe",
+        "pqlf-paper": "the paper's recipe",
     }
     lines = [f"### Table 12 — sensitivity of {method} ({config}, success %)", "",
              f"One hyperparameter varied at a time, the others at {method}'s defaults "
-             f"({', '.join(f'{k} {v:g}' for k, v in defaults.items())}): {what.get(method, method)}. "
+             f"({', '.join(f'{k} {v:g}' for k, v in defaults.items())}): {what.get(method, method)}, every row (the "
+             "default's too) trained on Regular100 alone for fewer episodes than the evaluated model "
+             "(`r100_episodes` in summary.json's budget). "
              "For the tuned PQLF ε is the exploration rate on clear ticks; on blocked ticks it explores at its own "
              "per-decision rate (`blocked_epsilon`).",
              "", "| parameter | value | success % | n | paper success % |", "|---|---|---|---|---|"]  # fmt: skip

@@ -1,13 +1,16 @@
 """Training for the paper's evaluation: the perceptron, Q-learning, PQLF, Table 12's variants, Fig. 5's seeds.
 
 Every model is trained in its own job (a process pool of ``workers``); a job's summary carries its wall
-time. Fig. 5 needs the training curves of several seeds: seed 0 is the evaluated model, seeds
-1 … ``curve_seeds − 1`` are trained only for their curves (``models/seeds/s<k>/``).
+time. The evaluated models (``models/ql``, ``models/pqlf``, ``models/pqlf-paper``) cycle through the nine
+configurations. Fig. 5 and Table 12 are the paper's Regular100 experiments: their runs train on Regular100
+alone, ``Budget.r100_episodes`` each, under ``models/regular100/<run>/<algo>/`` — ``s<k>`` for Fig. 5's
+training seed k (``s0`` is also Table 12's default row), a variant's name for Table 12's other rows.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -32,7 +35,7 @@ class TrainJob:
     overrides: tuple[tuple[str, float], ...] = ()
     """PQLF hyperparameters changed from the defaults (sensitivity variants)."""
     configuration: str = ""
-    """pqlf-paper only: train on this one configuration (e.g. "regular100", Fig. 5's); "" cycles the nine."""
+    """Train on this one configuration (e.g. "regular100", Fig. 5's); "" cycles the nine."""
 
 
 def train_job(job: TrainJob) -> dict[str, Any]:
@@ -44,7 +47,8 @@ def train_job(job: TrainJob) -> dict[str, Any]:
     started = time.perf_counter()
     out = Path(job.out)
     if job.algo == "ql":
-        ql_cfg = replace(qlearning.QLearningConfig(), episodes=job.episodes, max_steps=job.max_steps)
+        ql_cfg = replace(qlearning.QLearningConfig(), episodes=job.episodes, max_steps=job.max_steps,
+                         configuration=job.configuration)  # fmt: skip
         ql_state = qlearning.train(ql_cfg, job.seed)
         ql_state.table.save(out / "qtable.json")
         write_curves(ql_state.history, out, "Q-learning")
@@ -61,7 +65,8 @@ def train_job(job: TrainJob) -> dict[str, Any]:
         history = pp_state.history
     else:
         tuned: dict[str, Any] = dict(job.overrides)
-        pq_cfg = replace(pqlf.PqlfConfig(), episodes=job.episodes, max_steps=job.max_steps, **tuned)
+        pq_cfg = replace(pqlf.PqlfConfig(), episodes=job.episodes, max_steps=job.max_steps,
+                         configuration=job.configuration, **tuned)  # fmt: skip
         pq_state = pqlf.train(pq_cfg, job.seed, DenseReluNetwork.load(Path(job.perceptron)))
         network = pqlf.to_network(pq_state.params, pq_state.prior, pq_cfg, job.seed, pq_state.episodes_done)
         network.save(out / "model.json")
@@ -91,10 +96,16 @@ def paper_defaults() -> dict[str, float]:
 
 
 def sensitivity_defaults() -> dict[str, float]:
+    """α, γ, ε of the tuned PQLF."""
     from training.pqlf import PqlfConfig
 
     c = PqlfConfig()
     return {"alpha": c.learning_rate, "gamma": c.gamma, "epsilon": c.epsilon}
+
+
+def table12_defaults(algo: str) -> dict[str, float]:
+    """The α, γ, ε ``algo``'s Table 12 varies around: the paper's for pqlf-paper, the tuned PQLF's for pqlf."""
+    return paper_defaults() if algo == "pqlf-paper" else sensitivity_defaults()
 
 
 def train_perceptron_into(folder: Path, epochs: int, seed: int) -> None:
@@ -123,68 +134,54 @@ class Budget:
     """Training seeds whose curves Fig. 5 averages (seed 0 is the evaluated model)."""
     paper_episodes: int
     """The evaluated pqlf-paper model's episodes (the paper's 1000)."""
-    paper_r100_episodes: int
-    """pqlf-paper runs on Regular100 alone (Fig. 5's seeds and Table 12's variants): fewer, to fit the time."""
+    r100_episodes: int
+    """Each Regular100-only run (Fig. 5's seeds, Table 12's rows): fewer than the evaluated models', to fit
+    ``make paper`` in 30 minutes on two cores."""
 
 
 FULL = Budget(trials=30, max_ticks=3000, perceptron_epochs=1000, ql_episodes=600, pqlf_episodes=400,
-              train_max_steps=1000, curve_seeds=5, paper_episodes=1000, paper_r100_episodes=300)  # fmt: skip
+              train_max_steps=1000, curve_seeds=5, paper_episodes=1000, r100_episodes=80)  # fmt: skip
 QUICK = Budget(trials=1, max_ticks=500, perceptron_epochs=20, ql_episodes=9, pqlf_episodes=2, train_max_steps=150,
-               curve_seeds=2, paper_episodes=2, paper_r100_episodes=2)  # fmt: skip
-PAPER_R100: Final = "paper-regular100"
-"""Folder (under the models) of the pqlf-paper runs on Regular100 alone: ``s<k>`` per seed, one per variant."""
+               curve_seeds=2, paper_episodes=2, r100_episodes=2)  # fmt: skip
+REGULAR100: Final = "regular100"
+"""The configuration of Fig. 5 and Table 12, and the models folder of their runs."""
+CURVE_ALGOS: Final = ("ql", "pqlf", "pqlf-paper")
+"""Fig. 5's algorithms."""
 
 
-def paper_r100_folder(models: Path, name: str) -> Path:
-    """A Regular100-only pqlf-paper run: ``s0`` … for Fig. 5's seeds (``s0`` is Table 12's default row)."""
-    return models / PAPER_R100 / name
+def r100_folder(models: Path, run: str) -> Path:
+    """A Regular100-only run: ``s<k>`` for Fig. 5's training seed k (``s0`` is Table 12's default row), else a
+    Table 12 variant's name."""
+    return models / REGULAR100 / run
 
 
-def seed_folder(models: Path, seed: int) -> Path:
-    """Where training seed ``seed``'s models are: the main ones for seed 0, Fig. 5's extra seeds beside them."""
-    return models if seed == 0 else models / "seeds" / f"s{seed}"
-
-
-def training_jobs(models: Path, budget: Budget, seed: int, sensitivity: bool, paper: bool = True) -> list[TrainJob]:
-    """PQLF (both recipes), Q-learning, Table 12's variants and Fig. 5's further seeds (longest first)."""
-    perceptron = str(models / "perceptron")
+def training_jobs(models: Path, budget: Budget, seed: int, sensitivity: Sequence[str] = ("pqlf-paper",),
+                  algos: Sequence[str] = CURVE_ALGOS) -> list[TrainJob]:  # fmt: skip
+    """The evaluated models of ``algos``, Fig. 5's seeds and Table 12's variants of the ``sensitivity``
+    algorithms (the pqlf-paper ones first: the evaluated pqlf-paper run is the longest job)."""
+    perceptron, r100, steps = str(models / "perceptron"), budget.r100_episodes, budget.train_max_steps
+    episodes = {"ql": budget.ql_episodes, "pqlf": budget.pqlf_episodes, "pqlf-paper": budget.paper_episodes}
     jobs = []
-    if paper:
-        jobs.append(TrainJob("pqlf-paper", str(models / "pqlf-paper"), seed, budget.paper_episodes,
-                             budget.train_max_steps, perceptron))  # fmt: skip
-        runs: list[tuple[str, int, tuple[tuple[str, float], ...]]] = [
-            (f"s{k}", seed + k, ()) for k in range(budget.curve_seeds)
-        ]
-        runs += (
-            [(name, seed, overrides) for name, overrides in sensitivity_variants(paper_defaults())]
-            if sensitivity
-            else []
-        )
-        jobs += [TrainJob("pqlf-paper", str(paper_r100_folder(models, name) / "pqlf-paper"), s,
-                          budget.paper_r100_episodes, budget.train_max_steps, perceptron, overrides, "regular100")
-                 for name, s, overrides in runs]  # fmt: skip
-    for k in range(budget.curve_seeds):
-        folder = seed_folder(models, k)
-        jobs.append(TrainJob("pqlf", str(folder / "pqlf"), seed + k, budget.pqlf_episodes, budget.train_max_steps,
-                             perceptron))  # fmt: skip
-    if sensitivity:
-        jobs += [TrainJob("pqlf", str(models / "sensitivity" / name / "pqlf"), seed, budget.pqlf_episodes,
-                          budget.train_max_steps, perceptron, overrides)
-                 for name, overrides in sensitivity_variants()]  # fmt: skip
-    jobs += [TrainJob("ql", str(seed_folder(models, k) / "ql"), seed + k, budget.ql_episodes, budget.train_max_steps,
-                      perceptron) for k in range(budget.curve_seeds)]  # fmt: skip
+    for algo in sorted(algos, key=lambda a: a != "pqlf-paper"):
+        jobs.append(TrainJob(algo, str(models / algo), seed, episodes[algo], steps, perceptron))
+        jobs += [TrainJob(algo, str(r100_folder(models, f"s{k}") / algo), seed + k, r100, steps, perceptron, (),
+                          REGULAR100) for k in range(budget.curve_seeds)]  # fmt: skip
+        if algo in sensitivity:
+            variants = sensitivity_variants(table12_defaults(algo))
+            jobs += [TrainJob(algo, str(r100_folder(models, name) / algo), seed, r100, steps, perceptron, overrides,
+                              REGULAR100) for name, overrides in variants]  # fmt: skip
     return jobs
 
 
-def train_models(models: Path, budget: Budget, seed: int, workers: int, sensitivity: bool,
-                 progress: Any = None, paper: bool = True) -> list[dict[str, Any]]:  # fmt: skip
+def train_models(models: Path, budget: Budget, seed: int, workers: int, sensitivity: Sequence[str],
+                 progress: Any = None, algos: Sequence[str] = CURVE_ALGOS) -> list[dict[str, Any]]:  # fmt: skip
     """Perceptron (if missing), then the :func:`training_jobs` in parallel; ``progress(n)`` after each job."""
     started = time.perf_counter()
     perceptron_dir = models / "perceptron"
     if not (perceptron_dir / "model.json").is_file():
         train_perceptron_into(perceptron_dir, budget.perceptron_epochs, seed)
     summaries = [{"algo": "perceptron", "seconds": round(time.perf_counter() - started, 1)}]
-    jobs = training_jobs(models, budget, seed, sensitivity, paper)
+    jobs = training_jobs(models, budget, seed, sensitivity, algos)
     if workers <= 1:
         for job in jobs:
             summaries.append(train_job(job))
@@ -201,24 +198,14 @@ def train_models(models: Path, budget: Budget, seed: int, workers: int, sensitiv
 
 
 def regular100_curves(models: Path, seeds: int, algo: str) -> np.ndarray:
-    """Episode rewards (seeds × episodes) of ``algo``'s Regular100 training episodes, per training seed found.
-
-    The tuned PQLF and Q-learning cycle through the nine configurations: Fig. 5 (the paper's: Regular100)
-    takes every ninth episode. The pqlf-paper runs for Fig. 5 train on Regular100 alone.
-    """
+    """Episode rewards (seeds × episodes) of ``algo``'s Regular100-only runs (Fig. 5's), per training seed found."""
     import csv
 
-    from training.rl_common import CONFIGURATIONS
-
-    every, first = len(CONFIGURATIONS), CONFIGURATIONS.index(("regular", 100))
-    if algo == "pqlf-paper":  # trained on Regular100 alone, as the paper's Fig. 5
-        every, first = 1, 0
     rows = []
     for k in range(seeds):
-        folder = paper_r100_folder(models, f"s{k}") if algo == "pqlf-paper" else seed_folder(models, k)
-        path = folder / algo / "history.csv"
+        path = r100_folder(models, f"s{k}") / algo / "history.csv"
         if path.is_file():
             with path.open() as f:
-                rows.append([float(r["reward"]) for r in csv.DictReader(f) if int(r["episode"]) % every == first])
+                rows.append([float(r["reward"]) for r in csv.DictReader(f)])
     length = min((len(r) for r in rows), default=0)
     return np.array([r[:length] for r in rows]).reshape(len(rows), length)

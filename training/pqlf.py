@@ -141,6 +141,8 @@ class PqlfConfig:
     prior_margin: float = 0.1
     """How far the perceptron's class is ahead of the others in the prior (per differing sonar), in Q units."""
     threshold_cm: float = DEFAULT_THRESHOLD_CM
+    configuration: str = ""
+    """Train on one configuration only, e.g. "regular100" (the paper's Fig. 5); "" cycles the nine."""
 
 
 # --- the two parts and their sum ------------------------------------------------------------------
@@ -350,7 +352,7 @@ def _flush(state: PqlfState, pending: list[tuple[FloatArray, int, float]], gamma
 
 def run_episode(state: PqlfState, config: PqlfConfig, seed: int, episode: int, env: Any) -> EpisodeRecord:
     rng = np.random.default_rng([seed, episode, 2])
-    obs32, info = env.reset(seed=episode_seed(seed, episode), options=episode_options(episode))
+    obs32, info = env.reset(seed=episode_seed(seed, episode), options=episode_options(episode, config.configuration))
     obs = obs32.astype(np.float64)
     total, max_q_sum, steps, hold, held_class, held_table, exploring = 0.0, 0.0, 0, 0, 0, CLEAR_CLASS, False
     pending: list[tuple[FloatArray, int, float]] = []  # ticks whose return is still open

@@ -66,8 +66,6 @@ from training.pqlf import (
 )
 from training.qlearning import episode_seed
 from training.rl_common import (
-    CONFIGURATIONS,
-    TRAIN_SCENARIO_SEED0,
     EpisodeRecord,
     episode_options,
     history_csv,
@@ -186,17 +184,6 @@ def new_state(config: PaperPqlfConfig, perceptron: DenseReluNetwork) -> PaperSta
     return PaperState(params, [p.copy() for p in params], optimizer, buffer, 0, 0, 0, [])
 
 
-def options(config: PaperPqlfConfig, episode: int) -> dict[str, Any]:
-    """Map, obstacle count and scenario seed of training episode ``episode``; raises ``ValueError`` for an
-    unknown ``configuration``."""
-    if not config.configuration:
-        return episode_options(episode)
-    for map_type, n in CONFIGURATIONS:
-        if config.configuration == f"{map_type}{n}":
-            return {"map_type": map_type, "n_obstacles": n, "scenario_seed": TRAIN_SCENARIO_SEED0 + episode}
-    raise ValueError(f"unknown configuration {config.configuration!r} (e.g. regular100, free50)")
-
-
 def _store(state: PaperState, obs: FloatArray, answer: int, r: float, obs2: FloatArray, done: bool) -> None:
     i, buf = state.cursor, state.buffer
     buf["obs"][i], buf["action"][i], buf["reward"][i], buf["next_obs"][i], buf["done"][i] = obs, answer, r, obs2, done
@@ -225,7 +212,7 @@ def _update(state: PaperState, config: PaperPqlfConfig, rng: np.random.Generator
 def run_episode(state: PaperState, config: PaperPqlfConfig, seed: int, episode: int, env: Any) -> EpisodeRecord:
     """One ε-greedy episode, an update every ``train_every`` ticks once the buffer holds ``warmup_steps``."""
     rng = np.random.default_rng([seed, episode, 3])
-    obs32, info = env.reset(seed=episode_seed(seed, episode), options=options(config, episode))
+    obs32, info = env.reset(seed=episode_seed(seed, episode), options=episode_options(episode, config.configuration))
     obs = obs32.astype(np.float64)
     total, max_q_sum, steps = 0.0, 0.0, 0
     while True:

@@ -53,6 +53,8 @@ class QLearningConfig:
     epsilon_end: float = 0.01
     """... to this (the paper's ε) at ``epsilon_decay_fraction`` of the episodes."""
     epsilon_decay_fraction: float = 0.5
+    configuration: str = ""
+    """Train on one configuration only, e.g. "regular100" (the paper's Fig. 5); "" cycles the nine."""
     range_edges_cm: tuple[float, float] = field(default=RANGE_EDGES_CM)
 
 
@@ -135,7 +137,7 @@ def run_episode(config: QLearningConfig, table: QTable, seed: int, episode: int,
     """One ε-greedy episode with table updates after every step."""
     rng = np.random.default_rng([seed, episode, 1])
     eps = epsilon_at(config, episode)
-    obs, info = env.reset(seed=episode_seed(seed, episode), options=episode_options(episode))
+    obs, info = env.reset(seed=episode_seed(seed, episode), options=episode_options(episode, config.configuration))
     s = state_index(obs, table.range_edges_cm)
     total, max_q_sum, steps = 0.0, 0.0, 0
     q = table.q

@@ -59,9 +59,18 @@ class EpisodeRecord:
     collision: bool
 
 
-def episode_options(episode: int) -> dict[str, Any]:
-    """Map type, obstacle count and scenario seed of training episode ``episode``."""
+def episode_options(episode: int, configuration: str = "") -> dict[str, Any]:
+    """Map type, obstacle count and scenario seed of training episode ``episode``.
+
+    ``configuration`` "" cycles the nine configurations; one name (e.g. "regular100", the paper's Fig. 5)
+    trains on that one alone. Raises ``ValueError`` for an unknown name.
+    """
     map_type, n = CONFIGURATIONS[episode % len(CONFIGURATIONS)]
+    if configuration:
+        named = {f"{m}{k}": (m, k) for m, k in CONFIGURATIONS}
+        if configuration not in named:
+            raise ValueError(f"unknown configuration {configuration!r} (e.g. regular100, free50)")
+        map_type, n = named[configuration]
     return {"map_type": map_type, "n_obstacles": n, "scenario_seed": TRAIN_SCENARIO_SEED0 + episode}
 
 

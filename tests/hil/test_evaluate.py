@@ -56,7 +56,8 @@ def test_quick_run_writes_every_table_figure_and_check(tmp_path):
         assert (tmp_path / name).stat().st_size > 0, name
     figures = {p.name for p in (tmp_path / "figures").glob("*.png")}
     assert {f"fig{k}" for k in (5, 7, 8, 9, 10, 11, 12, 13)} == {name.split("_")[0] for name in figures}
-    assert (tmp_path / "models" / "seeds" / "s1" / "pqlf" / "history.csv").is_file()  # Fig. 5's second seed
+    for algo in ("ql", "pqlf", "pqlf-paper"):  # Fig. 5's second seed, on Regular100 alone
+        assert (tmp_path / "models" / "regular100" / "s1" / algo / "history.csv").is_file(), algo
     checks = json.loads((tmp_path / "done_when.json").read_text())
     assert {"pqlf_beats_ablations", "claims", "free_static_collisions_within_5pct"} <= set(checks)
     assert {c["b"] for c in checks["claims"]} == {"ql-ablated", "mlp-ablated", "table"}

@@ -10,12 +10,12 @@ import pytest
 from controller.mlp import DenseReluNetwork
 from controller.policies import PQLF_INPUTS
 from export.__main__ import export_model
-from training import pqlf_paper
+from training import pqlf, pqlf_paper, qlearning
 from training.perceptron import PerceptronConfig
 from training.perceptron import train as train_perceptron
 from training.pqlf import INPUT_HIGH, INPUT_LOW, condition, q_values
 from training.rl import main as rl_main
-from training.rl_common import TRAIN_SCENARIO_SEED0
+from training.rl_common import TRAIN_SCENARIO_SEED0, episode_options
 
 TINY = replace(pqlf_paper.PaperPqlfConfig(), episodes=2, max_steps=60, warmup_steps=20, target_sync=10)
 
@@ -68,12 +68,20 @@ def test_targets_are_one_step_with_the_max_over_all_answers():
 
 
 def test_episodes_use_development_scenario_seeds_only():
-    assert all(pqlf_paper.options(TINY, k)["scenario_seed"] >= 10_000 for k in range(20))
-    one = replace(TINY, configuration="regular100")
-    assert pqlf_paper.options(one, 5) == {"map_type": "regular", "n_obstacles": 100,
-                                          "scenario_seed": TRAIN_SCENARIO_SEED0 + 5}  # fmt: skip
+    assert all(episode_options(k, TINY.configuration)["scenario_seed"] >= 10_000 for k in range(20))
+    assert episode_options(5, "regular100") == {"map_type": "regular", "n_obstacles": 100,
+                                                "scenario_seed": TRAIN_SCENARIO_SEED0 + 5}  # fmt: skip
     with pytest.raises(ValueError, match="unknown configuration"):
-        pqlf_paper.options(replace(TINY, configuration="maze7"), 0)
+        episode_options(0, "maze7")
+
+
+def test_every_recipe_trains_on_one_configuration_when_asked(perceptron):
+    """Fig. 5 and Table 12 train on Regular100 alone: Q-learning and both PQLF recipes honour it."""
+    ql = qlearning.train(replace(qlearning.QLearningConfig(), episodes=3, max_steps=20, configuration="free50"), 0)
+    tuned = pqlf.train(replace(pqlf.PqlfConfig(), episodes=3, max_steps=20, configuration="free50"), 0, perceptron)
+    paper = pqlf_paper.train(replace(TINY, episodes=3, max_steps=20, configuration="free50"), 0, perceptron)
+    for state in (ql, tuned, paper):
+        assert [r.scenario.split("-")[0] for r in state.history] == ["free50"] * 3, state.history
 
 
 def test_training_learns_and_resumes_exactly(tmp_path, perceptron):
