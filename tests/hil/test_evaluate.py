@@ -60,6 +60,8 @@ def test_quick_run_writes_every_table_figure_and_check(tmp_path):
         assert (tmp_path / "models" / "regular100" / "s1" / algo / "history.csv").is_file(), algo
     checks = json.loads((tmp_path / "done_when.json").read_text())
     assert {"pqlf_beats_ablations", "claims", "free_static_collisions_within_5pct"} <= set(checks)
+    recorded = checks["fixed_float_recorded_agreement"]  # the float network beside every shipped decision
+    assert set(recorded) == {"mlp", "pqlf", "pqlf-paper"} and all(r["decisions"] > 0 for r in recorded.values())
     assert {c["b"] for c in checks["claims"]} == {"ql-ablated", "mlp-ablated", "table"}
     report = (tmp_path / "report.md").read_text()
     for heading in ("Table 2 —", "Table 2b", "Table 3 —", "Table 3b", "Table 4", "Table 5", "Table 6", "Table 11",
