@@ -120,7 +120,7 @@ EXECUTOR ?= process
 # every method (learned ones as deployed and ablated) on the nine configurations x 30 evaluation seeds and the
 # claim's methods on 30 confirmation seeds, write Tables 2-6, 11, 12, failures, Figs. 5, 7-13 and report.md;
 # then the trained PQLF network through the export path and its checks (ONNX parity, host C, QEMU M4)
-paper: setup ## the paper's evaluation: train QL/PQLF, every method x 9 configurations, report into build/paper/
+paper: setup debs-required ## the paper's evaluation: train QL/PQLF, every method x 9 configurations, report into build/paper/
 	$(PY) -m hil.evaluate --trials 30 --workers 2 --executor $(EXECUTOR) --out $(PAPER)
 	$(PY) -m export --model $(PAPER)/models/pqlf --out $(PAPER)/pqlf_artefacts
 	$(PY) -m export.build --artifacts $(PAPER)/pqlf_artefacts --out $(PAPER)/pqlf_firmware

@@ -93,9 +93,10 @@ NETWORK_FOLDERS: Final = {"mlp": "perceptron", "pqlf": "pqlf", "pqlf-paper": "pq
 SEED_RANGES: Final = {"development": 10_000, "evaluation": 0, "confirmation": 20_000}
 """First scenario seed of each range; trial k of a configuration uses first + k. Development and tuning use
 only the development range; nothing is chosen on the evaluation or confirmation seeds."""
-CONFIRM_METHODS: Final = ("table", "pqlf", "pqlf-paper", "ql-ablated")
-"""The methods of the confirmation run (the claim's): on the nine configurations, confirmation seeds. MLP-only
-ablated is left out: it answers as the table on every input (``python -m export`` refuses it otherwise)."""
+CONFIRM_METHODS: Final = ("table", "pqlf", "ql-ablated")
+"""The methods of the confirmation run: the tuned PQLF and the two it must beat, on the nine configurations,
+confirmation seeds. MLP-only ablated is left out (it answers as the table on every input: ``python -m export``
+refuses it otherwise), and so is pqlf-paper (to fit ``make paper`` in 30 minutes)."""
 
 SENSITIVITY_PREFIX: Final = {"pqlf": "tuned:", "pqlf-paper": "paper:"}
 """Variant prefix of each algorithm's Table 12 rows (Regular100-only runs; the default's row is ``s0``)."""

@@ -140,7 +140,7 @@ class Budget:
 
 
 FULL = Budget(trials=30, max_ticks=3000, perceptron_epochs=1000, ql_episodes=600, pqlf_episodes=400,
-              train_max_steps=1000, curve_seeds=5, paper_episodes=1000, r100_episodes=60)  # fmt: skip
+              train_max_steps=1000, curve_seeds=5, paper_episodes=1000, r100_episodes=40)  # fmt: skip
 QUICK = Budget(trials=1, max_ticks=500, perceptron_epochs=20, ql_episodes=9, pqlf_episodes=2, train_max_steps=150,
                curve_seeds=2, paper_episodes=2, r100_episodes=2)  # fmt: skip
 REGULAR100: Final = "regular100"
