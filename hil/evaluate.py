@@ -387,7 +387,10 @@ def paper_tables(results: Sequence[TrialResult], out: Path, sensitivity: Sequenc
         table = metric_table(results, metric)
         write_text_atomic(out / f"{metric}.csv", pt.table_csv(table))
         sections.append(pt.markdown_table(name, table, paper, fmt, note))
-    sections.append(ps.upper_bound_section(ps.upper_bound(results, present)))
+    same_observations = [m for m in present if m in CLASS_METHODS]
+    sections.append(
+        ps.upper_bound_section(ps.upper_bound(results, present), ps.upper_bound(results, same_observations))
+    )
     sections.append(ps.override_section(results, present))
     text6, rows6 = pt.table6(results)
     write_text_atomic(out / "table6.json", json.dumps(rows6, indent=1, default=float) + "\n")

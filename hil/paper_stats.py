@@ -195,13 +195,19 @@ def done_when(results: Sequence[Result], pairs: Sequence[tuple[str, str]] = CLAI
     }
 
 
-def upper_bound_section(bound: dict[str, float]) -> str:
-    """Table 5's upper bound row: no method can beat the share of scenarios some method solved."""
+def upper_bound_section(bound: dict[str, float], same_observations: dict[str, float] | None = None) -> str:
+    """Table 5's upper bound rows: no method can beat the share of scenarios some method solved; the second row
+    counts only the methods that see what PQLF sees (the class methods: three sonars and the goal, no map)."""
     head = list(bound)
-    return "\n".join(["### Per-scenario upper bound (success %)", "",
-                      "Share of scenarios on which at least one method succeeded (the evaluation's best possible "
-                      "per-scenario combination).", "", "| | " + " | ".join(head) + " |", "|---|" + "---|" * len(head),
-                      "| upper bound | " + " | ".join(f"{v:.1f}" for v in bound.values()) + " |"]) + "\n"  # fmt: skip
+    lines = ["### Per-scenario upper bound (success %)", "",
+             "Share of scenarios on which at least one method succeeded (the evaluation's best possible "
+             "per-scenario combination); the second row counts only the class methods (table, MLP, Q-learning, "
+             "PQLF: the same observations, no map), what a policy over PQLF's inputs is shown to reach.", "",
+             "| | " + " | ".join(head) + " |", "|---|" + "---|" * len(head),
+             "| upper bound, every method | " + " | ".join(f"{v:.1f}" for v in bound.values()) + " |"]  # fmt: skip
+    if same_observations:
+        lines.append("| upper bound, class methods | " + " | ".join(f"{same_observations[k]:.1f}" for k in head) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def override_section(results: Sequence[Result], methods: Sequence[str]) -> str:
