@@ -64,6 +64,18 @@ of the paper's 0.01 per tick. All randomness comes from ``(seed, episode)``; a
 checkpoint holds the parameters, optimiser moments, target network, prior,
 replay buffer (with each transition's return and discount γ^k) and history;
 episodes end with no open returns, so a resumed run continues exactly.
+
+Tried on development scenario seeds only (10 000–10 029 × the nine configurations, 270 trials as deployed,
+fixed point through the controller; the table scores 254 there), each trained with 400 episodes:
+
+- the defaults above, training seed 0: 240 (seeds 1 and 2: 250 and 255): the learned part wins 6–9
+  scenarios the table loses and loses 7–23 the table wins;
+- ``prior_margin`` 0.02: 232; ``advantage_shrink`` 0.1: 208; both: 183 — the more the learned part may
+  overrule the prior, the more it times out: its TD estimates rank the manoeuvres by noise;
+- the mean of the Q-functions of training seeds 0–3 (one network, 134 hidden units): 253, no collision at
+  all, 17 timeouts: averaging removes the noisy departures and leaves the table.
+
+None beats the table, so the defaults stay (the evaluated model is training seed 0, as before).
 """
 
 from __future__ import annotations
