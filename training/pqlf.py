@@ -73,7 +73,8 @@ fixed point through the controller; the table scores 254 there), each trained wi
 - ``prior_margin`` 0.02: 232; ``advantage_shrink`` 0.1: 208; both: 183 — the more the learned part may
   overrule the prior, the more it times out: its TD estimates rank the manoeuvres by noise;
 - the mean of the Q-functions of training seeds 0–3 (one network, 134 hidden units): 253, no collision at
-  all, 17 timeouts: averaging removes the noisy departures and leaves the table.
+  all, 17 timeouts: averaging removes the noisy departures and leaves the table;
+- keeping a class chosen while blocked for ``decision_hold`` ticks in deployment too, as in training: 231.
 
 None beats the table, so the defaults stay (the evaluated model is training seed 0, as before).
 """
