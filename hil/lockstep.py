@@ -31,7 +31,16 @@ from numpy.typing import NDArray
 
 from controller.goal import table_class
 from controller.loop import Controller, ControllerConfig, SimulatedClock, run_loop
-from controller.messages import HeadingReading, Mode, PositionFix, Reading, Sonar, SonarReading, SteeringCommand
+from controller.messages import (
+    RANGE_MAX_CM,
+    HeadingReading,
+    Mode,
+    PositionFix,
+    Reading,
+    Sonar,
+    SonarReading,
+    SteeringCommand,
+)
 from controller.policies import Policy
 from controller.replay import MemoryLink
 from controller.steering import NUM_CLASSES
@@ -158,9 +167,11 @@ class ControllerRun:
 
 
 def memory_readings(plant: Plant) -> list[Reading]:
-    """One sample of the plant's sensors as readings, unquantised; a dropout is left out."""
+    """One sample of the plant's sensors as readings, unquantised; a dropout goes as "no measurement" (0xFFFF),
+    as the bench's robot sends it (``hil.robot_side``) and a sensor node would: the controller stops for it."""
     ranges = zip(Sonar, plant.read_sonars(), strict=True)
-    readings: list[Reading] = [SonarReading(sonar, int(value)) for sonar, value in ranges if value is not None]
+    readings: list[Reading] = [SonarReading(sonar, RANGE_MAX_CM if value is None else int(value))
+                               for sonar, value in ranges]  # fmt: skip
     north, east = plant.read_position()
     readings += (PositionFix(north, east), HeadingReading(plant.read_heading()))
     return readings

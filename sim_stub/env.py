@@ -8,7 +8,9 @@
   heading sensors, as the controller would compute them; ``info`` carries the
   bearing unrounded (``goal_bearing_rad``, float64) and the sensed pose it came from
   (``pose_neh``: north m, east m, heading rad) for an executor that must match the
-  controller's integer geometry to the last bit.
+  controller's integer geometry to the last bit; ``sonar_dropout`` says that a sonar
+  delivered nothing this tick (a sensor node then sends "no measurement", and the
+  controller stops for the tick: an executor that models the controller does too).
 - **Actions** (``Box``, float64, shape (2,)): the plant's command, exactly what
   the controller sends: steering in degrees clockwise (relative turn set-point,
   [−180, 180]) and forward speed in m/s. ``sim_stub`` knows nothing of the
@@ -114,6 +116,7 @@ class NavEnv(gym.Env[Observation, Action]):
         self._cell = (0, 0)
         self._steps = 0
         self._held = np.zeros(3)
+        self._dropout = False
         self._bearing = 0.0
         self._pose = (0.0, 0.0, 0.0)
 
@@ -188,6 +191,7 @@ class NavEnv(gym.Env[Observation, Action]):
     def _observe(self) -> Observation:
         plant = self._plant()
         readings = plant.read_sonars()
+        self._dropout = any(value is None for value in readings)
         for k, value in enumerate(readings):
             if value is not None:
                 self._held[k] = value
@@ -207,6 +211,7 @@ class NavEnv(gym.Env[Observation, Action]):
         at_goal = plant.at_goal(self.goal_radius_m)
         return {
             "collision": contact,
+            "sonar_dropout": self._dropout,
             "goal_bearing_rad": self._bearing,
             "pose_neh": self._pose,
             "collisions_static": plant.collisions_static,

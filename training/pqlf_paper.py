@@ -197,13 +197,27 @@ def td_targets(target: Params, reward: FloatArray, next_obs: FloatArray, done: F
     return result
 
 
+DIVERGED: Final = 1e4
+"""A parameter beyond this has diverged: 160 × the perceptron's largest weight (~60), and beyond what the
+firmware's fixed point (int8 weights, int32 accumulators) can hold beside the sane ones."""
+
+
 def _update(state: PaperState, config: PaperPqlfConfig, rng: np.random.Generator) -> None:
+    """One minibatch step. A step that would take a parameter beyond ±:data:`DIVERGED` (plain gradient descent
+    diverging, as at α 0.1) is not taken: the network stays at its last sane parameters, and a diverged run
+    goes on with them (still seeded and resumable: nothing but the parameters changes)."""
     idx = rng.integers(state.size, size=config.batch_size)
     buf = state.buffer
-    y = td_targets(state.target, buf["reward"][idx], buf["next_obs"][idx], buf["done"][idx], config.gamma)
-    actions: NDArray[np.int64] = buf["action"][idx].astype(np.int64)
-    _, grads = td_loss_and_grads(state.params, condition(buf["obs"][idx]), actions, y, np.zeros(len(idx)), 0.0)
-    state.optimizer.step(state.params, grads)
+    with np.errstate(over="ignore", invalid="ignore"):
+        y = td_targets(state.target, buf["reward"][idx], buf["next_obs"][idx], buf["done"][idx], config.gamma)
+        actions: NDArray[np.int64] = buf["action"][idx].astype(np.int64)
+        obs = condition(buf["obs"][idx])
+        _, grads = td_loss_and_grads(state.params, obs, actions, y, np.zeros(len(idx)), 0.0)
+        before = [p.copy() for p in state.params]
+        state.optimizer.step(state.params, grads)
+    if not all(np.all(np.abs(p) <= DIVERGED) for p in state.params):  # NaN fails the comparison too
+        for p, old in zip(state.params, before, strict=True):
+            p[...] = old
     state.updates += 1
     if state.updates % config.target_sync == 0:
         state.target = [p.copy() for p in state.params]

@@ -79,7 +79,9 @@ class ClassActions(gym.Wrapper[Observation, int, Observation, Action]):
 
     The goal step starts from the previous command (0 at reset), as the controller's does, and uses the
     bearing the controller's integer geometry (``controller.goal.goal_geometry``) gives for the pose the
-    environment sensed (``info["pose_neh"]``), so both command the same centidegrees.
+    environment sensed (``info["pose_neh"]``), so both command the same centidegrees. On a tick whose
+    observation had a sonar dropout (``info["sonar_dropout"]``) the robot stops, whatever the class: the
+    controller gets "no measurement" for that sonar and commands STOP (steering 0, speed 0) for the tick.
     """
 
     def __init__(self, env: NavEnv, execution: Execution | None = None) -> None:
@@ -89,12 +91,13 @@ class ClassActions(gym.Wrapper[Observation, int, Observation, Action]):
         self.action_space = spaces.Discrete(NUM_CLASSES)  # type: ignore[assignment]
         self._previous_cdeg = 0
         self._bearing = 0
+        self._stop = False
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Observation, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
-        self._previous_cdeg, self._bearing = 0, self._integer_bearing(info)
+        self._previous_cdeg, self._bearing, self._stop = 0, self._integer_bearing(info), info["sonar_dropout"]
         return obs, info
 
     def _integer_bearing(self, info: dict[str, Any]) -> int:
@@ -107,16 +110,26 @@ class ClassActions(gym.Wrapper[Observation, int, Observation, Action]):
 
     def command(self, action: int) -> tuple[float, float]:
         """(steering deg, speed m/s) of ``action`` now; raises ``ValueError`` for an action outside 0..7."""
-        steering, speed = execute_class(int(action), self._bearing, self._previous_cdeg, self.execution)
+        steering, speed = self._execute(action)
         return steering / 100, speed / MM_PER_M
 
-    def step(self, action: int) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
+    def _execute(self, action: int) -> tuple[int, int]:
+        """Centidegrees and mm/s: the class executed, or STOP on a dropout tick (the class still checked)."""
         steering, speed = execute_class(int(action), self._bearing, self._previous_cdeg, self.execution)
+        return (0, 0) if self._stop else (steering, speed)
+
+    def step(self, action: int) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
+        steering, speed = self._execute(action)
         self._previous_cdeg = steering
         command = np.array([steering / 100, speed / MM_PER_M])
         obs, reward, terminated, truncated, info = self.env.step(command)  # type: ignore[arg-type]
-        self._bearing = self._integer_bearing(info)
+        self._bearing, self._stop = self._integer_bearing(info), info["sonar_dropout"]
         return obs, float(reward), terminated, truncated, info
+
+    @property
+    def stopping(self) -> bool:
+        """Whether the next step stops for a sonar dropout (the controller does not ask its policy then)."""
+        return self._stop
 
     @property
     def nav(self) -> NavEnv:

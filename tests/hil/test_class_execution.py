@@ -41,7 +41,7 @@ def nav_env_run(scenario: Scenario, seed: int, max_ticks: int, arbitrated: bool)
     obs, _ = env.reset(options={"scenario": scenario, "sensor_seed": scenario.seed})
     rng, commands = np.random.default_rng(seed), []
     for _ in range(max_ticks):
-        chosen = next_class(rng)
+        chosen = 0 if env.stopping else next_class(rng)  # the controller asks no policy on a STOP tick
         table = table_class(float(obs[0]), float(obs[1]), float(obs[2]), 20.0)
         action = arbitrate(table, chosen)[0] if arbitrated else chosen
         commands.append(env.command(action))
@@ -58,7 +58,9 @@ def test_controller_nav_env_and_evaluation_execute_alike(map_type, seed, arbitra
     run = run_controller(scenario, Scripted(seed), 400, arbitrate=arbitrated)
     env, env_commands = nav_env_run(scenario, seed, 400, arbitrated)
     commands = run.commands
-    assert all(c.mode in (Mode.AVOID, Mode.GOAL) for c in commands)  # every tick asked the policy once
+    # every tick asked the policy once, except a tick with a sonar dropout: "no measurement" stops the robot
+    modes = {c.mode for c in commands}
+    assert modes <= {Mode.AVOID, Mode.GOAL, Mode.STOP} and Mode.STOP in modes
     assert [(c.steering_deg, c.speed_mps) for c in commands] == env_commands
     np.testing.assert_array_equal(env.nav.plant.trajectory, run.plant.trajectory)
     assert len(commands) > 50

@@ -114,3 +114,11 @@ def test_cli_is_seeded_byte_for_byte_and_exportable(tmp_path, perceptron_dir):
 def test_cli_refuses_tuned_only_flags(tmp_path, perceptron_dir):
     with pytest.raises(SystemExit, match="n-step"):
         rl_main(["--algo", "pqlf-paper", "--out", str(tmp_path), "--perceptron", perceptron_dir, "--n-step", "5"])
+
+
+def test_a_diverging_run_keeps_its_last_sane_parameters(perceptron):
+    """Plain gradient descent at a huge step diverges: the step is refused, the network stays exportable."""
+    state = pqlf_paper.train(replace(TINY, learning_rate=1e6), seed=0, perceptron=perceptron)
+    assert state.updates > 0
+    assert all(np.all(np.abs(p) <= pqlf_paper.DIVERGED) for p in state.params)
+    pqlf_paper.to_network(state.params, TINY, 0, state.episodes_done)  # finite: a valid model
