@@ -18,9 +18,10 @@ SETTING_NOTES: Final = """## Where our setting differs from the paper's
   controller (`controller.loop.Controller`, in lockstep over an in-memory link) with the policy backend that
   ships — the fixed-point integer network (`fixed`) for MLP and PQLF, the Q-table as a policy backend. The
   controller's arbitration lets them choose the manoeuvre while a sonar is blocked (< 20 cm); while nothing is
-  blocked it steers to the goal. A sonar dropout is a reading not delivered: the controller keeps the last one
-  (stopping if it grows stale). Training executes a class with the same executor (`controller.execute`; a test
-  drives the controller and the training environment side by side).
+  blocked it steers to the goal. A sonar dropout reaches the controller as "no measurement" (0xFFFF), as the
+  bench's robot and a sensor node send it, and the controller stops for that tick. Training executes a class
+  with the same executor (`controller.execute`) and stops on a dropout tick too (a test drives the controller
+  and the training environment side by side).
 - Reward (paper's G2RL form): k1 = −0.01 per step, +0.1 per guidance cell advanced, collision k1 + k2 with
   k2 = −1 (the paper's R_obs is "a large negative reward"; a collision ends the episode), goal +1.
 - Seeds: trial k of a configuration uses scenario seed k (evaluation, 0–29); development and tuning use
