@@ -66,7 +66,8 @@ replay buffer (with each transition's return and discount γ^k) and history;
 episodes end with no open returns, so a resumed run continues exactly.
 
 Tried on development scenario seeds only (10 000–10 029 × the nine configurations, 270 trials as deployed,
-fixed point through the controller; the table scores 254 there), each trained with 400 episodes:
+fixed point through the controller; the table scores 254 there), each trained with 400 episodes, before
+sonar dropouts stopped the controller in the evaluation and in training (one sensor model):
 
 - the defaults above, training seed 0: 240 (seeds 1 and 2: 250 and 255): the learned part wins 6–9
   scenarios the table loses and loses 7–23 the table wins;
