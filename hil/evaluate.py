@@ -536,8 +536,8 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         raise SystemExit(f"unknown methods {unknown}; choose from {', '.join(METHODS)}")
     models = args.models or out / "models"
-    sensitivity = [] if args.no_sensitivity else [a for a in ("pqlf-paper", "pqlf") if a in methods and
-                                                  (a == "pqlf-paper" or args.tuned_sensitivity)]  # fmt: skip
+    table12 = ("pqlf-paper", "pqlf") if args.tuned_sensitivity else ("pqlf-paper",)
+    sensitivity = [] if args.no_sensitivity else [a for a in table12 if a in methods]
     if args.models is not None:  # Table 12 of the algorithms whose runs the folder holds
         sensitivity = [a for a in sensitivity if (r100_folder(models, "s0") / a / "model.json").is_file()]
     training = []

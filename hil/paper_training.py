@@ -131,7 +131,7 @@ class Budget:
     pqlf_episodes: int
     train_max_steps: int
     curve_seeds: int
-    """Training seeds whose curves Fig. 5 averages (seed 0 is the evaluated model)."""
+    """Training seeds of Fig. 5's Regular100-only runs, per algorithm (``s0`` … under ``models/regular100``)."""
     paper_episodes: int
     """The evaluated pqlf-paper model's episodes (the paper's 1000)."""
     r100_episodes: int
