@@ -82,6 +82,7 @@ None beats the table, so the defaults stay (the evaluated model is training seed
 
 from __future__ import annotations
 
+import copy
 import io
 import json
 import math
@@ -157,6 +158,14 @@ class PqlfConfig:
     threshold_cm: float = DEFAULT_THRESHOLD_CM
     configuration: str = ""
     """Train on one configuration only, e.g. "regular100" (the paper's Fig. 5); "" cycles the nine."""
+    rollout_probability: float = 0.0
+    """Probability that a blocked decision is also valued by paired rollouts (:func:`paired_rollouts`); 0 = off,
+    the default (the record in the module docstring says what they did on development seeds)."""
+    rollout_horizon: int = 100
+    """Ticks of each paired rollout before it bootstraps on the target network."""
+    rollout_hold: int = 1
+    """Ticks a class chosen while blocked is kept in a rollout while the same sonars stay blocked (1: the
+    controller's per-tick answer, as deployed; ``decision_hold``: as in training)."""
 
 
 # --- the two parts and their sum ------------------------------------------------------------------
@@ -364,8 +373,51 @@ def _flush(state: PqlfState, pending: list[tuple[FloatArray, int, float]], gamma
         pending.pop(0)
 
 
+def _rollout(
+    env: Any, state: PqlfState, config: PqlfConfig, obs: FloatArray, first: int
+) -> tuple[float, FloatArray, bool, float]:
+    """Run ``env`` (a copy) from ``obs``: ``first`` kept while the same sonars stay blocked (up to
+    ``rollout_hold`` ticks), then the greedy policy, for ``rollout_horizon`` ticks; (return, state to bootstrap
+    on, terminal, γ^ticks)."""
+    t, ret, discount = config.threshold_cm, 0.0, 1.0
+    held_table, hold, held = table_class(float(obs[0]), float(obs[1]), float(obs[2]), t), config.rollout_hold, first
+    for _ in range(config.rollout_horizon):
+        table = table_class(float(obs[0]), float(obs[1]), float(obs[2]), t)
+        if table != held_table:
+            hold = 0
+        held_table = table
+        if hold == 0:
+            held, hold = greedy(state, obs), (config.rollout_hold if table != CLEAR_CLASS else 1)
+        hold -= 1
+        obs32, reward, terminated, truncated, _ = env.step(executed(obs, held, t))
+        ret += discount * float(reward)
+        discount *= config.gamma
+        obs = obs32.astype(np.float64)
+        if terminated:
+            return ret, obs, True, discount
+        if truncated:
+            break
+    return ret, obs, False, discount
+
+
+def paired_rollouts(state: PqlfState, config: PqlfConfig, env: Any, obs: FloatArray) -> int:
+    """Value every distinct class the controller could execute in ``obs`` on its own copy of ``env``.
+
+    The copies share the plant's state and its random generators (sensor noise, movers), so the returns differ
+    only by the class taken (common random numbers): a paired comparison of the manoeuvres, where one-step TD
+    compares them across different futures. Each is stored as one transition with its return and discount.
+    Returns how many were stored.
+    """
+    classes = sorted({executed(obs, c, config.threshold_cm) for c in range(NUM_CLASSES)})
+    for first in classes:
+        ret, boot, done, discount = _rollout(copy.deepcopy(env), state, config, obs, first)
+        _store(state, obs, first, ret, boot, done, discount)
+    return len(classes)
+
+
 def run_episode(state: PqlfState, config: PqlfConfig, seed: int, episode: int, env: Any) -> EpisodeRecord:
     rng = np.random.default_rng([seed, episode, 2])
+    rollout_rng = np.random.default_rng([seed, episode, 3])
     obs32, info = env.reset(seed=episode_seed(seed, episode), options=episode_options(episode, config.configuration))
     obs = obs32.astype(np.float64)
     total, max_q_sum, steps, hold, held_class, held_table, exploring = 0.0, 0.0, 0, 0, 0, CLEAR_CLASS, False
@@ -379,6 +431,9 @@ def run_episode(state: PqlfState, config: PqlfConfig, seed: int, episode: int, e
             hold = 0  # a greedy decision lasts while the same sonars stay blocked
         held_table = table
         decision = hold == 0 and blocked  # a tick where the class is chosen freely
+        if (decision and config.rollout_probability > 0 and not env.stopping
+                and rollout_rng.random() < config.rollout_probability):  # fmt: skip
+            paired_rollouts(state, config, env, obs)
         if hold == 0:
             exploring = bool(rng.random() < (config.blocked_epsilon if blocked else config.epsilon))
             if exploring:

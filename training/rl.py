@@ -46,6 +46,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--n-step", type=int, help="PQLF: ticks per TD target (n-step return)")
     parser.add_argument("--decision-hold", type=int, help="PQLF: ticks a class chosen while blocked is kept")
     parser.add_argument("--blocked-epsilon", type=float, help="PQLF: exploration rate on ticks with a sonar blocked")
+    parser.add_argument("--rollout-probability", type=float,
+                        help="PQLF: share of blocked decisions also valued by paired rollouts (0: off)")  # fmt: skip
+    parser.add_argument("--rollout-horizon", type=int, help="PQLF: ticks of each paired rollout")
+    parser.add_argument("--rollout-hold", type=int, help="PQLF: ticks a rollout keeps a class chosen while blocked")
     parser.add_argument(
         "--perceptron",
         type=Path,
@@ -73,14 +77,17 @@ def pqlf_config(args: argparse.Namespace) -> pqlf.PqlfConfig:
     c = pqlf.PqlfConfig()
     overrides = {"episodes": args.episodes, "max_steps": args.max_steps, "learning_rate": args.lr,
                  "gamma": args.gamma, "epsilon": args.epsilon, "n_step": args.n_step,
-                 "blocked_epsilon": args.blocked_epsilon, "decision_hold": args.decision_hold}  # fmt: skip
+                 "blocked_epsilon": args.blocked_epsilon, "decision_hold": args.decision_hold,
+                 "rollout_probability": args.rollout_probability, "rollout_horizon": args.rollout_horizon,
+                 "rollout_hold": args.rollout_hold}  # fmt: skip
     return replace(c, **{k: v for k, v in overrides.items() if v is not None})
 
 
 def paper_config(args: argparse.Namespace) -> pqlf_paper.PaperPqlfConfig:
     """The paper's recipe with the CLI's overrides; raises ``SystemExit`` for a tuned-PQLF-only flag."""
     tuned_only = {"--n-step": args.n_step, "--decision-hold": args.decision_hold,
-                  "--blocked-epsilon": args.blocked_epsilon}  # fmt: skip
+                  "--blocked-epsilon": args.blocked_epsilon, "--rollout-probability": args.rollout_probability,
+                  "--rollout-horizon": args.rollout_horizon, "--rollout-hold": args.rollout_hold}  # fmt: skip
     given = [flag for flag, value in tuned_only.items() if value is not None]
     if given:
         raise SystemExit(f"pqlf-paper is one-step, tick by tick: {', '.join(given)} apply to --algo pqlf only")

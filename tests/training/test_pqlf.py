@@ -111,3 +111,48 @@ def test_n_step_returns_bootstrap_with_the_discount_of_the_ticks_covered():
     assert pending == [] and state.size == 2
     assert buf["reward"][:2].tolist() == [2.0, 2.0] and buf["discount"][:2].tolist() == [0.25, 0.5]
     assert buf["action"][:2].tolist() == [1, 2] and np.array_equal(buf["next_obs"][1], obs[2])
+
+
+def test_paired_rollouts_value_each_executable_class_from_the_same_state_without_moving_the_episode(perceptron):
+    from training.rl_common import episode_options, make_env
+
+    config = replace(TINY, rollout_horizon=15, buffer_size=64)
+    state = pqlf.new_state(config, seed=0, perceptron=perceptron)
+    env, twin = make_env(60), make_env(60)
+    options = episode_options(1)  # a Regular map: a wall within reach of a sonar soon
+    env.reset(seed=5, options=options)
+    twin.reset(seed=5, options=options)
+    blocked = np.array([[300.0, 10.0, 300.0, 0.0, 5.0]])  # front blocked: six distinct manoeuvres, "clear" = FRONT
+    stored = pqlf.paired_rollouts(state, config, env, blocked[0])
+    classes = sorted(set(pqlf.executed_many(np.repeat(blocked, 8, axis=0), np.arange(8), 20.0).tolist()))
+    assert stored == len(classes) == 7 and state.size == 7
+    assert sorted(state.buffer["action"][:7].astype(int).tolist()) == classes
+    assert np.all(state.buffer["obs"][:7] == blocked[0])
+    assert np.all(state.buffer["discount"][:7] <= 1.0)
+    for _ in range(5):  # the episode's own environment did not move: it steps as its untouched twin does
+        a, b = env.step(0), twin.step(0)
+        assert np.array_equal(a[0], b[0]) and a[1:4] == b[1:4]
+
+
+def test_training_with_paired_rollouts_is_seeded_and_resumes_exactly(tmp_path, perceptron):
+    config = replace(TINY, rollout_probability=1.0, rollout_horizon=10, max_steps=120)
+    full = pqlf.train(config, seed=2, perceptron=perceptron)
+    again = pqlf.train(config, seed=2, perceptron=perceptron)
+    part = pqlf.train(config, seed=2, perceptron=perceptron, until=1)
+    pqlf.save_checkpoint(part, config, 2, tmp_path / "c.npz")
+    resumed = pqlf.train(config, seed=2, state=pqlf.load_checkpoint(tmp_path / "c.npz")[0])
+    plain = pqlf.train(replace(config, rollout_probability=0.0), seed=2, perceptron=perceptron)
+    assert full.size > plain.size  # the rollouts added transitions
+    for a, b, c in zip(full.params, again.params, resumed.params, strict=True):
+        assert np.array_equal(a, b) and np.array_equal(a, c)
+
+
+def test_cli_passes_rollout_flags_to_pqlf_and_refuses_them_for_the_paper_recipe(tmp_path):
+    from training.rl import paper_config, parse_args, pqlf_config
+
+    flags = ["--out", str(tmp_path), "--rollout-probability", "0.25", "--rollout-horizon", "150"]
+    flags += ["--rollout-hold", "20"]
+    config = pqlf_config(parse_args(["--algo", "pqlf", *flags]))
+    assert (config.rollout_probability, config.rollout_horizon, config.rollout_hold) == (0.25, 150, 20)
+    with pytest.raises(SystemExit, match="--rollout-probability"):
+        paper_config(parse_args(["--algo", "pqlf-paper", *flags]))
