@@ -78,6 +78,29 @@ sonar dropouts stopped the controller in the evaluation and in training (one sen
 - keeping a class chosen while blocked for ``decision_hold`` ticks in deployment too, as in training: 231.
 
 None beats the table, so the defaults stay (the evaluated model is training seed 0, as before).
+
+Tried since, with one sensor model (a dropout stops the controller in the evaluation and in training), on the
+same development seeds; the table scores 248 there, these defaults (training seed 0) 249 (no collision,
+21 timeouts; 7 scenarios won from the table, 6 lost). Every run is training seed 0 unless it says otherwise:
+
+- ``decision_hold`` 100 (a blocked decision kept until the pattern changes): 247; with ``n_step`` 100: 236;
+- ``advantage_shrink`` annealed as 10 000 / replay size (a pseudo-count: 5 at warm-up, 0.1 at 100 000): 193;
+- paired rollouts (``rollout_probability``, :func:`paired_rollouts`: every class the controller could execute,
+  each from its own copy of the environment with the same random generators, so the returns differ only by
+  the manoeuvre), the first class kept as training keeps a decision (``rollout_hold`` 20):
+  10 % of blocked decisions, 100 ticks, 400 episodes (445 s): 249;
+  25 %, 150 ticks, 250 episodes (664 s): 249, with 3 timeouts instead of 21 but 18 collisions (it drives on
+  beside a side that closes in from 15 to 2 cm) — and training seed 1 of the same: 245, 17 timeouts, 8
+  collisions, so neither profile is the recipe's, both are the seed's;
+  as the last, a kept class also ending when a blocked sonar closes in by 4 cm (887 s): 247;
+  2 % of every blocked tick, not only decisions, 150 ticks (377 s): 238;
+- paired rollouts of the controller's per-tick answer (``rollout_hold`` 1), 25 %, 100 ticks: 242 (250
+  episodes, 521 s), 247 (150 episodes); with ``advantage_shrink`` 0.25: 220.
+
+No variant beats the table: the best reach 249 against its 248, less than the spread between training seeds of
+one recipe (4–15); the learned departures from the prior win about as many scenarios as they lose, and the
+less the learned advantage is shrunk, the worse (as before).
+Paired rollouts stay an option (off: they cost 3–6 times the training time and have not paid for it).
 """
 
 from __future__ import annotations
