@@ -96,9 +96,9 @@ same development seeds; the table scores 248 there, these defaults (training see
   2 % of every blocked tick, not only decisions, 150 ticks (377 s): 238;
 - paired rollouts of the controller's per-tick answer (``rollout_hold`` 1), 25 %, 100 ticks: 242 (250
   episodes, 521 s), 247 (150 episodes); with ``advantage_shrink`` 0.25: 220;
-- (these two with scripts outside the package, not options here) a 30 % share of episodes replayed on the 51 of 720 training scenarios (episodes 0–719, never evaluated) the
-  table fails within 3000 ticks: 251 (training seed 1: 247; a 50 % share: 244); the mean of the Q-functions of
-  four such seeds (0–3; one network, 134 hidden units): 252, 6 won and 2 lost against the table; the same mean
+- (these two with scripts outside the package, not options here) a 30 % share of episodes replayed on the 51
+  of 720 training scenarios (episodes 0–719, never evaluated) the table fails within 3000 ticks: 251
+  (training seed 1: 247; a 50 % share: 244); the mean of the Q-functions of four such seeds (0–3; one network, 134 hidden units): 252, 6 won and 2 lost against the table; the same mean
   with the prior's margin scaled to 0.07: 249, to 0.05: 225 (45 timeouts) — averaged, the learned part's
   consistent departures still trap the robot where they overrule the prior;
 - potential-based shaping on the path distance to the goal (F = γΦ(s′) − Φ(s), Φ = −c · Dijkstra metres from
@@ -107,7 +107,8 @@ same development seeds; the table scores 248 there, these defaults (training see
 
 No variant beats the table: the best reach 249–252 against its 248, less than the spread between training
 seeds of one recipe (4–15); the learned departures from the prior win about as many scenarios as they lose,
-and the less the learned advantage is shrunk, the worse (as before). Paired rollouts stay an option (off: they cost 3–6 times the training time and have not paid for it).
+and the less the learned advantage is shrunk, the worse (as before). Paired rollouts stay an option (off: they
+cost 3–6 times the training time and have not paid for it).
 """
 
 from __future__ import annotations
