@@ -98,9 +98,10 @@ same development seeds; the table scores 248 there, these defaults (training see
   episodes, 521 s), 247 (150 episodes); with ``advantage_shrink`` 0.25: 220;
 - (these two with scripts outside the package, not options here) a 30 % share of episodes replayed on the 51
   of 720 training scenarios (episodes 0–719, never evaluated) the table fails within 3000 ticks: 251
-  (training seed 1: 247; a 50 % share: 244); the mean of the Q-functions of four such seeds (0–3; one network, 134 hidden units): 252, 6 won and 2 lost against the table; the same mean
-  with the prior's margin scaled to 0.07: 249, to 0.05: 225 (45 timeouts) — averaged, the learned part's
-  consistent departures still trap the robot where they overrule the prior;
+  (training seed 1: 247; a 50 % share: 244); the mean of the Q-functions of four such seeds (0–3; one
+  network, 134 hidden units): 252, 6 won and 2 lost against the table; the same mean with the prior's margin
+  scaled to 0.07: 249, to 0.05: 225 (45 timeouts) — averaged, the learned part's consistent departures still
+  trap the robot where they overrule the prior;
 - potential-based shaping on the path distance to the goal (F = γΦ(s′) − Φ(s), Φ = −c · Dijkstra metres from
   the robot's cell on the static map; the optimal policy unchanged, Ng et al. 1999), c 0.5 / m: 241 (8 static
   collisions, 16 timeouts); c 1.0 / m: 209 (42 static collisions): it pays to press on toward the goal.
