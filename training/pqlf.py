@@ -104,10 +104,12 @@ same development seeds; the table scores 248 there, these defaults (training see
   trap the robot where they overrule the prior;
 - potential-based shaping on the path distance to the goal (F = γΦ(s′) − Φ(s), Φ = −c · Dijkstra metres from
   the robot's cell on the static map; the optimal policy unchanged, Ng et al. 1999), c 0.5 / m: 241 (8 static
-  collisions, 16 timeouts); c 1.0 / m: 209 (42 static collisions): it pays to press on toward the goal.
+  collisions, 16 timeouts); c 1.0 / m: 209 (42 static collisions): it pays to press on toward the goal;
+- ``max_steps`` 3000 (training episodes as long as the evaluation's trials; at 1000 the table "fails" 186 of
+  the 720 training scenarios, at 3000 51): 252 with training seed 0, 229 with seed 1.
 
 No variant beats the table: the best reach 249–252 against its 248, less than the spread between training
-seeds of one recipe (4–15); the learned departures from the prior win about as many scenarios as they lose,
+seeds of one recipe (4–23); the learned departures from the prior win about as many scenarios as they lose,
 and the less the learned advantage is shrunk, the worse (as before). Paired rollouts stay an option (off: they
 cost 3–6 times the training time and have not paid for it).
 """
