@@ -23,8 +23,10 @@ from typing import Any, Final, NamedTuple, Protocol
 import can
 
 from controller import goal
+from controller.artifacts import PQLF_INPUTS, RANGE_INPUTS
 from controller.codecs import serial_codec
 from controller.errors import LinkError
+from controller.fixed_point import FixedPointModel
 from controller.link import FaultFlag, Link
 from controller.links.can_link import CanLink
 from controller.links.serial_link import MAIN, Chunk, SerialLink
@@ -32,6 +34,7 @@ from controller.loop import Controller, ControllerConfig
 from controller.messages import Mode, SteeringCommand
 from controller.policies import FixedPointPolicy, Policy, TablePolicy
 from controller.trace import Trace
+from controller.units import integer_names
 
 FIRMWARE_CHOICES: Final = ("python", "host")
 """``--firmware``: the Python step (the model) or the C step built for this machine."""
@@ -207,8 +210,8 @@ def make_controller(
     """The Python :class:`Controller` (``"python"``) or a :class:`FirmwareController` (``"host"``) on ``library``.
 
     Raises ``ValueError`` for an unknown choice, a link other than CAN, a policy the step lacks (only
-    the table and the perceptron's kernel), a library that is missing or was built without the kernel
-    the fixed policy needs.
+    the table and a fixed-point kernel: the perceptron's or the PQLF Q-network's), a library that is
+    missing or was built without the kernel of the fixed policy's model (its model.json sha256).
     """
     if firmware == "python":
         return Controller(link, policy, config, trace)
@@ -218,14 +221,25 @@ def make_controller(
         what = "MaxBotix ASCII" if isinstance(link, SerialLink) else link.name
         raise ValueError(f"--firmware host runs over CAN or binary serial frames, not {what}")
     use_kernel = not isinstance(policy, TablePolicy)
-    if use_kernel and not (isinstance(policy, FixedPointPolicy) and policy.model.n_inputs == 3):
-        raise ValueError(f"the C step runs the table or the perceptron's fixed-point kernel, not {policy.name!r}")
+    if use_kernel and not (isinstance(policy, FixedPointPolicy) and runs_in_step(policy.model)):
+        raise ValueError(f"the C step runs the table or a fixed-point kernel (perceptron, PQLF), not {policy.name!r}")
     if not Path(library).is_file():
         raise ValueError(f"no C step at {library}: build it with `make sil-lib` (python -m export.controller_sil)")
     step = FirmwareStep(Path(library), config, use_kernel)
     if use_kernel and not step.has_kernel:
         raise ValueError(f"{library} was built without the kernel: `make sil-lib` builds it with build/artifacts")
+    if use_kernel and isinstance(policy, FixedPointPolicy) and step.kernel_model != policy.model.model_sha256:
+        raise ValueError(
+            f"{library} runs the kernel of model {step.kernel_model[:12] or '?'}, the fixed policy is model "
+            f"{policy.model.model_sha256[:12] or '?'}: rebuild it with `python -m export.controller_sil --kernel DIR`"
+        )
     return FirmwareController(link, policy, config, trace, step)
+
+
+def runs_in_step(model: FixedPointModel) -> bool:
+    """Whether the C step can call ``model``: the perceptron's three ranges or the PQLF Q-network's five inputs."""
+    names = tuple(model.input_names)
+    return (model.n_inputs == 3 and names in (RANGE_INPUTS, ())) or names == integer_names(PQLF_INPUTS)
 
 
 class Step(Protocol):
@@ -303,6 +317,12 @@ class FirmwareStep:
     def has_kernel(self) -> bool:
         """Whether the library was built with the fixed-point kernel."""
         return bool(self._lib.pqlf_kernel_linked())
+
+    @property
+    def kernel_model(self) -> str:
+        """The sha256 of the model.json the linked kernel was exported from ("" without a kernel)."""
+        self._lib.pqlf_kernel_model.restype = ctypes.c_char_p
+        return (self._lib.pqlf_kernel_model() or b"").decode("ascii")
 
     @property
     def rejected(self) -> dict[str, int]:

@@ -232,7 +232,10 @@ class Controller:
             self.last_reason, self._policy_class = "arrived", -1
             return self._command(k, Mode.ARRIVED, 0, 0, 0)
         ranges = state.ranges_cm()
-        obs = PolicyInput(ranges, *((0.0, 0.0) if geometry is None else (self._bearing, self.last_distance_m)))
+        if geometry is None:
+            obs = PolicyInput(ranges, 0.0, 0.0, 0, 0)
+        else:  # the integer geometry too: the fixed policy converts it exactly, as the C step
+            obs = PolicyInput(ranges, self._bearing, self.last_distance_m, geometry[1], geometry[0])
         chosen = self._policy_class = int(self.policy.decide(obs))  # a numpy int would not serialise
         table = table_class(ranges[0], ranges[1], ranges[2], self._threshold)
         if not 0 <= chosen < NUM_CLASSES:

@@ -36,7 +36,7 @@ from controller.artifacts import PQLF_INPUTS as PQLF_INPUTS
 from controller.artifacts import RANGE_INPUTS as RANGE_INPUTS
 from controller.errors import ModelError
 from controller.fixed_point import FixedPointModel
-from controller.goal import table_class
+from controller.goal import ANGLE_PER_RAD, MM_PER_M, div_round, table_class
 from controller.mlp import DenseReluNetwork
 from controller.steering import DEFAULT_THRESHOLD_CM, NUM_CLASSES
 from controller.units import from_integer_name, to_integer
@@ -55,6 +55,11 @@ class PolicyInput(NamedTuple):
     """Goal direction relative to the heading, clockwise-positive, (−π, π]; 0 when unknown."""
     goal_distance_m: float
     """E, metres; 0 when unknown."""
+    goal_bearing_units: int | None = None
+    """The same bearing in the integer geometry's unit (1e-4 rad, ``controller.goal``), when the
+    controller computed it; the ``fixed`` policy converts this one, exactly as the C step does."""
+    goal_distance_mm: int | None = None
+    """The same distance in whole mm from the integer geometry, when the controller computed it."""
 
 
 INPUT_GETTERS: Final[dict[str, Callable[[PolicyInput], float]]] = {
@@ -65,6 +70,14 @@ INPUT_GETTERS: Final[dict[str, Callable[[PolicyInput], float]]] = {
     "goal_distance_m": lambda obs: obs.goal_distance_m,
 }
 """Model input name → how to read it from the observation (names: ``controller.artifacts``)."""
+
+EXACT_GETTERS: Final[dict[str, tuple[Callable[[PolicyInput], int | None], int]]] = {
+    "goal_bearing_rad": (lambda obs: obs.goal_bearing_units, ANGLE_PER_RAD),
+    "goal_distance_m": (lambda obs: obs.goal_distance_mm, MM_PER_M),
+}
+"""Float input → (its integer-geometry value, that value's steps per SI unit). The float
+(``units / 10000``) cannot carry a tie exactly: ``lround(rad * 1000)`` of it rounds 48 of the
+62,831 bearings in (−π, π) and 143 of the distances up to 30 m differently from ``div_round``."""
 
 
 def _getters(names: Sequence[str]) -> tuple[Callable[[PolicyInput], float], ...]:
@@ -123,8 +136,24 @@ IntGetter = Callable[[PolicyInput], int]
 """Reads one integer model input from the observation."""
 
 
-def _integer_getter(get: Callable[[PolicyInput], float], per_unit: int, low: int, high: int) -> IntGetter:
-    return lambda obs: to_integer(get(obs), per_unit, low, high)
+def integer_getter(float_name: str, per_unit: int, low: int, high: int) -> IntGetter:
+    """Observation → the input in its integer unit, clamped to ``[low, high]``.
+
+    From the controller's integer geometry when the observation has it (``div_round``, the C
+    step's arithmetic), else from the float (``to_integer``: training, tests, recorded floats).
+    """
+    get = INPUT_GETTERS[float_name]
+    if float_name not in EXACT_GETTERS:
+        return lambda obs: to_integer(get(obs), per_unit, low, high)
+    get_exact, steps_per_unit = EXACT_GETTERS[float_name]
+
+    def getter(obs: PolicyInput) -> int:
+        exact = get_exact(obs)
+        if exact is None:
+            return to_integer(get(obs), per_unit, low, high)
+        return min(max(div_round(exact * per_unit, steps_per_unit), low), high)
+
+    return getter
 
 
 def _integer_getters(model: FixedPointModel) -> tuple[IntGetter, ...]:
@@ -134,7 +163,7 @@ def _integer_getters(model: FixedPointModel) -> tuple[IntGetter, ...]:
         entry = from_integer_name(name)
         if entry is None:
             raise ModelError(f"fixed-point input {name!r} has no integer unit (see controller.units); re-export it")
-        getters.append(_integer_getter(INPUT_GETTERS[entry.float_name], entry.per_unit, low, high))
+        getters.append(integer_getter(entry.float_name, entry.per_unit, low, high))
     return tuple(getters)
 
 
@@ -144,9 +173,10 @@ class FixedPointPolicy(Policy):
     A model of the three ranges (the perceptron; also one without input names) is asked through
     ``classify_cm``, as the firmware's ``pqlf_classify_cm``. Any other model (the PQLF Q-network)
     takes its inputs by their integer names: bearing and distance become mrad and cm, rounded half
-    away from zero and clamped to the model's box (``controller.units.to_integer``), which is what
-    the firmware does before ``pqlf_classify_goal``. Raises :class:`ModelError` for a model whose
-    inputs or outputs do not fit.
+    away from zero and clamped to the model's box — from the controller's integer geometry
+    (1e-4 rad, mm) by ``div_round`` when the observation carries it, as the C step does before
+    ``pqlf_classify_goal``, else from the floats (``controller.units.to_integer``). Raises
+    :class:`ModelError` for a model whose inputs or outputs do not fit.
     """
 
     name = "fixed"

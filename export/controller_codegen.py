@@ -140,6 +140,8 @@ def config_header() -> str:
         "",
         _define("PQLF_NUM_CLASSES", NUM_CLASSES),
         _define("PQLF_PI_UNITS", goal.PI_UNITS, "pi in 1e-4 rad (controller/goal.py)"),
+        _define("PQLF_ANGLE_PER_RAD", goal.ANGLE_PER_RAD, "angle units per rad (1e-4 rad)"),
+        _define("PQLF_MM_PER_M", goal.MM_PER_M),
         _define("PQLF_CDEG_PER_PI", goal.CDEG_PER_PI),
         _define("PQLF_ATAN_STEPS", goal.ATAN_STEPS),
         _define("PQLF_POSITION_LIMIT_MM", goal.POSITION_LIMIT_MM),

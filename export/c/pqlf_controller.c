@@ -353,14 +353,33 @@ static int table_class(const pqlf_state *s)
     return pqlf_class_by_bits[bits];
 }
 
-static int policy_class(const pqlf_state *s, int table)
+#if defined(PQLF_CONTROLLER_KERNEL) && PQLF_N_INPUTS != 3 && !PQLF_HAS_GOAL_INPUTS
+#error "the step runs a kernel of the three ranges (pqlf_classify_cm) or of ranges + goal (pqlf_classify_goal)"
+#endif
+
+void pqlf_i_goal_inputs(int known, int32_t bearing, int32_t distance, int32_t *bearing_mrad, int32_t *distance_cm)
+{
+    *bearing_mrad = known ? (int32_t)div_round((int64_t)bearing * 1000, PQLF_ANGLE_PER_RAD) : 0;
+    *distance_cm = known ? (int32_t)div_round((int64_t)distance * 100, PQLF_MM_PER_M) : 0;
+}
+
+/* FixedPointPolicy.decide: the kernel's class, or the table's. A Q-network of the goal too gets
+ * the integer geometry in its units (pqlf_i_goal_inputs). */
+static int policy_class(const pqlf_state *s, int table, int known, int32_t bearing, int32_t distance)
 {
 #ifdef PQLF_CONTROLLER_KERNEL
     if (s->config.use_kernel) {
+#if PQLF_HAS_GOAL_INPUTS
+        int32_t mrad, cm;
+        pqlf_i_goal_inputs(known, bearing, distance, &mrad, &cm);
+        return pqlf_classify_goal(s->range_cm[0], s->range_cm[1], s->range_cm[2], mrad, cm);
+#else
+        (void)known, (void)bearing, (void)distance;
         return pqlf_classify_cm(s->range_cm[0], s->range_cm[1], s->range_cm[2]);
+#endif
     }
 #endif
-    (void)s;
+    (void)s, (void)known, (void)bearing, (void)distance;
     return table;
 }
 
@@ -404,7 +423,7 @@ static void decide(pqlf_state *s, int64_t tick, pqlf_decision *d)
         return;
     }
     table = table_class(s);
-    chosen = policy_class(s, table);
+    chosen = policy_class(s, table, known, bearing, distance);
     d->policy_class = (int8_t)chosen;
     if (chosen < 0 || chosen >= PQLF_NUM_CLASSES) {
         chosen = table;
@@ -496,6 +515,15 @@ uint8_t pqlf_kernel_linked(void)
     return 1;
 #else
     return 0;
+#endif
+}
+
+const char *pqlf_kernel_model(void)
+{
+#ifdef PQLF_CONTROLLER_KERNEL
+    return PQLF_MODEL_SHA256;
+#else
+    return "";
 #endif
 }
 

@@ -5,7 +5,8 @@
  * checks of controller/pqlf.dbc (DLC, CRC-8/SAE-J1850, the alive counter's freshness rule of
  * CounterCheck in controller/codecs/common.py, the heading's limits), the sensor state and its
  * staleness, the failsafe (STOP), the integer goal geometry and arrival (controller/goal.py), the
- * policy (the steering table, or the fixed-point kernel of pqlf_infer.c with PQLF_CONTROLLER_KERNEL),
+ * policy (the steering table, or with PQLF_CONTROLLER_KERNEL the fixed-point kernel of pqlf_infer.c:
+ * the perceptron of the three ranges, or the PQLF Q-network of the ranges and the goal geometry),
  * the arbitration, the executor (controller/execute.py) and the STEERING_CMD and CONTROLLER_STATUS
  * frames. Byte-identical to the Python model (tests/firmware). All state lives in pqlf_state.
  *
@@ -136,6 +137,9 @@ typedef struct {
 
 /* 1 when the fixed-point kernel is linked in (built with PQLF_CONTROLLER_KERNEL), else 0. */
 uint8_t pqlf_kernel_linked(void);
+
+/* The sha256 of the model.json the linked kernel was exported from ("" without a kernel). */
+const char *pqlf_kernel_model(void);
 
 /* The shipped defaults (ControllerConfig), goal (0, 0). */
 void pqlf_config_defaults(pqlf_config *config);

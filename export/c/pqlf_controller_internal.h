@@ -22,5 +22,8 @@ void pqlf_i_decide(pqlf_state *s, int64_t tick, pqlf_decision *d);
 int pqlf_i_status_due(const pqlf_state *s, int64_t tick);
 uint8_t pqlf_i_status_faults(pqlf_state *s, const pqlf_decision *d);
 uint16_t pqlf_i_saturate16(uint32_t v);
+/* The Q-network's goal inputs from the integer geometry (1e-4 rad, mm): mrad and cm rounded half away
+ * from zero (controller/policies.py EXACT_GETTERS); (0, 0) when the geometry is unknown. */
+void pqlf_i_goal_inputs(int known, int32_t bearing, int32_t distance, int32_t *bearing_mrad, int32_t *distance_cm);
 
 #endif /* PQLF_CONTROLLER_INTERNAL_H */

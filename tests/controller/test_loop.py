@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from controller import failsafe
+from controller import failsafe, goal
 from controller.errors import LinkError
 from controller.goal import POLICY_CLEAR_WHILE_BLOCKED, POLICY_MANOEUVRE_WHILE_CLEAR
 from controller.link import FaultFlag
@@ -23,7 +23,7 @@ from controller.loop import (
     run_loop,
 )
 from controller.messages import HeadingReading, Mode, PositionFix, Sonar, SonarReading
-from controller.policies import Policy, PolicyInput, TablePolicy
+from controller.policies import Policy, PolicyInput, TablePolicy, integer_getter
 from controller.replay import MemoryLink
 from controller.steering import STEERING_TABLE
 from controller.trace import Trace
@@ -156,6 +156,19 @@ def test_policy_sees_bearing_and_distance_relative_to_heading():
     assert obs.ranges_cm == (FAR, FAR, FAR)
     assert obs.goal_distance_m == pytest.approx(5.0)
     assert math.degrees(obs.goal_bearing_rad) == pytest.approx(math.degrees(math.atan2(4.0, 3.0)) - 90.0, abs=0.01)
+
+
+def test_policy_sees_the_integer_geometry_the_c_step_converts():
+    """The fixed policy converts the integer geometry, not its float copy (a tie survives only there)."""
+    policy = ConstantPolicy(0)
+    link, controller = make(policy, goal_ne=(3.0, 4.0))
+    run_ticks(link, controller, [readings(heading=math.radians(90.0))])
+    obs = policy.seen[0]
+    assert obs.goal_distance_mm == 5000
+    assert obs.goal_bearing_units / goal.ANGLE_PER_RAD == obs.goal_bearing_rad
+    bearing_mrad = integer_getter("goal_bearing_rad", 1000, -4000, 4000)
+    tie = obs._replace(goal_bearing_rad=5005 / goal.ANGLE_PER_RAD, goal_bearing_units=5005)  # float: 500.49999999999994
+    assert bearing_mrad(tie) == 501 and bearing_mrad(tie._replace(goal_bearing_units=None)) == 500
 
 
 def test_arrival_stops_and_latches():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import random
 import subprocess
 import sys
@@ -12,10 +13,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from controller import goal
 from controller.codecs import can_codec
 from controller.firmware import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, REJECT_REASONS, FirmwareStep, Frame
 from controller.loop import ControllerConfig
-from controller.policies import TablePolicy, make_policy
+from controller.policies import PolicyInput, TablePolicy, integer_getter, make_policy
 from export.controller_sil import build_library
 from hil.faults import FaultConfig
 from hil.firmware_oracle import (
@@ -185,3 +187,33 @@ def test_the_step_with_the_perceptron_kernel_is_byte_identical(kernel_export: Pa
         config = replace(random_config(rng), arbitrate=rng.random() < 0.5)
         result = compare(traffic(rng, config, 2500), config, kernel_library, policy)
         assert result.differing_bytes == 0, result.first_difference
+
+
+def test_the_step_with_the_pqlf_kernel_is_byte_identical(pqlf_kernel_export: Path, tmp_path: Path) -> None:
+    """pqlf_classify_goal called from the step, on the integer geometry ≡ FixedPointPolicy in the Controller."""
+    kernel_library = build_library(tmp_path / "kernel", kernel_artifacts=pqlf_kernel_export)
+    policy = make_policy("fixed", pqlf_kernel_export)
+    assert policy.model.n_inputs == 5
+    rng = random.Random(12)
+    for _ in range(4):
+        config = replace(random_config(rng), arbitrate=rng.random() < 0.5)
+        result = compare(traffic(rng, config, 2500), config, kernel_library, policy)
+        assert result.differing_bytes == 0, result.first_difference
+
+
+def test_the_goal_inputs_are_the_fixed_policys_on_every_bearing_and_distance(library: Path) -> None:
+    """pqlf_i_goal_inputs ≡ the fixed policy's conversion of the integer geometry, exhaustively:
+    every bearing in (−π, π] (1e-4 rad) and every distance up to 40 m (mm), the ties included."""
+    c_inputs = ctypes.CDLL(str(library)).pqlf_i_goal_inputs
+    mrad, cm = ctypes.c_int32(), ctypes.c_int32()
+    wide = -(2**31), 2**31 - 1
+    bearing = integer_getter("goal_bearing_rad", 1000, *wide)
+    distance = integer_getter("goal_distance_m", 100, *wide)
+    for units in range(-goal.PI_UNITS + 1, goal.PI_UNITS + 1):
+        c_inputs(1, units, 0, ctypes.byref(mrad), ctypes.byref(cm))
+        assert mrad.value == bearing(PolicyInput((0, 0, 0), 0.0, 0.0, units, 0)), units
+    for mm in range(0, 40_001):
+        c_inputs(1, 0, mm, ctypes.byref(mrad), ctypes.byref(cm))
+        assert cm.value == distance(PolicyInput((0, 0, 0), 0.0, 0.0, 0, mm)), mm
+    c_inputs(0, 15, 15, ctypes.byref(mrad), ctypes.byref(cm))
+    assert (mrad.value, cm.value) == (0, 0)  # unknown geometry: what the controller passes, (0, 0)

@@ -88,3 +88,27 @@ def test_the_fixed_policy_needs_a_library_with_the_kernel(library: Path, kernel_
         assert isinstance(make_controller("host", link, policy, config, library=with_kernel), FirmwareController)
     finally:
         link.close()
+
+
+def test_the_step_runs_only_the_kernel_of_the_policys_model(
+    kernel_export: Path, pqlf_kernel_export: Path, tmp_path: Path
+) -> None:
+    """A library with the perceptron's kernel refuses the PQLF policy; one with the PQLF kernel runs it."""
+    from controller.firmware import make_controller
+    from controller.links.can_link import CanLink
+    from controller.loop import ControllerConfig
+    from controller.policies import make_policy
+    from export.controller_sil import build_library
+
+    policy, config = make_policy("fixed", pqlf_kernel_export), ControllerConfig(goal_ne=(1.0, 1.0))
+    link = CanLink.open(channel="sil-pqlf-kernel")
+    try:
+        perceptron_kernel = build_library(tmp_path / "perceptron", kernel_artifacts=kernel_export)
+        with pytest.raises(ValueError, match="runs the kernel of model"):
+            make_controller("host", link, policy, config, library=perceptron_kernel)
+        pqlf_kernel = build_library(tmp_path / "pqlf", kernel_artifacts=pqlf_kernel_export)
+        controller = make_controller("host", link, policy, config, library=pqlf_kernel)
+        assert isinstance(controller, FirmwareController)
+        assert controller.firmware.kernel_model == policy.model.model_sha256 != ""
+    finally:
+        link.close()
