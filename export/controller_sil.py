@@ -43,15 +43,21 @@ PIL_CPU: Final = "cortex-m4"
 _PIL_UNITS: Final = ("startup.c", "pqlf_mem.c", "pqlf_dbc.c", "pqlf_controller.c", "pqlf_controller_serial.c", PIL_MAIN)
 
 
-def build_pil_image(out: Path) -> Path:
+def build_pil_image(out: Path, kernel_artifacts: Path | None = None) -> Path:
     """The bare-metal Cortex-M4 image for QEMU mps2-an386 that runs the step in lockstep over UART0.
 
-    Raises :class:`~controller.errors.ExportError` when the ARM toolchain is missing or fails.
+    With ``kernel_artifacts`` (an export folder) the exported fixed-point kernel is linked in, as for
+    :func:`build_library`. Raises :class:`~controller.errors.ExportError` when the ARM toolchain is
+    missing or fails.
     """
     write_controller_sources(out)
     for name in ("startup.c", "semihost.h", "mps2.ld", "pqlf_mem.c"):  # no C library: pqlf_mem.c has memcpy/memset
         write_text_atomic(out / name, static_source(name))
-    objects = [arm_compile(out, out, PIL_CPU, name) for name in _PIL_UNITS]
+    units = list(_PIL_UNITS)
+    if kernel_artifacts is not None:
+        kernel_units = [path.name for path in copy_kernel(kernel_artifacts, out)]
+        units = [*(name for name in units if name != "pqlf_controller.c"), *kernel_units]
+    objects = [arm_compile(out, out, PIL_CPU, name) for name in units]
     return arm_link(out, objects, out / "pqlf_controller_pil.elf", PIL_CPU)
 
 

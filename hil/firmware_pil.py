@@ -2,7 +2,7 @@
 
 ``python -m hil --firmware qemu-m4 --link serial`` builds the bare-metal image
 (``export.controller_sil.build_pil_image``: the step, the serial protocol and
-``export/c/pqlf_controller_pil.c``), starts ``qemu-system-arm -M mps2-an386 -icount shift=0
+``export/c/pqlf_controller_pil.c``; for ``--policy fixed`` also the kernel exported to ``--model``), starts ``qemu-system-arm -M mps2-an386 -icount shift=0
 -serial stdio`` and, each tick, sends the bytes the controller's serial link read and waits for the
 image's COMMAND/STATUS frames and decision (the message format is in the image's source). Instruction
 counting (``-icount``) makes the emulation deterministic. QEMU missing, an image that does not build
@@ -34,10 +34,11 @@ _DECISION_BYTES: Final = 20
 
 
 @functools.cache
-def pil_image() -> Path:
-    """The image, built once per process; raises :class:`LinkError` when the ARM toolchain fails."""
+def pil_image(kernel_dir: Path | None = None) -> Path:
+    """The image (with the kernel exported to ``kernel_dir``), built once per process; raises
+    :class:`LinkError` when the ARM toolchain fails."""
     try:
-        return build_pil_image(Path(tempfile.mkdtemp(prefix="pqlf-pil-")))
+        return build_pil_image(Path(tempfile.mkdtemp(prefix="pqlf-pil-")), kernel_artifacts=kernel_dir)
     except ExportError as error:
         raise LinkError(f"cannot build the Cortex-M4 image: {error}") from error
 
@@ -54,17 +55,19 @@ def _stop(process: subprocess.Popen[bytes]) -> None:
 class QemuStep:
     """The step inside QEMU: one emulated controller, fed one tick per call (serial protocol only)."""
 
-    def __init__(self, config: ControllerConfig, image: Path | None = None) -> None:
+    def __init__(self, config: ControllerConfig, image: Path | None = None, kernel_dir: Path | None = None) -> None:
+        """The step on ``image`` (default: built here, with the kernel exported to ``kernel_dir`` when
+        given, which then decides: the fixed policy)."""
         try:
             qemu = tool("qemu-system-arm")
         except ExportError as error:
             raise LinkError(str(error)) from error
         command = [qemu, "-M", QEMU_MACHINE, "-display", "none", "-monitor", "none", "-semihosting",
-                   "-icount", "shift=0", "-serial", "stdio", "-kernel", str(image or pil_image())]  # fmt: skip
+                   "-icount", "shift=0", "-serial", "stdio", "-kernel", str(image or pil_image(kernel_dir))]  # fmt: skip
         self.process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         self._finalizer = weakref.finalize(self, _stop, self.process)
         self.decision = Decision()
-        self._send(b"C" + bytes(integer_config(config)))
+        self._send(b"C" + bytes(integer_config(config, use_kernel=kernel_dir is not None)))
 
     def _send(self, data: bytes) -> None:
         stdin = self.process.stdin

@@ -14,12 +14,12 @@ from pathlib import Path
 from typing import Any, Final
 
 from controller.errors import ExportError, LinkError
-from controller.firmware import FIRMWARE_CHOICES, FirmwareController
+from controller.firmware import FIRMWARE_CHOICES, FirmwareController, runs_in_step
 from controller.firmware import make_controller as make_firmware_controller
 from controller.link import Link
 from controller.links.serial_link import SerialLink
 from controller.loop import Controller, ControllerConfig
-from controller.policies import DEFAULT_MODEL_DIR, Policy, TablePolicy
+from controller.policies import DEFAULT_MODEL_DIR, FixedPointPolicy, Policy, TablePolicy
 from controller.trace import Trace
 from export.controller_sil import build_library
 from hil.firmware_pil import QemuStep
@@ -43,18 +43,21 @@ def make_controller(
     model_dir: Path | None = None,
 ) -> Controller:
     """The Python controller, the C step built here (see ``controller.firmware.make_controller``) or the
-    step on the emulated Cortex-M4 (``"qemu-m4"``: binary serial, table policy; ``hil.firmware_pil``).
+    step on the emulated Cortex-M4 (``"qemu-m4"``: binary serial; the table, or the fixed policy with
+    the kernel exported to ``model_dir`` linked in; ``hil.firmware_pil``).
 
     Raises ``ValueError`` for what the choice cannot run, :class:`LinkError` when it cannot be built or started.
     """
     if firmware == "python":
         return Controller(link, policy, config, trace)
-    if firmware == "qemu-m4":
-        if not (isinstance(link, SerialLink) and link.format == "binary") or not isinstance(policy, TablePolicy):
-            raise ValueError("--firmware qemu-m4 runs the table policy over --link serial")
-        return FirmwareController(link, policy, config, trace, QemuStep(config))
     folder = Path(DEFAULT_MODEL_DIR if model_dir is None else model_dir)
     kernel = None if isinstance(policy, TablePolicy) else (folder if folder.is_dir() else folder.parent).resolve()
+    if firmware == "qemu-m4":
+        if not (isinstance(link, SerialLink) and link.format == "binary"):
+            raise ValueError("--firmware qemu-m4 runs over --link serial (the binary protocol)")
+        if not (isinstance(policy, TablePolicy) or (isinstance(policy, FixedPointPolicy) and runs_in_step(policy.model))):
+            raise ValueError(f"--firmware qemu-m4 runs the table or a fixed-point kernel, not {policy.name!r}")
+        return FirmwareController(link, policy, config, trace, QemuStep(config, kernel_dir=kernel))
     try:
         library = host_library(kernel)
     except ExportError as error:

@@ -10,7 +10,7 @@ import pytest
 
 from controller.errors import LinkError
 from controller.loop import ControllerConfig
-from controller.policies import TablePolicy
+from controller.policies import TablePolicy, make_policy
 from hil.firmware_pil import QemuStep
 from hil.lockstep import run_lockstep
 from hil.trial import TrialSpec
@@ -27,6 +27,22 @@ def test_a_pil_trial_commands_what_the_model_commands_tick_by_tick() -> None:
     target = run_lockstep(replace(spec, firmware="qemu-m4"), TablePolicy())
     assert target["_commands"] == model["_commands"] and len(model["_commands"]) == 150
     assert {mode for mode, *_ in model["_commands"]} >= {1, 2}  # it drove: goal seeking and avoiding
+
+
+@pytest.mark.parametrize("export_fixture", ["kernel_export", "pqlf_kernel_export"])
+def test_a_pil_trial_with_a_kernel_commands_what_the_model_commands(
+    export_fixture: str, request: pytest.FixtureRequest
+) -> None:
+    """The perceptron's or the PQLF Q-network's kernel inside the image, on the Cortex-M4, ≡ the fixed policy."""
+    artifacts: Path = request.getfixturevalue(export_fixture)
+    policy = make_policy("fixed", artifacts)
+    spec = TrialSpec("random", 100, 1, "serial", step_limit=200, stop_at_goal=False, model_dir=artifacts)
+    model = run_lockstep(spec, policy)
+    target = run_lockstep(replace(spec, firmware="qemu-m4"), policy)
+    assert target["_commands"] == model["_commands"] and len(model["_commands"]) == 200
+    # The perceptron answers as the table on every input (the export checks it); this Q-network does not.
+    table = run_lockstep(spec, TablePolicy())["_commands"]
+    assert (target["_commands"] == table) == (export_fixture == "kernel_export")
 
 
 def test_an_image_that_does_not_answer_is_a_clear_error(tmp_path: Path) -> None:

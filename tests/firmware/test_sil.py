@@ -30,6 +30,21 @@ def test_a_sil_trial_commands_what_the_model_commands_tick_by_tick(link: str, se
     assert firmware["controller"]["link_rejected"] == model["controller"]["link_rejected"]
 
 
+@pytest.mark.parametrize("link", ["can", "serial"])
+def test_a_sil_trial_with_the_pqlf_kernel_commands_what_the_model_commands(link: str, pqlf_kernel_export: Path) -> None:
+    """The bench's C step built with the PQLF Q-network's kernel ≡ the Python controller's fixed policy, with faults."""
+    from controller.policies import make_policy
+
+    policy = make_policy("fixed", pqlf_kernel_export)
+    faults = FaultConfig.parse("drop=0.05,corrupt=0.05,stuck=0.01/4", 1)
+    spec = TrialSpec("random", 100, 1, link, step_limit=700, faults=faults, model_dir=pqlf_kernel_export)
+    model = run_lockstep(spec, policy)
+    firmware = run_lockstep(replace(spec, firmware="host"), policy)
+    assert firmware["_commands"] == model["_commands"] and len(model["_commands"]) > 100
+    assert firmware["reached_goal"] == model["reached_goal"]
+    assert firmware["_commands"] != run_lockstep(spec, TablePolicy())["_commands"]  # the kernel decided
+
+
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=180, check=False)
 
