@@ -72,7 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     add("--plot", type=output_dir, metavar="DIR", help="draw each trial's map, obstacles and path as PNG")
     add("--firmware", choices=BENCH_FIRMWARE, default="python",
         help="the controller step: python (the model), host (the C step through ctypes; CAN or serial) or "
-        "qemu-m4 (the C step on QEMU's Cortex-M4 over its UART; serial; table or fixed); lockstep (default python)")  # fmt: skip
+        "qemu-m4 (the C step on QEMU's Cortex-M4 over its UART; serial; table or fixed); lockstep "
+        "(default python)")  # fmt: skip
     add("--min-success", type=finite_float(0.0, 1.0), default=0.0, metavar="FRACTION",
         help="exit 1 when fewer than this share of trials succeed, e.g. 1.0: all (default 0: any outcome)")  # fmt: skip
     add("--no-progress", action="store_true", help="no progress bar (there is one only on a terminal anyway)")

@@ -2,10 +2,11 @@
 
 ``python -m hil --firmware qemu-m4 --link serial`` builds the bare-metal image
 (``export.controller_sil.build_pil_image``: the step, the serial protocol and
-``export/c/pqlf_controller_pil.c``; for ``--policy fixed`` also the kernel exported to ``--model``), starts ``qemu-system-arm -M mps2-an386 -icount shift=0
--serial stdio`` and, each tick, sends the bytes the controller's serial link read and waits for the
-image's COMMAND/STATUS frames and decision (the message format is in the image's source). Instruction
-counting (``-icount``) makes the emulation deterministic. QEMU missing, an image that does not build
+``export/c/pqlf_controller_pil.c``; for ``--policy fixed`` also the kernel exported to ``--model``),
+starts ``qemu-system-arm -M mps2-an386 -icount shift=0 -serial stdio`` and, each tick, sends the
+bytes the controller's serial link read and waits for the image's COMMAND/STATUS frames and
+decision (the message format is in the image's source). Instruction counting (``-icount``) makes
+the emulation deterministic. QEMU missing, an image that does not build
 or does not answer within :data:`ANSWER_TIMEOUT_S`: :class:`~controller.errors.LinkError`, with the
 reason. The image keeps no rejection counts for the bench (the frames it sends do).
 """
@@ -62,8 +63,9 @@ class QemuStep:
             qemu = tool("qemu-system-arm")
         except ExportError as error:
             raise LinkError(str(error)) from error
+        image = image or pil_image(kernel_dir)
         command = [qemu, "-M", QEMU_MACHINE, "-display", "none", "-monitor", "none", "-semihosting",
-                   "-icount", "shift=0", "-serial", "stdio", "-kernel", str(image or pil_image(kernel_dir))]  # fmt: skip
+                   "-icount", "shift=0", "-serial", "stdio", "-kernel", str(image)]  # fmt: skip
         self.process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         self._finalizer = weakref.finalize(self, _stop, self.process)
         self.decision = Decision()

@@ -55,7 +55,8 @@ def make_controller(
     if firmware == "qemu-m4":
         if not (isinstance(link, SerialLink) and link.format == "binary"):
             raise ValueError("--firmware qemu-m4 runs over --link serial (the binary protocol)")
-        if not (isinstance(policy, TablePolicy) or (isinstance(policy, FixedPointPolicy) and runs_in_step(policy.model))):
+        kernel_policy = isinstance(policy, FixedPointPolicy) and runs_in_step(policy.model)
+        if not (isinstance(policy, TablePolicy) or kernel_policy):
             raise ValueError(f"--firmware qemu-m4 runs the table or a fixed-point kernel, not {policy.name!r}")
         return FirmwareController(link, policy, config, trace, QemuStep(config, kernel_dir=kernel))
     try:
