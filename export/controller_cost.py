@@ -28,7 +28,7 @@ from controller.codecs.can_codec import CanSensorEncoder
 from controller.codecs.common import SensorBatch
 from controller.errors import ExportError
 from controller.files import write_text_atomic
-from controller.firmware import Frame
+from controller.firmware import Frame, runs_in_step
 from controller.fixed_point import FixedPointModel
 from controller.messages import HeadingReading, Mode, PositionFix
 from export.build import (
@@ -287,11 +287,13 @@ def targets(figures: dict[str, Any]) -> dict[str, Any]:
 def controller_figures(artifacts: Path, work: Path) -> dict[str, Any]:
     """Sizes per CPU and instructions per step of the whole controller with the kernel exported to ``artifacts``.
 
-    Only for a classifier of the three ranges (what the C step calls); another model gets ``skipped``.
+    Only for a model the C step calls (the perceptron's three ranges, the PQLF Q-network's five inputs);
+    another gets ``skipped``.
     """
-    n_inputs = FixedPointModel.load(artifacts).n_inputs
-    if n_inputs != 3:
-        return {"skipped": f"the C step calls a classifier of the 3 ranges; this model has {n_inputs} inputs"}
+    model = FixedPointModel.load(artifacts)
+    if not runs_in_step(model):
+        return {"skipped": f"the C step calls the perceptron or the PQLF Q-network; this model has inputs "
+                f"{list(model.input_names)}"}  # fmt: skip
     src = prepare(artifacts, work / "src")
     figures: dict[str, Any] = {"cortex": {cpu: image_sizes(src, work / cpu, cpu) for cpu in CPUS}}
     figures["instructions"] = step_instructions(src, work / "cost")

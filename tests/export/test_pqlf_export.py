@@ -220,6 +220,17 @@ def test_firmware_sizes_of_the_five_input_build_are_in_the_manifest(q_export):
     assert cortex["cortex-m0"]["float_symbols"] == []
 
 
+def test_the_whole_controller_with_the_q_network_is_measured(q_export):
+    """The step calls pqlf_classify_goal: the manifest has the whole controller's sizes and cost with it."""
+    controller = q_export.result.manifest["firmware"]["controller"]
+    assert "skipped" not in controller
+    kernel_flash = q_export.result.manifest["firmware"]["cortex"]["cortex-m4"]["flash_bytes"]
+    assert controller["cortex"]["cortex-m4"]["flash_bytes"] > kernel_flash + 2048  # step + kernel + model
+    assert controller["cortex"]["cortex-m4"]["float_symbols"] == []
+    ticks, table = controller["instructions"]["ticks"], controller["instructions"]["ticks_table_policy"]
+    assert ticks["blocked"]["instructions"] > table["blocked"]["instructions"]  # the network was asked
+
+
 # --- determinism -----------------------------------------------------------------------------------
 
 
