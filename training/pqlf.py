@@ -106,7 +106,13 @@ same development seeds; the table scores 248 there, these defaults (training see
   the robot's cell on the static map; the optimal policy unchanged, Ng et al. 1999), c 0.5 / m: 241 (8 static
   collisions, 16 timeouts); c 1.0 / m: 209 (42 static collisions): it pays to press on toward the goal;
 - ``max_steps`` 3000 (training episodes as long as the evaluation's trials; at 1000 the table "fails" 186 of
-  the 720 training scenarios, at 3000 51): 252 with training seed 0, 229 with seed 1.
+  the 720 training scenarios, at 3000 51): 252 with training seed 0, 229 with seed 1;
+- (a diagnostic, not a recipe: a hand-written guard in the evaluation, not shipped) the learned class
+  replaced by the table's while a sonar under 18 cm has closed in by 2 cm or more over the last 3
+  decisions: the 25 % rollout recipe, training seed 0, 249 → 261 (its 18 collisions gone: 0 static, 3
+  moving, 6 timeouts); training seed 1, 245 → 245; the defaults, seed 0, 249 → 243; the focused 30 %
+  recipe, seed 1, 247 → 251. So the range's change is worth something only to the policy whose failures
+  are collisions beside a closing side. Guards of 5 ticks / 3 cm / 15 cm and 10 / 5 / 15 gave 252 and 255.
 
 No variant beats the table: the best reach 249–252 against its 248, less than the spread between training
 seeds of one recipe (4–23); the learned departures from the prior win about as many scenarios as they lose,
