@@ -64,6 +64,9 @@ def test_the_controller_cli_runs_the_c_step(library: Path, tmp_path: Path) -> No
         (("-m", "controller", "--link", "serial:maxbotix?left=loop://&front=loop://&right=loop://&cmd=loop://",
           "--goal", "1,1", "--policy", "table", "--firmware", "host"), "not MaxBotix ASCII"),
         (("-m", "hil", "--link", "mavlink", "--firmware", "host", "--trials", "1"), "--link can or serial"),
+        (("-m", "hil", "--link", "can", "--firmware", "qemu-m4", "--trials", "1"), "over --link serial"),
+        (("-m", "hil", "--link", "serial", "--firmware", "qemu-m4", "--policy", "mlp", "--trials", "1"),
+         "the table or the fixed policy"),
     ],
 )  # fmt: skip
 def test_firmware_host_elsewhere_is_a_clear_usage_error(args: tuple[str, ...], message: str) -> None:
