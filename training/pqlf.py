@@ -109,10 +109,11 @@ same development seeds; the table scores 248 there, these defaults (training see
   the 720 training scenarios, at 3000 51): 252 with training seed 0, 229 with seed 1;
 - (a diagnostic, not a recipe: a hand-written guard in the evaluation, not shipped) the learned class
   replaced by the table's while a sonar under 18 cm has closed in by 2 cm or more over the last 3
-  decisions: the 25 % rollout recipe, training seed 0, 249 → 261 (its 18 collisions gone: 0 static, 3
-  moving, 6 timeouts); training seed 1, 245 → 245; the defaults, seed 0, 249 → 243; the focused 30 %
-  recipe, seed 1, 247 → 251. So the range's change is worth something only to the policy whose failures
-  are collisions beside a closing side. Guards of 5 ticks / 3 cm / 15 cm and 10 / 5 / 15 gave 252 and 255.
+  decisions: the 25 % rollout recipe, training seeds 0–3, 249 / 245 / 248 / 246 → 261 / 245 / 249 / 251
+  (mean 247 → 251.5; seed 0's 18 collisions gone: 0 static, 3 moving, 6 timeouts); the defaults, seed 0,
+  249 → 243; the focused 30 % recipe, seed 1, 247 → 251. So the range's change is worth something to the
+  policies whose failures are collisions beside a closing side, and which those are is the training seed's.
+  Guards of 5 ticks / 3 cm / 15 cm and 10 / 5 / 15 gave 252 and 255 (rollout recipe, seed 0).
 
 No variant beats the table: the best reach 249–252 against its 248, less than the spread between training
 seeds of one recipe (4–23); the learned departures from the prior win about as many scenarios as they lose,
