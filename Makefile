@@ -125,6 +125,14 @@ paper: setup debs-required ## the paper's evaluation: train QL/PQLF, every metho
 	$(PY) -m export --model $(PAPER)/models/pqlf --out $(PAPER)/pqlf_artefacts
 	$(PY) -m export.build --artifacts $(PAPER)/pqlf_artefacts --out $(PAPER)/pqlf_firmware
 
+# after make paper: the shipped PQLF network on the bench, 30 Random100 trials, each run by the Python
+# controller and the C step (SIL, CAN) and the first 5 on QEMU's Cortex-M4 (PIL, serial) -- identical commands
+# tick for tick -- and the bench's successes against the evaluation's (within 1 trial) -> firmware_check.json
+.PHONY: paper-firmware
+paper-firmware: setup debs-required ## after make paper: the shipped PQLF in the C step and on the M4, trial for trial
+	$(PY) -m hil.firmware_check --model $(PAPER)/pqlf_artefacts --evaluation $(PAPER)/trials.csv \
+	  --json $(PAPER)/firmware_check.json
+
 # --- fault matrix and fuzzing -------------------------------------------------------------------
 FUZZ := $(BUILD)/fuzz
 FUZZ_INPUTS ?= 1000000
