@@ -21,7 +21,9 @@ position fix. The bearing's span (6,283 mrad) costs little because its weights a
 Conversion (:func:`to_integer`): ``value · per_unit`` in double precision, then **round half away
 from zero** — C99 ``lround`` — so mirrored bearings give mirrored integers (−x ↦ −n). The
 result is clamped to the model's integer box (the kernel clamps again; clamping first also keeps
-huge or infinite values out of int32). Names not in the table keep their name and unit.
+huge or infinite values out of int32). Names not in the table keep their name and unit. In the
+controller the goal's two inputs come from its integer geometry instead (1e-4 rad and mm, by
+``div_round``: ``controller.policies.EXACT_GETTERS``), as the C step converts them.
 """
 
 from __future__ import annotations
