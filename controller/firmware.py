@@ -23,7 +23,6 @@ from typing import Any, Final, NamedTuple, Protocol
 import can
 
 from controller import goal
-from controller.artifacts import PQLF_INPUTS, RANGE_INPUTS
 from controller.codecs import serial_codec
 from controller.errors import LinkError
 from controller.fixed_point import FixedPointModel
@@ -34,7 +33,6 @@ from controller.loop import Controller, ControllerConfig
 from controller.messages import Mode, SteeringCommand
 from controller.policies import FixedPointPolicy, Policy, TablePolicy
 from controller.trace import Trace
-from controller.units import integer_names
 
 FIRMWARE_CHOICES: Final = ("python", "host")
 """``--firmware``: the Python step (the model) or the C step built for this machine."""
@@ -220,9 +218,7 @@ def make_controller(
     if not (isinstance(link, CanLink) or (isinstance(link, SerialLink) and link.format == "binary")):
         what = "MaxBotix ASCII" if isinstance(link, SerialLink) else link.name
         raise ValueError(f"--firmware host runs over CAN or binary serial frames, not {what}")
-    use_kernel = not isinstance(policy, TablePolicy)
-    if use_kernel and not (isinstance(policy, FixedPointPolicy) and runs_in_step(policy.model)):
-        raise ValueError(f"the C step runs the table or a fixed-point kernel (perceptron, PQLF), not {policy.name!r}")
+    use_kernel = step_uses_kernel(policy)
     if not Path(library).is_file():
         raise ValueError(f"no C step at {library}: build it with `make sil-lib` (python -m export.controller_sil)")
     step = FirmwareStep(Path(library), config, use_kernel)
@@ -238,8 +234,16 @@ def make_controller(
 
 def runs_in_step(model: FixedPointModel) -> bool:
     """Whether the C step can call ``model``: the perceptron's three ranges or the PQLF Q-network's five inputs."""
-    names = tuple(model.input_names)
-    return (model.n_inputs == 3 and names in (RANGE_INPUTS, ())) or names == integer_names(PQLF_INPUTS)
+    return model.classifies_ranges or model.has_goal_inputs
+
+
+def step_uses_kernel(policy: Policy) -> bool:
+    """False for the table, True for a fixed-point kernel the step can call; ``ValueError`` for anything else."""
+    if isinstance(policy, TablePolicy):
+        return False
+    if isinstance(policy, FixedPointPolicy) and runs_in_step(policy.model):
+        return True
+    raise ValueError(f"the C step runs the table or a fixed-point kernel (perceptron, PQLF), not {policy.name!r}")
 
 
 class Step(Protocol):
@@ -274,6 +278,7 @@ class FirmwareStep:
         self.state = State()
         self.decision = Decision()
         self._config = integer_config(config, use_kernel)
+        lib.pqlf_kernel_model.restype = ctypes.c_char_p
         lib.pqlf_init(ctypes.byref(self.state), ctypes.byref(self._config))
         self._out = (CanFrame * 2)()
         self._serial_out = (_U8 * _SERIAL_OUT)()
@@ -321,7 +326,6 @@ class FirmwareStep:
     @property
     def kernel_model(self) -> str:
         """The sha256 of the model.json the linked kernel was exported from ("" without a kernel)."""
-        self._lib.pqlf_kernel_model.restype = ctypes.c_char_p
         return (self._lib.pqlf_kernel_model() or b"").decode("ascii")
 
     @property

@@ -42,8 +42,13 @@ from pathlib import Path
 from typing import Any, Final
 
 from controller.artifacts import FIXED_POINT_FILENAME as FIXED_POINT_FILENAME
+from controller.artifacts import PQLF_INPUTS, RANGE_INPUTS
 from controller.errors import ModelError
 from controller.files import canonical_json, load_model_json, write_text_atomic
+from controller.units import integer_names
+
+GOAL_INPUTS: Final = integer_names(PQLF_INPUTS)
+"""The PQLF Q-network's inputs in integer units: what ``pqlf_classify_goal`` takes."""
 
 FIXED_POINT_FORMAT: Final = "pqlf-fixed/2"
 """/2: one multiplier and shift per hidden unit (/1 had one per layer)."""
@@ -211,6 +216,16 @@ class FixedPointModel:
     @property
     def n_outputs(self) -> int:
         return self.layers[-1].n_out
+
+    @property
+    def classifies_ranges(self) -> bool:
+        """The perceptron's form: the three sonar ranges (named so, or unnamed); ``pqlf_classify_cm``."""
+        return self.n_inputs == len(RANGE_INPUTS) and tuple(self.input_names) in (RANGE_INPUTS, ())
+
+    @property
+    def has_goal_inputs(self) -> bool:
+        """The PQLF Q-network's form: ranges, goal bearing and distance in integer units; ``pqlf_classify_goal``."""
+        return tuple(self.input_names) == GOAL_INPUTS
 
     # --- inference ---------------------------------------------------------------------------------
 

@@ -186,7 +186,7 @@ class FixedPointPolicy(Policy):
         self.model = model
         self._classify = model.classify_cm
         self._predict = model.predict
-        ranges_only = tuple(model.input_names) in (RANGE_INPUTS, ()) and model.n_inputs == len(RANGE_INPUTS)
+        ranges_only = model.classifies_ranges
         if not (ranges_only or model.input_names):
             raise ModelError(f"the fixed-point model has {model.n_inputs} inputs and names none of them")
         self._getters: tuple[IntGetter, ...] | None = None if ranges_only else _integer_getters(model)

@@ -17,18 +17,15 @@ from typing import Final
 from controller.artifacts import KERNEL_HEADER as KERNEL_HEADER
 from controller.artifacts import KERNEL_SOURCE as KERNEL_SOURCE
 from controller.artifacts import MODEL_HEADER as MODEL_HEADER
-from controller.artifacts import PQLF_INPUTS
 from controller.artifacts import VECTORS_HEADER as VECTORS_HEADER
 from controller.errors import ExportError
 from controller.fixed_point import ACT_CALIBRATED, ACT_MAX, ROUNDING, FixedPointModel
 from controller.steering import NUM_CLASSES, STEERING_TABLE
-from controller.units import from_integer_name, integer_names
+from controller.units import from_integer_name
 
 STEER_TO_GOAL: Final = -32768
 """Steering value of class 0 in the C table (``INT16_MIN``): no fixed angle, steer to the goal."""
 
-GOAL_INPUTS: Final = integer_names(PQLF_INPUTS)
-"""The Q-network's inputs in integer units: what ``pqlf_classify_goal`` takes."""
 _INT32_MIN: Final = -(2**31)
 _WRAP: Final = 100
 
@@ -85,11 +82,6 @@ def c_identifier(name: str) -> str:
 def has_class_table(model: FixedPointModel) -> bool:
     """The steering table applies when the network has one output per class."""
     return model.n_outputs == NUM_CLASSES
-
-
-def has_goal_inputs(model: FixedPointModel) -> bool:
-    """The PQLF entry point applies when the inputs are the Q-network's, in their integer units."""
-    return tuple(model.input_names) == GOAL_INPUTS
 
 
 def _input_line(index: int, name: str, low: int, high: int) -> str:
@@ -203,7 +195,7 @@ def model_header(model: FixedPointModel) -> str:
         f"#define PQLF_ACT_BUFFER_LEN {max(widths, default=1)}",
         "#define PQLF_STACK_BUFFER_BYTES (4 * PQLF_N_INPUTS + 2 * PQLF_ACT_BUFFERS * PQLF_ACT_BUFFER_LEN)",
         "/* 1: pqlf_classify_goal(left_cm, front_cm, right_cm, goal_bearing_mrad, goal_distance_cm) */",
-        f"#define PQLF_HAS_GOAL_INPUTS {int(has_goal_inputs(model))}",
+        f"#define PQLF_HAS_GOAL_INPUTS {int(model.has_goal_inputs)}",
         "",
         *class_macros,
         "",

@@ -14,12 +14,12 @@ from pathlib import Path
 from typing import Any, Final
 
 from controller.errors import ExportError, LinkError
-from controller.firmware import FIRMWARE_CHOICES, FirmwareController, runs_in_step
+from controller.firmware import FIRMWARE_CHOICES, FirmwareController, step_uses_kernel
 from controller.firmware import make_controller as make_firmware_controller
 from controller.link import Link
 from controller.links.serial_link import SerialLink
 from controller.loop import Controller, ControllerConfig
-from controller.policies import DEFAULT_MODEL_DIR, FixedPointPolicy, Policy, TablePolicy
+from controller.policies import DEFAULT_MODEL_DIR, Policy, TablePolicy
 from controller.trace import Trace
 from export.controller_sil import build_library
 from hil.firmware_pil import QemuStep
@@ -55,9 +55,7 @@ def make_controller(
     if firmware == "qemu-m4":
         if not (isinstance(link, SerialLink) and link.format == "binary"):
             raise ValueError("--firmware qemu-m4 runs over --link serial (the binary protocol)")
-        kernel_policy = isinstance(policy, FixedPointPolicy) and runs_in_step(policy.model)
-        if not (isinstance(policy, TablePolicy) or kernel_policy):
-            raise ValueError(f"--firmware qemu-m4 runs the table or a fixed-point kernel, not {policy.name!r}")
+        step_uses_kernel(policy)  # the same policies as the host step
         return FirmwareController(link, policy, config, trace, QemuStep(config, kernel_dir=kernel))
     try:
         library = host_library(kernel)

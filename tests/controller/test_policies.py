@@ -186,6 +186,7 @@ class RecordingModel:
     input_high = (200, 200, 200, 3141, 3000)
     n_inputs = 5
     n_outputs = NUM_CLASSES
+    classifies_ranges = False
 
     def __init__(self):
         self.seen = []

@@ -18,7 +18,7 @@ import numpy as np
 import onnx
 import pytest
 
-from controller.fixed_point import FixedPointModel
+from controller.fixed_point import GOAL_INPUTS, FixedPointModel
 from controller.mlp import DenseReluNetwork
 from controller.policies import PolicyInput, make_policy
 from controller.units import round_half_away
@@ -32,7 +32,7 @@ from export.build import (
     tool,
     vectors_text,
 )
-from export.c_codegen import GOAL_INPUTS, model_header
+from export.c_codegen import model_header
 from export.onnx_export import firmware_inputs, run_onnx
 
 PER_UNIT = np.array([1.0, 1.0, 1.0, 1000.0, 100.0])
