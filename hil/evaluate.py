@@ -62,6 +62,7 @@ from hil.lockstep import ControllerRun, drive_controller
 from hil.paper_report import claim_lines, report
 from hil.paper_stats import done_when
 from hil.paper_tables import BASELINES, CONFIGS, METHODS, metric_table
+from hil.paper_targets import TargetSpec, assess, target_section
 from hil.paper_training import (
     CURVE_ALGOS,
     FULL,
@@ -563,6 +564,9 @@ def main(argv: list[str] | None = None) -> int:
     sections.insert(0, ps.claim_section(checks["claims"], "Does PQLF beat the ablations? (Table 11's claim)",
                                         "All main trials (nine configurations × evaluation seeds). Two-sided tests; "
                                         "path metrics over successful trials."))  # fmt: skip
+    if pt.select(results, TargetSpec().method, pt.CONFIG_NAMES):
+        checks["targets"] = assess(results, CLASS_METHODS)
+        sections.insert(1, target_section(checks["targets"]))
     sections.append(agreement_section(models, results))
     sections += [deviation_section(results, m) for m in ("pqlf", "pqlf-paper", "ql", "mlp") if m in methods]
     pngs = write_figures(results, models, out / "figures")

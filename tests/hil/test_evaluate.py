@@ -59,7 +59,9 @@ def test_quick_run_writes_every_table_figure_and_check(tmp_path):
     for algo in ("ql", "pqlf", "pqlf-paper"):  # Fig. 5's second seed, on Regular100 alone
         assert (tmp_path / "models" / "regular100" / "s1" / algo / "history.csv").is_file(), algo
     checks = json.loads((tmp_path / "done_when.json").read_text())
-    assert {"pqlf_beats_ablations", "claims", "free_static_collisions_within_5pct"} <= set(checks)
+    assert {"pqlf_beats_ablations", "claims", "free_static_collisions_within_5pct", "targets"} <= set(checks)
+    rivals = {r["rival"] for r in checks["targets"]["rivals"]}
+    assert checks["targets"]["overall"]["n"] == 9 and rivals == {"table", "ql-ablated", "mlp-ablated"}
     recorded = checks["fixed_float_recorded_agreement"]  # the float network beside every shipped decision
     assert set(recorded) == {"mlp", "pqlf", "pqlf-paper"} and all(r["decisions"] > 0 for r in recorded.values())
     assert {c["b"] for c in checks["claims"]} == {"ql-ablated", "mlp-ablated", "table"}
@@ -68,7 +70,7 @@ def test_quick_run_writes_every_table_figure_and_check(tmp_path):
                     "Table 12", "Tables 9–10", "Does PQLF beat the ablations", "Failures by cause",
                     "Per-scenario upper bound", "Arbitration overrides", "Confirmation run", "Barnard", "Wilson",
                     "not reproduced", "pqlf-ablated", "20000–20000", "Float ↔ fixed point agreement",
-                    "sensitivity of pqlf-paper"):  # fmt: skip
+                    "sensitivity of pqlf-paper", "Targets for pqlf as deployed"):  # fmt: skip
         assert heading in report, heading
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["seconds"] > 0 and summary["commit"]
