@@ -127,6 +127,7 @@ import copy
 import io
 import json
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -150,6 +151,9 @@ INPUT_LOW: Final = (0.0, 0.0, 0.0, -math.pi, 0.0)
 INPUT_HIGH: Final = (100.0, 100.0, 100.0, math.pi, 30.0)
 """The Q-network's input box: the perceptron's range box (beyond 1 m all ranges look alike), distance up to the
 Free room's diagonal."""
+CLOSING_SPAN_CM: Final = 10.0
+"""With ``closing_ticks``: each range's change is an input in ±this many cm (faster changes look alike)."""
+CLOSING_INPUTS: Final = ("left_change_cm", "front_change_cm", "right_change_cm")
 
 
 @dataclass(frozen=True)
@@ -207,14 +211,47 @@ class PqlfConfig:
     rollout_hold: int = 1
     """Ticks a class chosen while blocked is kept in a rollout while the same sonars stay blocked (1: the
     controller's per-tick answer, as deployed; ``decision_hold``: as in training)."""
+    closing_ticks: int = 0
+    """With k > 0 the Q-network has three more inputs, each range's change over the last k ticks (a closing
+    obstacle is negative); 0: the five inputs."""
+
+    @property
+    def n_inputs(self) -> int:
+        return len(input_box(self)[0])
+
+
+def input_box(config: PqlfConfig) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The Q-network's (low, high) input box for ``config``."""
+    if config.closing_ticks == 0:
+        return INPUT_LOW, INPUT_HIGH
+    return (*INPUT_LOW, *(-CLOSING_SPAN_CM,) * 3), (*INPUT_HIGH, *(CLOSING_SPAN_CM,) * 3)
+
+
+class InputHistory:
+    """One episode's network inputs from its observations, one per tick: the observation itself, and with
+    ``closing_ticks`` k each range's change over the last k ticks (ranges clipped to the input box first;
+    0 until k ticks have passed)."""
+
+    def __init__(self, closing_ticks: int) -> None:
+        self.closing_ticks = closing_ticks
+        self.past: deque[FloatArray] = deque(maxlen=closing_ticks + 1)
+
+    def inputs(self, observation: FloatArray) -> FloatArray:
+        obs = observation.astype(np.float64)
+        if self.closing_ticks == 0:
+            return obs
+        self.past.append(np.clip(obs[:3], INPUT_LOW[0], INPUT_HIGH[0]))
+        change = self.past[-1] - self.past[0]
+        return np.concatenate([obs, change])
 
 
 # --- the two parts and their sum ------------------------------------------------------------------
 
 
 def condition(x: FloatArray) -> FloatArray:
-    """Raw observations (n, 5) → the network's inputs in [-1, 1] (clamped to the input box)."""
-    low, high = np.asarray(INPUT_LOW), np.asarray(INPUT_HIGH)
+    """Raw inputs (n, 5) or (n, 8) → the network's inputs in [-1, 1] (clamped to the input box)."""
+    box = (INPUT_LOW, INPUT_HIGH) if x.shape[-1] == len(INPUT_LOW) else input_box(PqlfConfig(closing_ticks=1))
+    low, high = np.asarray(box[0]), np.asarray(box[1])
     result: FloatArray = (np.clip(x, low, high) - (high + low) / 2) / ((high - low) / 2)
     return result
 
@@ -258,7 +295,7 @@ def prior_params(perceptron: DenseReluNetwork | None, config: PqlfConfig) -> Par
     patterns = table_patterns() if perceptron is None else perceptron_patterns(perceptron, config.threshold_cm)
     centre, half = (INPUT_HIGH[0] + INPUT_LOW[0]) / 2, (INPUT_HIGH[0] - INPUT_LOW[0]) / 2
     t, m = config.threshold_cm, config.prior_margin
-    w1, b1 = np.zeros((6, 5)), np.zeros(6)
+    w1, b1 = np.zeros((6, config.n_inputs)), np.zeros(6)
     for k in range(3):
         w1[2 * k, k] = w1[2 * k + 1, k] = -half  # r = centre + half · u
         b1[2 * k], b1[2 * k + 1] = t - centre, t - 1.0 - centre
@@ -307,11 +344,12 @@ def to_network(params: Params, prior: Params, config: PqlfConfig, seed: int, epi
     b1 = np.concatenate([params[1], prior[1]])
     w2 = np.hstack([params[2], prior[2]])
     b2 = params[3] + prior[3]
+    low, high = input_box(config)
     return DenseReluNetwork(
-        input_low=np.asarray(INPUT_LOW),
-        input_high=np.asarray(INPUT_HIGH),
+        input_low=np.asarray(low),
+        input_high=np.asarray(high),
         layers=[DenseLayer(w1, b1), DenseLayer(w2, b2)],
-        input_names=list(PQLF_INPUTS),
+        input_names=list(PQLF_INPUTS) + (list(CLOSING_INPUTS) if config.closing_ticks else []),
         output_names=[row.name for row in STEERING_TABLE],
         metadata={
             "kind": "pqlf",
@@ -354,12 +392,12 @@ class PqlfState:
 def new_state(config: PqlfConfig, seed: int, perceptron: DenseReluNetwork | None) -> PqlfState:
     """Random hidden layer, zero output layer: Q starts as the prior."""
     rng = np.random.default_rng([seed, 0xF05E])
-    params = init_params(5, config.hidden, NUM_CLASSES, rng)
+    params = init_params(config.n_inputs, config.hidden, NUM_CLASSES, rng)
     params[2][:] = 0.0
     prior = prior_params(perceptron, config)
-    n = config.buffer_size
-    buffer = {"obs": np.zeros((n, 5)), "action": np.zeros(n), "reward": np.zeros(n),
-              "next_obs": np.zeros((n, 5)), "done": np.zeros(n), "discount": np.zeros(n)}  # fmt: skip
+    n, k = config.buffer_size, config.n_inputs
+    buffer = {"obs": np.zeros((n, k)), "action": np.zeros(n), "reward": np.zeros(n),
+              "next_obs": np.zeros((n, k)), "done": np.zeros(n), "discount": np.zeros(n)}  # fmt: skip
     return PqlfState(params, [p.copy() for p in params], prior, Optimizer("adam", config.learning_rate, params),
                      buffer, 0, 0, 0, [])  # fmt: skip
 
@@ -415,7 +453,7 @@ def _flush(state: PqlfState, pending: list[tuple[FloatArray, int, float]], gamma
 
 
 def _rollout(
-    env: Any, state: PqlfState, config: PqlfConfig, obs: FloatArray, first: int
+    env: Any, state: PqlfState, config: PqlfConfig, obs: FloatArray, first: int, inputs: InputHistory
 ) -> tuple[float, FloatArray, bool, float]:
     """Run ``env`` (a copy) from ``obs``: ``first`` kept while the same sonars stay blocked (up to
     ``rollout_hold`` ticks), then the greedy policy, for ``rollout_horizon`` ticks; (return, state to bootstrap
@@ -433,7 +471,7 @@ def _rollout(
         obs32, reward, terminated, truncated, _ = env.step(executed(obs, held, t))
         ret += discount * float(reward)
         discount *= config.gamma
-        obs = obs32.astype(np.float64)
+        obs = inputs.inputs(obs32)
         if terminated:
             return ret, obs, True, discount
         if truncated:
@@ -441,7 +479,7 @@ def _rollout(
     return ret, obs, False, discount
 
 
-def paired_rollouts(state: PqlfState, config: PqlfConfig, env: Any, obs: FloatArray) -> int:
+def paired_rollouts(state: PqlfState, config: PqlfConfig, env: Any, obs: FloatArray, inputs: InputHistory) -> int:
     """Value every distinct class the controller could execute in ``obs`` on its own copy of ``env``.
 
     The copies share the plant's state and its random generators (sensor noise, movers), so the returns differ
@@ -451,7 +489,7 @@ def paired_rollouts(state: PqlfState, config: PqlfConfig, env: Any, obs: FloatAr
     """
     classes = sorted({executed(obs, c, config.threshold_cm) for c in range(NUM_CLASSES)})
     for first in classes:
-        ret, boot, done, discount = _rollout(copy.deepcopy(env), state, config, obs, first)
+        ret, boot, done, discount = _rollout(copy.deepcopy(env), state, config, obs, first, copy.deepcopy(inputs))
         _store(state, obs, first, ret, boot, done, discount)
     return len(classes)
 
@@ -460,7 +498,8 @@ def run_episode(state: PqlfState, config: PqlfConfig, seed: int, episode: int, e
     rng = np.random.default_rng([seed, episode, 2])
     rollout_rng = np.random.default_rng([seed, episode, 3])
     obs32, info = env.reset(seed=episode_seed(seed, episode), options=episode_options(episode, config.configuration))
-    obs = obs32.astype(np.float64)
+    inputs = InputHistory(config.closing_ticks)
+    obs = inputs.inputs(obs32)
     total, max_q_sum, steps, hold, held_class, held_table, exploring = 0.0, 0.0, 0, 0, 0, CLEAR_CLASS, False
     pending: list[tuple[FloatArray, int, float]] = []  # ticks whose return is still open
     while True:
@@ -474,7 +513,7 @@ def run_episode(state: PqlfState, config: PqlfConfig, seed: int, episode: int, e
         decision = hold == 0 and blocked  # a tick where the class is chosen freely
         if (decision and config.rollout_probability > 0 and not env.stopping
                 and rollout_rng.random() < config.rollout_probability):  # fmt: skip
-            paired_rollouts(state, config, env, obs)
+            paired_rollouts(state, config, env, obs, inputs)
         if hold == 0:
             exploring = bool(rng.random() < (config.blocked_epsilon if blocked else config.epsilon))
             if exploring:
@@ -486,7 +525,7 @@ def run_episode(state: PqlfState, config: PqlfConfig, seed: int, episode: int, e
         if decision:  # open returns stop here and bootstrap on the greedy value of this state
             _flush(state, pending, config.gamma, obs, False, len(pending))
         obs2_32, reward, terminated, truncated, info = env.step(a)
-        obs2 = obs2_32.astype(np.float64)
+        obs2 = inputs.inputs(obs2_32)
         pending.append((obs, a, float(reward)))
         if terminated or truncated:
             _flush(state, pending, config.gamma, obs2, bool(terminated), len(pending))
