@@ -211,6 +211,12 @@ class PqlfConfig:
     rollout_hold: int = 1
     """Ticks a class chosen while blocked is kept in a rollout while the same sonars stay blocked (1: the
     controller's per-tick answer, as deployed; ``decision_hold``: as in training)."""
+    explore_within_pattern: bool = False
+    """An exploratory class ends, like a greedy one, when the blocked pattern changes (so its returns value the
+    manoeuvre the Q-function defines); False: it is held for its 1 … ``explore_hold`` ticks whatever comes."""
+    hold_bin_cm: float = 0.0
+    """With b > 0 a kept decision also ends when the nearest blocked range enters another b-cm band (the
+    pattern is the blocked sonars and that band); 0: the blocked sonars alone."""
     closing_ticks: int = 0
     """With k > 0 the Q-network has three more inputs, each range's change over the last k ticks (a closing
     obstacle is negative); 0: the five inputs."""
@@ -500,16 +506,18 @@ def run_episode(state: PqlfState, config: PqlfConfig, seed: int, episode: int, e
     obs32, info = env.reset(seed=episode_seed(seed, episode), options=episode_options(episode, config.configuration))
     inputs = InputHistory(config.closing_ticks)
     obs = inputs.inputs(obs32)
-    total, max_q_sum, steps, hold, held_class, held_table, exploring = 0.0, 0.0, 0, 0, 0, CLEAR_CLASS, False
+    total, max_q_sum, steps, hold, held_class, exploring = 0.0, 0.0, 0, 0, 0, False
+    held_table: tuple[int, int] = (CLEAR_CLASS, 0)
     pending: list[tuple[FloatArray, int, float]] = []  # ticks whose return is still open
     while True:
         q = total_q(state.params, state.prior, condition(obs[None, :]))[0]
         max_q_sum += float(q[executed(obs, int(np.argmax(q)), config.threshold_cm)])
         table = table_class(float(obs[0]), float(obs[1]), float(obs[2]), config.threshold_cm)
         blocked = table != CLEAR_CLASS
-        if table != held_table and not exploring:
+        pattern = (table, int(min(obs[:3]) // config.hold_bin_cm) if config.hold_bin_cm and blocked else 0)
+        if pattern != held_table and (not exploring or config.explore_within_pattern):
             hold = 0  # a greedy decision lasts while the same sonars stay blocked
-        held_table = table
+        held_table = pattern
         decision = hold == 0 and blocked  # a tick where the class is chosen freely
         if (decision and config.rollout_probability > 0 and not env.stopping
                 and rollout_rng.random() < config.rollout_probability):  # fmt: skip
