@@ -119,6 +119,41 @@ No variant beats the table: the best reach 249–252 against its 248, less than 
 seeds of one recipe (4–23); the learned departures from the prior win about as many scenarios as they lose,
 and the less the learned advantage is shrunk, the worse (as before). Paired rollouts stay an option (off: they
 cost 3–6 times the training time and have not paid for it).
+
+Tried since (2026-12-22), same development seeds, 400 episodes unless it says otherwise; these were evaluated
+with the float network (an evaluation-side wrapper), which moves single runs by a few trials: the quarter-rollout
+policy of training seed 0 scores 254 in float and 249 in fixed point, the defaults 249 in both — one decision
+in ~3 000 answered otherwise changes a trajectory. The prototypes (``closing_ticks``, ``explore_within_pattern``,
+``hold_bin_cm``) and the scripts behind these figures (``scripts/pqlf-diagnostics/``) are in commit 36f0cbc, not
+here:
+
+- each range's change over the last 3 ticks as three more inputs (±10 cm; the closing side the guard used):
+  training seeds 0–2 239 / 244 / 250; with the quarter-rollout recipe (seed 0) 250;
+- ``blocked_epsilon`` 0.5 (more exploration where the class matters): seeds 0–2 256 / 246 / 240; 1.0: 251;
+- an exploratory class ending, like a greedy one, when the blocked pattern changes: 246;
+- ``decision_hold`` 1 / 5: 252 / 249; a kept class also ending when the nearest blocked range enters another
+  4-cm band: 237 / 250 (seeds 0, 1);
+- γ 0.999: 165 / 177 (seeds 0, 1: 86 and 74 static collisions — at that horizon a collision, −1, costs less
+  than a long detour at −0.01 a tick); γ 0.999 with k1 −0.001 (the paper's per-move reward at our 10 ticks
+  per 0.2 m cell): 248 / 239;
+- k2 −5 (a collision weighs as a failed trial; the paper's R_obs is only "a large negative reward"): seeds
+  0–2 248 / 256 / 251 (no collision with seeds 0 and 1, 16 with seed 2); with the quarter-rollout recipe
+  (seed 0) 247 (21 timeouts, 2 moving collisions).
+
+What a policy over PQLF's own inputs reaches (a diagnostic, not shipped): the table's class, except drive on
+(CORRIDOR, 0°) while only the left or only the right sonar is blocked and reads ≥ L cm. L = 14 / 12 / 10 / 8 / 0:
+257 / 262 / 264 / 267 / 122 of 270 (the table 248; at L = 8 2 static and 1 moving collision, no timeout): turning
+45° away from a single side costs the table its timeouts (13 → 0 with the rule; goal seeking turns it back in
+and it zig-zags), driving on to 8 cm passes, and below that driving on collides (L = 0). So the gain is there
+over the same observations, and the learned part does not find it. Why, measured (paired Monte Carlo on training
+scenarios, common random numbers, 300 one-side-blocked states under that rule, γ 0.99, the paper's reward): driving
+on, kept while the same sonar stays blocked up to 10 ticks, is worth +0.07 … +0.15 (standard error 0.02–0.04) over
+the table's turn from 6 to 20 cm, and +0.01 ± 0.08 below 6 cm; for one tick it is worth 0.00 ± 0.02 at every range.
+So the advantage to learn is about the prior's margin (0.1): the learned part has to estimate it nearly unshrunk to
+overrule the prior, while the advantage shrink scales a rarely explored class's learned advantage by about D(a|s) /
+(D(a|s) + shrink / 8) ≈ 1/6 at ε 0.2 — and the learners' answers at one side blocked (probed at 4–18 cm) are the
+table's, a 90° turn, "clear" (overridden), or drive-on at every range down to 4 cm (the collisions), never the
+rule's boundary.
 """
 
 from __future__ import annotations
@@ -127,7 +162,6 @@ import copy
 import io
 import json
 import math
-from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -151,9 +185,6 @@ INPUT_LOW: Final = (0.0, 0.0, 0.0, -math.pi, 0.0)
 INPUT_HIGH: Final = (100.0, 100.0, 100.0, math.pi, 30.0)
 """The Q-network's input box: the perceptron's range box (beyond 1 m all ranges look alike), distance up to the
 Free room's diagonal."""
-CLOSING_SPAN_CM: Final = 10.0
-"""With ``closing_ticks``: each range's change is an input in ±this many cm (faster changes look alike)."""
-CLOSING_INPUTS: Final = ("left_change_cm", "front_change_cm", "right_change_cm")
 
 
 @dataclass(frozen=True)
@@ -211,53 +242,14 @@ class PqlfConfig:
     rollout_hold: int = 1
     """Ticks a class chosen while blocked is kept in a rollout while the same sonars stay blocked (1: the
     controller's per-tick answer, as deployed; ``decision_hold``: as in training)."""
-    explore_within_pattern: bool = False
-    """An exploratory class ends, like a greedy one, when the blocked pattern changes (so its returns value the
-    manoeuvre the Q-function defines); False: it is held for its 1 … ``explore_hold`` ticks whatever comes."""
-    hold_bin_cm: float = 0.0
-    """With b > 0 a kept decision also ends when the nearest blocked range enters another b-cm band (the
-    pattern is the blocked sonars and that band); 0: the blocked sonars alone."""
-    closing_ticks: int = 0
-    """With k > 0 the Q-network has three more inputs, each range's change over the last k ticks (a closing
-    obstacle is negative); 0: the five inputs."""
-
-    @property
-    def n_inputs(self) -> int:
-        return len(input_box(self)[0])
-
-
-def input_box(config: PqlfConfig) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """The Q-network's (low, high) input box for ``config``."""
-    if config.closing_ticks == 0:
-        return INPUT_LOW, INPUT_HIGH
-    return (*INPUT_LOW, *(-CLOSING_SPAN_CM,) * 3), (*INPUT_HIGH, *(CLOSING_SPAN_CM,) * 3)
-
-
-class InputHistory:
-    """One episode's network inputs from its observations, one per tick: the observation itself, and with
-    ``closing_ticks`` k each range's change over the last k ticks (ranges clipped to the input box first;
-    0 until k ticks have passed)."""
-
-    def __init__(self, closing_ticks: int) -> None:
-        self.closing_ticks = closing_ticks
-        self.past: deque[FloatArray] = deque(maxlen=closing_ticks + 1)
-
-    def inputs(self, observation: FloatArray) -> FloatArray:
-        obs = observation.astype(np.float64)
-        if self.closing_ticks == 0:
-            return obs
-        self.past.append(np.clip(obs[:3], INPUT_LOW[0], INPUT_HIGH[0]))
-        change = self.past[-1] - self.past[0]
-        return np.concatenate([obs, change])
 
 
 # --- the two parts and their sum ------------------------------------------------------------------
 
 
 def condition(x: FloatArray) -> FloatArray:
-    """Raw inputs (n, 5) or (n, 8) → the network's inputs in [-1, 1] (clamped to the input box)."""
-    box = (INPUT_LOW, INPUT_HIGH) if x.shape[-1] == len(INPUT_LOW) else input_box(PqlfConfig(closing_ticks=1))
-    low, high = np.asarray(box[0]), np.asarray(box[1])
+    """Raw observations (n, 5) → the network's inputs in [-1, 1] (clamped to the input box)."""
+    low, high = np.asarray(INPUT_LOW), np.asarray(INPUT_HIGH)
     result: FloatArray = (np.clip(x, low, high) - (high + low) / 2) / ((high - low) / 2)
     return result
 
@@ -301,7 +293,7 @@ def prior_params(perceptron: DenseReluNetwork | None, config: PqlfConfig) -> Par
     patterns = table_patterns() if perceptron is None else perceptron_patterns(perceptron, config.threshold_cm)
     centre, half = (INPUT_HIGH[0] + INPUT_LOW[0]) / 2, (INPUT_HIGH[0] - INPUT_LOW[0]) / 2
     t, m = config.threshold_cm, config.prior_margin
-    w1, b1 = np.zeros((6, config.n_inputs)), np.zeros(6)
+    w1, b1 = np.zeros((6, 5)), np.zeros(6)
     for k in range(3):
         w1[2 * k, k] = w1[2 * k + 1, k] = -half  # r = centre + half · u
         b1[2 * k], b1[2 * k + 1] = t - centre, t - 1.0 - centre
@@ -350,12 +342,11 @@ def to_network(params: Params, prior: Params, config: PqlfConfig, seed: int, epi
     b1 = np.concatenate([params[1], prior[1]])
     w2 = np.hstack([params[2], prior[2]])
     b2 = params[3] + prior[3]
-    low, high = input_box(config)
     return DenseReluNetwork(
-        input_low=np.asarray(low),
-        input_high=np.asarray(high),
+        input_low=np.asarray(INPUT_LOW),
+        input_high=np.asarray(INPUT_HIGH),
         layers=[DenseLayer(w1, b1), DenseLayer(w2, b2)],
-        input_names=list(PQLF_INPUTS) + (list(CLOSING_INPUTS) if config.closing_ticks else []),
+        input_names=list(PQLF_INPUTS),
         output_names=[row.name for row in STEERING_TABLE],
         metadata={
             "kind": "pqlf",
@@ -398,12 +389,12 @@ class PqlfState:
 def new_state(config: PqlfConfig, seed: int, perceptron: DenseReluNetwork | None) -> PqlfState:
     """Random hidden layer, zero output layer: Q starts as the prior."""
     rng = np.random.default_rng([seed, 0xF05E])
-    params = init_params(config.n_inputs, config.hidden, NUM_CLASSES, rng)
+    params = init_params(5, config.hidden, NUM_CLASSES, rng)
     params[2][:] = 0.0
     prior = prior_params(perceptron, config)
-    n, k = config.buffer_size, config.n_inputs
-    buffer = {"obs": np.zeros((n, k)), "action": np.zeros(n), "reward": np.zeros(n),
-              "next_obs": np.zeros((n, k)), "done": np.zeros(n), "discount": np.zeros(n)}  # fmt: skip
+    n = config.buffer_size
+    buffer = {"obs": np.zeros((n, 5)), "action": np.zeros(n), "reward": np.zeros(n),
+              "next_obs": np.zeros((n, 5)), "done": np.zeros(n), "discount": np.zeros(n)}  # fmt: skip
     return PqlfState(params, [p.copy() for p in params], prior, Optimizer("adam", config.learning_rate, params),
                      buffer, 0, 0, 0, [])  # fmt: skip
 
@@ -459,7 +450,7 @@ def _flush(state: PqlfState, pending: list[tuple[FloatArray, int, float]], gamma
 
 
 def _rollout(
-    env: Any, state: PqlfState, config: PqlfConfig, obs: FloatArray, first: int, inputs: InputHistory
+    env: Any, state: PqlfState, config: PqlfConfig, obs: FloatArray, first: int
 ) -> tuple[float, FloatArray, bool, float]:
     """Run ``env`` (a copy) from ``obs``: ``first`` kept while the same sonars stay blocked (up to
     ``rollout_hold`` ticks), then the greedy policy, for ``rollout_horizon`` ticks; (return, state to bootstrap
@@ -477,7 +468,7 @@ def _rollout(
         obs32, reward, terminated, truncated, _ = env.step(executed(obs, held, t))
         ret += discount * float(reward)
         discount *= config.gamma
-        obs = inputs.inputs(obs32)
+        obs = obs32.astype(np.float64)
         if terminated:
             return ret, obs, True, discount
         if truncated:
@@ -485,7 +476,7 @@ def _rollout(
     return ret, obs, False, discount
 
 
-def paired_rollouts(state: PqlfState, config: PqlfConfig, env: Any, obs: FloatArray, inputs: InputHistory) -> int:
+def paired_rollouts(state: PqlfState, config: PqlfConfig, env: Any, obs: FloatArray) -> int:
     """Value every distinct class the controller could execute in ``obs`` on its own copy of ``env``.
 
     The copies share the plant's state and its random generators (sensor noise, movers), so the returns differ
@@ -495,7 +486,7 @@ def paired_rollouts(state: PqlfState, config: PqlfConfig, env: Any, obs: FloatAr
     """
     classes = sorted({executed(obs, c, config.threshold_cm) for c in range(NUM_CLASSES)})
     for first in classes:
-        ret, boot, done, discount = _rollout(copy.deepcopy(env), state, config, obs, first, copy.deepcopy(inputs))
+        ret, boot, done, discount = _rollout(copy.deepcopy(env), state, config, obs, first)
         _store(state, obs, first, ret, boot, done, discount)
     return len(classes)
 
@@ -504,24 +495,21 @@ def run_episode(state: PqlfState, config: PqlfConfig, seed: int, episode: int, e
     rng = np.random.default_rng([seed, episode, 2])
     rollout_rng = np.random.default_rng([seed, episode, 3])
     obs32, info = env.reset(seed=episode_seed(seed, episode), options=episode_options(episode, config.configuration))
-    inputs = InputHistory(config.closing_ticks)
-    obs = inputs.inputs(obs32)
-    total, max_q_sum, steps, hold, held_class, exploring = 0.0, 0.0, 0, 0, 0, False
-    held_table: tuple[int, int] = (CLEAR_CLASS, 0)
+    obs = obs32.astype(np.float64)
+    total, max_q_sum, steps, hold, held_class, held_table, exploring = 0.0, 0.0, 0, 0, 0, CLEAR_CLASS, False
     pending: list[tuple[FloatArray, int, float]] = []  # ticks whose return is still open
     while True:
         q = total_q(state.params, state.prior, condition(obs[None, :]))[0]
         max_q_sum += float(q[executed(obs, int(np.argmax(q)), config.threshold_cm)])
         table = table_class(float(obs[0]), float(obs[1]), float(obs[2]), config.threshold_cm)
         blocked = table != CLEAR_CLASS
-        pattern = (table, int(min(obs[:3]) // config.hold_bin_cm) if config.hold_bin_cm and blocked else 0)
-        if pattern != held_table and (not exploring or config.explore_within_pattern):
+        if table != held_table and not exploring:
             hold = 0  # a greedy decision lasts while the same sonars stay blocked
-        held_table = pattern
+        held_table = table
         decision = hold == 0 and blocked  # a tick where the class is chosen freely
         if (decision and config.rollout_probability > 0 and not env.stopping
                 and rollout_rng.random() < config.rollout_probability):  # fmt: skip
-            paired_rollouts(state, config, env, obs, inputs)
+            paired_rollouts(state, config, env, obs)
         if hold == 0:
             exploring = bool(rng.random() < (config.blocked_epsilon if blocked else config.epsilon))
             if exploring:
@@ -533,7 +521,7 @@ def run_episode(state: PqlfState, config: PqlfConfig, seed: int, episode: int, e
         if decision:  # open returns stop here and bootstrap on the greedy value of this state
             _flush(state, pending, config.gamma, obs, False, len(pending))
         obs2_32, reward, terminated, truncated, info = env.step(a)
-        obs2 = inputs.inputs(obs2_32)
+        obs2 = obs2_32.astype(np.float64)
         pending.append((obs, a, float(reward)))
         if terminated or truncated:
             _flush(state, pending, config.gamma, obs2, bool(terminated), len(pending))

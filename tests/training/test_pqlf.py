@@ -123,7 +123,7 @@ def test_paired_rollouts_value_each_executable_class_from_the_same_state_without
     env.reset(seed=5, options=options)
     twin.reset(seed=5, options=options)
     blocked = np.array([[300.0, 10.0, 300.0, 0.0, 5.0]])  # front blocked: six distinct manoeuvres, "clear" = FRONT
-    stored = pqlf.paired_rollouts(state, config, env, blocked[0], pqlf.InputHistory(0))
+    stored = pqlf.paired_rollouts(state, config, env, blocked[0])
     classes = sorted(set(pqlf.executed_many(np.repeat(blocked, 8, axis=0), np.arange(8), 20.0).tolist()))
     assert stored == len(classes) == 7 and state.size == 7
     assert sorted(state.buffer["action"][:7].astype(int).tolist()) == classes
