@@ -39,11 +39,11 @@ import os
 import shutil
 import subprocess
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Final, cast
+from typing import Any, Final, cast
 
 import numpy as np
 
@@ -327,6 +327,22 @@ def results_csv(results: Sequence[TrialResult]) -> str:
         row = asdict(r)
         w.writerow([*(row[k] for k in names), ps.cause(r), *(f"{getattr(r, k):.6f}" for k in DERIVED)])
     return out.getvalue()
+
+
+_CSV_PARSE: Final[dict[str, Callable[[str], Any]]] = {"str": str, "int": int, "float": float,
+                                                         "bool": lambda v: v == "True"}  # fmt: skip
+
+
+def read_results_csv(path: Path) -> list[TrialResult]:
+    """The trials of a ``trials.csv`` written by :func:`results_csv` (``class_pairs`` is not in it: left empty);
+    ``ValueError`` names a missing column."""
+    columns = [(f.name, _CSV_PARSE[str(f.type)]) for f in fields(TrialResult) if f.name != "class_pairs"]
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    try:
+        return [TrialResult(**{name: parse(row[name]) for name, parse in columns}) for row in rows]
+    except KeyError as error:
+        raise ValueError(f"{path} has no column {error} (not a trials.csv of python -m hil.evaluate?)") from error
 
 
 # --- the run ---------------------------------------------------------------------------------------

@@ -15,7 +15,6 @@ beyond what the evaluation shows reachable.
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -197,49 +196,15 @@ def target_section(a: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n\n" + why(a) + "\n"
 
 
-# --- from an evaluation's trials.csv -----------------------------------------------------------------
-
-
-@dataclass
-class CsvResult:
-    """One row of ``trials.csv``: what the targets need of a trial."""
-
-    method: str
-    config: str
-    seed: int
-    variant: str
-    success: bool
-    collision_static: bool
-    collision_dynamic: bool
-    mean_decide_s: float
-    moving_cost: float
-    detour_pct: float
-    moving_cost_grid: float
-    detour_grid_pct: float
-
-
-def read_results(path: Path) -> list[CsvResult]:
-    """The trials of an evaluation's ``trials.csv``; ``ValueError`` names a missing column."""
-    with path.open(newline="") as f:
-        rows = list(csv.DictReader(f))
-    try:
-        return [CsvResult(r["method"], r["config"], int(r["seed"]), r["variant"], r["success"] == "True",
-                          r["collision_static"] == "True", r["collision_dynamic"] == "True", float(r["mean_decide_s"]),
-                          float(r["moving_cost"]), float(r["detour_pct"]), float(r["moving_cost_grid"]),
-                          float(r["detour_grid_pct"])) for r in rows]  # fmt: skip
-    except KeyError as error:
-        raise ValueError(f"{path} has no column {error} (not a trials.csv of python -m hil.evaluate?)") from error
-
-
 def main(argv: list[str] | None = None) -> int:
-    from hil.evaluate import CLASS_METHODS  # the evaluation imports this module
+    from hil.evaluate import CLASS_METHODS, read_results_csv  # the evaluation imports this module
 
     p = argparse.ArgumentParser(prog="python -m hil.paper_targets", description=__doc__.splitlines()[0])
     p.add_argument("trials", type=Path, help="an evaluation's trials.csv (e.g. build/paper/trials.csv)")
     p.add_argument("--method", default="pqlf", help="the method to assess (default pqlf)")
     args = p.parse_args(argv)
     try:
-        assessment = assess(read_results(args.trials), CLASS_METHODS, TargetSpec(method=args.method))
+        assessment = assess(read_results_csv(args.trials), CLASS_METHODS, TargetSpec(method=args.method))
     except (OSError, ValueError) as error:
         raise SystemExit(f"python -m hil.paper_targets: {error}") from error
     print(target_section(assessment), end="")

@@ -65,95 +65,9 @@ checkpoint holds the parameters, optimiser moments, target network, prior,
 replay buffer (with each transition's return and discount γ^k) and history;
 episodes end with no open returns, so a resumed run continues exactly.
 
-Tried on development scenario seeds only (10 000–10 029 × the nine configurations, 270 trials as deployed,
-fixed point through the controller; the table scores 254 there), each trained with 400 episodes, before
-sonar dropouts stopped the controller in the evaluation and in training (one sensor model):
-
-- the defaults above, training seed 0: 240 (seeds 1 and 2: 250 and 255): the learned part wins 6–9
-  scenarios the table loses and loses 7–23 the table wins;
-- ``prior_margin`` 0.02: 232; ``advantage_shrink`` 0.1: 208; both: 183 — the more the learned part may
-  overrule the prior, the more it times out: its TD estimates rank the manoeuvres by noise;
-- the mean of the Q-functions of training seeds 0–3 (one network, 134 hidden units): 253, no collision at
-  all, 17 timeouts: averaging removes the noisy departures and leaves the table;
-- keeping a class chosen while blocked for ``decision_hold`` ticks in deployment too, as in training: 231.
-
-None beats the table, so the defaults stay (the evaluated model is training seed 0, as before).
-
-Tried since, with one sensor model (a dropout stops the controller in the evaluation and in training), on the
-same development seeds; the table scores 248 there, these defaults (training seed 0) 249 (no collision,
-21 timeouts; 7 scenarios won from the table, 6 lost). Every run is training seed 0 unless it says otherwise:
-
-- ``decision_hold`` 100 (a blocked decision kept until the pattern changes): 247; with ``n_step`` 100: 236;
-- ``advantage_shrink`` annealed as 10 000 / replay size (a pseudo-count: 5 at warm-up, 0.1 at 100 000): 193;
-- paired rollouts (``rollout_probability``, :func:`paired_rollouts`: every class the controller could execute,
-  each from its own copy of the environment with the same random generators, so the returns differ only by
-  the manoeuvre), the first class kept as training keeps a decision (``rollout_hold`` 20):
-  10 % of blocked decisions, 100 ticks, 400 episodes (445 s): 249;
-  25 %, 150 ticks, 250 episodes (664 s): 249, with 3 timeouts instead of 21 but 18 collisions (it drives on
-  beside a side that closes in from 15 to 2 cm) — and training seed 1 of the same: 245, 17 timeouts, 8
-  collisions, so neither profile is the recipe's, both are the seed's;
-  as the last, a kept class also ending when a blocked sonar closes in by 4 cm (887 s): 247;
-  2 % of every blocked tick, not only decisions, 150 ticks (377 s): 238;
-- paired rollouts of the controller's per-tick answer (``rollout_hold`` 1), 25 %, 100 ticks: 242 (250
-  episodes, 521 s), 247 (150 episodes); with ``advantage_shrink`` 0.25: 220;
-- (these two with scripts outside the package, not options here) a 30 % share of episodes replayed on the 51
-  of 720 training scenarios (episodes 0–719, never evaluated) the table fails within 3000 ticks: 251
-  (training seed 1: 247; a 50 % share: 244); the mean of the Q-functions of four such seeds (0–3; one
-  network, 134 hidden units): 252, 6 won and 2 lost against the table; the same mean with the prior's margin
-  scaled to 0.07: 249, to 0.05: 225 (45 timeouts) — averaged, the learned part's consistent departures still
-  trap the robot where they overrule the prior;
-- potential-based shaping on the path distance to the goal (F = γΦ(s′) − Φ(s), Φ = −c · Dijkstra metres from
-  the robot's cell on the static map; the optimal policy unchanged, Ng et al. 1999), c 0.5 / m: 241 (8 static
-  collisions, 16 timeouts); c 1.0 / m: 209 (42 static collisions): it pays to press on toward the goal;
-- ``max_steps`` 3000 (training episodes as long as the evaluation's trials; at 1000 the table "fails" 186 of
-  the 720 training scenarios, at 3000 51): 252 with training seed 0, 229 with seed 1;
-- (a diagnostic, not a recipe: a hand-written guard in the evaluation, not shipped) the learned class
-  replaced by the table's while a sonar under 18 cm has closed in by 2 cm or more over the last 3
-  decisions: the 25 % rollout recipe, training seeds 0–3, 249 / 245 / 248 / 246 → 261 / 245 / 249 / 251
-  (mean 247 → 251.5; seed 0's 18 collisions gone: 0 static, 3 moving, 6 timeouts); the defaults, seed 0,
-  249 → 243; the focused 30 % recipe, seed 1, 247 → 251. So the range's change is worth something to the
-  policies whose failures are collisions beside a closing side, and which those are is the training seed's.
-  Guards of 5 ticks / 3 cm / 15 cm and 10 / 5 / 15 gave 252 and 255 (rollout recipe, seed 0).
-
-No variant beats the table: the best reach 249–252 against its 248, less than the spread between training
-seeds of one recipe (4–23); the learned departures from the prior win about as many scenarios as they lose,
-and the less the learned advantage is shrunk, the worse (as before). Paired rollouts stay an option (off: they
-cost 3–6 times the training time and have not paid for it).
-
-Tried since (2026-12-22), same development seeds, 400 episodes unless it says otherwise; these were evaluated
-with the float network (an evaluation-side wrapper), which moves single runs by a few trials: the quarter-rollout
-policy of training seed 0 scores 254 in float and 249 in fixed point, the defaults 249 in both — one decision
-in ~3 000 answered otherwise changes a trajectory. The prototypes (``closing_ticks``, ``explore_within_pattern``,
-``hold_bin_cm``) and the scripts behind these figures (``scripts/pqlf-diagnostics/``) are in commit 36f0cbc, not
-here:
-
-- each range's change over the last 3 ticks as three more inputs (±10 cm; the closing side the guard used):
-  training seeds 0–2 239 / 244 / 250; with the quarter-rollout recipe (seed 0) 250;
-- ``blocked_epsilon`` 0.5 (more exploration where the class matters): seeds 0–2 256 / 246 / 240; 1.0: 251;
-- an exploratory class ending, like a greedy one, when the blocked pattern changes: 246;
-- ``decision_hold`` 1 / 5: 252 / 249; a kept class also ending when the nearest blocked range enters another
-  4-cm band: 237 / 250 (seeds 0, 1);
-- γ 0.999: 165 / 177 (seeds 0, 1: 86 and 74 static collisions — at that horizon a collision, −1, costs less
-  than a long detour at −0.01 a tick); γ 0.999 with k1 −0.001 (the paper's per-move reward at our 10 ticks
-  per 0.2 m cell): 248 / 239;
-- k2 −5 (a collision weighs as a failed trial; the paper's R_obs is only "a large negative reward"): seeds
-  0–2 248 / 256 / 251 (no collision with seeds 0 and 1, 16 with seed 2); with the quarter-rollout recipe
-  (seed 0) 247 (21 timeouts, 2 moving collisions).
-
-What a policy over PQLF's own inputs reaches (a diagnostic, not shipped): the table's class, except drive on
-(CORRIDOR, 0°) while only the left or only the right sonar is blocked and reads ≥ L cm. L = 14 / 12 / 10 / 8 / 0:
-257 / 262 / 264 / 267 / 122 of 270 (the table 248; at L = 8 2 static and 1 moving collision, no timeout): turning
-45° away from a single side costs the table its timeouts (13 → 0 with the rule; goal seeking turns it back in
-and it zig-zags), driving on to 8 cm passes, and below that driving on collides (L = 0). So the gain is there
-over the same observations, and the learned part does not find it. Why, measured (paired Monte Carlo on training
-scenarios, common random numbers, 300 one-side-blocked states under that rule, γ 0.99, the paper's reward): driving
-on, kept while the same sonar stays blocked up to 10 ticks, is worth +0.07 … +0.15 (standard error 0.02–0.04) over
-the table's turn from 6 to 20 cm, and +0.01 ± 0.08 below 6 cm; for one tick it is worth 0.00 ± 0.02 at every range.
-So the advantage to learn is about the prior's margin (0.1): the learned part has to estimate it nearly unshrunk to
-overrule the prior, while the advantage shrink scales a rarely explored class's learned advantage by about D(a|s) /
-(D(a|s) + shrink / 8) ≈ 1/6 at ε 0.2 — and the learners' answers at one side blocked (probed at 4–18 cm) are the
-table's, a 90° turn, "clear" (overridden), or drive-on at every range down to 4 cm (the collisions), never the
-rule's boundary.
+What was tried to make PQLF beat the table, on development seeds only, and what each variant scored is
+recorded in ``docs/PQLF_RECORD.md`` (the defaults stay: no variant beats the table beyond the spread between
+training seeds).
 """
 
 from __future__ import annotations
@@ -236,7 +150,7 @@ class PqlfConfig:
     """Train on one configuration only, e.g. "regular100" (the paper's Fig. 5); "" cycles the nine."""
     rollout_probability: float = 0.0
     """Probability that a blocked decision is also valued by paired rollouts (:func:`paired_rollouts`); 0 = off,
-    the default (the record in the module docstring says what they did on development seeds)."""
+    the default (docs/PQLF_RECORD.md says what they did on development seeds)."""
     rollout_horizon: int = 100
     """Ticks of each paired rollout before it bootstraps on the target network."""
     rollout_hold: int = 1

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from hil import paper_targets as tg
-from hil.evaluate import TrialResult, results_csv
+from hil.evaluate import TrialResult, read_results_csv, results_csv
 
 CLASS = ("table", "pqlf")
 
@@ -56,7 +56,7 @@ def test_the_targets_read_back_from_trials_csv_as_from_the_run(tmp_path):
     results = runs("pqlf", {("free50", 1)}) + runs("table", {("free50", 2), ("random50", 0)})
     path = tmp_path / "trials.csv"
     path.write_text(results_csv(results))
-    from_csv = tg.assess(tg.read_results(path), CLASS)
+    from_csv = tg.assess(read_results_csv(path), CLASS)
     assert from_csv == tg.assess(results, CLASS)
     assert tg.main([str(path)]) == 1  # a missed target is a failing exit
     (tmp_path / "bad.csv").write_text("method,config\npqlf,free50\n")
