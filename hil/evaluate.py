@@ -59,7 +59,7 @@ from hil import paper_stats as ps
 from hil import paper_tables as pt
 from hil.executors import PROCESS, check_spec, open_executor
 from hil.lockstep import ControllerRun, drive_controller
-from hil.paper_report import claim_lines, report
+from hil.paper_report import claim_lines, evidence_section, report
 from hil.paper_stats import done_when
 from hil.paper_tables import BASELINES, CONFIGS, METHODS, metric_table
 from hil.paper_targets import TargetSpec, assess, target_section
@@ -583,6 +583,7 @@ def main(argv: list[str] | None = None) -> int:
     if pt.select(results, TargetSpec().method, pt.CONFIG_NAMES):
         checks["targets"] = assess(results, CLASS_METHODS)
         sections.insert(1, target_section(checks["targets"]))
+    sections += [s for s in (evidence_section(models),) if s]
     sections.append(agreement_section(models, results))
     sections += [deviation_section(results, m) for m in ("pqlf", "pqlf-paper", "ql", "mlp") if m in methods]
     pngs = write_figures(results, models, out / "figures")

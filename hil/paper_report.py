@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any, Final
 
 SETTING_NOTES: Final = """## Where our setting differs from the paper's
@@ -72,3 +73,14 @@ def report(header: dict[str, Any], sections: Sequence[str], checks: dict[str, An
                   f"- static collisions ≤ 5 % in every Free configuration: "
                   f"{checks['free_static_collisions_within_5pct']}", ""]  # fmt: skip
     return "\n".join(lines) + "\n" + SETTING_NOTES + "\n" + "\n".join(sections)
+
+
+def evidence_section(models: Path) -> str:
+    """What the shipped PQLF learned: the bins its paired Monte Carlo evidence overruled (``evidence.md``)."""
+    path = models / "pqlf" / "evidence.md"
+    if not path.is_file():
+        return ""
+    return (
+        "### What PQLF learned (training.pqlf_evidence)\n\nTraining scenarios only (seeds 1 000 000+); every "
+        "bin's statistics are in `models/pqlf/evidence.json`.\n\n" + path.read_text()
+    )

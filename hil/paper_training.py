@@ -63,7 +63,15 @@ def train_job(job: TrainJob) -> dict[str, Any]:
         pqlf_paper.to_network(pp_state.params, pp_cfg, job.seed, pp_state.episodes_done).save(out / "model.json")
         write_curves(pp_state.history, out, "PQLF (paper recipe)")
         history = pp_state.history
-    else:
+    elif job.algo == "pqlf" and not job.configuration and not job.overrides:  # the evaluated, shipped PQLF
+        from training import pqlf_evidence as pe
+
+        ev_cfg = replace(pe.EvidenceConfig(), episodes=job.episodes, max_steps=job.max_steps)
+        patterns = pe.prior_patterns(DenseReluNetwork.load(Path(job.perceptron)), ev_cfg)
+        result = pe.train(ev_cfg, job.seed, patterns)
+        pe.write_result(result, ev_cfg, job.seed, patterns, out)
+        history = result.history
+    else:  # the TD learner (training.pqlf): Fig. 5's PQLF curves
         tuned: dict[str, Any] = dict(job.overrides)
         pq_cfg = replace(pqlf.PqlfConfig(), episodes=job.episodes, max_steps=job.max_steps,
                          configuration=job.configuration, **tuned)  # fmt: skip
@@ -129,6 +137,7 @@ class Budget:
     perceptron_epochs: int
     ql_episodes: int
     pqlf_episodes: int
+    """The evaluated PQLF's training episodes per evidence iteration (:mod:`training.pqlf_evidence`)."""
     train_max_steps: int
     curve_seeds: int
     """Training seeds of Fig. 5's Regular100-only runs, per algorithm (``s0`` … under ``models/regular100``)."""
@@ -139,7 +148,7 @@ class Budget:
     ``make paper`` in 30 minutes on two cores."""
 
 
-FULL = Budget(trials=30, max_ticks=3000, perceptron_epochs=1000, ql_episodes=600, pqlf_episodes=400,
+FULL = Budget(trials=30, max_ticks=3000, perceptron_epochs=1000, ql_episodes=600, pqlf_episodes=240,
               train_max_steps=1000, curve_seeds=5, paper_episodes=1000, r100_episodes=40)  # fmt: skip
 QUICK = Budget(trials=1, max_ticks=500, perceptron_epochs=20, ql_episodes=9, pqlf_episodes=2, train_max_steps=150,
                curve_seeds=2, paper_episodes=2, r100_episodes=2)  # fmt: skip
@@ -158,11 +167,11 @@ def r100_folder(models: Path, run: str) -> Path:
 def training_jobs(models: Path, budget: Budget, seed: int, sensitivity: Sequence[str] = ("pqlf-paper",),
                   algos: Sequence[str] = CURVE_ALGOS) -> list[TrainJob]:  # fmt: skip
     """The evaluated models of ``algos``, Fig. 5's seeds and Table 12's variants of the ``sensitivity``
-    algorithms (the pqlf-paper ones first: the evaluated pqlf-paper run is the longest job)."""
+    algorithms (the longest jobs first: the evaluated PQLF's evidence, then the pqlf-paper runs)."""
     perceptron, r100, steps = str(models / "perceptron"), budget.r100_episodes, budget.train_max_steps
     episodes = {"ql": budget.ql_episodes, "pqlf": budget.pqlf_episodes, "pqlf-paper": budget.paper_episodes}
     jobs = []
-    for algo in sorted(algos, key=lambda a: a != "pqlf-paper"):
+    for algo in sorted(algos, key=lambda a: (a != "pqlf", a != "pqlf-paper")):
         jobs.append(TrainJob(algo, str(models / algo), seed, episodes[algo], steps, perceptron))
         jobs += [TrainJob(algo, str(r100_folder(models, f"s{k}") / algo), seed + k, r100, steps, perceptron, (),
                           REGULAR100) for k in range(budget.curve_seeds)]  # fmt: skip

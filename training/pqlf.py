@@ -1,4 +1,7 @@
-"""PQLF: a Q-function that is the perceptron's prior plus a learned Q-network (Eq. 5), read top to bottom.
+"""PQLF's TD learner: the perceptron's prior plus a learned Q-network (Eq. 5), read top to bottom.
+
+Not the shipped PQLF (that is :mod:`training.pqlf_evidence`, which keeps this module's prior): no variant of
+this learner beat the table on development seeds (docs/PQLF_RECORD.md). It trains Fig. 5's PQLF curves.
 
 Fusion (our reading; the paper does not say how): the Q-function is
 

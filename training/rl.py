@@ -1,7 +1,8 @@
-"""``python -m training.rl --algo ql|pqlf|pqlf-paper --out DIR``: train Q-learning or PQLF on the sim_stub environment.
+"""``python -m training.rl --algo ql|pqlf-evidence|pqlf|pqlf-paper --out DIR``: train Q-learning or PQLF.
 
-``pqlf`` is the project's tuned PQLF (:mod:`training.pqlf`), ``pqlf-paper`` the
-paper's recipe as literally as the paper allows (:mod:`training.pqlf_paper`).
+``pqlf-evidence`` is the shipped PQLF (:mod:`training.pqlf_evidence`: the perceptron's prior overruled where
+paired Monte Carlo evidence is significant), ``pqlf`` the project's TD learner (:mod:`training.pqlf`, not
+shipped), ``pqlf-paper`` the paper's recipe as literally as the paper allows (:mod:`training.pqlf_paper`).
 Writes into OUT: the model (``qtable.json`` for Q-learning; ``model.json``, a
 ``DenseReluNetwork`` that ``python -m export`` takes, for both PQLFs), ``history.csv``
 (per-episode reward and mean max Q), ``reward.png`` (Fig. 5), ``max_q.png``
@@ -33,8 +34,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m training.rl", description=__doc__.splitlines()[0], formatter_class=HelpFormatter
     )
-    parser.add_argument("--algo", choices=["ql", "pqlf", "pqlf-paper"], required=True,
-                        help="tabular Q-learning, the tuned PQLF or the paper's PQLF recipe")  # fmt: skip
+    parser.add_argument("--algo", choices=["ql", "pqlf-evidence", "pqlf", "pqlf-paper"], required=True,
+                        help="tabular Q-learning, the shipped PQLF, the TD learner or the paper's recipe")  # fmt: skip
     parser.add_argument("--out", type=Path, required=True, help="output folder (model, curves, checkpoint)")
     parser.add_argument("--seed", type=int, default=0, help="run seed (episodes, exploration, init)")
     parser.add_argument("--episodes", type=int, help="training episodes (default: the config's)")
@@ -50,6 +51,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="PQLF: share of blocked decisions also valued by paired rollouts (0: off)")  # fmt: skip
     parser.add_argument("--rollout-horizon", type=int, help="PQLF: ticks of each paired rollout")
     parser.add_argument("--rollout-hold", type=int, help="PQLF: ticks a rollout keeps a class chosen while blocked")
+    parser.add_argument("--iterations", type=int, help="pqlf-evidence: policy-iteration steps")
+    parser.add_argument("--confidence-z", type=float, help="pqlf-evidence: z of the lower bound that overrules")
+    parser.add_argument("--workers", type=int, default=1, help="pqlf-evidence: processes for the rollouts")
     parser.add_argument(
         "--perceptron",
         type=Path,
@@ -182,6 +186,27 @@ def _write_q_network(args: argparse.Namespace, network: DenseReluNetwork, histor
     write_curves(history, args.out, title, plots=not args.no_plot)
 
 
+def train_evidence(args: argparse.Namespace) -> dict[str, Any]:
+    from training import pqlf_evidence
+
+    if args.resume:
+        raise SystemExit("pqlf-evidence has no checkpoint: an iteration is minutes; run it again")
+    overrides = {"episodes": args.episodes, "max_steps": args.max_steps, "gamma": args.gamma,
+                 "iterations": args.iterations, "confidence_z": args.confidence_z,
+                 "configuration": args.configuration}  # fmt: skip
+    config = replace(pqlf_evidence.EvidenceConfig(), **{k: v for k, v in overrides.items() if v is not None})
+    started, perceptron = time.perf_counter(), load_perceptron(args.perceptron)
+    patterns = pqlf_evidence.prior_patterns(perceptron, config)
+    result = pqlf_evidence.train(config, args.seed, patterns, args.workers)
+    pqlf_evidence.write_result(result, config, args.seed, patterns, args.out)
+    last = result.history[-50:]
+    return {"algo": "pqlf-evidence", "seed": args.seed, "episodes": len(result.history), "samples": result.samples,
+            "decisions": len(result.policy.decisions), "seconds": round(time.perf_counter() - started, 3),
+            "last50_success": float(np.mean([r.success for r in last])),
+            "last50_reward": float(np.mean([r.reward for r in last])),
+            "config": asdict(config), "time_note": "wall time; not part of any artefact hash"}  # fmt: skip
+
+
 def _rl_summary(algo: str, seed: int, state: pqlf.PqlfState | pqlf_paper.PaperState, started: float,
                 config: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
     last = state.history[-50:]
@@ -205,7 +230,7 @@ def _tick(bar: Any, record: Any) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    trainers = {"ql": train_ql, "pqlf": train_pqlf, "pqlf-paper": train_paper}
+    trainers = {"ql": train_ql, "pqlf-evidence": train_evidence, "pqlf": train_pqlf, "pqlf-paper": train_paper}
     summary = trainers[args.algo](args)
     write_json_atomic(args.out / "summary.json", summary)
     print(

@@ -1,0 +1,126 @@
+"""PQLF's shipped learner: bins, the confidence gate, racing, the exact network, seeded training."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from controller.steering import CLEAR_CLASS, STEERING_TABLE
+from training import pqlf_evidence as pe
+
+CONFIG = pe.EvidenceConfig()
+CORRIDOR, LEFT, RIGHT, FRONT, LEFT_FRONT = 2, 4, 5, 1, 3
+READINGS = [*range(0, 26), 40, 99, 300]
+"""Whole-cm readings: every band, the threshold's neighbours, far and beyond the input box."""
+
+
+def policy(decisions: dict[pe.Bin, int]) -> pe.EvidencePolicy:
+    return pe.EvidencePolicy(pe.pattern_classes(pe.table_patterns()), decisions)
+
+
+def test_bins_are_the_blocked_pattern_and_the_nearest_blocked_band():
+    assert pe.bin_of(30, 40, 20, CONFIG) is None  # 20 cm is clear (blocked is < 20)
+    assert pe.bin_of(7, 40, 99, CONFIG) == (4, 3)
+    assert pe.bin_of(30, 40, 19, CONFIG) == (1, 9)
+    assert pe.bin_of(12, 3, 15, CONFIG) == (7, 1)  # nearest of the three
+    assert pe.bin_of(0, 99, 99, CONFIG) == (4, 0)
+
+
+def test_the_prior_policy_is_the_perceptrons_class_of_each_pattern():
+    prior = policy({})
+    for row in STEERING_TABLE:
+        ranges = [5.0 if b else 50.0 for b in row.blocked]
+        assert prior.decide(ranges, CONFIG) == row.class_id
+
+
+@pytest.mark.parametrize(
+    "decisions",
+    [
+        {},
+        {(4, 4): CORRIDOR, (4, 9): CORRIDOR, (1, 5): CORRIDOR},
+        {(5, 6): RIGHT, (3, 0): FRONT, (7, 5): LEFT, (7, 9): RIGHT, (6, 2): CORRIDOR, (2, 9): LEFT_FRONT},
+    ],
+    ids=["prior", "one-side bins", "multi-sonar bins"],
+)
+def test_network_answers_as_the_policy_on_every_whole_cm_reading(decisions):
+    p = policy(decisions)
+    network = pe.to_network(p, pe.table_patterns(), CONFIG, seed=0)
+    x = np.array([[*lfr, 0.4, 3.0] for lfr in itertools.product(READINGS, repeat=3)], dtype=np.float64)
+    assert np.array_equal(network.predict(x), [p.decide(row, CONFIG) for row in x])
+    assert len(network.layers) == 3 and network.layers[1].n_out == 3 + sum(
+        len(pe._bin_terms(b, CONFIG)) for b in decisions
+    )
+
+
+def _samples(bin_: pe.Bin, base: int, better: int, gain: float, noise: float, n: int) -> list[pe.Sample]:
+    rng = np.random.default_rng(1)
+    out = []
+    for _ in range(n):
+        common = rng.normal(-0.5, 0.3)  # the scenario's own luck: shared by every copy
+        returns = [common + rng.normal(0.0, noise) for _ in pe.CANDIDATES]
+        returns[pe.candidate_index(base)] = common
+        returns[pe.candidate_index(better)] = common + gain + rng.normal(0.0, noise)
+        out.append(pe.Sample(bin_, base, tuple(returns)))
+    return out
+
+
+def test_a_consistent_paired_gain_overrules_the_prior_and_a_noisy_one_does_not():
+    consistent = pe.bin_stats(_samples((4, 6), LEFT, CORRIDOR, 0.05, 0.02, 40), 0, CONFIG)
+    assert [s.decision for s in consistent] == [CORRIDOR]
+    noisy = pe.bin_stats(_samples((4, 6), LEFT, CORRIDOR, 0.05, 0.5, 40), 0, CONFIG)
+    assert [s.decision for s in noisy] == [LEFT]
+    few = pe.bin_stats(_samples((4, 6), LEFT, CORRIDOR, 0.05, 0.02, CONFIG.min_samples - 1), 0, CONFIG)
+    assert [s.decision for s in few] == [LEFT]
+
+
+def test_racing_closes_full_bins_and_drops_significantly_worse_candidates():
+    samples = _samples((1, 8), RIGHT, CORRIDOR, 0.05, 0.02, CONFIG.bin_cap)
+    samples += _samples((4, 8), LEFT, CORRIDOR, 0.05, 0.02, 20)
+    for s in samples[-20:]:  # in (4, 8) turning 90° right is clearly worse than the prior's 45°
+        returns = list(s.returns)
+        returns[pe.candidate_index(6)] = returns[pe.candidate_index(LEFT)] - 0.3
+        samples[samples.index(s)] = replace(s, returns=tuple(returns))
+    closed, dropped = pe.racing(samples, CONFIG)
+    assert closed == {(1, 8)}
+    assert pe.candidate_index(6) in dropped[(4, 8)]
+    assert pe.candidate_index(CORRIDOR) not in dropped[(4, 8)] and pe.candidate_index(LEFT) not in dropped[(4, 8)]
+
+
+def test_nan_returns_of_dropped_candidates_are_left_out_of_their_statistics():
+    samples = _samples((4, 6), LEFT, CORRIDOR, 0.05, 0.02, 30)
+    samples = [replace(s, returns=tuple(math.nan if i == 0 else r for i, r in enumerate(s.returns)))
+               for s in samples[:10]] + samples[10:]  # fmt: skip
+    (stats,) = pe.bin_stats(samples, 0, CONFIG)
+    assert stats.n[0] == 20 and stats.n[1] == 30 and math.isfinite(stats.mean[0])
+
+
+TINY = replace(CONFIG, iterations=2, episodes=4, round_episodes=2, max_steps=200, horizon=40, min_samples=2)
+
+
+def test_training_is_seeded_and_the_same_for_any_number_of_workers():
+    one = pe.train(TINY, 3, pe.table_patterns(), workers=1)
+    two = pe.train(TINY, 3, pe.table_patterns(), workers=2)
+    assert one.stats == two.stats and one.samples == two.samples > 0
+    first = pe.to_network(one.policy, pe.table_patterns(), TINY, 3).to_json()
+    assert first == pe.to_network(two.policy, pe.table_patterns(), TINY, 3).to_json()
+    assert [r.episode for r in one.history] == list(range(2 * TINY.episodes))
+
+
+def test_result_files_say_what_was_overruled(tmp_path):
+    samples = [
+        replace(s, returns=(*s.returns[:-1], math.nan)) for s in _samples((4, 6), LEFT, CORRIDOR, 0.05, 0.02, 40)
+    ]
+    stats = pe.bin_stats(samples, 0, CONFIG)  # the 180° turn never rolled out: no mean, no error (not NaN in JSON)
+    result = pe.EvidenceResult(policy({(4, 6): CORRIDOR}), stats, [], 40)
+    pe.write_result(result, CONFIG, 0, pe.table_patterns(), tmp_path)
+    text = (tmp_path / "evidence.md").read_text()
+    assert "L blocked, nearest 12–14 cm" in text and "| LEFT | CORRIDOR |" in text
+    stored = json.loads((tmp_path / "evidence.json").read_text())
+    assert stored["bins"][0]["decision"] == CORRIDOR and stored["samples"] == 40
+    assert stored["bins"][0]["mean"][-1] is None and stored["bins"][0]["n"][-1] == 0
+    assert CLEAR_CLASS not in [d[2] for d in json.loads((tmp_path / "model.json").read_text())["metadata"]["decisions"]]
