@@ -426,7 +426,8 @@ def paper_tables(results: Sequence[TrialResult], out: Path, sensitivity: Sequenc
 
 def fig5_curves(models: Path, path: Path, seeds: int = 100) -> None:
     """Fig. 5: reward per Regular100 training episode, mean ± SD over the training seeds that were trained."""
-    curves = {algo: c for algo in ("ql", "pqlf", "pqlf-paper") if (c := regular100_curves(models, seeds, algo)).size}
+    labels = {"ql": "ql", "pqlf": "pqlf's TD learner (not shipped)", "pqlf-paper": "pqlf-paper"}
+    curves = {labels[a]: c for a in labels if (c := regular100_curves(models, seeds, a)).size}
     if curves:
         figures.curves_mean_sd(curves, path, "Fig. 5 — training reward on Regular100 (mean ± SD over seeds)",
                                "episode reward")  # fmt: skip

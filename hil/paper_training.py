@@ -187,23 +187,32 @@ def train_models(models: Path, budget: Budget, seed: int, workers: int, sensitiv
     """Perceptron (if missing), then the :func:`training_jobs` in parallel; ``progress(n)`` after each job."""
     started = time.perf_counter()
     perceptron_dir = models / "perceptron"
-    if not (perceptron_dir / "model.json").is_file():
-        train_perceptron_into(perceptron_dir, budget.perceptron_epochs, seed)
-    summaries = [{"algo": "perceptron", "seconds": round(time.perf_counter() - started, 1)}]
+    missing = not (perceptron_dir / "model.json").is_file()
     jobs = training_jobs(models, budget, seed, sensitivity, algos)
     if workers <= 1:
+        if missing:
+            train_perceptron_into(perceptron_dir, budget.perceptron_epochs, seed)
+        summaries = [{"algo": "perceptron", "seconds": round(time.perf_counter() - started, 1)}]
         for job in jobs:
             summaries.append(train_job(job))
             if progress is not None:
                 progress(1)
         return summaries
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(train_job, job) for job in jobs]
-        for future in as_completed(futures):  # counted as they finish; reported in job order
+        # Q-learning needs no perceptron: its jobs run beside the perceptron's training, the PQLFs after it
+        perceptron = (
+            pool.submit(train_perceptron_into, perceptron_dir, budget.perceptron_epochs, seed) if missing else None
+        )
+        futures = {i: pool.submit(train_job, job) for i, job in enumerate(jobs) if job.algo == "ql"}
+        if perceptron is not None:
+            perceptron.result()
+        summaries = [{"algo": "perceptron", "seconds": round(time.perf_counter() - started, 1)}]
+        futures |= {i: pool.submit(train_job, job) for i, job in enumerate(jobs) if i not in futures}
+        for future in as_completed(futures.values()):  # counted as they finish; reported in job order
             future.result()
             if progress is not None:
                 progress(1)
-    return summaries + [f.result() for f in futures]
+    return summaries + [futures[i].result() for i in range(len(jobs))]
 
 
 def regular100_curves(models: Path, seeds: int, algo: str) -> np.ndarray:

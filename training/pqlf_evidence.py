@@ -82,14 +82,18 @@ class EvidenceConfig:
     sample_probability: float = 0.03
     near_boost: float = 3.0
     near_boost_cm: float = 14.0
-    horizon: int = 200
-    """Ticks of each rollout (γ^200 ≈ 0.13: what lies beyond weighs little and is common to the copies)."""
+    horizon: int = 100
+    """Ticks of each rollout, the hold included (10 s; what lies beyond is left out of every copy alike).
+    200 with ``bin_cap`` 80, 120 with 60 and 100 with 40 scored 262 / 263 / 261 of 270 on development seeds
+    (within the spread between runs) in 477 / 307 / 256 s: the cheapest ships, ``make paper`` has 30 minutes."""
     hold: int = 10
     """Ticks a candidate is kept while the same sonars stay blocked, before π_k takes over."""
     gamma: float = 0.99
     confidence_z: float = 2.0
+    """z of the lower bound that overrules the prior (development seeds: z 3 253 of 270, z 2 262)."""
     min_samples: int = 10
-    bin_cap: int = 80
+    bin_cap: int = 40
+    """Samples after which a bin is not sampled again (checked between rounds)."""
     round_episodes: int = 48
     band_cm: int = 2
     threshold_cm: float = DEFAULT_THRESHOLD_CM

@@ -58,6 +58,7 @@ def test_quick_run_writes_every_table_figure_and_check(tmp_path):
     assert {f"fig{k}" for k in (5, 7, 8, 9, 10, 11, 12, 13)} == {name.split("_")[0] for name in figures}
     for algo in ("ql", "pqlf", "pqlf-paper"):  # Fig. 5's second seed, on Regular100 alone
         assert (tmp_path / "models" / "regular100" / "s1" / algo / "history.csv").is_file(), algo
+    assert json.loads((tmp_path / "models" / "pqlf" / "model.json").read_text())["metadata"]["learner"] == "evidence"
     checks = json.loads((tmp_path / "done_when.json").read_text())
     assert {"pqlf_beats_ablations", "claims", "free_static_collisions_within_5pct", "targets"} <= set(checks)
     rivals = {r["rival"] for r in checks["targets"]["rivals"]}
@@ -70,7 +71,7 @@ def test_quick_run_writes_every_table_figure_and_check(tmp_path):
                     "Table 12", "Tables 9–10", "Does PQLF beat the ablations", "Failures by cause",
                     "Per-scenario upper bound", "Arbitration overrides", "Confirmation run", "Barnard", "Wilson",
                     "not reproduced", "pqlf-ablated", "20000–20000", "Float ↔ fixed point agreement",
-                    "sensitivity of pqlf-paper", "Targets for pqlf as deployed"):  # fmt: skip
+                    "sensitivity of pqlf-paper", "Targets for pqlf as deployed", "What PQLF learned"):  # fmt: skip
         assert heading in report, heading
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["seconds"] > 0 and summary["commit"]
