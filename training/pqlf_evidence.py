@@ -299,12 +299,23 @@ def _band_edges(j: int, config: EvidenceConfig) -> tuple[float, float]:
     return float(j * config.band_cm), upper
 
 
-def _bin_terms(b: Bin, config: EvidenceConfig) -> list[list[tuple[int, float, bool]]]:
-    """The bin as disjoint conjunctions of literals (sonar, edge e, True: r < e / False: r ≥ e): one per
-    blocked sonar that is the nearest (ties go to the first)."""
+def decision_runs(decisions: dict[Bin, int], config: EvidenceConfig) -> list[tuple[int, float, float, int]]:
+    """Adjacent bands of one pattern with one class, merged: (pattern, low cm, high cm, class) — fewer units."""
+    runs: list[tuple[int, float, float, int]] = []
+    for (pattern, band), c in sorted(decisions.items()):
+        low, high = _band_edges(band, config)
+        if runs and runs[-1][0] == pattern and runs[-1][3] == c and runs[-1][2] == low:
+            runs[-1] = (pattern, runs[-1][1], high, c)
+        else:
+            runs.append((pattern, low, high, c))
+    return runs
+
+
+def _run_terms(pattern: int, low: float, high: float, config: EvidenceConfig) -> list[list[tuple[int, float, bool]]]:
+    """ "``pattern`` blocked, nearest in [low, high)" as disjoint conjunctions of literals (sonar, edge e,
+    True: r < e / False: r ≥ e): one per blocked sonar that is the nearest (ties go to the first)."""
     t = config.threshold_cm
-    low, high = _band_edges(b[1], config)
-    blocked = [bool(b[0] >> (2 - k) & 1) for k in range(3)]
+    blocked = [bool(pattern >> (2 - k) & 1) for k in range(3)]
     terms = []
     for k in (i for i in range(3) if blocked[i]):
         term = [(k, high, True), (k, low, False)]
@@ -334,13 +345,14 @@ def to_network(policy: EvidencePolicy, patterns: FloatArray, config: EvidenceCon
     """π as a two-hidden-layer ReLU network, exact on whole-cm readings.
 
     Layer 1: per sonar and edge e, ``relu(e − r)`` and ``relu(e − 1 − r)``; their difference is [r < e].
-    Layer 2: the three blocked indicators, then one unit per conjunction of an overruled bin
+    Layer 2: the three blocked indicators, then one unit per conjunction of a run of overruled bins
     (``relu(2·(Σ literals − count) + 1)``: 1 when every literal holds, else 0, with room for rounding).
     Output: the prior's Q-values (margin ``prior_margin`` per differing sonar) plus, in an overruled bin,
     its class lifted to one margin above the prior's class.
     """
     t, m = config.threshold_cm, config.prior_margin
-    conjunctions = [(b, c, term) for b, c in sorted(policy.decisions.items()) for term in _bin_terms(b, config)]
+    conjunctions = [(pattern, c, term) for pattern, low, high, c in decision_runs(policy.decisions, config)
+                    for term in _run_terms(pattern, low, high, config)]  # fmt: skip
     edges = sorted({(k, t) for k in range(3)} | {(lit[0], lit[1]) for _, _, term in conjunctions for lit in term})
     edges = [(k, e) for k, e in edges if e > 0]
     centre, half = (INPUT_HIGH[0] + INPUT_LOW[0]) / 2, (INPUT_HIGH[0] - INPUT_LOW[0]) / 2
@@ -372,10 +384,10 @@ def to_network(policy: EvidencePolicy, patterns: FloatArray, config: EvidenceCon
     prior_w, prior_b = prior_w - prior_w.mean(axis=0), prior_b - prior_b.mean()
     w3 = np.zeros((NUM_CLASSES, len(rows)))
     w3[:, :3] = prior_w
-    for u, (b, c, _) in enumerate(conjunctions):
-        bits = np.array([b[0] >> 2 & 1, b[0] >> 1 & 1, b[0] & 1], dtype=np.float64)
+    for u, (pattern, c, _) in enumerate(conjunctions):
+        bits = np.array([pattern >> 2 & 1, pattern >> 1 & 1, pattern & 1], dtype=np.float64)
         q = prior_w @ bits + prior_b
-        w3[c, 3 + u] = q[policy.prior_class[b[0]]] - q[c] + m
+        w3[c, 3 + u] = q[policy.prior_class[pattern]] - q[c] + m
     return DenseReluNetwork(
         input_low=np.asarray(INPUT_LOW),
         input_high=np.asarray(INPUT_HIGH),

@@ -52,9 +52,20 @@ def test_network_answers_as_the_policy_on_every_whole_cm_reading(decisions):
     network = pe.to_network(p, pe.table_patterns(), CONFIG, seed=0)
     x = np.array([[*lfr, 0.4, 3.0] for lfr in itertools.product(READINGS, repeat=3)], dtype=np.float64)
     assert np.array_equal(network.predict(x), [p.decide(row, CONFIG) for row in x])
+    runs = pe.decision_runs(decisions, CONFIG)
     assert len(network.layers) == 3 and network.layers[1].n_out == 3 + sum(
-        len(pe._bin_terms(b, CONFIG)) for b in decisions
+        len(pe._run_terms(p, low, high, CONFIG)) for p, low, high, _ in runs
     )
+
+
+def test_adjacent_bands_with_one_class_are_one_run():
+    decisions = {(1, 6): CORRIDOR, (1, 7): CORRIDOR, (1, 8): CORRIDOR, (4, 7): CORRIDOR, (4, 9): CORRIDOR, (4, 8): LEFT}
+    assert pe.decision_runs(decisions, CONFIG) == [
+        (1, 12.0, 18.0, CORRIDOR),
+        (4, 14.0, 16.0, CORRIDOR),
+        (4, 16.0, 18.0, LEFT),
+        (4, 18.0, 20.0, CORRIDOR),
+    ]
 
 
 def _samples(bin_: pe.Bin, base: int, better: int, gain: float, noise: float, n: int) -> list[pe.Sample]:
