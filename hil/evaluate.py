@@ -36,7 +36,6 @@ import io
 import json
 import math
 import os
-import shutil
 import subprocess
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -54,11 +53,11 @@ from controller.loop import ControllerConfig
 from controller.policies import FixedPointPolicy, Policy, TablePolicy
 from controller.steering import NUM_CLASSES
 from hil import baselines as bl
-from hil import figures
 from hil import paper_stats as ps
 from hil import paper_tables as pt
 from hil.executors import PROCESS, check_spec, open_executor
 from hil.lockstep import ControllerRun, drive_controller
+from hil.paper_figures import write_figures
 from hil.paper_report import claim_lines, evidence_section, report
 from hil.paper_stats import done_when
 from hil.paper_tables import BASELINES, CONFIGS, METHODS, metric_table
@@ -70,7 +69,6 @@ from hil.paper_training import (
     REGULAR100,
     Budget,
     r100_folder,
-    regular100_curves,
     sensitivity_variants,
     table12_defaults,
     train_models,
@@ -424,40 +422,6 @@ def paper_tables(results: Sequence[TrialResult], out: Path, sensitivity: Sequenc
     return sections
 
 
-def fig5_curves(models: Path, path: Path, seeds: int = 100) -> None:
-    """Fig. 5: reward per Regular100 training episode, mean ± SD over the training seeds that were trained."""
-    labels = {"ql": "ql", "pqlf": "pqlf's TD learner (not shipped)", "pqlf-paper": "pqlf-paper"}
-    curves = {labels[a]: c for a in labels if (c := regular100_curves(models, seeds, a)).size}
-    if curves:
-        figures.curves_mean_sd(curves, path, "Fig. 5 — training reward on Regular100 (mean ± SD over seeds)",
-                               "episode reward")  # fmt: skip
-
-
-def write_figures(results: Sequence[TrialResult], models: Path, out: Path) -> list[str]:
-    """Figs. 5, 7, 8 (copied from training) and 9–13 (from the trials) into ``out``; returns the file names."""
-    out.mkdir(parents=True, exist_ok=True)
-    fig5_curves(models, out / "fig5_reward.png")
-    for src, name in ((models / "perceptron" / "accuracy.png", "fig7_accuracy.png"),
-                      (models / "pqlf" / "max_q.png", "fig8_max_q.png")):  # fmt: skip
-        if src.is_file():
-            shutil.copyfile(src, out / name)
-    methods = [m for m in METHODS if pt.select(results, m)]
-    figures.grouped_bars(metric_table(results, "moving_cost", methods=methods), methods, out / "fig9_moving_cost.png",
-                         "Fig. 9 — moving cost (travelled / Manhattan)", "moving cost")  # fmt: skip
-    figures.grouped_bars(metric_table(results, "detour_pct", methods=methods), methods, out / "fig10_detour.png",
-                         "Fig. 10 — detour %", "detour %")  # fmt: skip
-    figures.grouped_bars(metric_table(results, "mean_decide_s", methods=methods), methods, out / "fig11_time.png",
-                         "Fig. 11 — computation time per step (s)", "seconds", log=True)  # fmt: skip
-    unseen = f"{UNSEEN[0]}{UNSEEN[1]}"
-    cost = {m: pt.metric_value(pt.select(results, m, [unseen]), "moving_cost") for m in methods}
-    detour = {m: pt.metric_value(pt.select(results, m, [unseen]), "detour_pct") for m in methods}
-    figures.unseen_bars(cost, detour, out / "fig12_unseen.png", f"Fig. 12 — unseen environment ({unseen})")
-    by_map = {kind: {m: pt.metric_value(pt.select(results, m, [f"{kind}{n}" for n in (50, 100, 150)]), "success")
-                     for m in methods} for kind in ("regular", "random", "free")}  # fmt: skip
-    figures.success_by_map(by_map, TABLE5_SUCCESS_PCT, out / "fig13_success.png")
-    return sorted(p.name for p in out.glob("*.png"))
-
-
 def recorded_agreement(results: Sequence[TrialResult]) -> dict[str, dict[str, float]]:
     """Per network method (as deployed and ablated, main trials): decisions taken by the fixed-point network,
     those on which the float network would have answered otherwise, and the agreement %."""
@@ -587,7 +551,7 @@ def main(argv: list[str] | None = None) -> int:
     sections += [s for s in (evidence_section(models),) if s]
     sections.append(agreement_section(models, results))
     sections += [deviation_section(results, m) for m in ("pqlf", "pqlf-paper", "ql", "mlp") if m in methods]
-    pngs = write_figures(results, models, out / "figures")
+    pngs = write_figures(results, models, out / "figures", UNSEEN)
     first = SEED_RANGES[args.seed_range]
     header = {"commit": git_commit(), "trials": budget.trials, "workers": args.workers,
               "seconds": time.perf_counter() - started, "train_seconds": trained - started,

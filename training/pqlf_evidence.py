@@ -243,7 +243,7 @@ def bin_stats(samples: Sequence[Sample], iteration: int, config: EvidenceConfig)
 def racing(samples: Sequence[Sample], config: EvidenceConfig) -> tuple[frozenset[Bin], dict[Bin, frozenset[int]]]:
     """Bins at ``bin_cap`` and, per bin, the candidates significantly worse than π_k's class there."""
     stats = bin_stats(samples, 0, config)
-    closed = frozenset(s.bin for s in stats if len([x for x in samples if x.bin == s.bin]) >= config.bin_cap)
+    closed = frozenset(s.bin for s in stats if s.n[candidate_index(s.base)] >= config.bin_cap)  # π_k's: every sample
     upper = {s.bin: np.asarray(s.mean) + config.confidence_z * np.asarray(s.se) for s in stats}
     dropped = {s.bin: frozenset(i for i, u in enumerate(upper[s.bin]) if s.n[i] >= config.min_samples and u < 0)
                for s in stats}  # fmt: skip

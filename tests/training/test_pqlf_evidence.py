@@ -135,3 +135,11 @@ def test_result_files_say_what_was_overruled(tmp_path):
     assert stored["bins"][0]["decision"] == CORRIDOR and stored["samples"] == 40
     assert stored["bins"][0]["mean"][-1] is None and stored["bins"][0]["n"][-1] == 0
     assert CLEAR_CLASS not in [d[2] for d in json.loads((tmp_path / "model.json").read_text())["metadata"]["decisions"]]
+
+
+def test_a_manoeuvre_no_better_than_the_prior_does_not_overrule_it():
+    """Overruling needs a lower bound strictly above 0: a manoeuvre whose returns equal the prior's (here the
+    90° turn, rolled out first) is a tie, and the prior keeps the bin."""
+    samples = [replace(s, returns=(s.returns[pe.candidate_index(LEFT)], *s.returns[1:]))
+               for s in _samples((4, 6), LEFT, CORRIDOR, 0.05, 0.5, 40)]  # fmt: skip
+    assert [s.decision for s in pe.bin_stats(samples, 0, CONFIG)] == [LEFT]
