@@ -49,6 +49,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from sim_stub.copying import deepcopy_sharing
 from sim_stub.geometry import wrap_angle
 from sim_stub.grid import IntArray
 from sim_stub.maps import ROOM_SIZE_M, MapConfig, MapType, Scenario
@@ -120,6 +121,11 @@ class NavEnv(gym.Env[Observation, Action]):
         self._bearing = 0.0
         self._pose = (0.0, 0.0, 0.0)
 
+    def __deepcopy__(self, memo: dict[int, Any]) -> NavEnv:
+        # Configs are frozen and the guidance index read-only (a function of the scenario, itself shared).
+        shared = frozenset({"plant_config", "map_config", "reward_config", "_guide"})
+        return deepcopy_sharing(self, memo, shared)
+
     @property
     def scenario(self) -> Scenario:
         """The current episode's scenario; raises ``RuntimeError`` before the first reset."""
@@ -145,6 +151,7 @@ class NavEnv(gym.Env[Observation, Action]):
         scenario = opts.get("scenario") or Scenario.generate(map_type, n, scenario_seed, self.map_config)
         self.plant = Plant(scenario, self.plant_config, seed=sensor_seed)
         self._guide = _guidance_index(scenario.guidance_cells, scenario.grid.shape)
+        self._guide.setflags(write=False)  # shared between deep copies
         self._cell = scenario.grid.cell_of(scenario.start)
         self._progress = 0
         self._steps = 0

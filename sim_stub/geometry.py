@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,6 +47,9 @@ class Boxes:
 
     def __len__(self) -> int:
         return int(self.lo.shape[0])
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> Boxes:
+        return self  # immutable (frozen, read-only arrays): copies of a plant share their boxes
 
     @classmethod
     def from_centres(cls, centres: FloatArray, half_sizes: FloatArray) -> Boxes:

@@ -19,6 +19,7 @@ import heapq
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -60,6 +61,9 @@ class OccupancyGrid:
             clearance[i] = point_box_distance(points, boxes).min(axis=1) if len(boxes) else np.inf
         clearance.setflags(write=False)
         return cls(cell_m, clearance)
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> OccupancyGrid:
+        return self  # immutable (frozen, read-only clearance): copies of a plant share their grid
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -216,10 +220,14 @@ class GridGraph:
     """
 
     def __init__(self, free: BoolArray, cell_m: float) -> None:
-        self.free = free
+        self.free = free.copy()
+        self.free.setflags(write=False)
         self.cell_m = cell_m
         self.nj = int(free.shape[1])
         self.matrix = _adjacency(free, cell_m)
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> GridGraph:
+        return self  # never changed after construction (searches only read it): copies share the graph
 
     def tree(self, cell: tuple[int, int], limit_m: float = np.inf) -> tuple[FloatArray, IntArray]:
         """Distances (m) from ``cell`` to each flat cell (``inf`` past ``limit_m``), and predecessors."""

@@ -31,6 +31,7 @@ import enum
 import functools
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -178,6 +179,9 @@ class Scenario:
         heading = wrap_angle(float(start_heading))
         return _assemble(MapType.FREE, len(obstacles) + len(movers), seed, config, room_m, boxes, len(walls),
                          len(obstacles), grid, a, b, heading, movers.reshape(-1, 2), path, 0)  # fmt: skip
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> Scenario:
+        return self  # immutable (frozen, read-only arrays), like the cached object itself: copies share it
 
     @property
     def n_movers(self) -> int:

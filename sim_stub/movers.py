@@ -13,9 +13,11 @@ So a mover never drives into the robot; only the robot can drive into a mover.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
+from sim_stub.copying import deepcopy_sharing
 from sim_stub.geometry import FloatArray
 from sim_stub.grid import GridGraph, IntArray, OccupancyGrid
 
@@ -69,9 +71,15 @@ class Movers:
     def __len__(self) -> int:
         return int(self.positions.shape[0])
 
+    def __deepcopy__(self, memo: dict[int, Any]) -> Movers:
+        # The grid and graph never change; legs are read-only arrays, so a copy of the list is a full copy.
+        return deepcopy_sharing(self, memo, frozenset({"grid", "_graph"}), frozenset({"_legs"}))
+
     def _replan(self, k: int) -> None:
         """Give mover ``k`` a new leg: its shortest path to a random reachable goal."""
-        self._legs[k] = self._plan(self.positions[k])
+        leg = self._plan(self.positions[k])
+        leg.setflags(write=False)  # shared between deep copies (see __deepcopy__)
+        self._legs[k] = leg
         self._vertex[k] = 0
         self._waited[k] = 0
         self._set_segment(k, 0, 0.0)

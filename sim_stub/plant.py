@@ -28,9 +28,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from sim_stub.copying import deepcopy_sharing
 from sim_stub.geometry import (
     Boxes,
     FloatArray,
@@ -62,6 +64,10 @@ the circle the world counts."""
 _SONAR_STREAM, _POSITION_STREAM, _HEADING_STREAM, _MOVER_STREAM = 11, 12, 13, 14
 
 SonarReading = tuple[int | None, int | None, int | None]
+
+_SHARED = frozenset({"scenario", "config", "_ray_offsets"})
+_SHALLOW = frozenset({"_log", "_mover_log", "_in_range"})
+"""A plant's attributes that its deep copies share (immutable), and those copied one level deep."""
 
 
 @dataclass(frozen=True)
@@ -109,6 +115,7 @@ class Plant:
         self.contact_static = False
         self.contact_dynamic = False
         self._ray_offsets = self.config.sonar.ray_offsets_rad().reshape(3, -1)
+        self._ray_offsets.setflags(write=False)  # shared between deep copies
         mount = self.config.sonar.mount_radius_m
         self._mount_m = self.config.robot.radius_m if mount is None else mount
         self._true_cm: FloatArray | None = None
@@ -117,6 +124,11 @@ class Plant:
         self._in_range: dict[tuple[int, int], Boxes] = {}
         self._log: list[tuple[float, float, float, float, float]] = [(0.0, n, e, self.state.heading, 0.0)]
         self._mover_log: list[FloatArray] = [self.movers.positions.copy()] if self.config.log_movers else []
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> Plant:
+        # The scenario and config are immutable and the ray offsets read-only; the logs and the box cache hold
+        # immutable items (tuples of floats, arrays never written, Boxes), so copying the containers suffices.
+        return deepcopy_sharing(self, memo, _SHARED, _SHALLOW)
 
     # --- ground truth -------------------------------------------------------------------------
 
