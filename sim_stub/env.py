@@ -120,6 +120,7 @@ class NavEnv(gym.Env[Observation, Action]):
         self._dropout = False
         self._bearing = 0.0
         self._pose = (0.0, 0.0, 0.0)
+        self._episode_info: tuple[int, float, float, float, str, int] = (0, 0.0, 0.0, 0.0, "", 0)
 
     def __deepcopy__(self, memo: dict[int, Any]) -> NavEnv:
         # Configs are frozen and the guidance index read-only (a function of the scenario, itself shared).
@@ -156,6 +157,9 @@ class NavEnv(gym.Env[Observation, Action]):
         self._progress = 0
         self._steps = 0
         self._held = np.full(3, float(self.plant_config.sonar.max_range_cm))
+        # info's per-episode constants, computed once (straight_m, manhattan_m are numpy computations)
+        self._episode_info = (len(scenario.guidance_cells), scenario.shortest_m, scenario.straight_m,
+                              scenario.manhattan_m, scenario.name, scenario.seed)  # fmt: skip
         return self._observe(), self._info(False)
 
     def step(self, action: Action) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
@@ -185,7 +189,7 @@ class NavEnv(gym.Env[Observation, Action]):
             return rc.goal, True
         if self._in_contact():
             return rc.k1 + rc.k2, self.terminate_on_collision
-        cell = plant.scenario.grid.cell_of(plant.position)
+        cell = plant.scenario.grid.cell_at(plant.state.north, plant.state.east)
         reward = rc.k1
         if cell != self._cell:
             index = int(self._guide[cell])
@@ -209,12 +213,13 @@ class NavEnv(gym.Env[Observation, Action]):
         d_north, d_east = float(goal[0]) - north, float(goal[1]) - east
         self._bearing = wrap_angle(math.atan2(d_east, d_north) - heading)
         obs = np.array([*self._held, self._bearing, math.hypot(d_north, d_east)], dtype=np.float32)
-        clipped: Observation = np.clip(obs, self._box.low, self._box.high)
+        # np.clip's result, without its per-call overhead
+        clipped: Observation = np.minimum(np.maximum(obs, self._box.low, out=obs), self._box.high, out=obs)
         return clipped
 
     def _info(self, contact: bool) -> dict[str, Any]:
         plant = self._plant()
-        sc = plant.scenario
+        n_cells, shortest, straight, manhattan, name, seed = self._episode_info
         at_goal = plant.at_goal(self.goal_radius_m)
         return {
             "collision": contact,
@@ -229,12 +234,12 @@ class NavEnv(gym.Env[Observation, Action]):
             "is_success": at_goal and not plant.collided,
             "goal_distance_m": plant.goal_distance(),
             "guidance_progress": self._progress,
-            "guidance_cells": len(sc.guidance_cells),
-            "shortest_m": sc.shortest_m,
-            "straight_m": sc.straight_m,
-            "manhattan_m": sc.manhattan_m,
-            "scenario": sc.name,
-            "scenario_seed": sc.seed,
+            "guidance_cells": n_cells,
+            "shortest_m": shortest,
+            "straight_m": straight,
+            "manhattan_m": manhattan,
+            "scenario": name,
+            "scenario_seed": seed,
         }
 
 

@@ -86,11 +86,38 @@ def disc_hits_boxes(centre: FloatArray, radius: float, boxes: Boxes) -> bool:
 
 def disc_hits_discs(centre: FloatArray, radius: float, centres: FloatArray, radii: FloatArray) -> bool:
     """Whether a disc overlaps any disc of ``centres`` (k, 2) and ``radii`` (k,), metres."""
-    if centres.shape[0] == 0:
-        return False
-    d = centres - centre
-    reach = radii + radius
-    return bool(np.any(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] < reach * reach))
+    return disc_at_hits_discs(float(centre[0]), float(centre[1]), radius, centres, radii)
+
+
+def disc_at_hits_discs(north: float, east: float, radius: float, centres: FloatArray, radii: FloatArray) -> bool:
+    """:func:`disc_hits_discs` for a disc at (north, east): a scalar loop, faster than numpy for the few discs
+    (moving obstacles) there are, with the same arithmetic."""
+    for (c_n, c_e), r in zip(centres.tolist(), radii.tolist(), strict=True):
+        d_n, d_e = c_n - north, c_e - east
+        reach = r + radius
+        if d_n * d_n + d_e * d_e < reach * reach:
+            return True
+    return False
+
+
+BoxList = tuple[tuple[float, float, float, float], ...]
+"""Boxes as (lo north, lo east, hi north, hi east) tuples, for scalar loops over a few boxes."""
+
+
+def box_list(boxes: Boxes) -> BoxList:
+    """``boxes`` as a :data:`BoxList`."""
+    return tuple((a, b, c, d) for (a, b), (c, d) in zip(boxes.lo.tolist(), boxes.hi.tolist(), strict=True))
+
+
+def disc_at_hits_box_list(north: float, east: float, radius: float, boxes: BoxList) -> bool:
+    """:func:`disc_hits_boxes` for a disc at (north, east) and a few boxes: a scalar loop, same arithmetic."""
+    r2 = radius * radius
+    for lo_n, lo_e, hi_n, hi_e in boxes:
+        gap_n = max(max(lo_n - north, north - hi_n), 0.0)
+        gap_e = max(max(lo_e - east, east - hi_e), 0.0)
+        if gap_n * gap_n + gap_e * gap_e < r2:
+            return True
+    return False
 
 
 def fan_box_distances(
@@ -120,6 +147,41 @@ def fan_box_distances(
     return result
 
 
+def slab_edges(boxes: Boxes) -> FloatArray:
+    """The boxes' edges as one read-only array (4, 1, n) — rows lo north, lo east, hi north, hi east — the layout
+    :func:`fan_slab_distances` takes (built once per set of boxes, not per sweep)."""
+    edges = np.ascontiguousarray(np.concatenate([boxes.lo.T, boxes.hi.T])[:, None, :])
+    edges.setflags(write=False)
+    return edges
+
+
+def inverse_directions(dn: FloatArray, de: FloatArray) -> FloatArray:
+    """Inverse ray directions (4, m, 1) — 1/dn, 1/de, 1/dn, 1/de — of one fan of ``m`` rays (dn, de of shape (m,)),
+    with :func:`fan_box_distances`' guard against division by zero."""
+    inv_n = 1.0 / np.where(np.abs(dn) < _TINY, _TINY, dn)
+    inv_e = 1.0 / np.where(np.abs(de) < _TINY, _TINY, de)
+    result: FloatArray = np.stack([inv_n, inv_e, inv_n, inv_e])[:, :, None]
+    return result
+
+
+def fan_slab_distances(north: float, east: float, inv: FloatArray, edges: FloatArray) -> FloatArray:
+    """Nearest box hit per ray (m,) of one fan from (north, east): ``inv`` from :func:`inverse_directions`,
+    ``edges`` from :func:`slab_edges`; :data:`NO_HIT` when nothing is hit.
+
+    The very arithmetic of ``fan_box_distances(..., per_ray=True)`` for one fan, bit for bit, in half the numpy
+    calls: the four slab products are one broadcast (4, m, n) and the pairwise min / max are taken two at a time.
+    """
+    if edges.shape[2] == 0:
+        return np.full(inv.shape[1], NO_HIT)
+    t = (edges - np.array([north, east, north, east])[:, None, None]) * inv  # rows a, c, b, d of fan_box_distances
+    low, high = np.minimum(t[:2], t[2:]), np.maximum(t[:2], t[2:])  # (min(a, b), min(c, d)), (max…, max…)
+    t_near = np.maximum(low[0], low[1])
+    np.maximum(t_near, 0.0, out=t_near)
+    t_near[np.minimum(high[0], high[1]) < t_near] = NO_HIT
+    result: FloatArray = t_near.min(axis=1)
+    return result
+
+
 def fan_disc_distances(
     origins: FloatArray,
     dn: FloatArray,
@@ -145,6 +207,29 @@ def fan_disc_distances(
     result: FloatArray = t.min(axis=2) if per_ray else t.reshape(t.shape[0], -1).min(axis=1)
     result[inside] = 0.0
     return np.maximum(result, 0.0)
+
+
+def fan_disc_ray_distances(
+    north: float, east: float, dn: FloatArray, de: FloatArray, centres: FloatArray, radii: FloatArray
+) -> FloatArray:
+    """Nearest disc hit per ray (m,) of one fan from (north, east) with direction components dn, de (m, 1): the
+    very arithmetic of ``fan_disc_distances(..., per_ray=True)`` for one fan, bit for bit, with fewer numpy calls
+    (an origin inside a disc answers 0 for every ray at once)."""
+    m = dn.shape[0]
+    if centres.shape[0] == 0:
+        return np.full(m, NO_HIT)
+    oc = centres - np.array([north, east])
+    ocn, oce = oc[:, 0], oc[:, 1]
+    dist2 = ocn * ocn + oce * oce
+    r2 = radii * radii
+    if (dist2 <= r2).any():
+        return np.zeros(m)
+    along = ocn * dn + oce * de  # (m, k)
+    chord2 = r2 - (dist2 - along * along)
+    ok = (chord2 >= 0.0) & (along > 0.0)
+    t = np.where(ok, along - np.sqrt(np.maximum(chord2, 0.0)), NO_HIT)
+    result: FloatArray = np.maximum(t.min(axis=1), 0.0)
+    return result
 
 
 def boxes_gap(a_lo: FloatArray, a_hi: FloatArray, boxes: Boxes) -> FloatArray:

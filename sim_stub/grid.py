@@ -77,9 +77,14 @@ class OccupancyGrid:
 
     def cell_of(self, point: FloatArray) -> tuple[int, int]:
         """The cell holding ``point`` (north, east m), clamped to the grid."""
-        ni, nj = self.shape
-        i = min(max(int(point[0] // self.cell_m), 0), ni - 1)
-        j = min(max(int(point[1] // self.cell_m), 0), nj - 1)
+        return self.cell_at(float(point[0]), float(point[1]))
+
+    def cell_at(self, north: float, east: float) -> tuple[int, int]:
+        """The cell holding (north, east) metres, clamped to the grid (floor division of Python floats: the same
+        quotient numpy's float64 gives, without building an array)."""
+        ni, nj = self.clearance.shape
+        i = min(max(int(north // self.cell_m), 0), ni - 1)
+        j = min(max(int(east // self.cell_m), 0), nj - 1)
         return (i, j)
 
     def centre_of(self, cells: IntArray | tuple[int, int]) -> FloatArray:

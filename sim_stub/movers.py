@@ -26,13 +26,19 @@ MIN_LEG_M = 2.0
 MAX_LEG_M = 10.0
 """... and at most this far (it bounds the Dijkstra search)."""
 
+Point = tuple[float, float]
+Leg = tuple[Point, ...]
+"""A mover's path: cell-centre points (north, east m) from where it planned to its goal."""
+
+_SHALLOW = frozenset({"_legs", "_vertex", "_a", "_b", "_len", "_s", "_waited"})
+"""Movers' lists of immutable items: a deep copy copies these one level deep."""
+
 
 class Movers:
     """The moving obstacles of one plant. Mutable; advanced by :meth:`step`.
 
-    State is kept in arrays (current segment ends, length and progress) so a
-    tick is a few vector operations; only movers that pass a path vertex,
-    wait or re-plan take the scalar path.
+    State is kept per mover (current segment ends, length and progress) in
+    Python lists; ``positions`` (k, 2) is the public array, updated in place.
     """
 
     def __init__(
@@ -58,13 +64,16 @@ class Movers:
         self.radii = np.full(k, radius_m)
         self._rng = rng
         self._graph = GridGraph(grid.free(radius_m + 0.05), grid.cell_m) if k else None
-        self._legs: list[FloatArray] = [self.positions[i : i + 1].copy() for i in range(k)]
+        # Per-mover state in Python lists and tuples: with at most a few dozen movers, scalar float arithmetic
+        # (the same IEEE operations numpy does elementwise) is several times faster than numpy calls on tiny arrays.
+        starts_ne = [(n, e) for n, e in self.positions.tolist()]
+        self._legs: list[Leg] = [(p,) for p in starts_ne]
         self._vertex = [0] * k
-        self._a = self.positions.copy()
-        self._b = self.positions.copy()
-        self._len = np.zeros(k)
-        self._s = np.zeros(k)
-        self._waited = np.zeros(k, dtype=np.int64)
+        self._a = list(starts_ne)
+        self._b = list(starts_ne)
+        self._len = [0.0] * k
+        self._s = [0.0] * k
+        self._waited = [0] * k
         for i in range(k):
             self._replan(i)
 
@@ -72,14 +81,12 @@ class Movers:
         return int(self.positions.shape[0])
 
     def __deepcopy__(self, memo: dict[int, Any]) -> Movers:
-        # The grid and graph never change; legs are read-only arrays, so a copy of the list is a full copy.
-        return deepcopy_sharing(self, memo, frozenset({"grid", "_graph"}), frozenset({"_legs"}))
+        # The grid and graph never change; the per-mover lists hold immutable items (tuples, floats, ints).
+        return deepcopy_sharing(self, memo, frozenset({"grid", "_graph"}), _SHALLOW)
 
     def _replan(self, k: int) -> None:
         """Give mover ``k`` a new leg: its shortest path to a random reachable goal."""
-        leg = self._plan(self.positions[k])
-        leg.setflags(write=False)  # shared between deep copies (see __deepcopy__)
-        self._legs[k] = leg
+        self._legs[k] = tuple((n, e) for n, e in self._plan(self.positions[k]).tolist())
         self._vertex[k] = 0
         self._waited[k] = 0
         self._set_segment(k, 0, 0.0)
@@ -100,10 +107,10 @@ class Movers:
     def _set_segment(self, k: int, vertex: int, s: float) -> None:
         """Put mover ``k`` on the segment starting at ``vertex`` of its leg, ``s`` metres along it."""
         leg = self._legs[k]
+        a, b = leg[vertex], leg[min(vertex + 1, len(leg) - 1)]
         self._vertex[k] = vertex
-        self._a[k] = leg[vertex]
-        self._b[k] = leg[min(vertex + 1, len(leg) - 1)]
-        self._len[k] = math.hypot(*(leg[min(vertex + 1, len(leg) - 1)] - leg[vertex]).tolist())
+        self._a[k], self._b[k] = a, b
+        self._len[k] = math.hypot(b[0] - a[0], b[1] - a[1])
         self._s[k] = s
 
     def _done(self, k: int) -> bool:
@@ -112,48 +119,61 @@ class Movers:
 
     def step(self, dt_s: float, robot: FloatArray, robot_radius_m: float) -> None:
         """Advance every mover by ``dt_s`` seconds, waiting for the robot at ``robot`` (north, east m)."""
-        if len(self) == 0:
+        count = len(self)
+        if count == 0:
             return
         ds = self.speed_mps * dt_s
-        s_new = self._s + ds
-        crossing = np.flatnonzero(s_new > self._len)
-        frac = np.minimum(s_new / np.maximum(self._len, 1e-12), 1.0)
-        cand = self._a + frac[:, None] * (self._b - self._a)
-        pending: dict[int, tuple[int, float]] = {}
-        for k in crossing.tolist():
-            vertex, s_seg, point = self._walk(k, float(s_new[k]))
-            pending[k] = (vertex, s_seg)
-            cand[k] = point
+        robot_n, robot_e = float(robot[0]), float(robot[1])
         clear = robot_radius_m + self.radius_m + self.keep_clear_m
-        d = cand - robot
-        blocked = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] < clear * clear
-        moving = ~blocked
-        self.positions[moving] = cand[moving]
-        self._s[moving] = s_new[moving]
-        self._waited[moving] = 0
-        for k, (vertex, s_seg) in pending.items():
-            if moving[k]:
-                self._set_segment(k, vertex, s_seg)
-        for k in np.flatnonzero(blocked).tolist():
+        clear2 = clear * clear
+        positions = self.positions.tolist()
+        crossing: list[int] = []
+        blocked: list[int] = []
+        for k in range(count):
+            s_new = self._s[k] + ds
+            length = self._len[k]
+            walked: tuple[int, float] | None = None
+            if s_new > length:  # past the segment's end: walk on along the leg
+                crossing.append(k)
+                vertex, s_seg, (cand_n, cand_e) = self._walk(k, s_new)
+                walked = (vertex, s_seg)
+            else:
+                frac = min(s_new / max(length, 1e-12), 1.0)
+                (a_n, a_e), (b_n, b_e) = self._a[k], self._b[k]
+                cand_n, cand_e = a_n + frac * (b_n - a_n), a_e + frac * (b_e - a_e)
+            d_n, d_e = cand_n - robot_n, cand_e - robot_e
+            if d_n * d_n + d_e * d_e < clear2:  # would come too close to the robot: wait
+                blocked.append(k)
+                continue
+            positions[k] = [cand_n, cand_e]
+            self._s[k] = s_new
+            self._waited[k] = 0
+            if walked is not None:
+                self._set_segment(k, *walked)
+        self.positions[:] = positions  # in place: the array is public
+        for k in blocked:
             self._waited[k] += 1
             if self._waited[k] >= self.patience_ticks:
                 self._replan(k)
-        for k in crossing.tolist():
+        for k in crossing:
             if self._done(k):
                 self._replan(k)
 
-    def _walk(self, k: int, s: float) -> tuple[int, float, FloatArray]:
+    def _walk(self, k: int, s: float) -> tuple[int, float, Point]:
         """Vertex, distance along its segment, and the point ``s`` metres past vertex ``_vertex[k]``."""
         leg = self._legs[k]
         vertex = self._vertex[k]
         while vertex + 2 < len(leg):
-            length = math.hypot(*(leg[vertex + 1] - leg[vertex]).tolist())
+            (a_n, a_e), (b_n, b_e) = leg[vertex], leg[vertex + 1]
+            length = math.hypot(b_n - a_n, b_e - a_e)
             if s <= length:
                 break
             s -= length
             vertex += 1
-        a, b = leg[vertex], leg[min(vertex + 1, len(leg) - 1)]
-        length = math.hypot(*(b - a).tolist())
+        (a_n, a_e), (b_n, b_e) = leg[vertex], leg[min(vertex + 1, len(leg) - 1)]
+        length = math.hypot(b_n - a_n, b_e - a_e)
         s = min(s, length)
-        point = b.copy() if length == 0 else a + (s / length) * (b - a)
-        return vertex, s, point
+        if length == 0:
+            return vertex, s, (b_n, b_e)
+        q = s / length
+        return vertex, s, (a_n + q * (b_n - a_n), a_e + q * (b_e - a_e))

@@ -35,12 +35,16 @@ import numpy as np
 from sim_stub.copying import deepcopy_sharing
 from sim_stub.geometry import (
     Boxes,
+    BoxList,
     FloatArray,
-    disc_hits_boxes,
-    disc_hits_discs,
-    fan_box_distances,
-    fan_disc_distances,
+    box_list,
+    disc_at_hits_box_list,
+    disc_at_hits_discs,
+    fan_disc_ray_distances,
+    fan_slab_distances,
+    inverse_directions,
     point_box_distance,
+    slab_edges,
 )
 from sim_stub.kinematics import RobotConfig, RobotState, advance, apply_command
 from sim_stub.maps import Scenario
@@ -65,8 +69,8 @@ _SONAR_STREAM, _POSITION_STREAM, _HEADING_STREAM, _MOVER_STREAM = 11, 12, 13, 14
 
 SonarReading = tuple[int | None, int | None, int | None]
 
-_SHARED = frozenset({"scenario", "config", "_ray_offsets"})
-_SHALLOW = frozenset({"_log", "_mover_log", "_in_range"})
+_SHARED = frozenset({"scenario", "config", "_ray_offsets", "_fan"})
+_SHALLOW = frozenset({"_log", "_mover_log", "_in_range", "_near"})
 """A plant's attributes that its deep copies share (immutable), and those copied one level deep."""
 
 
@@ -121,13 +125,17 @@ class Plant:
         self._true_cm: FloatArray | None = None
         cell = scenario.grid.cell_m
         self._cull_m = self.config.sonar.max_range_cm / 100.0 + self._mount_m + cell * math.sqrt(0.5) + 0.01
-        self._in_range: dict[tuple[int, int], Boxes] = {}
+        self._in_range: dict[tuple[int, int], FloatArray] = {}
+        self._near: dict[tuple[int, int], BoxList] = {}
+        self._radius_m = self.config.robot.radius_m
+        self._goal = (float(scenario.goal[0]), float(scenario.goal[1]))  # floats: read every tick
+        self._fan: tuple[float, FloatArray, FloatArray, FloatArray] | None = None
         self._log: list[tuple[float, float, float, float, float]] = [(0.0, n, e, self.state.heading, 0.0)]
         self._mover_log: list[FloatArray] = [self.movers.positions.copy()] if self.config.log_movers else []
 
     def __deepcopy__(self, memo: dict[int, Any]) -> Plant:
-        # The scenario and config are immutable and the ray offsets read-only; the logs and the box cache hold
-        # immutable items (tuples of floats, arrays never written, Boxes), so copying the containers suffices.
+        # The scenario and config are immutable, the ray offsets and cached ray directions read-only; the logs
+        # and box caches hold immutable items (tuples, arrays never written), so copying the containers suffices.
         return deepcopy_sharing(self, memo, _SHARED, _SHALLOW)
 
     # --- ground truth -------------------------------------------------------------------------
@@ -159,8 +167,8 @@ class Plant:
 
     def goal_distance(self) -> float:
         """True distance (m) from the robot centre to the goal."""
-        g = self.scenario.goal
-        return math.hypot(float(g[0]) - self.state.north, float(g[1]) - self.state.east)
+        g_n, g_e = self._goal
+        return math.hypot(g_n - self.state.north, g_e - self.state.east)
 
     def at_goal(self, radius_m: float = DEFAULT_GOAL_RADIUS_M) -> bool:
         """Whether the robot centre is within ``radius_m`` of the goal."""
@@ -225,10 +233,24 @@ class Plant:
 
     def _overlaps(self, north: float, east: float) -> tuple[bool, bool]:
         """Whether the robot disc at (north, east) would overlap a static box, a moving obstacle."""
-        r = self.config.robot.radius_m
-        centre = np.array([north, east])
-        hit_static = not self._surely_clear(north, east, r) and disc_hits_boxes(centre, r, self.scenario.boxes)
-        return hit_static, disc_hits_discs(centre, r, self.movers.positions, self.movers.radii)
+        r = self._radius_m
+        hit_static = not self._surely_clear(north, east, r) and disc_at_hits_box_list(
+            north, east, r, self._boxes_near(north, east)
+        )
+        return hit_static, disc_at_hits_discs(north, east, r, self.movers.positions, self.movers.radii)
+
+    def _boxes_near(self, north: float, east: float) -> BoxList:
+        """The static boxes the robot disc could touch from anywhere in the grid cell of (north, east), cached per
+        cell: a box further than radius + half the cell's diagonal (+1 cm) from the cell centre cannot touch it, so
+        leaving it out changes no answer (and a loop over the few left is faster than numpy over all)."""
+        cell_m = self.scenario.grid.cell_m
+        key = (int(north // cell_m), int(east // cell_m))
+        near = self._near.get(key)
+        if near is None:
+            centre = (np.array(key, dtype=np.float64) + 0.5) * cell_m
+            keep = point_box_distance(centre, self.scenario.boxes)[0] <= self._radius_m + cell_m * 0.7072 + 0.01
+            near = self._near[key] = box_list(Boxes(self.scenario.boxes.lo[keep], self.scenario.boxes.hi[keep]))
+        return near
 
     def _contact_point(self, north: float, east: float) -> tuple[float, float]:
         """The furthest free point on the segment from the current position towards (north, east).
@@ -266,28 +288,38 @@ class Plant:
     def _cast_sonars(self) -> FloatArray:
         """Rays fan out from the robot centre; a reading is the hit distance minus the mount radius."""
         s = self.state
-        origin = np.array([[s.north, s.east]])
-        rays = (s.heading + self._ray_offsets).reshape(1, -1)
-        dn, de = np.cos(rays), np.sin(rays)
-        d = fan_box_distances(origin, dn, de, self._boxes_in_range(s.north, s.east), per_ray=True)
+        dn, de, inv = self._ray_directions(s.heading)
+        d = fan_slab_distances(s.north, s.east, inv, self._edges_in_range(s.north, s.east))
         if len(self.movers):
-            d = np.minimum(
-                d, fan_disc_distances(origin, dn, de, self.movers.positions, self.movers.radii, per_ray=True)
-            )
+            d = np.minimum(d, fan_disc_ray_distances(s.north, s.east, dn, de, self.movers.positions, self.movers.radii))
         result: FloatArray = np.maximum(d.reshape(3, -1).min(axis=1) - self._mount_m, 0.0) * 100.0
         return result
 
-    def _boxes_in_range(self, north: float, east: float) -> Boxes:
-        """The static boxes a sonar could see from anywhere in the robot's grid cell (cached per cell)."""
+    def _ray_directions(self, heading: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Direction components (rays, 1) and inverse directions of the sonar rays at ``heading``; kept while the
+        heading stays the same (driving straight), as it often does. (−0.0 and 0.0 give the same rays: every
+        offset but the front ray's 0.0 is non-zero, and ±0.0 + 0.0 = 0.0.)"""
+        fan = self._fan
+        if fan is None or fan[0] != heading:
+            rays = (heading + self._ray_offsets).reshape(-1, 1)  # a column: rays × discs in fan_disc_ray_distances
+            dn, de = np.cos(rays), np.sin(rays)
+            inv = inverse_directions(dn[:, 0], de[:, 0])
+            for arr in (dn, de, inv):
+                arr.setflags(write=False)  # shared between deep copies
+            fan = self._fan = (heading, dn, de, inv)
+        return fan[1], fan[2], fan[3]
+
+    def _edges_in_range(self, north: float, east: float) -> FloatArray:
+        """The static boxes a sonar could see from anywhere in the robot's grid cell, as :func:`slab_edges`
+        (cached per cell)."""
         cell_m = self.scenario.grid.cell_m
         key = (int(north // cell_m), int(east // cell_m))
-        boxes = self._in_range.get(key)
-        if boxes is None:
+        edges = self._in_range.get(key)
+        if edges is None:
             centre = (np.array(key, dtype=np.float64) + 0.5) * cell_m
             near = point_box_distance(centre, self.scenario.boxes)[0] <= self._cull_m
-            boxes = Boxes(self.scenario.boxes.lo[near], self.scenario.boxes.hi[near])
-            self._in_range[key] = boxes
-        return boxes
+            edges = self._in_range[key] = slab_edges(Boxes(self.scenario.boxes.lo[near], self.scenario.boxes.hi[near]))
+        return edges
 
     def read_sonars(self) -> SonarReading:
         """One reading of the three sonars (left, front, right): whole cm, ``None`` for a dropout."""

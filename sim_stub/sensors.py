@@ -88,14 +88,15 @@ def quantise_ranges(
     true_cm: FloatArray, config: SonarConfig, rng: np.random.Generator
 ) -> tuple[int | None, int | None, int | None]:
     """Noisy whole-cm readings (l, f, r) from true ranges in cm (``inf`` = no echo); ``None`` = dropout."""
-    noise = rng.standard_normal(3)
-    drops = rng.random(3) < config.dropout_prob
+    noise = rng.standard_normal(3).tolist()  # Python floats: the same values, faster scalar arithmetic
+    drops = rng.random(3).tolist()
+    ranges = true_cm.tolist()
     out: list[int | None] = []
     for k in range(3):
-        if drops[k]:
+        if drops[k] < config.dropout_prob:
             out.append(None)
             continue
-        r = float(true_cm[k])
+        r = ranges[k]
         if r > config.max_range_cm:
             out.append(config.max_range_cm)
             continue

@@ -11,11 +11,17 @@ from hypothesis import strategies as st
 from sim_stub.geometry import (
     NO_HIT,
     Boxes,
+    box_list,
+    disc_at_hits_box_list,
     disc_hits_boxes,
     disc_hits_discs,
     fan_box_distances,
     fan_disc_distances,
+    fan_disc_ray_distances,
+    fan_slab_distances,
+    inverse_directions,
     point_box_distance,
+    slab_edges,
     wrap_angle,
 )
 
@@ -124,3 +130,31 @@ def test_wrap_angle_is_the_controllers_wrap_pi():
     angles = np.random.default_rng(0).uniform(-20.0, 20.0, 2000).tolist()
     angles += [k * math.pi for k in range(-5, 6)] + [math.nextafter(math.pi, 0.0), math.nextafter(-math.pi, 0.0)]
     assert [wrap_angle(a) for a in angles] == [wrap_pi(a) for a in angles]
+
+
+def _fan(rng: np.random.Generator, axis_aligned: bool) -> np.ndarray:
+    """27 ray angles like the sonars' (1, 27), optionally snapped to the axes (the division guard)."""
+    rays = rng.uniform(-4, 4) + np.radians(np.linspace(-150.0, 150.0, 27))
+    return (np.round(rays / (np.pi / 2)) * (np.pi / 2) if axis_aligned else rays).reshape(1, -1)
+
+
+def test_the_plants_fast_ray_casts_equal_the_generic_ones_bit_for_bit():
+    """fan_slab_distances / fan_disc_ray_distances (one fan, per ray) against fan_box / fan_disc_distances."""
+    rng = np.random.default_rng(0)
+    for trial in range(400):
+        n, k = int(rng.integers(0, 40)), int(rng.integers(0, 16))
+        lo = rng.uniform(-5, 5, (n, 2))
+        boxes = Boxes(lo, lo + (0.0 if trial % 7 == 0 else rng.uniform(0, 2, (n, 2))))
+        centres, radii = rng.uniform(-5, 5, (k, 2)), rng.uniform(0.05, 1.0, k)
+        origin = centres[0] + rng.normal(0, 0.3, 2) if k and trial % 4 == 0 else rng.uniform(-5, 5, 2)
+        rays = _fan(rng, trial % 3 == 0)
+        dn, de = np.cos(rays), np.sin(rays)
+        north, east = float(origin[0]), float(origin[1])
+        box_ref = fan_box_distances(origin[None], dn, de, boxes, per_ray=True)[0]
+        box_new = fan_slab_distances(north, east, inverse_directions(dn[0], de[0]), slab_edges(boxes))
+        assert box_new.tobytes() == box_ref.tobytes()
+        disc_ref = fan_disc_distances(origin[None], dn, de, centres, radii, per_ray=True)[0]
+        disc_new = fan_disc_ray_distances(north, east, dn.reshape(-1, 1), de.reshape(-1, 1), centres, radii)
+        assert disc_new.tobytes() == disc_ref.tobytes()
+        for r in (0.05, 0.23, 0.6):
+            assert disc_at_hits_box_list(north, east, r, box_list(boxes)) == disc_hits_boxes(origin, r, boxes)
