@@ -22,8 +22,12 @@ Sutton, Precup & Singh 1999). Policy π₀ answers the perceptron's class in eve
    discounted returns differ only by the manoeuvre (paired evidence of Q^π_k(s, a) − Q^π_k(s, π_k(s))).
    Episodes run in rounds of ``round_episodes``: after a round, a bin with ``bin_cap`` samples is not sampled
    again, and a candidate whose upper bound (mean + z·SE) is below 0 is not rolled out again there (racing).
-2. In each bin, the candidate with the largest lower bound mean − ``confidence_z`` · SE (at least
-   ``min_samples`` samples) becomes π_{k+1}'s class if that bound is above 0; otherwise π_k's class stays.
+2. Per blocked pattern, a candidate becomes π_{k+1}'s class over a *run* of adjacent bands where its
+   paired advantage, pooled over the run's samples, has a lower bound mean − ``confidence_z`` · SE above 0
+   (each bin with at least ``min_samples`` samples of it); of all sets of disjoint such runs the one with the
+   largest estimated gain (Σ mean · n) is taken (:func:`choose_runs`). Elsewhere π_k's class stays. Pooling is
+   what a bin alone cannot do: a gain of ~0.05 in return is within one bin's noise (SE 0.02–0.07) and clear
+   over five (the policy improvement theorem needs the change to gain on the states it covers, not on each).
 
 The deployed network answers every tick, so a kept manoeuvre is re-chosen each tick (interrupting an option
 for a better one does not make a policy worse). :func:`to_network` writes π as one ReLU network, exact on
@@ -37,7 +41,7 @@ import copy
 import math
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Final
 
@@ -75,7 +79,9 @@ def candidate_index(class_id: int) -> int:
 class EvidenceConfig:
     """Hyperparameters (docs/PQLF_RECORD.md says what each was chosen on: development seeds only)."""
 
-    iterations: int = 2
+    iterations: int = 1
+    """Policy-improvement steps. Development seeds (810 trials, pooled runs): one step 788, two 779 — the
+    second drives on beside a side down to 4 cm and collides more (20 static collisions against 13)."""
     episodes: int = 240
     """Training episodes per iteration (cycling through the nine configurations)."""
     max_steps: int = 1000
@@ -96,6 +102,9 @@ class EvidenceConfig:
     """Samples after which a bin is not sampled again (checked between rounds)."""
     round_episodes: int = 48
     band_cm: int = 2
+    max_run_bands: int = 10
+    """Adjacent bands whose samples are pooled into one decision (1: bin by bin, the rule before; with two
+    iterations 781 of 810 development trials bin by bin, 779 pooled, 24 and 7 of them timeouts)."""
     threshold_cm: float = DEFAULT_THRESHOLD_CM
     prior_margin: float = PqlfConfig.prior_margin
     configuration: str = ""
@@ -217,32 +226,93 @@ class BinStats:
     """π_{k+1}'s class in the bin."""
 
 
+@dataclass(frozen=True)
+class Run:
+    """Adjacent bands of one pattern given one class on their pooled paired evidence."""
+
+    iteration: int
+    pattern: int
+    bands: tuple[int, int]
+    """First and last band (inclusive)."""
+    decision: int
+    n: int
+    mean: float
+    se: float
+
+
+def _band_stats(group: Sequence[Sample], iteration: int, b: Bin) -> BinStats:
+    base = group[0].base
+    returns = np.array([s.returns for s in group])
+    diffs = returns - returns[:, [candidate_index(base)]]
+    n = np.sum(np.isfinite(diffs), axis=0)
+    mean = np.array([np.nanmean(d) if k else math.nan for d, k in zip(diffs.T, n, strict=True)])
+    sd = np.array([np.nanstd(d, ddof=1) if k > 1 else math.inf for d, k in zip(diffs.T, n, strict=True)])
+    se = sd / np.sqrt(np.maximum(n, 1))
+    return BinStats(iteration, b, base, tuple(int(k) for k in n), tuple(float(x) for x in mean),
+                    tuple(float(x) for x in se), base)  # fmt: skip
+
+
+def pooled(stats: Sequence[BinStats], i: int) -> tuple[int, float, float]:
+    """Candidate ``i``'s paired advantage over the union of the bins' samples: (n, mean, standard error).
+
+    Exact from each bin's n, mean and SE: the pooled sum of squares is the bins' own plus their means'
+    spread around the pooled mean."""
+    n = np.array([s.n[i] for s in stats], dtype=np.float64)
+    mean = np.array([s.mean[i] for s in stats])
+    sd = np.array([s.se[i] for s in stats]) * np.sqrt(n)
+    total = float(n.sum())
+    grand = float(n @ mean) / total
+    squares = float(np.sum((n - 1) * sd**2) + n @ (mean - grand) ** 2)
+    return int(total), grand, math.sqrt(squares / (total - 1) / total) if total > 1 else math.inf
+
+
+def choose_runs(stats: Sequence[BinStats], iteration: int, config: EvidenceConfig) -> list[Run]:
+    """One pattern's bins (sorted by band): the runs of adjacent bands to give a new class.
+
+    A run's pooled lower bound (mean − z·SE) must be above 0, and each of its bins needs ``min_samples``
+    samples of the class; among such sets of disjoint runs, the one with the largest estimated gain
+    (Σ mean · n) is taken (dynamic programming over the bands). ``max_run_bands`` 1 decides bin by bin."""
+    best: list[tuple[float, list[Run]]] = [(0.0, [])]
+    for j in range(1, len(stats) + 1):
+        choice = best[j - 1]  # the j-th bin keeps π_k's class
+        for i in range(j - 1, max(j - config.max_run_bands, 0) - 1, -1):
+            part = stats[i:j]
+            if part[-1].bin[1] - part[0].bin[1] != j - 1 - i:
+                break  # a band in between was never sampled
+            for c, cls in enumerate(CANDIDATES):
+                if any(s.n[c] < config.min_samples for s in part):
+                    continue
+                n, mean, se = pooled(part, c)
+                if mean - config.confidence_z * se > 0 and best[i][0] + mean * n > choice[0]:
+                    run = Run(iteration, part[0].bin[0], (part[0].bin[1], part[-1].bin[1]), cls, n, mean, se)
+                    choice = (best[i][0] + mean * n, [*best[i][1], run])
+        best.append(choice)
+    return best[-1][1]
+
+
 def bin_stats(samples: Sequence[Sample], iteration: int, config: EvidenceConfig) -> list[BinStats]:
     """Per bin: each candidate's paired advantage (mean, standard error) and the class π_{k+1} takes."""
+    return decide(samples, iteration, config)[0]
+
+
+def decide(samples: Sequence[Sample], iteration: int, config: EvidenceConfig) -> tuple[list[BinStats], list[Run]]:
+    """Every sampled bin's statistics and π_{k+1}'s class there, and the runs that gave those classes."""
     by_bin: dict[Bin, list[Sample]] = {}
     for s in samples:
         by_bin.setdefault(s.bin, []).append(s)
-    stats = []
-    for b in sorted(by_bin):
-        group = by_bin[b]
-        base = group[0].base
-        returns = np.array([s.returns for s in group])
-        diffs = returns - returns[:, [candidate_index(base)]]
-        n = np.sum(np.isfinite(diffs), axis=0)
-        mean = np.array([np.nanmean(d) if k else math.nan for d, k in zip(diffs.T, n, strict=True)])
-        sd = np.array([np.nanstd(d, ddof=1) if k > 1 else math.inf for d, k in zip(diffs.T, n, strict=True)])
-        se = sd / np.sqrt(np.maximum(n, 1))
-        lower = np.where(n >= config.min_samples, mean - config.confidence_z * se, -math.inf)
-        best = int(np.argmax(lower))
-        decision = CANDIDATES[best] if lower[best] > 0 else base
-        stats.append(BinStats(iteration, b, base, tuple(int(k) for k in n), tuple(float(x) for x in mean),
-                              tuple(float(x) for x in se), decision))  # fmt: skip
-    return stats
+    stats = [_band_stats(by_bin[b], iteration, b) for b in sorted(by_bin)]
+    runs = [run for pattern in sorted({b[0] for b in by_bin})
+            for run in choose_runs([s for s in stats if s.bin[0] == pattern], iteration, config)]  # fmt: skip
+    new = {(r.pattern, band): r.decision for r in runs for band in range(r.bands[0], r.bands[1] + 1)}
+    return [replace(s, decision=new.get(s.bin, s.base)) for s in stats], runs
 
 
 def racing(samples: Sequence[Sample], config: EvidenceConfig) -> tuple[frozenset[Bin], dict[Bin, frozenset[int]]]:
     """Bins at ``bin_cap`` and, per bin, the candidates significantly worse than π_k's class there."""
-    stats = bin_stats(samples, 0, config)
+    by_bin: dict[Bin, list[Sample]] = {}
+    for sample in samples:
+        by_bin.setdefault(sample.bin, []).append(sample)
+    stats = [_band_stats(group, 0, b) for b, group in by_bin.items()]
     closed = frozenset(s.bin for s in stats if s.n[candidate_index(s.base)] >= config.bin_cap)  # π_k's: every sample
     upper = {s.bin: np.asarray(s.mean) + config.confidence_z * np.asarray(s.se) for s in stats}
     dropped = {s.bin: frozenset(i for i, u in enumerate(upper[s.bin]) if s.n[i] >= config.min_samples and u < 0)
@@ -256,6 +326,7 @@ class EvidenceResult:
     stats: list[BinStats]
     history: list[EpisodeRecord]
     samples: int
+    runs: list[Run] = field(default_factory=list)
 
 
 def _map(jobs: list[EpisodeJob], workers: int) -> list[tuple[EpisodeRecord, list[Sample]]]:
@@ -269,7 +340,7 @@ def train(config: EvidenceConfig, seed: int, patterns: FloatArray, workers: int 
           on_iteration: Callable[[int, list[BinStats]], None] | None = None) -> EvidenceResult:  # fmt: skip
     """Monte Carlo policy iteration from the prior (module docstring); the same for any ``workers``."""
     policy = EvidencePolicy(pattern_classes(patterns))
-    all_stats, history, count = [], [], 0
+    all_stats, all_runs, history, count = [], [], [], 0
     for k in range(config.iterations):
         samples: list[Sample] = []
         first = k * config.episodes
@@ -280,14 +351,15 @@ def train(config: EvidenceConfig, seed: int, patterns: FloatArray, workers: int 
             for record, found in _map(jobs, workers):
                 history.append(record)
                 samples += [s for s in found if s.bin not in closed]
-        stats = bin_stats(samples, k, config)
+        stats, runs = decide(samples, k, config)
         count += len(samples)
         policy = EvidencePolicy(policy.prior_class, {**policy.decisions, **{s.bin: s.decision for s in stats}})
         policy.decisions = {b: c for b, c in policy.decisions.items() if c != policy.prior_class[b[0]]}
         all_stats += stats
+        all_runs += runs
         if on_iteration is not None:
             on_iteration(k, stats)
-    return EvidenceResult(policy, all_stats, history, count)
+    return EvidenceResult(policy, all_stats, history, count, all_runs)
 
 
 # --- π as one ReLU network ------------------------------------------------------------------------
@@ -415,35 +487,38 @@ def prior_patterns(perceptron: DenseReluNetwork | None, config: EvidenceConfig) 
 PATTERN_NAMES: Final = {4: "L", 2: "F", 1: "R", 6: "L+F", 5: "L+R", 3: "F+R", 7: "L+F+R"}
 
 
-def bin_label(b: Bin, config: EvidenceConfig) -> str:
-    low, high = _band_edges(b[1], config)
-    return f"{PATTERN_NAMES[b[0]]} blocked, nearest {low:g}–{high:g} cm"
+def run_label(run: Run, config: EvidenceConfig) -> str:
+    low, high = _band_edges(run.bands[0], config)[0], _band_edges(run.bands[1], config)[1]
+    return f"{PATTERN_NAMES[run.pattern]} blocked, nearest {low:g}–{high:g} cm"
 
 
 def evidence_markdown(result: EvidenceResult, config: EvidenceConfig) -> str:
-    """The bins where the evidence overruled π_k, each candidate's paired advantage, and the final policy."""
+    """The runs of bins where the evidence overruled π_k, their pooled paired advantage, and the final policy."""
     z = config.confidence_z
     lines = [
         f"PQLF's evidence: {config.iterations} iterations × {config.episodes} training episodes, "
-        f"{result.samples} sampled states, a class overruled where its paired advantage's lower bound "
-        f"(mean − {z:g}·SE, ≥ {config.min_samples} samples) is above 0.",
+        f"{result.samples} sampled states; a class replaces π_k's over a run of adjacent bins (up to "
+        f"{config.max_run_bands} {config.band_cm}-cm bands) where its pooled paired advantage's lower bound "
+        f"(mean − {z:g}·SE, ≥ {config.min_samples} samples in each bin) is above 0.",
         "",
-        "| iteration | bin | n | π_k's class | new class | advantage (mean ± SE) |",
+        "| iteration | bins | n | π_k's class | new class | advantage (mean ± SE) |",
         "|---|---|---|---|---|---|",
     ]
-    for s in result.stats:
-        if s.decision != s.base:
-            i = candidate_index(s.decision)
-            lines.append(
-                f"| {s.iteration} | {bin_label(s.bin, config)} | {s.n[i]} | {STEERING_TABLE[s.base].name} | "
-                f"{STEERING_TABLE[s.decision].name} | {s.mean[i]:+.3f} ± {s.se[i]:.3f} |"
-            )
+    for run in result.runs:
+        bases = {s.base for s in result.stats if s.iteration == run.iteration and s.bin[0] == run.pattern
+                 and run.bands[0] <= s.bin[1] <= run.bands[1]}  # fmt: skip
+        lines.append(
+            f"| {run.iteration} | {run_label(run, config)} | {run.n} | "
+            f"{' / '.join(STEERING_TABLE[c].name for c in sorted(bases))} | "
+            f"{STEERING_TABLE[run.decision].name} | {run.mean:+.3f} ± {run.se:.3f} |"
+        )
     lines += [
         "",
         "Shipped policy: the perceptron's class except in "
         + (
             ", ".join(
-                f"{bin_label(b, config)} → {STEERING_TABLE[c].name}" for b, c in sorted(result.policy.decisions.items())
+                f"{PATTERN_NAMES[p]} blocked, nearest {low:g}–{high:g} cm → {STEERING_TABLE[c].name}"
+                for p, low, high, c in decision_runs(result.policy.decisions, config)
             )
             or "no bin"
         )
@@ -462,6 +537,6 @@ def write_result(result: EvidenceResult, config: EvidenceConfig, seed: int, patt
     to_network(result.policy, patterns, config, seed).save(out / "model.json")
     bins = [{**asdict(s), "mean": _finite(s.mean), "se": _finite(s.se)} for s in result.stats]
     write_json_atomic(out / "evidence.json", {"seed": seed, "config": asdict(config), "samples": result.samples,
-                                              "bins": bins})  # fmt: skip
+                                              "bins": bins, "runs": [asdict(r) for r in result.runs]})  # fmt: skip
     write_text_atomic(out / "evidence.md", evidence_markdown(result, config))
     write_curves(result.history, out, "PQLF (evidence)")

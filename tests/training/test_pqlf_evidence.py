@@ -5,7 +5,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
-from dataclasses import replace
+from dataclasses import asdict, replace
 
 import numpy as np
 import pytest
@@ -126,14 +126,15 @@ def test_result_files_say_what_was_overruled(tmp_path):
     samples = [
         replace(s, returns=(*s.returns[:-1], math.nan)) for s in _samples((4, 6), LEFT, CORRIDOR, 0.05, 0.02, 40)
     ]
-    stats = pe.bin_stats(samples, 0, CONFIG)  # the 180° turn never rolled out: no mean, no error (not NaN in JSON)
-    result = pe.EvidenceResult(policy({(4, 6): CORRIDOR}), stats, [], 40)
+    stats, runs = pe.decide(samples, 0, CONFIG)  # the 180° turn never rolled out: no mean, no error (not NaN in JSON)
+    result = pe.EvidenceResult(policy({(4, 6): CORRIDOR}), stats, [], 40, runs)
     pe.write_result(result, CONFIG, 0, pe.table_patterns(), tmp_path)
     text = (tmp_path / "evidence.md").read_text()
     assert "L blocked, nearest 12–14 cm" in text and "| LEFT | CORRIDOR |" in text
     stored = json.loads((tmp_path / "evidence.json").read_text())
     assert stored["bins"][0]["decision"] == CORRIDOR and stored["samples"] == 40
     assert stored["bins"][0]["mean"][-1] is None and stored["bins"][0]["n"][-1] == 0
+    assert stored["runs"] == [{**asdict(runs[0]), "bands": [6, 6]}] and runs[0].decision == CORRIDOR
     assert CLEAR_CLASS not in [d[2] for d in json.loads((tmp_path / "model.json").read_text())["metadata"]["decisions"]]
 
 
@@ -143,3 +144,42 @@ def test_a_manoeuvre_no_better_than_the_prior_does_not_overrule_it():
     samples = [replace(s, returns=(s.returns[pe.candidate_index(LEFT)], *s.returns[1:]))
                for s in _samples((4, 6), LEFT, CORRIDOR, 0.05, 0.5, 40)]  # fmt: skip
     assert [s.decision for s in pe.bin_stats(samples, 0, CONFIG)] == [LEFT]
+
+
+def test_pooled_statistics_are_those_of_the_bins_samples_together():
+    samples = _samples((4, 6), LEFT, CORRIDOR, 0.05, 0.3, 15) + _samples((4, 7), LEFT, CORRIDOR, 0.2, 0.1, 25)
+    stats = pe.bin_stats(samples, 0, CONFIG)
+    c = pe.candidate_index(CORRIDOR)
+    diffs = [s.returns[c] - s.returns[pe.candidate_index(LEFT)] for s in samples]
+    n, mean, se = pe.pooled(stats, c)
+    assert n == 40 and mean == pytest.approx(np.mean(diffs))
+    assert se == pytest.approx(np.std(diffs, ddof=1) / math.sqrt(40))
+
+
+def _bands(gains: dict[int, float], noise: float, n: int = 30) -> list[pe.Sample]:
+    """Bins of the left side where driving on gains exactly ``gain`` on average, ± ``noise`` alternately."""
+    out = []
+    for band, gain in gains.items():
+        for k in range(n):
+            returns = [-0.5] * len(pe.CANDIDATES)
+            returns[pe.candidate_index(CORRIDOR)] += gain + noise * (-1) ** k
+            out.append(pe.Sample((4, band), LEFT, tuple(returns)))
+    return out
+
+
+def test_adjacent_bins_too_noisy_alone_are_decided_together():
+    """Each bin: 0.05 ± 0.037 (lower bound −0.024); the three pooled: 0.05 ± 0.021 (+0.008)."""
+    samples = _bands({4: 0.05, 5: 0.05, 6: 0.05}, noise=0.2)
+    alone = pe.decide(samples, 0, replace(CONFIG, max_run_bands=1))
+    assert [s.decision for s in alone[0]] == [LEFT] * 3 and alone[1] == []
+    stats, runs = pe.decide(samples, 0, CONFIG)
+    assert [s.decision for s in stats] == [CORRIDOR] * 3
+    assert [(r.pattern, r.bands, r.decision, r.n) for r in runs] == [(4, (4, 6), CORRIDOR, 90)]
+
+
+def test_a_losing_bin_splits_a_run_and_an_unsampled_band_ends_it():
+    stats, runs = pe.decide(_bands({4: 0.1, 5: -0.2, 6: 0.1}, noise=0.02), 0, CONFIG)
+    assert [s.decision for s in stats] == [CORRIDOR, LEFT, CORRIDOR]
+    assert [r.bands for r in runs] == [(4, 4), (6, 6)]
+    stats, runs = pe.decide(_bands({4: 0.05, 6: 0.05}, noise=0.2), 0, CONFIG)
+    assert [s.decision for s in stats] == [LEFT, LEFT] and runs == []  # not one run: band 5 has no evidence
