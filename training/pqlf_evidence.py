@@ -6,11 +6,8 @@ in return, the prior's margin, and one-step TD compares manoeuvres across differ
 manoeuvres are compared on the *same* future (common random numbers), and the prior decides wherever that
 comparison is not significant: a learned, state-dependent confidence instead of one fixed margin.
 
-Q-function: tabular over *bins* — the (L, F, R) blocked pattern, which sonar reads the nearest range and
-that range's band (``band_cm`` wide) — like the paper's Q-learning over bucketed sonar states. Where two or
-three sonars are blocked the nearest one matters: a corridor closing on the left wants another turn than
-one closing on the right (before the split, every collision on the development seeds was such a corridor,
-driven straight through). Every blocked tick is in
+Q-function: tabular over *bins* — the (L, F, R) blocked pattern and the band (``band_cm`` wide) of the
+nearest blocked range — like the paper's Q-learning over bucketed sonar states. Every blocked tick is in
 one bin; clear ticks are goal seeking whatever is chosen (``controller.goal.arbitrate``).
 
 Learning is Monte Carlo policy iteration (Sutton & Barto 2018, ch. 5; options and their interruption,
@@ -42,7 +39,6 @@ from __future__ import annotations
 
 import copy
 import math
-from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
@@ -62,9 +58,8 @@ from training.qlearning import episode_seed
 from training.rl_common import EpisodeRecord, episode_options, make_env, write_curves
 
 FloatArray = NDArray[np.float64]
-Bin = tuple[int, int, int]
-"""(blocked pattern L·4 + F·2 + R, the sonar of the nearest range (0 L, 1 F, 2 R; a tie goes to the first),
-band of that range). The sonar tells a corridor closing on the left from one closing on the right."""
+Bin = tuple[int, int]
+"""(blocked pattern L·4 + F·2 + R, band of the nearest blocked range)."""
 
 CANDIDATES: Final = tuple(
     row.class_id
@@ -93,11 +88,6 @@ class EvidenceConfig:
     sample_probability: float = 0.03
     near_boost: float = 3.0
     near_boost_cm: float = 14.0
-    sparse_probability: float = 0.0
-    """From an iteration's second round on, the sampling probability in a bin with fewer than ``min_samples``
-    samples so far (rarely visited: where the prior seldom drives); 0: off."""
-    sample_spacing: int = 10
-    """Ticks between two samples of one bin in an episode (consecutive ticks are nearly one state)."""
     horizon: int = 100
     """Ticks of each rollout, the hold included (10 s; what lies beyond is left out of every copy alike).
     200 with ``bin_cap`` 80, 120 with 60 and 100 with 40 scored 262 / 263 / 261 of 270 on development seeds
@@ -128,10 +118,9 @@ def bin_of(left: float, front: float, right: float, config: EvidenceConfig) -> B
     blocked = [r < t for r in ranges]
     if not any(blocked):
         return None
-    nearest = min(ranges)  # a clear sonar reads at least the threshold, more than any blocked one
+    nearest = min(r for r, b in zip(ranges, blocked, strict=True) if b)
     bands = math.ceil(t / config.band_cm)
-    band = min(max(int(nearest // config.band_cm), 0), bands - 1)
-    return 4 * blocked[0] + 2 * blocked[1] + blocked[2], ranges.index(nearest), band
+    return 4 * blocked[0] + 2 * blocked[1] + blocked[2], min(max(int(nearest // config.band_cm), 0), bands - 1)
 
 
 @dataclass
@@ -192,8 +181,6 @@ class EpisodeJob:
     """Bins not sampled any more (at ``bin_cap``)."""
     dropped: dict[Bin, frozenset[int]]
     """Candidates (indices) not rolled out any more, per bin."""
-    dense: frozenset[Bin] | None = None
-    """Bins with ``min_samples`` samples (None in an iteration's first round: none is known to be rare yet)."""
 
 
 def run_episode(job: EpisodeJob) -> tuple[EpisodeRecord, list[Sample]]:
@@ -204,16 +191,11 @@ def run_episode(job: EpisodeJob) -> tuple[EpisodeRecord, list[Sample]]:
     obs32, info = env.reset(seed=episode_seed(job.seed, job.episode),
                             options=episode_options(job.episode, config.configuration))  # fmt: skip
     obs, samples, total, steps = obs32.astype(np.float64), [], 0.0, 0
-    last: dict[Bin, int] = {}
     while True:
         b = bin_of(float(obs[0]), float(obs[1]), float(obs[2]), config)
-        if (b is not None and b not in job.closed and not env.stopping
-                and steps >= last.get(b, -config.sample_spacing) + config.sample_spacing):  # fmt: skip
-            p = config.sample_probability * (config.near_boost if min(obs[:3]) < config.near_boost_cm else 1.0)
-            if job.dense is not None and b not in job.dense:
-                p = max(p, config.sparse_probability)
-            if rng.random() < p:
-                last[b] = steps
+        if b is not None and b not in job.closed and not env.stopping:
+            near = min(obs[:3]) < config.near_boost_cm
+            if rng.random() < config.sample_probability * (config.near_boost if near else 1.0):
                 base, skip = policy.base(b), job.dropped.get(b, frozenset())
                 returns = tuple(math.nan if (i in skip and i != candidate_index(base))
                                 else rollout(copy.deepcopy(env), obs.copy(), c, policy, config)
@@ -250,7 +232,6 @@ class Run:
 
     iteration: int
     pattern: int
-    sonar: int
     bands: tuple[int, int]
     """First and last band (inclusive)."""
     decision: int
@@ -286,7 +267,7 @@ def pooled(stats: Sequence[BinStats], i: int) -> tuple[int, float, float]:
 
 
 def choose_runs(stats: Sequence[BinStats], iteration: int, config: EvidenceConfig) -> list[Run]:
-    """One (pattern, nearest sonar)'s bins (sorted by band): the runs of adjacent bands to give a new class.
+    """One pattern's bins (sorted by band): the runs of adjacent bands to give a new class.
 
     A run's pooled lower bound (mean − z·SE) must be above 0, and each of its bins needs ``min_samples``
     samples of the class; among such sets of disjoint runs, the one with the largest estimated gain
@@ -296,15 +277,14 @@ def choose_runs(stats: Sequence[BinStats], iteration: int, config: EvidenceConfi
         choice = best[j - 1]  # the j-th bin keeps π_k's class
         for i in range(j - 1, max(j - config.max_run_bands, 0) - 1, -1):
             part = stats[i:j]
-            if part[-1].bin[2] - part[0].bin[2] != j - 1 - i:
+            if part[-1].bin[1] - part[0].bin[1] != j - 1 - i:
                 break  # a band in between was never sampled
             for c, cls in enumerate(CANDIDATES):
                 if any(s.n[c] < config.min_samples for s in part):
                     continue
                 n, mean, se = pooled(part, c)
                 if mean - config.confidence_z * se > 0 and best[i][0] + mean * n > choice[0]:
-                    first, last = part[0].bin, part[-1].bin
-                    run = Run(iteration, first[0], first[1], (first[2], last[2]), cls, n, mean, se)
+                    run = Run(iteration, part[0].bin[0], (part[0].bin[1], part[-1].bin[1]), cls, n, mean, se)
                     choice = (best[i][0] + mean * n, [*best[i][1], run])
         best.append(choice)
     return best[-1][1]
@@ -321,9 +301,9 @@ def decide(samples: Sequence[Sample], iteration: int, config: EvidenceConfig) ->
     for s in samples:
         by_bin.setdefault(s.bin, []).append(s)
     stats = [_band_stats(by_bin[b], iteration, b) for b in sorted(by_bin)]
-    runs = [run for key in sorted({b[:2] for b in by_bin})
-            for run in choose_runs([s for s in stats if s.bin[:2] == key], iteration, config)]  # fmt: skip
-    new = {(r.pattern, r.sonar, band): r.decision for r in runs for band in range(r.bands[0], r.bands[1] + 1)}
+    runs = [run for pattern in sorted({b[0] for b in by_bin})
+            for run in choose_runs([s for s in stats if s.bin[0] == pattern], iteration, config)]  # fmt: skip
+    new = {(r.pattern, band): r.decision for r in runs for band in range(r.bands[0], r.bands[1] + 1)}
     return [replace(s, decision=new.get(s.bin, s.base)) for s in stats], runs
 
 
@@ -366,10 +346,8 @@ def train(config: EvidenceConfig, seed: int, patterns: FloatArray, workers: int 
         first = k * config.episodes
         for start in range(first, first + config.episodes, config.round_episodes):
             closed, dropped = racing(samples, config)
-            counts = Counter(s.bin for s in samples)
-            dense = frozenset(b for b, n in counts.items() if n >= config.min_samples) if start > first else None
             end = min(start + config.round_episodes, first + config.episodes)
-            jobs = [EpisodeJob(seed, e, config, policy, closed, dropped, dense) for e in range(start, end)]
+            jobs = [EpisodeJob(seed, e, config, policy, closed, dropped) for e in range(start, end)]
             for record, found in _map(jobs, workers):
                 history.append(record)
                 samples += [s for s in found if s.bin not in closed]
@@ -393,85 +371,79 @@ def _band_edges(j: int, config: EvidenceConfig) -> tuple[float, float]:
     return float(j * config.band_cm), upper
 
 
-def decision_runs(decisions: dict[Bin, int], config: EvidenceConfig) -> list[tuple[int, int, float, float, int]]:
-    """Adjacent bands of one (pattern, sonar) with one class, merged: (pattern, sonar, low cm, high cm, class)."""
-    runs: list[tuple[int, int, float, float, int]] = []
-    for (pattern, sonar, band), c in sorted(decisions.items()):
+def decision_runs(decisions: dict[Bin, int], config: EvidenceConfig) -> list[tuple[int, float, float, int]]:
+    """Adjacent bands of one pattern with one class, merged: (pattern, low cm, high cm, class) — fewer units."""
+    runs: list[tuple[int, float, float, int]] = []
+    for (pattern, band), c in sorted(decisions.items()):
         low, high = _band_edges(band, config)
-        if runs and runs[-1][:2] == (pattern, sonar) and runs[-1][4] == c and runs[-1][3] == low:
-            runs[-1] = (pattern, sonar, runs[-1][2], high, c)
+        if runs and runs[-1][0] == pattern and runs[-1][3] == c and runs[-1][2] == low:
+            runs[-1] = (pattern, runs[-1][1], high, c)
         else:
-            runs.append((pattern, sonar, low, high, c))
+            runs.append((pattern, low, high, c))
     return runs
 
 
-@dataclass(frozen=True)
-class Below:
-    """[r_sonar < edge]."""
-
-    sonar: int
-    edge: float
-
-
-@dataclass(frozen=True)
-class Nearer:
-    """[r_sonar < r_other]."""
-
-    sonar: int
-    other: int
-
-
-Literal = tuple[Below | Nearer, bool]
-"""An indicator and whether it must hold (True) or fail (False)."""
-
-
-def run_term(pattern: int, sonar: int, low: float, high: float, config: EvidenceConfig) -> list[Literal]:
-    """ "``pattern`` blocked, ``sonar`` the nearest (ties to the first), its range in [low, high)" as literals."""
+def _run_terms(pattern: int, low: float, high: float, config: EvidenceConfig) -> list[list[tuple[int, float, bool]]]:
+    """ "``pattern`` blocked, nearest in [low, high)" as disjoint conjunctions of literals (sonar, edge e,
+    True: r < e / False: r ≥ e): one per blocked sonar that is the nearest (ties go to the first)."""
+    t = config.threshold_cm
     blocked = [bool(pattern >> (2 - k) & 1) for k in range(3)]
-    term: list[Literal] = [(Below(sonar, high), True), (Below(sonar, low), False)]
-    for other in (k for k in range(3) if k != sonar):
-        term.append((Below(other, config.threshold_cm), blocked[other]))
-        if blocked[other]:  # a sonar before ``sonar`` reads more, one after it at least as much
-            term.append((Nearer(sonar, other), True) if other < sonar else (Nearer(other, sonar), False))
-    return term
+    terms = []
+    for k in (i for i in range(3) if blocked[i]):
+        term = [(k, high, True), (k, low, False)]
+        for other in range(3):
+            if other == k:
+                continue
+            if not blocked[other]:
+                term.append((other, t, False))
+            else:
+                term += [(other, t, True), (other, high if other < k else low, False)]
+        if _possible(term):
+            terms.append(term)
+    return terms
+
+
+def _possible(term: list[tuple[int, float, bool]]) -> bool:
+    """Whether some reading satisfies every literal (each sonar's interval [max ≥-edge, min <-edge) non-empty)."""
+    for k in range(3):
+        low = max([e for s, e, below in term if s == k and not below], default=-math.inf)
+        high = min([e for s, e, below in term if s == k and below], default=math.inf)
+        if low >= high:
+            return False
+    return True
 
 
 def to_network(policy: EvidencePolicy, patterns: FloatArray, config: EvidenceConfig, seed: int) -> DenseReluNetwork:
     """π as a two-hidden-layer ReLU network, exact on whole-cm readings.
 
-    Layer 1: per sonar and edge e, ``relu(e − r)`` and ``relu(e − 1 − r)``, whose difference is [r < e]; per
-    compared pair, ``relu(r_o − r_s)`` and ``relu(r_o − r_s − 1)``, whose difference is [r_s < r_o].
-    Layer 2: the three blocked indicators, then one unit per run of overruled bins
+    Layer 1: per sonar and edge e, ``relu(e − r)`` and ``relu(e − 1 − r)``; their difference is [r < e].
+    Layer 2: the three blocked indicators, then one unit per conjunction of a run of overruled bins
     (``relu(2·(Σ literals − count) + 1)``: 1 when every literal holds, else 0, with room for rounding).
     Output: the prior's Q-values (margin ``prior_margin`` per differing sonar) plus, in an overruled bin,
     its class lifted to one margin above the prior's class.
     """
     t, m = config.threshold_cm, config.prior_margin
-    conjunctions = [(pattern, c, run_term(pattern, sonar, low, high, config))
-                    for pattern, sonar, low, high, c in decision_runs(policy.decisions, config)]  # fmt: skip
-    found = {ind for _, _, term in conjunctions for ind, _ in term} | {Below(k, t) for k in range(3)}
-    units = sorted((u for u in found if not isinstance(u, Below) or u.edge > 0), key=repr)
+    conjunctions = [(pattern, c, term) for pattern, low, high, c in decision_runs(policy.decisions, config)
+                    for term in _run_terms(pattern, low, high, config)]  # fmt: skip
+    edges = sorted({(k, t) for k in range(3)} | {(lit[0], lit[1]) for _, _, term in conjunctions for lit in term})
+    edges = [(k, e) for k, e in edges if e > 0]
     centre, half = (INPUT_HIGH[0] + INPUT_LOW[0]) / 2, (INPUT_HIGH[0] - INPUT_LOW[0]) / 2
-    w1, b1 = np.zeros((2 * len(units), 5)), np.zeros(2 * len(units))
-    for i, u in enumerate(units):
-        if isinstance(u, Below):  # e − r, with r = centre + half · x
-            w1[2 * i, u.sonar] = w1[2 * i + 1, u.sonar] = -half
-            b1[2 * i], b1[2 * i + 1] = u.edge - centre, u.edge - 1.0 - centre
-        else:  # r_other − r_sonar
-            w1[2 * i : 2 * i + 2, u.other], w1[2 * i : 2 * i + 2, u.sonar] = half, -half
-            b1[2 * i], b1[2 * i + 1] = 0.0, -1.0
-    column = {u: i for i, u in enumerate(units)}
+    w1, b1 = np.zeros((2 * len(edges), 5)), np.zeros(2 * len(edges))
+    for i, (k, e) in enumerate(edges):
+        w1[2 * i, k] = w1[2 * i + 1, k] = -half  # r = centre + half · u
+        b1[2 * i], b1[2 * i + 1] = e - centre, e - 1.0 - centre
+    column = {edge: i for i, edge in enumerate(edges)}
 
-    def literal(indicator: Below | Nearer, holds: bool) -> tuple[FloatArray, float]:
-        """The indicator (holds) or its negation as layer-1 weights and a constant ([r < e ≤ 0] is 0)."""
-        w = np.zeros(2 * len(units))
-        if indicator in column:
-            w[2 * column[indicator]], w[2 * column[indicator] + 1] = 1.0, -1.0
-        return (w, 0.0) if holds else (-w, 1.0)
+    def literal(k: int, e: float, below: bool) -> tuple[FloatArray, float]:
+        """[r_k < e] (below) or [r_k ≥ e] as layer-1 weights and a constant."""
+        w = np.zeros(2 * len(edges))
+        if e > 0:
+            w[2 * column[(k, e)]], w[2 * column[(k, e)] + 1] = 1.0, -1.0
+        return (w, 0.0) if below else (-w, 1.0)
 
     rows, biases = [], []
     for k in range(3):
-        w, c = literal(Below(k, t), True)
+        w, c = literal(k, t, True)
         rows.append(w)
         biases.append(c)
     for _, _, term in conjunctions:
@@ -484,10 +456,10 @@ def to_network(policy: EvidencePolicy, patterns: FloatArray, config: EvidenceCon
     prior_w, prior_b = prior_w - prior_w.mean(axis=0), prior_b - prior_b.mean()
     w3 = np.zeros((NUM_CLASSES, len(rows)))
     w3[:, :3] = prior_w
-    for j, (pattern, c, _) in enumerate(conjunctions):
+    for u, (pattern, c, _) in enumerate(conjunctions):
         bits = np.array([pattern >> 2 & 1, pattern >> 1 & 1, pattern & 1], dtype=np.float64)
         q = prior_w @ bits + prior_b
-        w3[c, 3 + j] = q[policy.prior_class[pattern]] - q[c] + m
+        w3[c, 3 + u] = q[policy.prior_class[pattern]] - q[c] + m
     return DenseReluNetwork(
         input_low=np.asarray(INPUT_LOW),
         input_high=np.asarray(INPUT_HIGH),
@@ -500,7 +472,7 @@ def to_network(policy: EvidencePolicy, patterns: FloatArray, config: EvidenceCon
             "learner": "evidence",
             "seed": seed,
             "config": asdict(config),
-            "decisions": [[*b, c] for b, c in sorted(policy.decisions.items())],
+            "decisions": [[b[0], b[1], c] for b, c in sorted(policy.decisions.items())],
         },
     )
 
@@ -515,18 +487,9 @@ def prior_patterns(perceptron: DenseReluNetwork | None, config: EvidenceConfig) 
 PATTERN_NAMES: Final = {4: "L", 2: "F", 1: "R", 6: "L+F", 5: "L+R", 3: "F+R", 7: "L+F+R"}
 
 
-SONAR_NAMES: Final = ("L", "F", "R")
-
-
-def label(pattern: int, sonar: int, low: float, high: float) -> str:
-    """E.g. "L+R blocked, R nearest at 4–6 cm" (the sonar is named only where two or three are blocked)."""
-    which = f"{SONAR_NAMES[sonar]} nearest at" if bin(pattern).count("1") > 1 else "nearest"
-    return f"{PATTERN_NAMES[pattern]} blocked, {which} {low:g}–{high:g} cm"
-
-
 def run_label(run: Run, config: EvidenceConfig) -> str:
     low, high = _band_edges(run.bands[0], config)[0], _band_edges(run.bands[1], config)[1]
-    return label(run.pattern, run.sonar, low, high)
+    return f"{PATTERN_NAMES[run.pattern]} blocked, nearest {low:g}–{high:g} cm"
 
 
 def evidence_markdown(result: EvidenceResult, config: EvidenceConfig) -> str:
@@ -542,8 +505,8 @@ def evidence_markdown(result: EvidenceResult, config: EvidenceConfig) -> str:
         "|---|---|---|---|---|---|",
     ]
     for run in result.runs:
-        bases = {s.base for s in result.stats if s.iteration == run.iteration and s.bin[:2] == (run.pattern, run.sonar)
-                 and run.bands[0] <= s.bin[2] <= run.bands[1]}  # fmt: skip
+        bases = {s.base for s in result.stats if s.iteration == run.iteration and s.bin[0] == run.pattern
+                 and run.bands[0] <= s.bin[1] <= run.bands[1]}  # fmt: skip
         lines.append(
             f"| {run.iteration} | {run_label(run, config)} | {run.n} | "
             f"{' / '.join(STEERING_TABLE[c].name for c in sorted(bases))} | "
@@ -554,8 +517,8 @@ def evidence_markdown(result: EvidenceResult, config: EvidenceConfig) -> str:
         "Shipped policy: the perceptron's class except in "
         + (
             ", ".join(
-                f"{label(p, sonar, low, high)} → {STEERING_TABLE[c].name}"
-                for p, sonar, low, high, c in decision_runs(result.policy.decisions, config)
+                f"{PATTERN_NAMES[p]} blocked, nearest {low:g}–{high:g} cm → {STEERING_TABLE[c].name}"
+                for p, low, high, c in decision_runs(result.policy.decisions, config)
             )
             or "no bin"
         )

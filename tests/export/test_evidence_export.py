@@ -17,8 +17,7 @@ from tests.export.test_pqlf_export import FLASH_BUDGET, RAM_BUDGET, export_q_net
 from training import pqlf_evidence as pe
 
 CONFIG = pe.EvidenceConfig()
-DECISIONS = {(1, 2, b): 2 for b in range(3, 10)} | {(4, 0, 4): 2, (4, 0, 7): 2, (5, 0, 6): 5, (5, 2, 6): 4,
-                                                   (3, 2, 5): 5, (7, 1, 5): 1, (2, 1, 9): 6}  # fmt: skip
+DECISIONS = {(1, b): 2 for b in range(3, 10)} | {(4, 4): 2, (4, 7): 2, (5, 6): 5, (3, 5): 5, (7, 5): 1, (2, 9): 6}
 """A policy of the kind training finds: drive on beside one side, a few multi-sonar bins."""
 
 

@@ -25,12 +25,10 @@ def policy(decisions: dict[pe.Bin, int]) -> pe.EvidencePolicy:
 
 def test_bins_are_the_blocked_pattern_and_the_nearest_blocked_band():
     assert pe.bin_of(30, 40, 20, CONFIG) is None  # 20 cm is clear (blocked is < 20)
-    assert pe.bin_of(7, 40, 99, CONFIG) == (4, 0, 3)
-    assert pe.bin_of(30, 40, 19, CONFIG) == (1, 2, 9)
-    assert pe.bin_of(12, 3, 15, CONFIG) == (7, 1, 1)  # nearest of the three: the front
-    assert pe.bin_of(9, 40, 8, CONFIG) == (5, 2, 4) and pe.bin_of(8, 40, 9, CONFIG) == (5, 0, 4)  # which side
-    assert pe.bin_of(8, 40, 8, CONFIG) == (5, 0, 4)  # a tie goes to the first sonar
-    assert pe.bin_of(0, 99, 99, CONFIG) == (4, 0, 0)
+    assert pe.bin_of(7, 40, 99, CONFIG) == (4, 3)
+    assert pe.bin_of(30, 40, 19, CONFIG) == (1, 9)
+    assert pe.bin_of(12, 3, 15, CONFIG) == (7, 1)  # nearest of the three
+    assert pe.bin_of(0, 99, 99, CONFIG) == (4, 0)
 
 
 def test_the_prior_policy_is_the_perceptrons_class_of_each_pattern():
@@ -44,9 +42,8 @@ def test_the_prior_policy_is_the_perceptrons_class_of_each_pattern():
     "decisions",
     [
         {},
-        {(4, 0, 4): CORRIDOR, (4, 0, 9): CORRIDOR, (1, 2, 5): CORRIDOR},
-        {(5, 0, 6): RIGHT, (5, 2, 6): LEFT, (5, 2, 1): FRONT, (3, 1, 0): FRONT, (3, 2, 3): RIGHT, (7, 0, 5): LEFT,
-         (7, 1, 5): RIGHT, (7, 2, 9): RIGHT, (6, 0, 2): CORRIDOR, (6, 1, 2): LEFT, (2, 1, 9): LEFT_FRONT},
+        {(4, 4): CORRIDOR, (4, 9): CORRIDOR, (1, 5): CORRIDOR},
+        {(5, 6): RIGHT, (3, 0): FRONT, (7, 5): LEFT, (7, 9): RIGHT, (6, 2): CORRIDOR, (2, 9): LEFT_FRONT},
     ],
     ids=["prior", "one-side bins", "multi-sonar bins"],
 )
@@ -55,19 +52,19 @@ def test_network_answers_as_the_policy_on_every_whole_cm_reading(decisions):
     network = pe.to_network(p, pe.table_patterns(), CONFIG, seed=0)
     x = np.array([[*lfr, 0.4, 3.0] for lfr in itertools.product(READINGS, repeat=3)], dtype=np.float64)
     assert np.array_equal(network.predict(x), [p.decide(row, CONFIG) for row in x])
-    assert len(network.layers) == 3 and network.layers[1].n_out == 3 + len(pe.decision_runs(decisions, CONFIG))
+    runs = pe.decision_runs(decisions, CONFIG)
+    assert len(network.layers) == 3 and network.layers[1].n_out == 3 + sum(
+        len(pe._run_terms(p, low, high, CONFIG)) for p, low, high, _ in runs
+    )
 
 
 def test_adjacent_bands_with_one_class_are_one_run():
-    decisions = {(1, 2, 6): CORRIDOR, (1, 2, 7): CORRIDOR, (1, 2, 8): CORRIDOR, (4, 0, 7): CORRIDOR,
-                 (4, 0, 9): CORRIDOR, (4, 0, 8): LEFT, (5, 0, 2): RIGHT, (5, 2, 3): RIGHT}  # fmt: skip
+    decisions = {(1, 6): CORRIDOR, (1, 7): CORRIDOR, (1, 8): CORRIDOR, (4, 7): CORRIDOR, (4, 9): CORRIDOR, (4, 8): LEFT}
     assert pe.decision_runs(decisions, CONFIG) == [
-        (1, 2, 12.0, 18.0, CORRIDOR),
-        (4, 0, 14.0, 16.0, CORRIDOR),
-        (4, 0, 16.0, 18.0, LEFT),
-        (4, 0, 18.0, 20.0, CORRIDOR),
-        (5, 0, 4.0, 6.0, RIGHT),
-        (5, 2, 6.0, 8.0, RIGHT),  # not one run with the left's: another sonar
+        (1, 12.0, 18.0, CORRIDOR),
+        (4, 14.0, 16.0, CORRIDOR),
+        (4, 16.0, 18.0, LEFT),
+        (4, 18.0, 20.0, CORRIDOR),
     ]
 
 
@@ -84,29 +81,29 @@ def _samples(bin_: pe.Bin, base: int, better: int, gain: float, noise: float, n:
 
 
 def test_a_consistent_paired_gain_overrules_the_prior_and_a_noisy_one_does_not():
-    consistent = pe.bin_stats(_samples((4, 0, 6), LEFT, CORRIDOR, 0.05, 0.02, 40), 0, CONFIG)
+    consistent = pe.bin_stats(_samples((4, 6), LEFT, CORRIDOR, 0.05, 0.02, 40), 0, CONFIG)
     assert [s.decision for s in consistent] == [CORRIDOR]
-    noisy = pe.bin_stats(_samples((4, 0, 6), LEFT, CORRIDOR, 0.05, 0.5, 40), 0, CONFIG)
+    noisy = pe.bin_stats(_samples((4, 6), LEFT, CORRIDOR, 0.05, 0.5, 40), 0, CONFIG)
     assert [s.decision for s in noisy] == [LEFT]
-    few = pe.bin_stats(_samples((4, 0, 6), LEFT, CORRIDOR, 0.05, 0.02, CONFIG.min_samples - 1), 0, CONFIG)
+    few = pe.bin_stats(_samples((4, 6), LEFT, CORRIDOR, 0.05, 0.02, CONFIG.min_samples - 1), 0, CONFIG)
     assert [s.decision for s in few] == [LEFT]
 
 
 def test_racing_closes_full_bins_and_drops_significantly_worse_candidates():
-    samples = _samples((1, 2, 8), RIGHT, CORRIDOR, 0.05, 0.02, CONFIG.bin_cap)
-    samples += _samples((4, 0, 8), LEFT, CORRIDOR, 0.05, 0.02, 20)
-    for s in samples[-20:]:  # in (4, 0, 8) turning 90° right is clearly worse than the prior's 45°
+    samples = _samples((1, 8), RIGHT, CORRIDOR, 0.05, 0.02, CONFIG.bin_cap)
+    samples += _samples((4, 8), LEFT, CORRIDOR, 0.05, 0.02, 20)
+    for s in samples[-20:]:  # in (4, 8) turning 90° right is clearly worse than the prior's 45°
         returns = list(s.returns)
         returns[pe.candidate_index(6)] = returns[pe.candidate_index(LEFT)] - 0.3
         samples[samples.index(s)] = replace(s, returns=tuple(returns))
     closed, dropped = pe.racing(samples, CONFIG)
-    assert closed == {(1, 2, 8)}
-    assert pe.candidate_index(6) in dropped[(4, 0, 8)]
-    assert pe.candidate_index(CORRIDOR) not in dropped[(4, 0, 8)] and pe.candidate_index(LEFT) not in dropped[(4, 0, 8)]
+    assert closed == {(1, 8)}
+    assert pe.candidate_index(6) in dropped[(4, 8)]
+    assert pe.candidate_index(CORRIDOR) not in dropped[(4, 8)] and pe.candidate_index(LEFT) not in dropped[(4, 8)]
 
 
 def test_nan_returns_of_dropped_candidates_are_left_out_of_their_statistics():
-    samples = _samples((4, 0, 6), LEFT, CORRIDOR, 0.05, 0.02, 30)
+    samples = _samples((4, 6), LEFT, CORRIDOR, 0.05, 0.02, 30)
     samples = [replace(s, returns=tuple(math.nan if i == 0 else r for i, r in enumerate(s.returns)))
                for s in samples[:10]] + samples[10:]  # fmt: skip
     (stats,) = pe.bin_stats(samples, 0, CONFIG)
@@ -127,10 +124,10 @@ def test_training_is_seeded_and_the_same_for_any_number_of_workers():
 
 def test_result_files_say_what_was_overruled(tmp_path):
     samples = [
-        replace(s, returns=(*s.returns[:-1], math.nan)) for s in _samples((4, 0, 6), LEFT, CORRIDOR, 0.05, 0.02, 40)
+        replace(s, returns=(*s.returns[:-1], math.nan)) for s in _samples((4, 6), LEFT, CORRIDOR, 0.05, 0.02, 40)
     ]
     stats, runs = pe.decide(samples, 0, CONFIG)  # the 180° turn never rolled out: no mean, no error (not NaN in JSON)
-    result = pe.EvidenceResult(policy({(4, 0, 6): CORRIDOR}), stats, [], 40, runs)
+    result = pe.EvidenceResult(policy({(4, 6): CORRIDOR}), stats, [], 40, runs)
     pe.write_result(result, CONFIG, 0, pe.table_patterns(), tmp_path)
     text = (tmp_path / "evidence.md").read_text()
     assert "L blocked, nearest 12–14 cm" in text and "| LEFT | CORRIDOR |" in text
@@ -145,12 +142,12 @@ def test_a_manoeuvre_no_better_than_the_prior_does_not_overrule_it():
     """Overruling needs a lower bound strictly above 0: a manoeuvre whose returns equal the prior's (here the
     90° turn, rolled out first) is a tie, and the prior keeps the bin."""
     samples = [replace(s, returns=(s.returns[pe.candidate_index(LEFT)], *s.returns[1:]))
-               for s in _samples((4, 0, 6), LEFT, CORRIDOR, 0.05, 0.5, 40)]  # fmt: skip
+               for s in _samples((4, 6), LEFT, CORRIDOR, 0.05, 0.5, 40)]  # fmt: skip
     assert [s.decision for s in pe.bin_stats(samples, 0, CONFIG)] == [LEFT]
 
 
 def test_pooled_statistics_are_those_of_the_bins_samples_together():
-    samples = _samples((4, 0, 6), LEFT, CORRIDOR, 0.05, 0.3, 15) + _samples((4, 0, 7), LEFT, CORRIDOR, 0.2, 0.1, 25)
+    samples = _samples((4, 6), LEFT, CORRIDOR, 0.05, 0.3, 15) + _samples((4, 7), LEFT, CORRIDOR, 0.2, 0.1, 25)
     stats = pe.bin_stats(samples, 0, CONFIG)
     c = pe.candidate_index(CORRIDOR)
     diffs = [s.returns[c] - s.returns[pe.candidate_index(LEFT)] for s in samples]
@@ -166,7 +163,7 @@ def _bands(gains: dict[int, float], noise: float, n: int = 30) -> list[pe.Sample
         for k in range(n):
             returns = [-0.5] * len(pe.CANDIDATES)
             returns[pe.candidate_index(CORRIDOR)] += gain + noise * (-1) ** k
-            out.append(pe.Sample((4, 0, band), LEFT, tuple(returns)))
+            out.append(pe.Sample((4, band), LEFT, tuple(returns)))
     return out
 
 
@@ -177,7 +174,7 @@ def test_adjacent_bins_too_noisy_alone_are_decided_together():
     assert [s.decision for s in alone[0]] == [LEFT] * 3 and alone[1] == []
     stats, runs = pe.decide(samples, 0, CONFIG)
     assert [s.decision for s in stats] == [CORRIDOR] * 3
-    assert [(r.pattern, r.sonar, r.bands, r.decision, r.n) for r in runs] == [(4, 0, (4, 6), CORRIDOR, 90)]
+    assert [(r.pattern, r.bands, r.decision, r.n) for r in runs] == [(4, (4, 6), CORRIDOR, 90)]
 
 
 def test_a_losing_bin_splits_a_run_and_an_unsampled_band_ends_it():
