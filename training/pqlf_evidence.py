@@ -496,7 +496,8 @@ def evidence_markdown(result: EvidenceResult, config: EvidenceConfig) -> str:
     """The runs of bins where the evidence overruled π_k, their pooled paired advantage, and the final policy."""
     z = config.confidence_z
     lines = [
-        f"PQLF's evidence: {config.iterations} iterations × {config.episodes} training episodes, "
+        f"PQLF's evidence: {config.iterations} iteration{'s' if config.iterations > 1 else ''} × "
+        f"{config.episodes} training episodes, "
         f"{result.samples} sampled states; a class replaces π_k's over a run of adjacent bins (up to "
         f"{config.max_run_bands} {config.band_cm}-cm bands) where its pooled paired advantage's lower bound "
         f"(mean − {z:g}·SE, ≥ {config.min_samples} samples in each bin) is above 0.",
