@@ -259,21 +259,28 @@ def to_network(params: Params, prior: Params, config: PqlfConfig, seed: int, epi
     b1 = np.concatenate([params[1], prior[1]])
     w2 = np.hstack([params[2], prior[2]])
     b2 = params[3] + prior[3]
-    return DenseReluNetwork(
-        input_low=np.asarray(INPUT_LOW),
-        input_high=np.asarray(INPUT_HIGH),
-        layers=[DenseLayer(w1, b1), DenseLayer(w2, b2)],
-        input_names=list(PQLF_INPUTS),
-        output_names=[row.name for row in STEERING_TABLE],
-        metadata={
-            "kind": "pqlf",
-            "outputs": "q_values",
+    return q_network(
+        [DenseLayer(w1, b1), DenseLayer(w2, b2)],
+        {
             "seed": seed,
             "episodes": episodes,
             "learned_hidden": int(params[0].shape[0]),
             "prior_hidden": int(prior[0].shape[0]),
             "config": asdict(config),
         },
+    )
+
+
+def q_network(layers: list[DenseLayer], metadata: dict[str, Any]) -> DenseReluNetwork:
+    """A PQLF Q-network: the five PQLF inputs in their box, one Q-value per class (what ``python -m export``
+    and the controller's ``fixed`` backend take); ``metadata`` says which learner and how."""
+    return DenseReluNetwork(
+        input_low=np.asarray(INPUT_LOW),
+        input_high=np.asarray(INPUT_HIGH),
+        layers=layers,
+        input_names=list(PQLF_INPUTS),
+        output_names=[row.name for row in STEERING_TABLE],
+        metadata={"kind": "pqlf", "outputs": "q_values", **metadata},
     )
 
 

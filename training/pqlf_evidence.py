@@ -51,9 +51,8 @@ from numpy.typing import NDArray
 from controller.files import write_json_atomic, write_text_atomic
 from controller.goal import table_class
 from controller.mlp import DenseLayer, DenseReluNetwork
-from controller.policies import PQLF_INPUTS
 from controller.steering import CLEAR_CLASS, DEFAULT_THRESHOLD_CM, NUM_CLASSES, STEERING_TABLE
-from training.pqlf import INPUT_HIGH, INPUT_LOW, PqlfConfig, executed, perceptron_patterns, table_patterns
+from training.pqlf import INPUT_HIGH, INPUT_LOW, PqlfConfig, executed, perceptron_patterns, q_network, table_patterns
 from training.qlearning import episode_seed
 from training.rl_common import EpisodeRecord, episode_options, make_env, write_curves
 
@@ -290,6 +289,14 @@ def choose_runs(stats: Sequence[BinStats], iteration: int, config: EvidenceConfi
     return best[-1][1]
 
 
+def sampled_bins(samples: Sequence[Sample], iteration: int) -> list[BinStats]:
+    """Each sampled bin's statistics (in bin order), π_k's class as its decision."""
+    by_bin: dict[Bin, list[Sample]] = {}
+    for s in samples:
+        by_bin.setdefault(s.bin, []).append(s)
+    return [_band_stats(by_bin[b], iteration, b) for b in sorted(by_bin)]
+
+
 def bin_stats(samples: Sequence[Sample], iteration: int, config: EvidenceConfig) -> list[BinStats]:
     """Per bin: each candidate's paired advantage (mean, standard error) and the class π_{k+1} takes."""
     return decide(samples, iteration, config)[0]
@@ -297,11 +304,8 @@ def bin_stats(samples: Sequence[Sample], iteration: int, config: EvidenceConfig)
 
 def decide(samples: Sequence[Sample], iteration: int, config: EvidenceConfig) -> tuple[list[BinStats], list[Run]]:
     """Every sampled bin's statistics and π_{k+1}'s class there, and the runs that gave those classes."""
-    by_bin: dict[Bin, list[Sample]] = {}
-    for s in samples:
-        by_bin.setdefault(s.bin, []).append(s)
-    stats = [_band_stats(by_bin[b], iteration, b) for b in sorted(by_bin)]
-    runs = [run for pattern in sorted({b[0] for b in by_bin})
+    stats = sampled_bins(samples, iteration)
+    runs = [run for pattern in sorted({s.bin[0] for s in stats})
             for run in choose_runs([s for s in stats if s.bin[0] == pattern], iteration, config)]  # fmt: skip
     new = {(r.pattern, band): r.decision for r in runs for band in range(r.bands[0], r.bands[1] + 1)}
     return [replace(s, decision=new.get(s.bin, s.base)) for s in stats], runs
@@ -309,10 +313,7 @@ def decide(samples: Sequence[Sample], iteration: int, config: EvidenceConfig) ->
 
 def racing(samples: Sequence[Sample], config: EvidenceConfig) -> tuple[frozenset[Bin], dict[Bin, frozenset[int]]]:
     """Bins at ``bin_cap`` and, per bin, the candidates significantly worse than π_k's class there."""
-    by_bin: dict[Bin, list[Sample]] = {}
-    for sample in samples:
-        by_bin.setdefault(sample.bin, []).append(sample)
-    stats = [_band_stats(group, 0, b) for b, group in by_bin.items()]
+    stats = sampled_bins(samples, 0)
     closed = frozenset(s.bin for s in stats if s.n[candidate_index(s.base)] >= config.bin_cap)  # π_k's: every sample
     upper = {s.bin: np.asarray(s.mean) + config.confidence_z * np.asarray(s.se) for s in stats}
     dropped = {s.bin: frozenset(i for i, u in enumerate(upper[s.bin]) if s.n[i] >= config.min_samples and u < 0)
@@ -460,15 +461,9 @@ def to_network(policy: EvidencePolicy, patterns: FloatArray, config: EvidenceCon
         bits = np.array([pattern >> 2 & 1, pattern >> 1 & 1, pattern & 1], dtype=np.float64)
         q = prior_w @ bits + prior_b
         w3[c, 3 + u] = q[policy.prior_class[pattern]] - q[c] + m
-    return DenseReluNetwork(
-        input_low=np.asarray(INPUT_LOW),
-        input_high=np.asarray(INPUT_HIGH),
-        layers=[DenseLayer(w1, b1), DenseLayer(w2, b2), DenseLayer(w3, prior_b)],
-        input_names=list(PQLF_INPUTS),
-        output_names=[row.name for row in STEERING_TABLE],
-        metadata={
-            "kind": "pqlf",
-            "outputs": "q_values",
+    return q_network(
+        [DenseLayer(w1, b1), DenseLayer(w2, b2), DenseLayer(w3, prior_b)],
+        {
             "learner": "evidence",
             "seed": seed,
             "config": asdict(config),

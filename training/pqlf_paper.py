@@ -49,8 +49,7 @@ from numpy.typing import NDArray
 
 from controller.files import write_bytes_atomic
 from controller.mlp import DenseLayer, DenseReluNetwork
-from controller.policies import PQLF_INPUTS
-from controller.steering import DEFAULT_THRESHOLD_CM, NUM_CLASSES, STEERING_TABLE
+from controller.steering import DEFAULT_THRESHOLD_CM, NUM_CLASSES
 from training.perceptron import Optimizer
 from training.pqlf import (
     INPUT_HIGH,
@@ -60,6 +59,7 @@ from training.pqlf import (
     condition,
     episode_record,
     executed,
+    q_network,
     q_values,
     run_episodes,
     td_loss_and_grads,
@@ -137,20 +137,9 @@ def initial_params(perceptron: DenseReluNetwork, config: PaperPqlfConfig) -> Par
 
 def to_network(params: Params, config: PaperPqlfConfig, seed: int, episodes: int) -> DenseReluNetwork:
     """The trained Q-network in the model format of the tuned PQLF (``python -m export`` takes it)."""
-    return DenseReluNetwork(
-        input_low=np.asarray(INPUT_LOW),
-        input_high=np.asarray(INPUT_HIGH),
-        layers=[DenseLayer(params[0], params[1]), DenseLayer(params[2], params[3])],
-        input_names=list(PQLF_INPUTS),
-        output_names=[row.name for row in STEERING_TABLE],
-        metadata={
-            "kind": "pqlf",
-            "variant": "paper",
-            "outputs": "q_values",
-            "seed": seed,
-            "episodes": episodes,
-            "config": asdict(config),
-        },
+    return q_network(
+        [DenseLayer(params[0], params[1]), DenseLayer(params[2], params[3])],
+        {"variant": "paper", "seed": seed, "episodes": episodes, "config": asdict(config)},
     )
 
 
