@@ -11,7 +11,14 @@ turns a class into a command.
 * classes 1–7 command the table's angle (``controller.goal.TABLE_ANGLE_DEG``).
   One that turns does so at ``turn_speed_mps`` (0: on the spot; at 0.2 m/s a 90°
   turn would sweep a 0.36 m circle into what the sonars saw at 20 cm); the
-  corridor class (0°) drives on at ``avoid_speed_mps`` (None: ``forward_speed_mps``);
+  corridor class (0°) drives on at ``avoid_speed_mps`` (None: ``forward_speed_mps``),
+  kept centred: its 0° plus ``centring_cdeg_per_cm`` per cm of (right − left), each
+  range counted up to ``centring_range_cm``, at most ``centring_max_cdeg`` either way —
+  away from the nearer wall, proportionally
+  (the table's 0° when both sides are equal, or with a gain of 0, the paper's literal
+  straight on). Without it the robot drives on along a corridor it entered at an angle
+  until one side closes to contact: every collision of the table and of PQLF on the
+  development seeds ended so (``docs/PQLF_RECORD.md``);
 * every command, a manoeuvre's too, is the "previous" of the next goal step.
 
 Integer arithmetic throughout (``controller.goal``'s integer geometry): the bearing in 1e-4 rad,
@@ -32,6 +39,15 @@ DEFAULT_SPEED_MPS: Final = 0.2
 """Forward speed while goal seeking (the paper's 0.2 m/s)."""
 DEFAULT_TURN_SPEED_MPS: Final = 0.0
 DEFAULT_STEERING_STEP_DEG: Final = 30.0
+DEFAULT_CENTRING_CDEG_PER_CM: Final = 200
+"""Corridor centring gain: 2° of steering per cm of (right − left); chosen on development seeds only
+(``docs/PQLF_RECORD.md``: 0.5, 1, 2, 3 and 4° per cm tried)."""
+DEFAULT_CENTRING_RANGE_CM: Final = 20
+"""Ranges count for centring up to this (the blocked threshold): a side beyond it is as far as this."""
+DEFAULT_CENTRING_MAX_CDEG: Final = 3000
+"""The largest centring command either way (30°, as the goal step's limit per tick)."""
+MAX_CENTRING_CDEG: Final = 18_000
+"""Bound of the centring gain and limit (180°); with a range of at most 65 535 cm no product overflows 32 bits."""
 SPEED_LIMIT_MPS: Final = 32.767
 """Fastest commandable speed: the wire's int16 mm/s."""
 
@@ -47,6 +63,12 @@ class Execution:
     """Speed of a manoeuvre that turns (steering ≠ 0°); 0 turns on the spot."""
     max_steering_step_deg: float | None = DEFAULT_STEERING_STEP_DEG
     """Largest change of the goal-seeking command per tick; None = unlimited."""
+    centring_cdeg_per_cm: int = DEFAULT_CENTRING_CDEG_PER_CM
+    """Corridor class: centidegrees of steering per cm of (right − left); 0 = straight on."""
+    centring_range_cm: int = DEFAULT_CENTRING_RANGE_CM
+    """Corridor class: a range counts for centring up to this many cm."""
+    centring_max_cdeg: int = DEFAULT_CENTRING_MAX_CDEG
+    """Corridor class: the centring command's limit either way, centidegrees."""
 
     def __post_init__(self) -> None:
         speeds = (self.forward_speed_mps, self.avoid_speed, self.turn_speed_mps)
@@ -55,6 +77,13 @@ class Execution:
         step = self.max_steering_step_deg
         if step is not None and not (math.isfinite(step) and step > 0):
             raise ValueError(f"max steering step must be positive (or None), got {step}")
+        centring = (self.centring_cdeg_per_cm, self.centring_range_cm, self.centring_max_cdeg)
+        bounds = (MAX_CENTRING_CDEG, 0xFFFF, MAX_CENTRING_CDEG)
+        if not all(
+            isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= b
+            for v, b in zip(centring, bounds, strict=True)
+        ):
+            raise ValueError(f"centring gain, range and limit must be whole numbers in [0, {bounds}], got {centring}")
 
     @property
     def avoid_speed(self) -> float:
@@ -75,13 +104,27 @@ class Execution:
         return None if step is None else to_units(step, 100)
 
 
-def execute_class(class_id: int, bearing: int, previous_cdeg: int, execution: Execution) -> tuple[int, int]:
+def execute_class(
+    class_id: int, bearing: int, previous_cdeg: int, ranges_cm: tuple[int, int, int], execution: Execution
+) -> tuple[int, int]:
     """(steering cdeg, speed mm/s) for ``class_id`` (module docstring); ``bearing`` in angle units
-    (``controller.goal.ANGLE_PER_RAD``). Raises ``ValueError`` outside 0..7."""
+    (``controller.goal.ANGLE_PER_RAD``), ``ranges_cm`` the (left, front, right) the class was decided on.
+    Raises ``ValueError`` outside 0..7."""
     forward, avoid, turn = execution.speeds_mmps
     if class_id == CLEAR_CLASS:
         return limit_step(units_to_cdeg(bearing), previous_cdeg, execution.step_cdeg), forward
     if not 0 < class_id < NUM_CLASSES:
         raise ValueError(f"class id {class_id} outside 0..{NUM_CLASSES - 1}")
     angle = TABLE_ANGLE_CDEG[class_id]
-    return angle, (turn if angle else avoid)
+    if angle:
+        return angle, turn
+    return centring_cdeg(ranges_cm, execution), avoid
+
+
+def centring_cdeg(ranges_cm: tuple[int, int, int], execution: Execution) -> int:
+    """The corridor class's steering: toward the wider side, ``gain`` cdeg per cm of (right − left),
+    each side counted up to ``centring_range_cm``, limited to ``± centring_max_cdeg`` (positive = clockwise =
+    right, away from a nearer left)."""
+    span, limit = execution.centring_range_cm, execution.centring_max_cdeg
+    steering = execution.centring_cdeg_per_cm * (min(ranges_cm[2], span) - min(ranges_cm[0], span))
+    return max(-limit, min(limit, steering))

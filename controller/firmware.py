@@ -103,6 +103,9 @@ class Config(ctypes.Structure):
         ("avoid_mmps", _I32),
         ("turn_mmps", _I32),
         ("step_cdeg", _I32),
+        ("centring_cdeg_per_cm", _I32),
+        ("centring_range_cm", _I32),
+        ("centring_max_cdeg", _I32),
         ("status_every", _I32),
         ("require_position", _U8),
         ("require_heading", _U8),
@@ -185,6 +188,8 @@ def integer_config(config: ControllerConfig, use_kernel: bool = False) -> Config
     out.jump_margin_mm = goal.to_units(limits.position_jump_margin_m, goal.MM_PER_M)
     out.forward_mmps, out.avoid_mmps, out.turn_mmps = execution.speeds_mmps
     out.step_cdeg = -1 if step is None else step
+    out.centring_cdeg_per_cm, out.centring_range_cm = execution.centring_cdeg_per_cm, execution.centring_range_cm
+    out.centring_max_cdeg = execution.centring_max_cdeg
     out.status_every = config.status_every_ticks
     out.require_position, out.require_heading = config.require_position, config.require_heading
     out.arbitrate, out.use_kernel = config.arbitrate, use_kernel

@@ -33,6 +33,9 @@ from typing import Any, Final, NamedTuple, Protocol
 
 from controller import failsafe
 from controller.execute import (
+    DEFAULT_CENTRING_CDEG_PER_CM,
+    DEFAULT_CENTRING_MAX_CDEG,
+    DEFAULT_CENTRING_RANGE_CM,
     DEFAULT_SPEED_MPS,
     DEFAULT_STEERING_STEP_DEG,
     DEFAULT_TURN_SPEED_MPS,
@@ -87,6 +90,13 @@ class ControllerConfig:
     """Forward speed of a manoeuvre that turns (steering ≠ 0°): 0 turns on the spot (``controller.execute``)."""
     max_steering_step_deg: float | None = DEFAULT_STEERING_STEP_DEG
     """Largest change of the goal-seeking steering command per tick; None = unlimited."""
+    centring_cdeg_per_cm: int = DEFAULT_CENTRING_CDEG_PER_CM
+    """Corridor class: steer toward the wider side by this many centidegrees per cm of (right − left);
+    0 drives straight on (``controller.execute``)."""
+    centring_range_cm: int = DEFAULT_CENTRING_RANGE_CM
+    """Corridor class: a range counts for centring up to this many cm."""
+    centring_max_cdeg: int = DEFAULT_CENTRING_MAX_CDEG
+    """Corridor class: the centring command's limit either way, centidegrees."""
     arbitrate: bool = True
     """Arbitrate the policy's class against the table (``controller.goal.arbitrate``). False executes the
     policy's class as it is (an ablation: no table fallback, no goal seeking forced while clear)."""
@@ -123,7 +133,15 @@ class ControllerConfig:
 
     def execution(self) -> Execution:
         """How the controller executes a class (``controller.execute``)."""
-        return Execution(self.forward_speed_mps, self.avoid_speed_mps, self.turn_speed_mps, self.max_steering_step_deg)
+        return Execution(
+            self.forward_speed_mps,
+            self.avoid_speed_mps,
+            self.turn_speed_mps,
+            self.max_steering_step_deg,
+            self.centring_cdeg_per_cm,
+            self.centring_range_cm,
+            self.centring_max_cdeg,
+        )
 
     def sensor_limits(self) -> SensorLimits:
         return SensorLimits(
@@ -247,7 +265,7 @@ class Controller:
             if override is not None:
                 self.overrides[override] += 1
         bearing_units = 0 if geometry is None else geometry[1]
-        steering, speed = execute_class(class_id, bearing_units, self._previous_cdeg, self._execution)
+        steering, speed = execute_class(class_id, bearing_units, self._previous_cdeg, ranges, self._execution)
         self.last_reason = _CLASS_NAMES[class_id] if class_id else "goal"
         return self._command(k, Mode.AVOID if class_id else Mode.GOAL, class_id, steering, speed)
 

@@ -6,15 +6,21 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Final
 
-SETTING_NOTES: Final = """## Where our setting differs from the paper's
+from controller.execute import Execution
+
+_CENTRING: Final = Execution()
+
+SETTING_NOTES: Final = f"""## Where our setting differs from the paper's
 
 - World: our own `sim_stub` plant (Regular / Random / Free rooms, 10 % moving obstacles, sonar noise and
   dropouts), not CoppeliaSim; the paper's baseline numbers come from G2RL's grid world [25]. The paper's
   columns are printed beside ours for orientation, not as a like-for-like comparison.
 - Kinematics: 0.2 m/s, yaw rate limited to 90°/s. Manoeuvres that turn do so on the spot and the corridor
-  class drives on; goal steering is rate-limited to 30° per tick (the controller's rule). At 0.2 m/s a
-  manoeuvre turning at 90°/s sweeps a circle of 0.36 m radius around its centre and grazes what the sonars
-  saw at 20 cm.
+  class drives on, kept centred ({_CENTRING.centring_cdeg_per_cm / 100:g}° toward the wider side per cm of
+  right − left, each side counted up to {_CENTRING.centring_range_cm} cm, at most
+  {_CENTRING.centring_max_cdeg / 100:g}°; the paper's 0° when both sides are equal); goal steering is
+  rate-limited to 30° per tick (the controller's rule). At 0.2 m/s a manoeuvre turning at 90°/s sweeps a
+  circle of 0.36 m radius around its centre and grazes what the sonars saw at 20 cm.
 - Execution: the class-based methods (table, MLP, Q-learning, PQLF) are the firmware model itself: the
   controller (`controller.loop.Controller`, in lockstep over an in-memory link) with the policy backend that
   ships — the fixed-point integer network (`fixed`) for MLP and PQLF, the Q-table as a policy backend. The

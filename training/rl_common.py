@@ -74,6 +74,11 @@ def episode_options(episode: int, configuration: str = "") -> dict[str, Any]:
     return {"map_type": map_type, "n_obstacles": n, "scenario_seed": TRAIN_SCENARIO_SEED0 + episode}
 
 
+def _whole_cm(obs: Observation) -> tuple[int, int, int]:
+    """The observation's sonar ranges as the controller has them: whole cm (the sensor model rounds)."""
+    return (int(obs[0]), int(obs[1]), int(obs[2]))
+
+
 class ClassActions(gym.Wrapper[Observation, int, Observation, Action]):
     """``Discrete(8)`` actions on a :class:`NavEnv`: each class executed as the controller executes it.
 
@@ -91,12 +96,14 @@ class ClassActions(gym.Wrapper[Observation, int, Observation, Action]):
         self.action_space = spaces.Discrete(NUM_CLASSES)  # type: ignore[assignment]
         self._previous_cdeg = 0
         self._bearing = 0
+        self._ranges = (0, 0, 0)
         self._stop = False
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Observation, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
+        self._ranges = _whole_cm(obs)
         self._previous_cdeg, self._bearing, self._stop = 0, self._integer_bearing(info), info["sonar_dropout"]
         return obs, info
 
@@ -115,7 +122,7 @@ class ClassActions(gym.Wrapper[Observation, int, Observation, Action]):
 
     def _execute(self, action: int) -> tuple[int, int]:
         """Centidegrees and mm/s: the class executed, or STOP on a dropout tick (the class still checked)."""
-        steering, speed = execute_class(int(action), self._bearing, self._previous_cdeg, self.execution)
+        steering, speed = execute_class(int(action), self._bearing, self._previous_cdeg, self._ranges, self.execution)
         return (0, 0) if self._stop else (steering, speed)
 
     def step(self, action: int) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
@@ -123,6 +130,7 @@ class ClassActions(gym.Wrapper[Observation, int, Observation, Action]):
         self._previous_cdeg = steering
         command = np.array([steering / 100, speed / MM_PER_M])
         obs, reward, terminated, truncated, info = self.env.step(command)  # type: ignore[arg-type]
+        self._ranges = _whole_cm(obs)
         self._bearing, self._stop = self._integer_bearing(info), info["sonar_dropout"]
         return obs, float(reward), terminated, truncated, info
 

@@ -383,6 +383,19 @@ static int policy_class(const pqlf_state *s, int table, int known, int32_t beari
     return table;
 }
 
+/* centring_cdeg (controller/execute.py): the corridor class steers toward the wider side. */
+static int32_t centring_cdeg(const uint16_t range_cm[3], const pqlf_config *c)
+{
+    int32_t span = c->centring_range_cm;
+    int32_t left = range_cm[0] < span ? (int32_t)range_cm[0] : span;
+    int32_t right = range_cm[2] < span ? (int32_t)range_cm[2] : span;
+    int32_t steering = c->centring_cdeg_per_cm * (right - left);
+    if (steering > c->centring_max_cdeg) {
+        return c->centring_max_cdeg;
+    }
+    return steering < -c->centring_max_cdeg ? -c->centring_max_cdeg : steering;
+}
+
 /* execute_class (controller/execute.py). */
 static void execute(const pqlf_state *s, int class_id, int32_t bearing, pqlf_decision *d)
 {
@@ -400,7 +413,12 @@ static void execute(const pqlf_state *s, int class_id, int32_t bearing, pqlf_dec
         return;
     }
     d->steering_cdeg = pqlf_class_cdeg[class_id];
-    d->speed_mmps = d->steering_cdeg ? c->turn_mmps : c->avoid_mmps;
+    if (d->steering_cdeg) {
+        d->speed_mmps = c->turn_mmps;
+        return;
+    }
+    d->steering_cdeg = centring_cdeg(s->range_cm, c);
+    d->speed_mmps = c->avoid_mmps;
 }
 
 static void decide(pqlf_state *s, int64_t tick, pqlf_decision *d)
@@ -542,6 +560,9 @@ void pqlf_config_defaults(pqlf_config *c)
     c->avoid_mmps = PQLF_DEFAULT_AVOID_MMPS;
     c->turn_mmps = PQLF_DEFAULT_TURN_MMPS;
     c->step_cdeg = PQLF_DEFAULT_STEP_CDEG;
+    c->centring_cdeg_per_cm = PQLF_DEFAULT_CENTRING_CDEG_PER_CM;
+    c->centring_range_cm = PQLF_DEFAULT_CENTRING_RANGE_CM;
+    c->centring_max_cdeg = PQLF_DEFAULT_CENTRING_MAX_CDEG;
     c->status_every = 1;
     c->require_position = c->require_heading = c->arbitrate = 1;
 }

@@ -75,6 +75,9 @@ typedef struct {
     int32_t avoid_mmps;
     int32_t turn_mmps;
     int32_t step_cdeg;       /* goal-seeking steering change per tick; -1: unlimited */
+    int32_t centring_cdeg_per_cm; /* corridor class: cdeg toward the wider side per cm of (R - L) */
+    int32_t centring_range_cm;    /* corridor class: a range counts for centring up to this */
+    int32_t centring_max_cdeg;    /* corridor class: centring limit either way */
     int32_t status_every;    /* a CONTROLLER_STATUS every this many ticks; 0: never */
     uint8_t require_position;
     uint8_t require_heading;

@@ -53,11 +53,13 @@ def test_seeded_faulty_traffic_is_byte_identical(library: Path) -> None:
 def test_every_mode_occurs_in_the_traffic() -> None:
     rng = random.Random(5)
     modes: set[int] = set()
-    for _ in range(4):
+    for _ in range(12):  # seeded configurations until every mode has occurred
         config = random_config(rng)
         model = PythonStep(config)
         for tick, frames in enumerate(traffic(rng, config, 1500)):
             modes.add(model.step(frames, tick)[0][1][0])
+        if modes == {0, 1, 2, 3}:
+            break
     assert modes == {0, 1, 2, 3}  # STOP, AVOID, GOAL, ARRIVED
 
 

@@ -26,11 +26,13 @@ def test_seeded_faulty_serial_traffic_is_byte_identical(library: Path) -> None:
 def test_every_mode_occurs_over_serial() -> None:
     rng = random.Random(3)
     modes: set[int] = set()
-    for _ in range(4):
+    for _ in range(12):  # seeded configurations until every mode has occurred
         config = random_config(rng)
         model = PythonSerialStep(config)
         for tick, data in enumerate(serial_traffic(rng, config, 1500)):
             modes.add(model.step(data, tick)[5])  # the COMMAND payload's mode byte
+        if modes == {0, 1, 2, 3}:
+            break
     assert modes == {0, 1, 2, 3}
 
 

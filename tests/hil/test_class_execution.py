@@ -88,19 +88,44 @@ def test_one_tick_period():
 def test_executor_rules():
     """Integer units: bearing 1e-4 rad, steering centidegrees, speed mm/s."""
     ex = Execution()
+    centred = (12, 50, 12)
     for class_id in range(1, NUM_CLASSES):
-        steering, speed = execute_class(class_id, 10_000, 7_700, ex)
+        steering, speed = execute_class(class_id, 10_000, 7_700, centred, ex)
         assert steering == TABLE_ANGLE_CDEG[class_id] == round(TABLE_ANGLE_DEG[class_id] * 100)
         assert speed == (200 if steering == 0 else 0)  # turns on the spot, the corridor drives on
-    assert execute_class(0, PI_UNITS // 2, 0, ex) == (3000, 200)
-    assert execute_class(0, -PI_UNITS * 17 // 18, 9000, ex) == (6000, 200)  # from a manoeuvre's +90
-    assert execute_class(0, 1745, 0, ex) == (1000, 200)  # 0.1745 rad = 10.00°
-    assert execute_class(0, PI_UNITS // 2, 0, Execution(max_steering_step_deg=None))[0] == 9000
-    assert execute_class(0, PI_UNITS, 0, Execution(max_steering_step_deg=None))[0] == 18000
-    assert execute_class(2, 0, 0, Execution(avoid_speed_mps=0.1)) == (0, 100)
+    assert execute_class(0, PI_UNITS // 2, 0, centred, ex) == (3000, 200)
+    assert execute_class(0, -PI_UNITS * 17 // 18, 9000, centred, ex) == (6000, 200)  # from a manoeuvre's +90
+    assert execute_class(0, 1745, 0, (3, 3, 90), ex) == (1000, 200)  # 0.1745 rad = 10.00°; ranges unused
+    assert execute_class(0, PI_UNITS // 2, 0, centred, Execution(max_steering_step_deg=None))[0] == 9000
+    assert execute_class(0, PI_UNITS, 0, centred, Execution(max_steering_step_deg=None))[0] == 18000
+    assert execute_class(2, 0, 0, centred, Execution(avoid_speed_mps=0.1)) == (0, 100)
     with pytest.raises(ValueError):
-        execute_class(8, 0, 0, ex)
+        execute_class(8, 0, 0, centred, ex)
+    with pytest.raises(ValueError):
+        Execution(centring_cdeg_per_cm=-1)
+    with pytest.raises(ValueError):
+        Execution(centring_max_cdeg=20_000)  # 200°: more than a half turn
     with pytest.raises(ValueError):
         Execution(turn_speed_mps=-1.0)
     with pytest.raises(ValueError):
         Execution(forward_speed_mps=40.0)  # beyond the wire's int16 mm/s
+
+
+def test_corridor_centring_steers_away_from_the_nearer_wall():
+    """The corridor class drives on, steering toward the wider side: 2° per cm of (right − left) by default,
+    each side counted up to 20 cm, at most 30°; equal sides (or a gain of 0, the paper's literal 0°) drive
+    straight."""
+    ex = Execution()
+    assert execute_class(2, 5_000, 0, (5, 90, 15), ex) == (2000, 200)  # left nearer: right, clockwise
+    assert execute_class(2, 5_000, 0, (15, 90, 5), ex) == (-2000, 200)  # right nearer: left
+    assert execute_class(2, 5_000, 0, (9, 90, 9), ex) == (0, 200)
+    assert execute_class(2, 0, 0, (12, 0, 250), ex) == (1600, 200)  # a clear side counts as 20 cm
+    assert execute_class(2, 0, 0, (4, 0, 250), ex) == (3000, 200)  # 32° limited to 30°
+    assert execute_class(2, 0, 0, (40, 0, 250), ex) == (0, 200)  # both beyond the range: straight on
+    assert execute_class(2, 0, 0, (5, 90, 15), Execution(centring_cdeg_per_cm=0)) == (0, 200)
+    custom = Execution(centring_cdeg_per_cm=37, centring_range_cm=45, centring_max_cdeg=18_000)
+    assert execute_class(2, 0, 0, (5, 90, 45), custom) == (1480, 200)
+    limited = Execution(centring_cdeg_per_cm=400)  # 4° per cm, at most 30° either way
+    assert execute_class(2, 0, 0, (14, 90, 20), limited) == (2400, 200)
+    assert execute_class(2, 0, 0, (2, 90, 20), limited) == (3000, 200)
+    assert execute_class(2, 0, 0, (20, 90, 0), limited) == (-3000, 200)
