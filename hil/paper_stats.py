@@ -184,14 +184,24 @@ def done_when(results: Sequence[Result], pairs: Sequence[tuple[str, str]] = CLAI
         for cfg in ("free50", "free100", "free150")
         if (rows := select(results, m, [cfg]))
     }
-    wins = [c for c in claims if c["a"] in ("pqlf", "pqlf-paper") and c["b"].endswith("-ablated")]
     return {
         "claims": claims,
-        "pqlf_beats_ablations": bool(wins) and all(c["success_a"]["rate"] > c["success_b"]["rate"] for c in wins),
-        "pqlf_beats_ablations_significantly": bool(wins)
-        and all(c["success_a"]["rate"] > c["success_b"]["rate"] and c["fisher_p"] < 0.05 for c in wins),
+        **_beats_ablations(claims, "pqlf", "pqlf"),
+        **_beats_ablations(claims, "pqlf-paper", "pqlf_paper"),
         "free_static_collision_rate": free,
         "free_static_collisions_within_5pct": all(v <= 0.05 for v in free.values()),
+        "free_static_collisions_over_5pct": sorted(k for k, v in free.items() if v > 0.05),
+    }
+
+
+def _beats_ablations(claims: Sequence[dict[str, Any]], method: str, key: str) -> dict[str, bool]:
+    """Table 11's claim for one method (the shipped PQLF, or the paper's recipe): a higher success than each
+    ablation, and significantly so (Fisher's exact p < 0.05); False when no ablation was run."""
+    wins = [c for c in claims if c["a"] == method and c["b"].endswith("-ablated")]
+    higher = bool(wins) and all(c["success_a"]["rate"] > c["success_b"]["rate"] for c in wins)
+    return {
+        f"{key}_beats_ablations": higher,
+        f"{key}_beats_ablations_significantly": higher and all(c["fisher_p"] < 0.05 for c in wins),
     }
 
 
@@ -225,16 +235,23 @@ def override_section(results: Sequence[Result], methods: Sequence[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _yes(value: bool) -> str:
+    return "yes" if value else "no"
+
+
 def confirmation_section(results: Sequence[Result], methods: Sequence[str], ranges: dict[str, int],
                          trials: int) -> str:  # fmt: skip
     """Success on the evaluation seeds beside the untouched confirmation seeds, with Wilson intervals."""
     ev, conf = ranges["evaluation"], ranges["confirmation"]
     lines = ["### Confirmation run (seeds never used for a choice)", "",
              f"Scenario seeds: development {ranges['development']}+ (for tuning; never evaluated here), evaluation "
-             f"{ev}–{ev + trials - 1}, confirmation {conf}–{conf + trials - 1}, per configuration. Agrees: the "
-             "evaluation's rate lies in the confirmation's Wilson 95 % interval; Fisher p compares the two.", "",
+             f"{ev}–{ev + trials - 1}, confirmation {conf}–{conf + trials - 1}, per configuration. Fisher p "
+             "compares the two samples; the intervals overlap or not; and the strict reading, whether the "
+             "evaluation's rate lies in the confirmation's interval (an evaluation of n/n lies outside the "
+             "interval of any confirmation short of n/n).", "",
              "| method | evaluation success [Wilson 95 % CI] | confirmation success [Wilson 95 % CI] | Fisher p | "
-             "agrees |", "|---|---|---|---|---|"]  # fmt: skip
+             "intervals overlap | evaluation's rate in the confirmation's interval |",
+             "|---|---|---|---|---|---|"]  # fmt: skip
     for m in methods:
         a = [r for r in results if r.method == m and r.variant == "" and r.config in CONFIG_NAMES]
         b = [r for r in results if r.method == m and r.variant == "confirm"]
@@ -242,7 +259,8 @@ def confirmation_section(results: Sequence[Result], methods: Sequence[str], rang
             continue
         pa, pb = proportion(sum(r.success for r in a), len(a)), proportion(sum(r.success for r in b), len(b))
         p = compare_proportions(pa["k"], pa["n"], pb["k"], pb["n"])["fisher_p"]
-        agrees = pb["wilson"][0] <= pa["rate"] <= pb["wilson"][1]
+        (a_low, a_high), (b_low, b_high) = pa["wilson"], pb["wilson"]
+        overlap, inside = a_low <= b_high and b_low <= a_high, b_low <= pa["rate"] <= b_high
         lines.append(f"| {m} | {pa['k']}/{pa['n']} {_pct_ci(pa, 'wilson')} | {pb['k']}/{pb['n']} "
-                     f"{_pct_ci(pb, 'wilson')} | {p:.3g} | {'yes' if agrees else 'no'} |")  # fmt: skip
+                     f"{_pct_ci(pb, 'wilson')} | {p:.3g} | {_yes(overlap)} | {_yes(inside)} |")  # fmt: skip
     return "\n".join(lines) + "\n"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -16,6 +17,8 @@ from hil.trial import detour_pct, grid_steps
 from sim_stub import Scenario
 from sim_stub.geometry import Boxes
 from sim_stub.grid import path_steps, steps_4connected
+
+RANGES = {"development": 10_000, "evaluation": 0, "confirmation": 20_000}
 
 
 def result(method: str, seed: int, success: bool, static: bool = False, dynamic: bool = False) -> TrialResult:
@@ -62,6 +65,16 @@ def test_failures_know_their_cause_and_who_solved_the_scenario():
     checks = ps.done_when([*(result("pqlf", k, k < 29) for k in range(30)),
                            *(result("ql-ablated", k, k < 18) for k in range(30))])  # fmt: skip
     assert checks["pqlf_beats_ablations_significantly"] and checks["claims"][0]["fisher_p"] < 0.01
+    assert not checks["pqlf_paper_beats_ablations"]  # not run: no claim
+
+
+def test_the_shipped_pqlf_claim_is_not_the_paper_recipes():
+    """Table 11's claim is judged per method: the paper's recipe losing to an ablation leaves PQLF's win standing."""
+    checks = ps.done_when([*(result("pqlf", k, True) for k in range(30)),
+                           *(result("pqlf-paper", k, k < 10) for k in range(30)),
+                           *(result("mlp-ablated", k, k < 20) for k in range(30))])  # fmt: skip
+    assert checks["pqlf_beats_ablations_significantly"]
+    assert not checks["pqlf_paper_beats_ablations"] and not checks["pqlf_paper_beats_ablations_significantly"]
 
 
 class AlwaysClear(Policy):
@@ -78,3 +91,17 @@ def test_an_ablated_policy_executes_its_own_class_and_is_never_overridden():
     assert sum(deployed.controller.overrides.values()) > 0 and not ablated.controller.overrides
     assert ablated.class_pairs[1:, 1:].sum() == 0  # never a manoeuvre: it drives on while blocked
     assert not math.isnan(ablated.plant.distance_m)
+
+
+def test_confirmation_reports_overlap_and_the_strict_reading():
+    """270/270 against 269/270 of a confirmation: no difference (Fisher p = 1), intervals that overlap, and the
+    strict reading says no — a rate of 1 lies outside the interval of any confirmation short of n/n."""
+    evaluation = [result("pqlf", k, True) for k in range(270)]
+    confirmation = [replace(result("pqlf", k, k > 0), variant="confirm") for k in range(270)]
+    section = ps.confirmation_section([*evaluation, *confirmation], ["pqlf"], RANGES, 30)
+    row = next(line for line in section.splitlines() if line.startswith("| pqlf |"))
+    assert row.endswith("| 1 | yes | no |"), row
+    far = [replace(result("pqlf", k, k >= 60), variant="confirm") for k in range(270)]
+    row = next(line for line in ps.confirmation_section([*evaluation, *far], ["pqlf"], RANGES, 30).splitlines()
+               if line.startswith("| pqlf |"))  # fmt: skip
+    assert row.endswith("| no | no |"), row
