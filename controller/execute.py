@@ -12,13 +12,12 @@ turns a class into a command.
   One that turns does so at ``turn_speed_mps`` (0: on the spot; at 0.2 m/s a 90°
   turn would sweep a 0.36 m circle into what the sonars saw at 20 cm); the
   corridor class (0°) drives on at ``avoid_speed_mps`` (None: ``forward_speed_mps``),
-  kept centred: its 0° plus ``centring_cdeg_per_cm`` per cm of (right − left), each
-  range counted up to ``centring_range_cm``, at most ``centring_max_cdeg`` either way —
-  away from the nearer wall, proportionally
-  (the table's 0° when both sides are equal, or with a gain of 0, the paper's literal
-  straight on). Without it the robot drives on along a corridor it entered at an angle
-  until one side closes to contact: every collision of the table and of PQLF on the
-  development seeds ended so (``docs/PQLF_RECORD.md``);
+  kept centred: away from the nearer wall by ``centring_cdeg_per_cm`` per cm of
+  (right − left), each range counted up to ``centring_range_cm``, at most
+  ``centring_max_cdeg`` either way (:func:`centring_cdeg`; the table's 0° when both sides
+  are equal, and a gain of 0 is the paper's literal straight on). Driven straight, a
+  corridor entered at an angle closes on one side until contact: every collision of the
+  table and of PQLF on the development seeds ended so (``docs/PQLF_RECORD.md``);
 * every command, a manoeuvre's too, is the "previous" of the next goal step.
 
 Integer arithmetic throughout (``controller.goal``'s integer geometry): the bearing in 1e-4 rad,

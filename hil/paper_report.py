@@ -73,12 +73,12 @@ def report(header: dict[str, Any], sections: Sequence[str], checks: dict[str, An
              "controller with the shipped (fixed-point) policy.", ""]  # fmt: skip
     lines += claim_lines(checks)
     if checks:
-        over = checks.get("free_static_collisions_over_5pct", [])
+        over = checks["free_static_collisions_over_5pct"]
         lines += [f"- PQLF's success higher than ablated Q-learning-only and MLP-only: {checks['pqlf_beats_ablations']}"
                   f" (significant at the 5 % level by Fisher's exact test: "
                   f"{checks['pqlf_beats_ablations_significantly']})",
-                  f"- the paper's recipe (pqlf-paper) higher than them: {checks.get('pqlf_paper_beats_ablations')}"
-                  f" (significant: {checks.get('pqlf_paper_beats_ablations_significantly')})",
+                  f"- the paper's recipe (pqlf-paper) higher than them: {checks['pqlf_paper_beats_ablations']}"
+                  f" (significant: {checks['pqlf_paper_beats_ablations_significantly']})",
                   f"- static collisions ≤ 5 % in every Free configuration, every method: "
                   f"{checks['free_static_collisions_within_5pct']}"
                   + (f" (over: {', '.join(over)})" if over else ""), ""]  # fmt: skip
