@@ -183,7 +183,7 @@ def fixed_point_model(folder: Path) -> FixedPointModel:
     import hashlib
 
     from controller.mlp import MODEL_FILENAME, DenseReluNetwork
-    from export.__main__ import quantize_for_export  # onnx and the C build: only when not prepared
+    from export.pipeline import quantize_for_export  # onnx and the C build: only when not prepared
 
     model_file = folder / MODEL_FILENAME
     sha = hashlib.sha256(model_file.read_bytes()).hexdigest()
@@ -440,7 +440,7 @@ def agreement_section(models: Path, results: Sequence[TrialResult]) -> str:
     and on the decisions the fixed-point network took in this evaluation's main trials (as deployed and
     ablated)."""
     from controller.mlp import DenseReluNetwork
-    from export.__main__ import sample_agreement
+    from export.pipeline import sample_agreement
 
     lines = ["### Float ↔ fixed point agreement of the evaluated networks", "",
              "The trials run the fixed-point network (`fixed` backend). Uniform: the share of uniformly drawn "

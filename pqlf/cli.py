@@ -25,17 +25,17 @@ class Command(NamedTuple):
 
 
 COMMANDS: dict[str, Command] = {
-    "train": Command("training.__main__", "train the perceptron (python -m training)", True),
-    "export": Command("export.__main__", "model -> ONNX, fixed-point C, manifest (python -m export)", True),
+    "train": Command("training.cli", "train the perceptron (python -m training)", True),
+    "export": Command("export.cli", "model -> ONNX, fixed-point C, manifest (python -m export)", True),
     "firmware": Command("export.build", "host runner, Cortex-M builds, QEMU check (python -m export.build)"),
     "run": Command("pqlf.pipelines", "the main job: train (if needed), export, a 3-trial HIL demo (make run)", True),
-    "hil": Command("hil.__main__", "the HIL bench: controller and simulated robot over a link (python -m hil)", True),
+    "hil": Command("hil.cli", "the HIL bench: controller and simulated robot over a link (python -m hil)", True),
     "robot": Command(
         "hil.robot", "the simulated robot alone on a pty or UDP, for a controller (python -m hil.robot)", True
     ),
     "bench": Command("hil.latency.cli", "the latency benchmark (python -m hil.latency)", True),
     "paper": Command("pqlf.pipelines", "the paper's evaluation and the PQLF export (make paper)", True),
-    "controller": Command("controller.__main__", "the 100 ms controller on a real link (python -m controller)", True),
+    "controller": Command("controller.cli", "the 100 ms controller on a real link (python -m controller)", True),
 }
 _ENTRY = {"run": "run_main", "paper": "paper_main"}
 

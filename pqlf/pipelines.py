@@ -55,9 +55,9 @@ def run_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trials", type=bounded_int(1), default=3, help="HIL demo trials")
     args = parser.parse_args(argv)
     setup_logging(args.verbosity)
-    from export.__main__ import main as export_main
-    from hil.__main__ import main as hil_main
-    from training.__main__ import main as training_main
+    from export.cli import main as export_main
+    from hil.cli import main as hil_main
+    from training.cli import main as training_main
 
     artifacts = args.build / "artifacts"
     model_dir = artifacts / "perceptron"
@@ -85,8 +85,8 @@ def paper_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-export", action="store_true", help="only the evaluation")
     args, evaluate_args = parser.parse_known_args(argv)
     setup_logging(args.verbosity)
-    from export.__main__ import main as export_main
     from export.build import main as build_main
+    from export.cli import main as export_main
     from hil.evaluate import main as evaluate_main
 
     if status := evaluate_main(["--out", str(args.out), *evaluate_args]):

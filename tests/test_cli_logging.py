@@ -9,13 +9,13 @@ from pathlib import Path
 
 import pytest
 
-import controller.__main__ as controller_cli
-import export.__main__ as export_cli
+import controller.cli as controller_cli
+import export.cli as export_cli
 import hil.fault_matrix
 import hil.fuzz
 import hil.realtime_check
 import hil.speed
-import sim_stub.__main__ as sim_stub_cli
+import sim_stub.cli as sim_stub_cli
 from controller.cli_args import HelpFormatter
 from controller.messages import HeadingReading, PositionFix, Sonar, SonarReading
 from controller.replay import ReplayTick, write_recording

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-import export.__main__ as export_cli
-import hil.__main__ as hil_cli
-import sim_stub.__main__ as sim_stub_cli
-import training.__main__ as training_cli
+import export.cli as export_cli
+import hil.cli as hil_cli
+import sim_stub.cli as sim_stub_cli
+import training.cli as training_cli
 
 Main = Callable[[Sequence[str]], int]
 

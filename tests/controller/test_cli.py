@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from controller.__main__ import build_parser
+from controller.cli import build_parser
 from controller.messages import HeadingReading, PositionFix, Sonar, SonarReading
 from controller.replay import ReplayTick, write_recording
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from controller import cli_args
-from controller.__main__ import main, status_line
+from controller.cli import main, status_line
 from controller.loop import Controller, ControllerConfig
 from controller.messages import HeadingReading, PositionFix, Sonar, SonarReading
 from controller.policies import TablePolicy

@@ -345,7 +345,7 @@ def test_an_unreadable_manifest_is_refused(tmp_path):
 @pytest.fixture(scope="module")
 def exported(trained, tmp_path_factory):
     """What ``python -m export`` writes (no firmware): every artefact listed with its sha256."""
-    from export.__main__ import export_model
+    from export.pipeline import export_model
 
     root = tmp_path_factory.mktemp("exported")
     trained.network.save(root / "perceptron" / "model.json")

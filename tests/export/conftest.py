@@ -17,9 +17,9 @@ import pytest
 from controller.artifacts import format_dataset_csv
 from controller.fixed_point import FixedPointModel
 from controller.mlp import DenseReluNetwork
-from export.__main__ import ExportResult, export_model
 from export.build import boundary_vectors, build_all
 from export.dataset_file import DATASET_FILENAME, LabelledSplit, read_dataset_csv
+from export.pipeline import ExportResult, export_model
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 

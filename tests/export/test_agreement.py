@@ -2,7 +2,7 @@
 
 A small *trained* PQLF network (``training.pqlf``'s tuned recipe, three short episodes from a briefly
 trained perceptron) goes through ``python -m export``; the manifest's float/fixed agreement on its
-uniform sample (``export.__main__.AGREEMENT_SAMPLES`` states) must reach 99.9 %. With one weight scale
+uniform sample (``export.pipeline.AGREEMENT_SAMPLES`` states) must reach 99.9 %. With one weight scale
 per layer it was ~98.9 % (the prior's units, ~1 per cm, left the learned units a few weight steps).
 """
 
@@ -15,7 +15,7 @@ import pytest
 
 from controller.fixed_point import FixedPointModel
 from controller.mlp import DenseReluNetwork
-from export.__main__ import AGREEMENT_SAMPLES, export_model
+from export.pipeline import AGREEMENT_SAMPLES, export_model
 from training import pqlf
 from training.perceptron import PerceptronConfig
 from training.perceptron import train as train_perceptron

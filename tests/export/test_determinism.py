@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from export.__main__ import export_model
+from export.pipeline import export_model
 
 from .conftest import train_into
 

@@ -12,10 +12,11 @@ from controller.domain import domain_points
 from controller.errors import ExportError
 from controller.mlp import DenseLayer, DenseReluNetwork
 from controller.steering import classify_many
-from export.__main__ import export_model, main
 from export.build import build_host_runner, run
+from export.cli import main
 from export.dataset_file import DATASET_FILENAME
 from export.domain_check import ALLOW_FLAG, check_host, fixed_outputs, fixed_predict
+from export.pipeline import export_model
 
 
 def test_vectorised_reference_is_the_integer_reference(default_export):

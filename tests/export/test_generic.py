@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from controller.mlp import DenseLayer, DenseReluNetwork
-from export.__main__ import export_model
 from export.build import build_host_runner, prepare_sources, run_host
+from export.pipeline import export_model
 
 
 def random_network(sizes, low, high, seed):

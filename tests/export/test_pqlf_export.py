@@ -22,7 +22,6 @@ from controller.fixed_point import GOAL_INPUTS, FixedPointModel
 from controller.mlp import DenseReluNetwork
 from controller.policies import PolicyInput, make_policy
 from controller.units import round_half_away
-from export.__main__ import ExportResult, export_model
 from export.build import (
     build_all,
     check_vectors,
@@ -34,6 +33,7 @@ from export.build import (
 )
 from export.c_codegen import model_header
 from export.onnx_export import firmware_inputs, run_onnx
+from export.pipeline import ExportResult, export_model
 
 PER_UNIT = np.array([1.0, 1.0, 1.0, 1000.0, 100.0])
 """cm, cm, cm, rad → mrad, m → cm (controller.units)."""

@@ -33,7 +33,7 @@ def sanitizer_env() -> dict[str, str]:
 @pytest.fixture(scope="session")
 def kernel_export(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A briefly trained perceptron, exported (fixed_point.json, pqlf_model.h, the kernel): its folder."""
-    from export.__main__ import export_model
+    from export.pipeline import export_model
     from tests.export.conftest import train_into
 
     artifacts = tmp_path_factory.mktemp("kernel") / "artifacts"
@@ -49,7 +49,7 @@ def pqlf_kernel_export(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A briefly trained PQLF Q-network (5 inputs: ranges, goal bearing and distance), exported: its folder."""
     from dataclasses import replace
 
-    from export.__main__ import export_model
+    from export.pipeline import export_model
     from training import pqlf
     from training.perceptron import PerceptronConfig
     from training.perceptron import train as train_perceptron

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from controller.policies import TablePolicy
-from hil.__main__ import main
 from hil.bench import BenchOptions, run_bench
+from hil.cli import main
 from hil.recording import read_log
 from sim_stub.plant import PlantConfig
 from sim_stub.sensors import SonarConfig
@@ -110,8 +110,8 @@ def test_stops_in_a_fault_free_run_are_explained(tmp_path: Path, capsys: pytest.
 
 
 def test_hil_and_the_controller_default_to_the_same_policy() -> None:
-    from controller.__main__ import build_parser as controller_parser
-    from hil.__main__ import build_parser as hil_parser
+    from controller.cli import build_parser as controller_parser
+    from hil.cli import build_parser as hil_parser
 
     assert hil_parser().get_default("policy") == controller_parser().get_default("policy") == "fixed"
 

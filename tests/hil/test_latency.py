@@ -30,7 +30,7 @@ HAVE_VALGRIND = shutil.which("valgrind") is not None
 @pytest.fixture(scope="module")
 def artifacts(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A briefly trained perceptron, exported (with the Cortex-M sizes when the cross compiler is here)."""
-    from export.__main__ import export_model
+    from export.pipeline import export_model
     from training.perceptron import PerceptronConfig, train
 
     root = tmp_path_factory.mktemp("latency") / "artifacts"

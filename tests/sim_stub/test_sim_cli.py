@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from sim_stub.__main__ import main
+from sim_stub.cli import main
 
 
 @pytest.mark.parametrize(("flag", "warned"), [("--world", False), ("--map", True)])

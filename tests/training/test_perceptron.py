@@ -11,7 +11,7 @@ import pytest
 from controller.domain import domain_points
 from controller.mlp import DenseReluNetwork
 from controller.steering import NUM_CLASSES, classify_many
-from training.__main__ import main as training_main
+from training.cli import main as training_main
 from training.perceptron import DomainRepairConfig, PerceptronConfig, confusion_matrix, train
 
 NO_REPAIR = DomainRepairConfig(max_rounds=0)

@@ -9,7 +9,7 @@ import pytest
 
 from controller.mlp import DenseReluNetwork
 from controller.policies import PQLF_INPUTS
-from export.__main__ import export_model
+from export.pipeline import export_model
 from training import pqlf, pqlf_paper, qlearning
 from training.perceptron import PerceptronConfig
 from training.perceptron import train as train_perceptron
