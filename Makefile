@@ -8,14 +8,14 @@ STAMP := $(VENV)/.installed-stamp
 DEBS := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm valgrind
 BUILD := build
 ARTIFACTS := $(BUILD)/artifacts
-PACKAGES := controller export hil training sim_stub pqlf
+PACKAGES := controller export hil evaluation training sim_stub pqlf
 SEED ?= 0
 # The networks here are tiny: BLAS threads cost more than they bring on a 2-core machine.
 export OPENBLAS_NUM_THREADS := 1
 export OMP_NUM_THREADS := 1
 export MKL_NUM_THREADS := 1
 
-.PHONY: setup debs run test lint train clean help
+.PHONY: setup debs run test test-fast lint train clean help
 
 help: ## this list: every target, what it does
 	@grep -E '^[a-z][a-z-]*:.*## ' $(MAKEFILE_LIST) | sed -E 's/^([a-z-]+):.*## (.*)/  make \1\t\2/' | expand -t 18
@@ -54,6 +54,9 @@ lint: setup ## ruff on everything, mypy --strict on every package
 
 test: setup debs-required lint ## lint + the whole test suite (what CI runs; the firmware tests need the Debian packages)
 	$(PY) -m pytest -q
+
+test-fast: setup ## the tests not marked slow (under 2 minutes): for the edit-test loop, not instead of make test
+	$(PY) -m pytest -q -m "not slow"
 
 clean: ## remove build/
 	rm -rf $(BUILD)
@@ -108,7 +111,7 @@ hil: export ## HIL demo over virtual CAN (recorded, plotted), lockstep speed, 60
 	$(PY) -m hil --world free --obstacles 50 --trials 3 --link can --policy fixed --model $(ARTIFACTS) --json $(HIL)/demo.json \
 	  --record $(HIL)/demo.blf --plot $(HIL)/plots --no-progress
 	$(PY) -m hil.speed --ticks 5000 --model $(ARTIFACTS) --json $(HIL)/speed.json
-	$(PY) -m hil.realtime_check --ticks 600 --link can --model $(ARTIFACTS) --json $(HIL)/realtime.json
+	$(PY) -m hil.timing --ticks 600 --link can --model $(ARTIFACTS) --json $(HIL)/realtime.json
 
 # --- the paper's evaluation ----------------------------------------------------------
 PAPER := $(BUILD)/paper
@@ -121,7 +124,7 @@ EXECUTOR ?= process
 # claim's methods on 30 confirmation seeds, write Tables 2-6, 11, 12, failures, Figs. 5, 7-13 and report.md;
 # then the trained PQLF network through the export path and its checks (ONNX parity, host C, QEMU M4)
 paper: setup debs-required ## the paper's evaluation: train QL/PQLF, every method x 9 configurations, report into build/paper/
-	$(PY) -m hil.evaluate --trials 30 --workers 2 --executor $(EXECUTOR) --out $(PAPER)
+	$(PY) -m evaluation --trials 30 --workers 2 --executor $(EXECUTOR) --out $(PAPER)
 	$(PY) -m export --model $(PAPER)/models/pqlf --out $(PAPER)/pqlf_artefacts
 	$(PY) -m export.build --artifacts $(PAPER)/pqlf_artefacts --out $(PAPER)/pqlf_firmware
 
@@ -130,7 +133,7 @@ paper: setup debs-required ## the paper's evaluation: train QL/PQLF, every metho
 # tick for tick -- and the bench's successes against the evaluation's (within 1 trial) -> firmware_check.json
 .PHONY: paper-firmware
 paper-firmware: setup debs-required ## after make paper: the shipped PQLF in the C step and on the M4, trial for trial
-	$(PY) -m hil.firmware_check --model $(PAPER)/pqlf_artefacts --evaluation $(PAPER)/trials.csv \
+	$(PY) -m hil.firmware.check --model $(PAPER)/pqlf_artefacts --evaluation $(PAPER)/trials.csv \
 	  --json $(PAPER)/firmware_check.json
 
 # --- fault matrix and fuzzing -------------------------------------------------------------------
@@ -154,8 +157,8 @@ fault-matrix: setup ## every fault kind x link in lockstep: ticks to STOP/resume
 SIL_TICKS ?= 1000000
 
 sil-equivalence: setup ## C step vs Python Controller: 10^6 ticks each of faulty CAN and serial traffic + 30 Free-50 trials SIL and PIL, 0 differences
-	$(PY) -m hil.firmware_oracle --ticks $(SIL_TICKS) --trials 30 --seed $(SEED) --json $(BUILD)/firmware/sil_can.json
-	$(PY) -m hil.firmware_oracle --ticks $(SIL_TICKS) --link serial --trials 30 --trials-firmware qemu-m4 --seed $(SEED) \
+	$(PY) -m hil.firmware.oracle --ticks $(SIL_TICKS) --trials 30 --seed $(SEED) --json $(BUILD)/firmware/sil_can.json
+	$(PY) -m hil.firmware.oracle --ticks $(SIL_TICKS) --link serial --trials 30 --trials-firmware qemu-m4 --seed $(SEED) \
 		--json $(BUILD)/firmware/sil_serial_pil.json
 
 sil-lib: setup ## the C controller step as a shared library for `python -m controller --firmware host` (kernel of build/artifacts if exported)

@@ -20,9 +20,9 @@ from typing import Any
 from controller.files import write_json_atomic
 from controller.policies import Policy
 from hil.fault_matrix import trial_escapes
-from hil.faults import FaultConfig
 from hil.metrics import aggregate, format_table
 from hil.trial import DEFAULT_STEP_LIMIT, TrialSpec
+from hil.wire.faults import FaultConfig
 from sim_stub.plant import PlantConfig
 
 PRIVATE_PREFIX = "_"

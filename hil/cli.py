@@ -27,13 +27,13 @@ from controller.cli_args import HelpFormatter, add_verbosity, finite_float, outp
 from controller.errors import LinkError, ModelError
 from controller.policies import DEFAULT_MODEL_DIR, POLICY_NAMES, make_policy
 from hil import fault_matrix
-from hil import faults as faults_module
 from hil.bench import BenchOptions, run_bench, table
-from hil.faults import FaultConfig
-from hil.firmware_step import BENCH_FIRMWARE
+from hil.firmware.step import BENCH_FIRMWARE
 from hil.recording import check_record_path
 from hil.trial import DEFAULT_STEP_LIMIT
-from hil.wiring import LINK_KINDS
+from hil.wire import faults as faults_module
+from hil.wire.ends import LINK_KINDS
+from hil.wire.faults import FaultConfig
 from sim_stub.maps import OBSTACLE_COUNTS, MapType
 
 log = logging.getLogger("hil")  # the package's logger: -q/-v set its level

@@ -1,37 +1,15 @@
 """The fault matrix: every fault kind × every link, in lockstep, against the ground truth of the wire.
 
-``python -m hil.fault_matrix`` (or ``python -m hil --fault-matrix``) runs one trial per
-(fault, link) and writes a JSON report and a Markdown table. Per row:
+``python -m hil.fault_matrix`` (or ``python -m hil --fault-matrix``) runs one trial per (fault, link) and
+writes a JSON report and a Markdown table. Per row: what was **injected**; **ticks to STOP** for a fault
+that takes fresh data away (must be ≤ 3, the staleness rule); **ticks to resume** after the window (≤ 1;
+≤ ``CONFIRM_FRAMES`` after a reboot, whose counters restart); **escapes** (must be 0).
 
-* **injected** — what the injector did (its main count for the kind, and every count);
-* **ticks to STOP** — for a fault that takes a sensor's fresh data away (drop, delay, corrupt,
-  stuck, burst, disconnect, garbage, reboot), the window tick of the first STOP, 1-based;
-  must be ≤ 3 (the staleness rule). Faults that leave fresh data on the wire (duplicate,
-  foreign, reorder) need no STOP and get none counted;
-* **ticks to resume** — first driving tick after the window ended minus the window's end
-  (0: on the first clean tick); must be ≤ 1, except after a reboot: a sender whose counters
-  restart is believed only after ``CONFIRM_FRAMES`` (10) frames on schedule
-  (``controller.codecs.common.CounterCheck``), so a reboot row must resume within 10;
-* **escapes** — ticks that acted on a rejected or stale frame; must be 0 (below);
-* MAVLink ``foreign`` also: datagrams the controller sent to the foreign sender; must be 0.
-
-**Acted on a rejected or stale frame** (what an *escape* is). The bench knows what the
-controller cannot (:class:`hil.faults.GroundTruth`): the plant's sample of every sensor on
-every tick, and which genuine sample of which sensor went on the wire on which tick. The
-controller's trace says, per tick, its mode and the current reading of every sensor. A tick
-*escapes* when the controller **drove** (mode AVOID or GOAL) and, for some sensor, its current
-reading is
-
-* ``not_genuine`` — equal to no genuine sample the wire delivered up to that tick: it came
-  from a corrupted, garbage or foreign frame that was accepted;
-* ``stale`` — the sample it equals is ``stale_ticks`` (3) or more ticks old, whatever the
-  controller believes its age to be (a queued backlog, a delayed frame taken as fresh);
-* ``superseded`` — older than the newest genuine sample of its sensor already on the wire:
-  an older frame became current (reordered, delayed), or newer frames were left unread.
-
-Readings compare at the wire's resolution (range: equal cm; position: within 0.5 mm; heading:
-within 0.5e-4 rad); when samples of several ticks are equal the newest is taken, so the count
-errs towards zero only where old and new data are the same numbers.
+An *escape* is a tick on which the controller drove (AVOID or GOAL) while, for some sensor, its current
+reading was not genuine (no sample the wire delivered), stale (the sample it equals is ``stale_ticks`` or
+more old) or superseded (older than the newest genuine sample already on the wire). The bench knows what the
+controller cannot (:class:`hil.wire.faults.GroundTruth`); readings compare at the wire's resolution.
+docs/HIL.md gives the full definitions.
 """
 
 from __future__ import annotations
@@ -50,10 +28,10 @@ from controller.cli_args import HelpFormatter, output_file
 from controller.codecs.common import CONFIRM_FRAMES
 from controller.files import write_json_atomic, write_text_atomic
 from controller.policies import TablePolicy
-from hil.faults import FaultConfig, GroundTruth
 from hil.trial import TrialSpec
-from hil.wire import SENSOR_NAMES
-from hil.wiring import LINK_KINDS
+from hil.wire.ends import LINK_KINDS
+from hil.wire.faults import FaultConfig, GroundTruth
+from hil.wire.units import SENSOR_NAMES
 from sim_stub.plant import PlantConfig
 from sim_stub.sensors import SonarConfig
 

@@ -1,27 +1,15 @@
 """A bounded, seeded fuzzer of every decoder and every link's receive path: 0 escapes or it fails.
 
-``python -m hil.fuzz --inputs 1000000 --json build/fuzz/fuzz.json`` (``make fuzz``). Targets:
+``python -m hil.fuzz --inputs 1000000 --json build/fuzz/fuzz.json`` (``make fuzz``). Targets: the decoders
+(CAN, binary serial, MaxBotix ASCII, MAVLink) and the links as the controller opens them (python-can
+``virtual``, pyserial ``loop://``, MAVLink ``udpin`` on 127.0.0.1). An input is one CAN frame, serial chunk
+or datagram: valid frames, mutations of them, another node's traffic (:mod:`hil.wire.units`) and garbage,
+interleaved; every generator is seeded by (seed, target).
 
-* decoders — ``can`` (:class:`~controller.codecs.can_codec.CanSensorDecoder`), ``serial-binary``
-  (``BinaryDeframer`` + ``decode_sensor_frame``), ``serial-ascii`` (``MaxbotixDeframer`` +
-  ``parse_maxbotix``), ``mavlink`` (the link's per-datagram ``MavlinkFramer`` + ``MavlinkSensorDecoder``);
-* links, as the controller opens them — ``can-link`` (python-can ``virtual``, filtered, with
-  a second node sending), ``serial-link`` (pyserial ``loop://``), ``mavlink-link`` (``udpin`` on
-  127.0.0.1, the peer and a foreign sender on ports of their own; bounded rate: batches).
-
-An *input* is one CAN frame, one serial chunk, or one datagram. Inputs are valid frames of
-random values, mutations of them (bit flips, bytes replaced, cut, joined, ids and flags
-changed), another node's traffic (:mod:`hil.wire`: foreign ids, NMEA, MAVLink system 42) and
-random garbage, interleaved; every generator is a ``random.Random`` seeded by (seed, target).
-
-An **escape** is any of: an exception out of a decoder or a poll; an accepted frame that fails
-the fuzzer's own re-check of it (id, DLC, CRC, counter, sender, length — computed here, not by
-the codec); readings that differ from what the accepted frame carries (CAN: cantools decodes it
-again; serial, MAVLink: the frame is one the fuzzer sent intact, else a checksum collision that
-passes every check, counted as ``collisions``); a buffer above its bound; a link whose counters
-do not add up (readings ≠ accepted) or that left frames waiting after a poll (the next poll
-returns more). Lost valid frames are availability, not safety: reported as ``lost`` (MAVLink:
-intact peer packets that gave no reading). ``accepted`` counts frames for a decoder, readings for a link.
+An **escape** is an exception out of a decoder or a poll, an accepted frame that fails the fuzzer's own
+re-check (id, DLC, CRC, counter, sender, length), readings that differ from what the accepted frame carries,
+a buffer above its bound, or counters that do not add up. Lost valid frames are availability, not safety:
+reported as ``lost``. docs/HIL.md describes the targets and counters in full.
 """
 
 from __future__ import annotations
@@ -52,7 +40,7 @@ from controller.files import write_json_atomic
 from controller.links import open_link
 from controller.links.mavlink_framing import MavlinkFramer
 from controller.messages import HeadingReading, PositionFix
-from hil.wire import can_foreign, foreign_mavlink, mavlink_foreign, nmea_sentence
+from hil.wire.units import can_foreign, foreign_mavlink, mavlink_foreign, nmea_sentence
 
 _SERIAL_MAX_FRAME: Final = serial_codec.HEADER_LEN + serial_codec.MAX_PAYLOAD + serial_codec.CRC_LEN
 """The longest binary serial frame: a deframer never needs to hold more."""

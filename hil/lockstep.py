@@ -1,23 +1,15 @@
 """Lockstep: one simulated clock for the plant and the controller, as fast as the machine goes.
 
-The controller runs its own :func:`~controller.loop.run_loop` on a
-:class:`~controller.loop.SimulatedClock`. Each time the clock advances to the next
-deadline (the controller "sleeps"), the clock's hook runs the robot side: the command
-the controller sent on the last tick drives the plant for one period, the plant's
-sensors are sampled and sent, and the CAN tap (if recording) writes what crossed the
-wire. The controller then polls those frames on its tick. The bench never calls the
-controller's decisions: it only moves frames and the plant.
+The controller runs its own :func:`~controller.loop.run_loop` on a :class:`~controller.loop.SimulatedClock`.
+Each time the clock advances to the next deadline, its hook runs the robot side: the last command drives the
+plant for one period, the plant's sensors are sampled and sent, and the CAN tap (if recording) writes what
+crossed the wire. The bench never calls the controller's decisions: it only moves frames and the plant.
+Tick k sees the sensors sampled at k·100 ms; its command drives the plant until (k+1)·100 ms (one tick of
+latency, as on the robot).
 
-Tick k of the controller sees the sensors sampled at k·100 ms; its command drives the
-plant from k·100 ms to (k+1)·100 ms (one tick of latency, as on the robot). The trial
-ends when the plant is at the goal, or after ``step_limit`` ticks; the controller then
-sends its final STOP.
-
-:func:`drive_controller` is the same tick order without a bus, for the paper's evaluation:
-the plant's readings go into a :class:`~controller.replay.MemoryLink` as they are (a
-sonar dropout is a reading not sent: the controller keeps the last one, up to its
-staleness limit, as training's ``NavEnv`` holds it), the controller ticks, and its command
-drives the plant. No codec, no clock thread: thousands of ticks per second.
+:func:`drive_controller` is the same tick order without a bus, for the paper's evaluation: the plant's
+readings go into a :class:`~controller.replay.MemoryLink` as they are (a sonar dropout is a reading not
+sent), the controller ticks, and its command drives the plant: thousands of ticks per second.
 """
 
 from __future__ import annotations
@@ -44,10 +36,8 @@ from controller.messages import (
 from controller.policies import Policy
 from controller.replay import MemoryLink
 from controller.steering import NUM_CLASSES
-from hil.faults import FaultInjector, FaultyLink
-from hil.firmware_step import make_controller
+from hil.firmware.step import make_controller
 from hil.recording import CanTap
-from hil.robot_side import RobotSide
 from hil.trial import (
     TrialSpec,
     controller_config,
@@ -58,7 +48,9 @@ from hil.trial import (
     plant_record,
     save_trace,
 )
-from hil.wiring import open_pair
+from hil.wire.ends import open_pair
+from hil.wire.faults import FaultInjector, FaultyLink
+from hil.wire.plant_end import RobotSide
 from sim_stub.maps import Scenario
 from sim_stub.plant import DEFAULT_GOAL_RADIUS_M, TICK_S, Plant
 
@@ -168,7 +160,7 @@ class ControllerRun:
 
 def memory_readings(plant: Plant) -> list[Reading]:
     """One sample of the plant's sensors as readings, unquantised; a dropout goes as "no measurement" (0xFFFF),
-    as the bench's robot sends it (``hil.robot_side``) and a sensor node would: the controller stops for it."""
+    as the bench's robot sends it (``hil.wire.plant_end``) and a sensor node would: the controller stops for it."""
     ranges = zip(Sonar, plant.read_sonars(), strict=True)
     readings: list[Reading] = [SonarReading(sonar, RANGE_MAX_CM if value is None else int(value))
                                for sonar, value in ranges]  # fmt: skip

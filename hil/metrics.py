@@ -1,6 +1,6 @@
 """What a trial measured, the aggregates over trials, and the printed table.
 
-Per trial (the paper's Section 4, our reading in DESIGN.md):
+Per trial (the paper's Section 4, our reading in docs/ARCHITECTURE.md):
 
 * success: the goal reached without any collision within the step limit;
 * collisions: every start of a contact, static and dynamic, counted by the plant;

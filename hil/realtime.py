@@ -26,10 +26,8 @@ from controller.links import SerialLink, open_link
 from controller.links.serial_link import PtyMaster
 from controller.loop import Controller, MonotonicClock, run_loop
 from controller.policies import Policy
-from hil.faults import FaultInjector, FaultWindow, FaultyLink
 from hil.lockstep import Observer
 from hil.recording import CanTap
-from hil.robot_side import RobotSide
 from hil.trial import (
     TrialSpec,
     controller_config,
@@ -40,7 +38,9 @@ from hil.trial import (
     plant_record,
     save_trace,
 )
-from hil.wiring import LOOPBACK, free_udp_port, open_can_pair
+from hil.wire.ends import LOOPBACK, free_udp_port, open_can_pair
+from hil.wire.faults import FaultInjector, FaultWindow, FaultyLink
+from hil.wire.plant_end import RobotSide
 
 START_DELAY_NS: Final = 200_000_000
 """From "go" to the controller's first tick: time for both ends to be ready."""

@@ -29,7 +29,7 @@ from controller.files import give_umask_mode
 from controller.loop import Controller, ControllerConfig, SimulatedClock, run_loop
 from controller.policies import Policy
 from controller.trace import Trace
-from hil.wiring import open_can_pair
+from hil.wire.ends import open_can_pair
 
 RECORD_SUFFIXES: Final = (".blf", ".asc")
 SENSOR_IDS: Final = frozenset(can_codec.frame_id(name) for name in can_codec.SENSOR_FRAMES)

@@ -8,14 +8,10 @@ Examples::
     python -m hil.robot --link mavlink --port 14551   # then, in another terminal:
     python -m controller --link "mavlink:udpin:127.0.0.1:14551?peer=1" --goal 8.50,7.25
 
-The plant (``sim_stub``) is built from ``--world``, ``--obstacles`` and ``--seed`` as in ``python -m
-hil``; every 100 ms (absolute deadlines on the monotonic clock) it sends the three sonars, the
-position fix and the heading, and the latest command drives it. It waits for the controller: until
-the first command arrives the world stands still (moving obstacles too) and, on the pty, sensor
-bytes nobody read are thrown away, so a controller that opens the port late sees only fresh data.
-It ends when the robot reaches the goal, after ``--ticks`` ticks, or on SIGINT/SIGTERM, with a
-one-line outcome (and ``--json``). Exit status 0, 1 when the link cannot be opened, 2 for bad
-arguments.
+Every 100 ms (absolute deadlines) it sends the sonars, the position fix and the heading; the latest command
+drives it. Until the first command arrives the world stands still and unread pty bytes are thrown away, so
+a controller that opens the port late sees only fresh data. It ends at the goal, after ``--ticks``, or on
+SIGINT/SIGTERM. Exit status 0, 1 when the link cannot be opened, 2 for bad arguments.
 """
 
 from __future__ import annotations
@@ -41,9 +37,9 @@ from controller.link import Link
 from controller.links import SerialLink, open_link
 from controller.links.serial_link import PtyMaster
 from controller.policies import DEFAULT_MODEL_DIR
-from hil.faults import FaultConfig, FaultInjector, FaultyLink
-from hil.robot_side import RobotSide
-from hil.wiring import LOOPBACK
+from hil.wire.ends import LOOPBACK
+from hil.wire.faults import FaultConfig, FaultInjector, FaultyLink
+from hil.wire.plant_end import RobotSide
 from sim_stub.maps import MapType, Scenario
 from sim_stub.plant import Plant
 

@@ -25,7 +25,7 @@ from controller.files import write_json_atomic
 from controller.policies import DEFAULT_MODEL_DIR, POLICY_NAMES, Policy, make_policy
 from hil.lockstep import run_lockstep
 from hil.trial import TrialSpec
-from hil.wiring import LINK_KINDS
+from hil.wire.ends import LINK_KINDS
 from sim_stub.plant import TICK_S, Plant
 
 TARGET_TICKS_PER_S: Final = 1000.0

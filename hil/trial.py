@@ -18,8 +18,8 @@ from controller.files import write_text_atomic
 from controller.loop import Controller, ControllerConfig, LoopStats
 from controller.messages import Mode
 from controller.trace import Trace
-from hil.faults import FaultConfig, FaultWindow
 from hil.metrics import percentiles_us, ratio
+from hil.wire.faults import FaultConfig, FaultWindow
 from sim_stub.geometry import FloatArray
 from sim_stub.grid import path_steps, steps_4connected
 from sim_stub.maps import Scenario
@@ -47,7 +47,7 @@ class TrialSpec:
     stop_at_goal: bool = True
     """End the trial when the plant reaches the goal (off: run all ``step_limit`` ticks)."""
     firmware: str = "python"
-    """The controller step: ``"python"`` (the model) or ``"host"`` (the C step, ``hil.firmware_step``)."""
+    """The controller step: ``"python"`` (the model) or ``"host"`` (the C step, ``hil.firmware.step``)."""
     model_dir: Path | None = None
     """The artefacts folder whose kernel the C step links in for the fixed policy."""
 

@@ -79,15 +79,15 @@ def run_main(argv: list[str] | None = None) -> int:
 
 
 def paper_main(argv: list[str] | None = None) -> int:
-    parser = _parser("pqlf paper", "The paper's evaluation (python -m hil.evaluate), then the trained PQLF network "
+    parser = _parser("pqlf paper", "The paper's evaluation (python -m evaluation), then the trained PQLF network "
                      "through the export path and its firmware checks, as `make paper`.")  # fmt: skip
     parser.add_argument("--out", type=Path, default=Path("build/paper"), help="report folder")
     parser.add_argument("--no-export", action="store_true", help="only the evaluation")
     args, evaluate_args = parser.parse_known_args(argv)
     setup_logging(args.verbosity)
+    from evaluation.cli import main as evaluate_main
     from export.build import main as build_main
     from export.cli import main as export_main
-    from hil.evaluate import main as evaluate_main
 
     if status := evaluate_main(["--out", str(args.out), *evaluate_args]):
         return status

@@ -48,7 +48,7 @@ _LAYOUT_STREAM, _ENDPOINT_STREAM, _MOVER_STREAM = 1, 2, 3
 _MAX_LAYOUT_ATTEMPTS = 20
 
 
-class MapType(str, enum.Enum):
+class MapType(str, enum.Enum):  # noqa: UP042 (StrEnum formats differently: behaviour kept)
     """The paper's three environment families."""
 
     REGULAR = "regular"

@@ -13,8 +13,8 @@ import controller.cli as controller_cli
 import export.cli as export_cli
 import hil.fault_matrix
 import hil.fuzz
-import hil.realtime_check
 import hil.speed
+import hil.timing
 import sim_stub.cli as sim_stub_cli
 from controller.cli_args import HelpFormatter
 from controller.messages import HeadingReading, PositionFix, Sonar, SonarReading
@@ -68,7 +68,7 @@ def test_sim_stub_plot_logs_the_written_file(tmp_path, capsys, quiet):
     assert (f"wrote {png}" in err) != quiet
 
 
-@pytest.mark.parametrize("module", [hil.speed, hil.realtime_check, hil.fault_matrix, hil.fuzz])
+@pytest.mark.parametrize("module", [hil.speed, hil.timing, hil.fault_matrix, hil.fuzz])
 def test_bench_and_fuzz_tools_share_the_help_formatter(module, capsys):
     assert module.build_parser().formatter_class is HelpFormatter
     main: Callable[[Sequence[str]], int] = module.main

@@ -10,8 +10,8 @@ from typing import Any
 
 from controller.cli_args import HelpFormatter, add_verbosity, setup_logging
 from controller.files import write_json_atomic, write_text_atomic
-from hil.latency.bench import run_bench
 from hil.latency.config import BACKENDS, DEFAULT_ARTIFACTS, DEFAULT_JSON, DEFAULT_LINKS, DEFAULT_WORK, NO_CODEC, Options
+from hil.latency.measure import run_bench
 from hil.latency.report import markdown
 
 log = logging.getLogger(__name__)

@@ -90,7 +90,7 @@ def evaluate_targets(result: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def _c_step_targets(result: dict[str, Any], add: Callable[[str, Any, Any, bool | None], None]) -> None:
-    """Issue 11's: the C step in the C harness p99 ≤ 5 µs and ≤ 1 × onnxruntime; through ctypes ≤ 3 ×."""
+    """The C step's latency targets: in the C harness p99 ≤ 5 µs and ≤ 1 × onnxruntime; through ctypes ≤ 3 ×."""
     harness, ctypes_row = _get(result, "c_step", "harness"), _get(result, "c_step", "ctypes")
     ort = result.get("onnxruntime")
     p99 = None if harness is None else harness["p99_us"]

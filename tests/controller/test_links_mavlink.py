@@ -9,7 +9,6 @@ from __future__ import annotations
 import random
 import select
 import socket
-import statistics
 import time
 import tracemalloc
 
@@ -190,22 +189,21 @@ def test_a_corrupted_message_id_is_bad_msgid_not_foreign_sysid(udp_pair):
     assert controller.rejected == {"bad_msgid": 1}
 
 
-def _tick_times_ns(controller, robot, ticks: int = 60) -> list[int]:
-    times = []
+def _exchange(controller, robot, ticks: int = 60) -> None:
+    """``ticks`` ticks of readings in and commands out (the robot becomes the controller's peer)."""
     for k in range(ticks):
         robot.send_readings([SonarReading(Sonar.FRONT, 100)])
         select.select([controller.connection.port], [], [], 1.0)
-        started = time.perf_counter_ns()
-        controller.poll()
+        assert controller.poll() == [SonarReading(Sonar.FRONT, 100)]
         controller.send_command(SteeringCommand(k, Mode.GOAL, 0, 0.0, 0.2))
-        times.append(time.perf_counter_ns() - started)
-    return times
 
 
 def test_ten_thousand_sender_ports_leave_the_tick_and_memory_flat(udp_pair):
     """Issue 15, item 4: one peer address is remembered and answered; strangers are counted, not answered."""
+    # The tick stays flat because nothing grows per stranger: the memory kept and pymavlink's client list are
+    # asserted (deterministic); the tick's time itself is the latency benchmark's, not a timed unit test's.
     controller, robot = udp_pair
-    before = statistics.median(_tick_times_ns(controller, robot))
+    _exchange(controller, robot)
     hello = bytes(mavlink2.MAVLink_heartbeat_message(10, 0, 0, 0, 4, 3).pack(mavlink2.MAVLink(None, 1, 1)))
     target = (LOCALHOST, port_of(controller))
     tracemalloc.start()
@@ -220,11 +218,10 @@ def test_ten_thousand_sender_ports_leave_the_tick_and_memory_flat(udp_pair):
         grown, _ = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    after = statistics.median(_tick_times_ns(controller, robot))
+    _exchange(controller, robot)
     assert controller.events["foreign_address"] == 10_000
     assert controller.peer_address == robot_address(robot)
     assert not controller.connection.clients  # pymavlink's unbounded list is never fed
     assert grown < 200_000, f"{grown} bytes kept for 10,000 strangers"
-    assert after < 3 * before + 200_000, f"tick p50 {before} ns before, {after} ns after"
     commands = poll_until(robot.poll_commands, 120, robot.connection.port)
     assert len(commands) == 120  # the robot still got every command

@@ -19,8 +19,7 @@ from controller.firmware import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, REJECT_R
 from controller.loop import ControllerConfig
 from controller.policies import PolicyInput, TablePolicy, integer_getter, make_policy
 from export.controller_sil import build_library
-from hil.faults import FaultConfig
-from hil.firmware_oracle import (
+from hil.firmware.oracle import (
     PythonStep,
     compare,
     crafted,
@@ -32,6 +31,7 @@ from hil.firmware_oracle import (
 )
 from hil.lockstep import run_lockstep
 from hil.trial import TrialSpec, controller_config
+from hil.wire.faults import FaultConfig
 from tests.firmware.conftest import sanitizer_env
 from training.rl_common import CONFIGURATIONS
 
@@ -171,7 +171,7 @@ def test_recorded_bench_traffic_with_every_fault_kind(library: Path, tmp_path: P
 @pytest.mark.parametrize("link", ["can", "serial"])
 def test_the_step_is_clean_under_asan_and_ubsan(link: str) -> None:
     """The oracle's traffic (garbage, truncation, overlong frames, split streams) through an ASan/UBSan build."""
-    command = [sys.executable, "-m", "hil.firmware_oracle", "--ticks", "3000", "--sanitize", "--link", link]
+    command = [sys.executable, "-m", "hil.firmware.oracle", "--ticks", "3000", "--sanitize", "--link", link]
     done = subprocess.run(command, capture_output=True, text=True, env=sanitizer_env(), timeout=300, check=False)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "0 differing bytes" in done.stdout and "runtime error" not in done.stderr

@@ -1,4 +1,4 @@
-"""``python -m hil.firmware_check``: the shipped network in the C step and on the Cortex-M4, trial for trial."""
+"""``python -m hil.firmware.check``: the shipped network in the C step and on the Cortex-M4, trial for trial."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.firmware_check import main
+from hil.firmware.check import main
 
 pytestmark = pytest.mark.skipif(
     shutil.which("qemu-system-arm") is None or shutil.which("arm-none-eabi-gcc") is None,

@@ -11,7 +11,7 @@ import pytest
 from controller.errors import LinkError
 from controller.loop import ControllerConfig
 from controller.policies import TablePolicy, make_policy
-from hil.firmware_pil import QemuStep
+from hil.firmware.pil import QemuStep
 from hil.lockstep import run_lockstep
 from hil.trial import TrialSpec
 

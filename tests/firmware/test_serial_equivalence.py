@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 from controller.codecs import serial_codec as codec
 from controller.firmware import REJECT_REASONS
 from controller.loop import ControllerConfig
-from hil.firmware_oracle import random_config, run_oracle
-from hil.firmware_serial_oracle import PythonSerialStep, compare_serial, serial_run, serial_traffic
+from hil.firmware.oracle import random_config, run_oracle
+from hil.firmware.serial_oracle import PythonSerialStep, compare_serial, serial_run, serial_traffic
 
 SERIAL_REASONS = {"checksum", "unexpected_type", "range", "garbage", "truncated", "length", "unknown_type", "field"}
 

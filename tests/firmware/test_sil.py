@@ -11,9 +11,9 @@ import pytest
 
 from controller.firmware import FirmwareController
 from controller.policies import TablePolicy
-from hil.faults import FaultConfig
 from hil.lockstep import run_lockstep
 from hil.trial import TrialSpec
+from hil.wire.faults import FaultConfig
 
 
 @pytest.mark.parametrize(
@@ -78,7 +78,7 @@ def test_the_sil_controller_is_the_c_step(tmp_path: Path) -> None:
     """The bench really built the C step (not the Python one) for --firmware host."""
     from controller.links.can_link import CanLink
     from controller.loop import ControllerConfig
-    from hil.firmware_step import make_controller
+    from hil.firmware.step import make_controller
 
     link = CanLink.open(channel="sil-kind")
     try:

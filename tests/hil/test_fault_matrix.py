@@ -8,7 +8,7 @@ from typing import Any
 import pytest
 
 from hil.fault_matrix import FAULTS, MatrixFault, escapes, main, run_cell
-from hil.faults import FaultConfig, FaultRule, GroundTruth
+from hil.wire.faults import FaultConfig, FaultRule, GroundTruth
 
 pytestmark = pytest.mark.usefixtures("no_leaks")
 

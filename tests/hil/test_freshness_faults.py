@@ -14,9 +14,9 @@ from pathlib import Path
 import pytest
 
 from controller.policies import TablePolicy
-from hil.faults import FaultConfig
 from hil.lockstep import run_lockstep
 from hil.trial import TrialSpec
+from hil.wire.faults import FaultConfig
 from sim_stub.plant import PlantConfig
 from sim_stub.sensors import SonarConfig
 

@@ -9,9 +9,9 @@ import pytest
 
 from controller.policies import TablePolicy
 from hil.bench import BenchOptions, run_bench
-from hil.faults import FaultConfig, FaultRule
 from hil.lockstep import run_lockstep
 from hil.trial import TrialSpec
+from hil.wire.faults import FaultConfig, FaultRule
 from sim_stub.plant import PlantConfig
 from sim_stub.sensors import SonarConfig
 

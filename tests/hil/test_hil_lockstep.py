@@ -9,11 +9,11 @@ import pytest
 
 from controller.policies import TablePolicy
 from controller.trace import read_trace
-from hil.faults import FaultConfig
 from hil.lockstep import run_lockstep
 from hil.recording import read_log, recorded_commands, replay_can_log
 from hil.trial import TrialSpec, controller_config
-from hil.wiring import LINK_KINDS
+from hil.wire.ends import LINK_KINDS
+from hil.wire.faults import FaultConfig
 
 pytestmark = pytest.mark.usefixtures("no_leaks")
 

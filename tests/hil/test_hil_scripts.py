@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from hil import realtime_check, speed
+from hil import speed
+from hil import timing as realtime_check
 
 pytestmark = pytest.mark.usefixtures("no_leaks")
 

@@ -1,0 +1,64 @@
+"""``--firmware host`` on the bench: the C step built once per process, then ``controller.firmware``.
+
+The bench builds the step itself (with the kernel of the artefacts folder for the fixed policy), so
+``python -m hil --firmware host`` needs no separate build; ``python -m controller --firmware host``
+loads the library ``make sil-lib`` built. ``--firmware qemu-m4`` runs the step on the emulated
+Cortex-M4 instead (processor in the loop, ``hil.firmware.pil``).
+"""
+
+from __future__ import annotations
+
+import functools
+import tempfile
+from pathlib import Path
+from typing import Any, Final
+
+from controller.errors import ExportError, LinkError
+from controller.firmware import FIRMWARE_CHOICES, FirmwareController, step_uses_kernel
+from controller.firmware import make_controller as make_firmware_controller
+from controller.link import Link
+from controller.links.serial_link import SerialLink
+from controller.loop import Controller, ControllerConfig
+from controller.policies import DEFAULT_MODEL_DIR, Policy, TablePolicy
+from controller.trace import Trace
+from export.controller_sil import build_library
+from hil.firmware.pil import QemuStep
+
+BENCH_FIRMWARE: Final = (*FIRMWARE_CHOICES, "qemu-m4")
+"""``python -m hil --firmware``: also the step on QEMU's Cortex-M4 (processor in the loop)."""
+
+
+@functools.cache
+def host_library(kernel_dir: Path | None = None) -> Path:
+    """The step as a shared library, built once per process (with the kernel exported to ``kernel_dir``)."""
+    return build_library(Path(tempfile.mkdtemp(prefix="pqlf-sil-")), kernel_artifacts=kernel_dir)
+
+
+def make_controller(
+    firmware: str,
+    link: Link[Any],
+    policy: Policy,
+    config: ControllerConfig,
+    trace: Trace | None = None,
+    model_dir: Path | None = None,
+) -> Controller:
+    """The Python controller, the C step built here (see ``controller.firmware.make_controller``) or the
+    step on the emulated Cortex-M4 (``"qemu-m4"``: binary serial; the table, or the fixed policy with
+    the kernel exported to ``model_dir`` linked in; ``hil.firmware.pil``).
+
+    Raises ``ValueError`` for what the choice cannot run, :class:`LinkError` when it cannot be built or started.
+    """
+    if firmware == "python":
+        return Controller(link, policy, config, trace)
+    folder = Path(DEFAULT_MODEL_DIR if model_dir is None else model_dir)
+    kernel = None if isinstance(policy, TablePolicy) else (folder if folder.is_dir() else folder.parent).resolve()
+    if firmware == "qemu-m4":
+        if not (isinstance(link, SerialLink) and link.format == "binary"):
+            raise ValueError("--firmware qemu-m4 runs over --link serial (the binary protocol)")
+        step_uses_kernel(policy)  # the same policies as the host step
+        return FirmwareController(link, policy, config, trace, QemuStep(config, kernel_dir=kernel))
+    try:
+        library = host_library(kernel)
+    except ExportError as error:
+        raise LinkError(f"cannot build the C step: {error}") from error
+    return make_firmware_controller(firmware, link, policy, config, trace, library)
