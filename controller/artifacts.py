@@ -6,17 +6,8 @@
   written atomically with :func:`write_manifest`, and the sha256 check of a listed file
   (:meth:`Manifest.verify`) that every policy runs before it trusts what it loads;
 * the **dataset CSV** (``dataset.csv``) training leaves beside its model: one writer
-  (:func:`format_dataset_csv`) and one reader (:func:`read_dataset_csv`).
-
-Format of ``dataset.csv`` (UTF-8, LF, one header line)::
-
-    split,<input name 1>,…,<input name n>,label
-    train,12,55,3,4
-    test,80,7,91,1
-
-``split`` is ``train`` or ``test`` (rows in dataset order); inputs are numbers in the model's
-input units (whole numbers without a decimal point); ``label`` is the class id. Export calibrates
-on the ``train`` rows and measures accuracy on the ``test`` rows.
+  (:func:`format_dataset_csv`) and one reader (:func:`read_dataset_csv`); the format is set
+  out above them.
 """
 
 from __future__ import annotations
@@ -263,6 +254,16 @@ def verify_artefact(file: Path, folder: Path) -> Path:
 
 
 # --- the dataset CSV --------------------------------------------------------------------------------
+#
+# Format of ``dataset.csv`` (UTF-8, LF, one header line):
+#
+#     split,<input name 1>,…,<input name n>,label
+#     train,12,55,3,4
+#     test,80,7,91,1
+#
+# ``split`` is ``train`` or ``test`` (rows in dataset order); inputs are numbers in the model's input
+# units (whole numbers without a decimal point); ``label`` is the class id. Export calibrates on the
+# ``train`` rows and measures accuracy on the ``test`` rows.
 
 FloatRows = NDArray[np.float64]
 Labels = NDArray[np.int64]

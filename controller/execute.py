@@ -1,27 +1,18 @@
 """How a decided class becomes a command: the one executor of the steering table's classes.
 
-:func:`execute_class` is a pure function of (class, goal bearing, previous
-steering command, :class:`Execution`) → (steering degrees clockwise, speed m/s).
-The controller's tick, training's Gymnasium wrapper (``training.rl_common``)
-and so the evaluation (which runs the controller) all call it; nothing else
-turns a class into a command.
+:func:`execute_class` is a pure function of (class, goal bearing, previous steering command, ranges,
+:class:`Execution`) → (steering, speed). The controller's tick, training's Gymnasium wrapper
+(``training.rl_common``) and so the evaluation all call it; nothing else turns a class into a command.
 
-* class 0 (clear) steers by the goal bearing, moved from the previous command
-  by at most ``max_steering_step_deg`` (30°) per tick, at ``forward_speed_mps``;
-* classes 1–7 command the table's angle (``controller.goal.TABLE_ANGLE_DEG``).
-  One that turns does so at ``turn_speed_mps`` (0: on the spot; at 0.2 m/s a 90°
-  turn would sweep a 0.36 m circle into what the sonars saw at 20 cm); the
-  corridor class (0°) drives on at ``avoid_speed_mps`` (None: ``forward_speed_mps``),
-  kept centred: away from the nearer wall by ``centring_cdeg_per_cm`` per cm of
-  (right − left), each range counted up to ``centring_range_cm``, at most
-  ``centring_max_cdeg`` either way (:func:`centring_cdeg`; the table's 0° when both sides
-  are equal, and a gain of 0 is the paper's literal straight on). Driven straight, a
-  corridor entered at an angle closes on one side until contact: every collision of the
-  table and of PQLF on the development seeds ended so (``docs/PQLF_RECORD.md``);
+* class 0 (clear) steers by the goal bearing, moved from the previous command by at most
+  ``max_steering_step_deg`` (30°) per tick, at ``forward_speed_mps``;
+* classes 1–7 command the table's angle (``controller.goal.TABLE_ANGLE_DEG``), a turn at
+  ``turn_speed_mps`` (0: on the spot; at 0.2 m/s a 90° turn would sweep a 0.36 m circle into what the
+  sonars saw at 20 cm), the corridor class (0°) at ``avoid_speed_mps`` and centred (:func:`centring_cdeg`):
+  driven straight, a corridor entered at an angle closes on one side until contact;
 * every command, a manoeuvre's too, is the "previous" of the next goal step.
 
-Integer arithmetic throughout (``controller.goal``'s integer geometry): the bearing in 1e-4 rad,
-steering in centidegrees (the wire's 0.01°), speeds in mm/s; the C step computes the same.
+Integer arithmetic throughout (bearing in 1e-4 rad, steering in centidegrees, speeds in mm/s), as the C step.
 """
 
 from __future__ import annotations
@@ -123,7 +114,8 @@ def execute_class(
 def centring_cdeg(ranges_cm: tuple[int, int, int], execution: Execution) -> int:
     """The corridor class's steering: toward the wider side, ``gain`` cdeg per cm of (right − left),
     each side counted up to ``centring_range_cm``, limited to ``± centring_max_cdeg`` (positive = clockwise =
-    right, away from a nearer left)."""
+    right, away from a nearer left). 0 (the table's 0°) when both sides read the same; a gain of 0 is the
+    paper's literal straight on."""
     span, limit = execution.centring_range_cm, execution.centring_max_cdeg
     steering = execution.centring_cdeg_per_cm * (min(ranges_cm[2], span) - min(ranges_cm[0], span))
     return max(-limit, min(limit, steering))

@@ -11,13 +11,7 @@ tick, in this order of precedence: missing (never heard from), stale (heard
 plausibility checks). Frames that failed their checks never reach the sensor
 state (the link counts them in ``Link.rejected``); their sensor goes stale.
 
-:attr:`Failsafe.counts` counts *ticks stopped*, by reason. A sonar reason is
-counted twice: under its per-sonar key (``"sonar_stale:left"``) and under its
-aggregate (``"sonar_stale"``), once per tick however many sonars share it, so
-``counts["sonar_stale"]`` answers "how many ticks did a stale sonar stop us" and the detail
-key says which one. Reasons of
-the controller itself (``"internal_error"``) are counted through :meth:`note` (or
-directly, per exception, when the tick had already decided).
+:attr:`Failsafe.counts` counts *ticks stopped*, by reason.
 """
 
 from __future__ import annotations
@@ -62,7 +56,11 @@ class Failsafe:
 
     def __init__(self) -> None:
         self.counts: Counter[str] = Counter()
-        """Ticks stopped, by reason (see the module docstring)."""
+        """Ticks stopped, by reason. A sonar reason is counted twice: under its per-sonar key
+        (``"sonar_stale:left"``) and under its aggregate (``"sonar_stale"``), once per tick however many
+        sonars share it, so ``counts["sonar_stale"]`` answers "how many ticks did a stale sonar stop us"
+        and the detail key says which one. Reasons of the controller itself (``"internal_error"``) are
+        counted through :meth:`note` (or directly, per exception, when the tick had already decided)."""
         self.stopped = True
         """True while stopping; the controller starts stopped (no data yet)."""
         self.stop_events = 0

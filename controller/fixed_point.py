@@ -1,34 +1,16 @@
 """The fixed-point integer reference: exactly what the exported C kernel (``pqlf_infer.c``) computes.
 
 A :class:`FixedPointModel` is read from ``fixed_point.json`` (written by ``python -m export``);
-this module imports nothing from ``export`` or ``training``. The arithmetic, step by step,
-identical to the C code:
+this module imports nothing from ``export`` or ``training``. The arithmetic, identical to the C code
+step by step, is set out at :class:`FixedPointModel`: inputs clamped to the trained integer box,
+int16 weights and int32 accumulators proven not to overflow, per-unit requantisation to int16
+activations, and the raw output accumulators, whose argmax is the class.
 
-1. **Inputs** are integers in the model's input units (the perceptron: whole cm, uint16 from
-   the sonar, 0 and 65535 included). Each is clamped to ``[input_low, input_high]`` (integers,
-   the trained range) before anything else, so unseen ranges saturate and never overflow.
-   The float model's scaling to [-1, 1] is folded into the first layer at export time.
-2. **Layers**: ``acc = bias[o] + Σ_i weight[o][i] · x[i]`` in int32. Weights are int16,
-   biases int32, weights are stored ``[out][in]``. The export proves that ``|acc|`` (every partial
-   sum too) stays below 2**31 for *every* input inside the clamp box (:meth:`FixedLayer.acc_bound`
-   over :meth:`FixedPointModel.input_bounds`: a hidden unit's bound is the largest activation it
-   can reach, not ``ACT_MAX``), and :meth:`FixedPointModel.from_dict` checks the proof again, so
-   the C int32 sum never overflows.
-3. **Requantisation** (hidden layers), per output unit ``o`` (per channel, as CMSIS-NN):
-   ``y = floor((acc · multiplier[o] + 2**(shift[o]-1)) / 2**shift[o])`` with a 64-bit product —
-   rounding mode *round half up* (ties toward +∞). Then ReLU and saturation in one clamp to
-   ``[0, ACT_MAX]``: hidden activations are int16. Each unit has its own weight scale, so a
-   unit with small weights keeps its resolution beside one with large weights.
-4. **Output layer**: no requantisation; the raw int32 accumulators are the outputs (real value
-   = ``output · output_scale``). :meth:`FixedPointModel.predict` is their argmax, lowest index
-   winning a tie (as ``numpy.argmax`` and ``pqlf_argmax``).
-
-:meth:`FixedPointModel.infer_reference` is that arithmetic as plain loops, the
-specification. :meth:`FixedPointModel.infer` runs the same integer operations through a
-straight-line Python function generated from the model at load (constants inlined, zero
-weights dropped, and a unit whose ReLU output is 0 skipped in the next layer's sums, which
-changes no result): about 3x faster, which is what a 100 ms controller tick spends on
-its decision. The tests hold the two equal on every input they draw.
+:meth:`FixedPointModel.infer_reference` is that arithmetic as plain loops, the specification.
+:meth:`FixedPointModel.infer` runs the same integer operations through a straight-line Python
+function generated from the model at load (constants inlined, zero weights dropped, and a unit whose
+ReLU output is 0 skipped in the next layer's sums, which changes no result), several times faster:
+the decision is what a 100 ms controller tick spends. The tests hold the two equal on every input they draw.
 """
 
 from __future__ import annotations
@@ -120,7 +102,27 @@ class FixedLayer:
 
 @dataclass(frozen=True)
 class FixedPointModel:
-    """The integer network; see the module docstring for the arithmetic."""
+    """The integer network. The arithmetic, step by step, identical to the C code:
+
+    1. **Inputs** are integers in the model's input units (the perceptron: whole cm, uint16 from
+       the sonar, 0 and 65535 included). Each is clamped to ``[input_low, input_high]`` (integers,
+       the trained range) before anything else, so unseen ranges saturate and never overflow.
+       The float model's scaling to [-1, 1] is folded into the first layer at export time.
+    2. **Layers**: ``acc = bias[o] + Σ_i weight[o][i] · x[i]`` in int32. Weights are int16,
+       biases int32, weights are stored ``[out][in]``. The export proves that ``|acc|`` (every partial
+       sum too) stays below 2**31 for *every* input inside the clamp box (:meth:`FixedLayer.acc_bound`
+       over :meth:`FixedPointModel.input_bounds`: a hidden unit's bound is the largest activation it
+       can reach, not ``ACT_MAX``), and :meth:`FixedPointModel.from_dict` checks the proof again, so
+       the C int32 sum never overflows.
+    3. **Requantisation** (hidden layers), per output unit ``o`` (per channel, as CMSIS-NN):
+       ``y = floor((acc · multiplier[o] + 2**(shift[o]-1)) / 2**shift[o])`` with a 64-bit product —
+       rounding mode *round half up* (ties toward +∞). Then ReLU and saturation in one clamp to
+       ``[0, ACT_MAX]``: hidden activations are int16. Each unit has its own weight scale, so a
+       unit with small weights keeps its resolution beside one with large weights.
+    4. **Output layer**: no requantisation; the raw int32 accumulators are the outputs (real value
+       = ``output · output_scale``). :meth:`FixedPointModel.predict` is their argmax, lowest index
+       winning a tie (as ``numpy.argmax`` and ``pqlf_argmax``).
+    """
 
     input_low: tuple[int, ...]
     input_high: tuple[int, ...]
@@ -254,7 +256,7 @@ class FixedPointModel:
         return self._kernel(*self._checked_inputs(inputs))
 
     def infer_reference(self, inputs: Sequence[int]) -> list[int]:
-        """:meth:`infer` as the module docstring spells it out: clamp, then layer by layer."""
+        """:meth:`infer` as the class docstring spells it out: clamp, then layer by layer."""
         x = [
             low if v < low else (high if v > high else v)
             for v, (low, high) in zip(self._checked_inputs(inputs), self._box, strict=True)

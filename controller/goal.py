@@ -1,40 +1,17 @@
-"""Goal seeking and arbitration.
+"""Goal seeking and arbitration, in the firmware's integer arithmetic.
 
-Frame: local North-East, north = x, east = y; heading and steering clockwise
-from north (DESIGN.md). For the robot at (x1, y1) and the goal at (x2, y2):
+Frame: local North-East, north = x, east = y; heading and steering clockwise from north
+(``docs/ARCHITECTURE.md``, "Units at the boundary"). The goal's distance is ``E = √(Δnorth² + Δeast²)``,
+its bearing ``φ = atan2(Δeast, Δnorth)`` (the clockwise-from-north angle), and the steering the heading
+error ``φ − heading`` wrapped to (−180°, 180°] (exactly opposite is +180, a right turn, like the table's
+class 7), rate-limited by :func:`limit_step`. Steering commands are *relative* turn set-points in
+[−180, 180], so the step is their plain difference (no wrap). Arrival (``E < arrival_radius_m``)
+latches until the goal is set again (:class:`GoalSeeker`).
 
-* distance ``E = √((x2−x1)² + (y2−y1)²)``;
-* bearing ``φ = atan2(y2−y1, x2−x1)`` — east difference over north difference,
-  which is the clockwise-from-north angle of the goal;
-* steering = heading error ``φ − heading`` wrapped to (−180°, 180°]
-  (exactly opposite is +180, a right turn, like the table's class 7), then
-  rate-limited by :func:`limit_step` (``controller.execute`` applies it).
-  Steering commands are *relative* turn set-points in [−180, 180], so the
-  step is their plain difference (no wrap);
-* arrival when ``E < arrival_radius_m``: the controller stops on purpose
-  (Mode.ARRIVED). Arrival latches until the goal is set again, so position
-  noise at the edge of the radius cannot make the robot creep on.
-
-**Integer arithmetic** (the firmware's, so the C step ``export/c/pqlf_controller.c`` gives the
-same bytes): positions in whole mm (the wire's unit; :func:`position_mm`), angles in 1e-4 rad
-with π = 31416 units (so the circle is exactly 62832 units and wrapping is exact), E =
-``isqrt`` of the squared mm (floored, so ``E < r`` is exact), atan2 by octant reduction and a
-257-entry atan table linearly interpolated at 1/65536 of the ratio (within 1.2 units of the
-true angle), steering in centidegrees (the wire's 0.01°; π ↦ 18000 exactly), division rounded
-half away from zero. The float functions below (``goal_bearing_rad``, ``wrap_deg``) serve the
-float baselines only.
-
-Arbitration (:func:`arbitrate`): the table decides *whether* a sonar is
-blocked (strictly below the threshold); the policy decides *which* manoeuvre.
-If any sonar is blocked the policy's class 1..7 is taken (Mode.AVOID, the
-table's angle). A policy that answers 0 ("clear") while a sonar is blocked is
-overruled by the table's own class (a learned model never drives into an
-obstacle the table sees), counted as ``"policy_clear_while_blocked"``. A policy
-that answers a manoeuvre while nothing is blocked is overruled by goal seeking,
-counted as ``"policy_manoeuvre_while_clear"``. :func:`arbitrate_many` is the
-same rule over arrays (training's batches); a test holds the two equal.
-
-Angles: :func:`wrap_pi` is the one wrap-to-π of the controller, (−π, π].
+Positions, angles and steering are integers (mm, 1e-4 rad, centidegrees; "integer geometry" below), so
+the C step ``export/c/pqlf_controller.c`` gives the same bytes; the float functions (``goal_bearing_rad``,
+``wrap_deg``) serve the float baselines only. :func:`arbitrate`: the table decides *whether* a sonar is
+blocked, the policy *which* manoeuvre. :func:`wrap_pi` is the controller's one wrap-to-π, (−π, π].
 """
 
 from __future__ import annotations
@@ -102,6 +79,12 @@ def wrap_pi(angle_rad: float) -> float:
 
 
 # --- integer geometry: the firmware's arithmetic, held equal to export/c/pqlf_controller.c -------------
+#
+# Positions in whole mm (the wire's unit; position_mm), angles in 1e-4 rad with π = 31416 units (so the
+# circle is exactly 62832 units and wrapping is exact), E = isqrt of the squared mm (floored, so E < r is
+# exact), atan2 by octant reduction and a 257-entry atan table linearly interpolated at 1/65536 of the
+# ratio (within 1.2 units of the true angle), steering in centidegrees (the wire's 0.01°; π ↦ 18000
+# exactly), division rounded half away from zero.
 
 MM_PER_M: Final = 1000
 """Positions in whole mm, as the CAN and serial frames carry them."""
@@ -163,7 +146,7 @@ def atan2_units(y: int, x: int) -> int:
 def goal_geometry(north_mm: int, east_mm: int, heading: int, goal_mm: tuple[int, int]) -> tuple[int, int]:
     """(E in mm, floored; the goal's bearing relative to ``heading``, clockwise +, angle units, wrapped).
 
-    Bearing φ = atan2(east difference, north difference), clockwise from north (module docstring).
+    Bearing φ = atan2(east difference, north difference), clockwise from north.
     """
     d_north, d_east = goal_mm[0] - north_mm, goal_mm[1] - east_mm
     distance = math.isqrt(d_north * d_north + d_east * d_east)
@@ -188,7 +171,15 @@ def limit_step(target: NumberT, previous: NumberT, max_step: NumberT | None) -> 
 
 
 def arbitrate(table_class_id: int, policy_class_id: int) -> tuple[int, str | None]:
-    """The class to act on and the override counted, if any (see the module docstring).
+    """The class to act on and the override counted, if any.
+
+    The table decides *whether* a sonar is blocked (strictly below the threshold); the policy decides
+    *which* manoeuvre. If any sonar is blocked the policy's class 1..7 is taken (Mode.AVOID, the table's
+    angle). A policy that answers 0 ("clear") while a sonar is blocked is overruled by the table's own
+    class (a learned model never drives into an obstacle the table sees), counted as
+    ``"policy_clear_while_blocked"``. A policy that answers a manoeuvre while nothing is blocked is
+    overruled by goal seeking, counted as ``"policy_manoeuvre_while_clear"``. :func:`arbitrate_many` is
+    the same rule over arrays (training's batches); a test holds the two equal.
 
     ``table_class_id`` 0 means no sonar is blocked: the result is 0 (goal seeking).
     """
@@ -221,7 +212,11 @@ def position_mm(north_m: float, east_m: float) -> tuple[int, int]:
 
 
 class GoalSeeker:
-    """The goal (mm) and the arrival latch."""
+    """The goal (mm) and the arrival latch.
+
+    On arrival (``E < arrival_radius_m``) the controller stops on purpose (Mode.ARRIVED). Arrival latches
+    until the goal is set again, so position noise at the edge of the radius cannot make the robot creep on.
+    """
 
     def __init__(self, goal_ne: tuple[float, float], arrival_radius_m: float) -> None:
         if not (arrival_radius_m >= 0 and math.isfinite(arrival_radius_m)):

@@ -8,12 +8,11 @@ inside the codec, is counted under its reason here, and never reaches the
 controller. Nothing in :meth:`poll` or :meth:`send_command` raises for bad
 data; transport failures are counted under ``"link_error"``.
 
-Every link has a *role*. ``"controller"`` (the default) receives sensor frames
-(:meth:`Link.poll`) and sends commands (:meth:`Link.send_command`) and the
-controller status (:meth:`Link.send_status`). ``"robot"`` is the other end of
-the same wire, used by the HIL bench and the tests: it sends sensor frames
-(:meth:`Link.send_readings`) and receives commands (:meth:`Link.poll_commands`).
-Both ends share the codecs and the counting.
+Every link has a *role*. ``"controller"`` (the default) receives sensor frames (:meth:`Link.poll`) and
+sends commands (:meth:`Link.send_command`) and the controller status (:meth:`Link.send_status`).
+``"robot"`` is the other end of the same wire, used by the HIL bench and the tests: it sends sensor
+frames (:meth:`Link.send_readings`) and receives commands (:meth:`Link.poll_commands`). Both ends share
+the codecs and the counting.
 """
 
 from __future__ import annotations

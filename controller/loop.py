@@ -1,24 +1,15 @@
 """The 100 ms control loop: one tick = poll → sensor state → failsafe → decide → send → status → trace.
 
-The tick's compute time (``last_compute_ns``) covers poll + decode + decide +
-encode + send of the command; the status frame (every ``status_every_ticks``)
+:class:`Controller` is the firmware model of one tick. Its compute time (``last_compute_ns``) covers
+poll + decode + decide + encode + send of the command; the status frame (every ``status_every_ticks``)
 and the trace record come after it, and trace flushing happens between ticks
-(:meth:`Controller.housekeeping`).
+(:meth:`Controller.housekeeping`). :meth:`Controller.tick` never raises: an unexpected exception inside
+it is caught (the one documented catch-all of the controller), counted as ``"internal_error"``, and the
+tick commands STOP.
 
-:class:`Controller` is the firmware model of one tick; :func:`run_loop` drives
-it on an injected :class:`Clock` with absolute deadlines ``t0 + k·period``
-(never ``sleep(period)``, which drifts):
-
-* a tick whose work ends after the next deadline is an *overrun*; the next
-  tick then starts at once (late);
-* a tick that ends more than ``long_loop_factor × period`` (1.2) after its own
-  deadline is a *long loop*: counted, and the loop goes on at the next deadline
-  still in the future — the missed deadlines are skipped (counted), never run
-  in a burst to catch up.
-
-:meth:`Controller.tick` never raises: an unexpected exception inside it is
-caught (the one documented catch-all of the controller), counted as
-``"internal_error"``, and the tick commands STOP.
+:func:`run_loop` drives it on an injected :class:`Clock` with absolute deadlines ``t0 + k·period``
+(never ``sleep(period)``, which drifts); overruns and long loops are counted, and missed deadlines are
+skipped, never run in a burst to catch up.
 """
 
 from __future__ import annotations
@@ -515,6 +506,12 @@ def run_loop(
     after_tick: Callable[[Controller, SteeringCommand], None] | None = None,
 ) -> LoopStats:
     """Tick ``controller`` on absolute deadlines of ``clock`` until ``max_ticks`` or ``should_stop()``.
+
+    * a tick whose work ends after the next deadline is an *overrun*; the next tick then starts at
+      once (late);
+    * a tick that ends more than ``long_loop_factor × period`` (1.2) after its own deadline is a
+      *long loop*: counted, and the loop goes on at the next deadline still in the future — the
+      missed deadlines are skipped (counted), never run in a burst to catch up.
 
     ``should_stop`` is checked before sleeping and again on waking;
     ``after_tick`` runs after each tick, outside its compute time (status

@@ -4,19 +4,15 @@ A policy is pure decision logic: it never touches a port, never sees a stale
 or implausible reading (the controller stops before asking), and never decides
 the mode — the controller arbitrates (see ``controller.goal``).
 
-Backends (``make_policy`` names):
+Backends (``make_policy`` names): ``table``, the seven-case table itself; ``mlp``, the float model
+(``controller.mlp.DenseReluNetwork``, numpy); ``fixed``, the fixed-point integer reference
+(``controller.fixed_point``), what the firmware runs, the default; ``onnx``, the exported ONNX graph on
+onnxruntime, one thread, sequential.
 
-* ``table`` — the seven-case table itself;
-* ``mlp`` — the float model (``controller.mlp.DenseReluNetwork``, numpy);
-* ``fixed`` — the fixed-point integer reference (``controller.fixed_point``),
-  what the firmware runs; the default;
-* ``onnx`` — the exported ONNX graph on onnxruntime, one thread, sequential.
-
-Model inputs are picked by name from the observation, in raw units:
-``left_cm``, ``front_cm``, ``right_cm``, ``goal_bearing_rad``, ``goal_distance_m``
-(the perceptron uses the first three; a PQLF Q-network all five). The fixed-point
-model names its inputs in integer units instead (``goal_bearing_mrad``,
-``goal_distance_cm``; see ``controller.units``), and its policy converts them.
+Model inputs are picked by name from the observation, in raw units: ``left_cm``, ``front_cm``,
+``right_cm``, ``goal_bearing_rad``, ``goal_distance_m`` (the perceptron uses the first three; a PQLF
+Q-network all five). The fixed-point model names its inputs in integer units instead
+(``goal_bearing_mrad``, ``goal_distance_cm``; see ``controller.units``), and its policy converts them.
 """
 
 from __future__ import annotations

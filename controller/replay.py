@@ -8,27 +8,9 @@
   controller polls them, the commands come out the other side. Transport
   faults can be switched on.
 * :class:`RecordingLink` — wraps any link and records what each poll delivered,
-  in the format :class:`ReplayLink` reads.
+  in the format :class:`ReplayLink` reads (set out under "the recording format" below).
 
 ``replay:FILE`` (:func:`open_replay`) takes such a recording or a controller's own ``--trace``.
-
-Recording format (JSONL, one line per tick that received anything; a tick with
-no line received nothing)::
-
-    {"tick": 0, "readings": [{"type": "sonar", "sonar": "left", "range_cm": 50},
-                             {"type": "position", "north_m": 0.0, "east_m": 0.0},
-                             {"type": "heading", "heading_rad": 0.0}],
-     "frames": ["5201f4..."]}
-
-``frames`` (optional) are raw transport units as hex, decoded by the
-``frame_decoder`` given to the link (a codec that raises
-:class:`~controller.errors.FrameError`); without a decoder they are rejected
-as ``"no_decoder"``. Non-finite floats are written as JSON ``NaN``/``Infinity``
-(Python's json), so recorded faults replay as they happened.
-
-Command frames: by default :func:`command_frame`, a canonical one-line JSON
-encoding of the command (stable bytes); give ``command_encoder`` to record a
-link's real encoding instead.
 """
 
 from __future__ import annotations
@@ -74,6 +56,24 @@ class ReplayTick(NamedTuple):
 
 
 # --- the recording format -----------------------------------------------------------------------
+#
+# Recording format (JSONL, one line per tick that received anything; a tick with
+# no line received nothing):
+#
+#     {"tick": 0, "readings": [{"type": "sonar", "sonar": "left", "range_cm": 50},
+#                              {"type": "position", "north_m": 0.0, "east_m": 0.0},
+#                              {"type": "heading", "heading_rad": 0.0}],
+#      "frames": ["5201f4..."]}
+#
+# ``frames`` (optional) are raw transport units as hex, decoded by the
+# ``frame_decoder`` given to the link (a codec that raises
+# :class:`~controller.errors.FrameError`); without a decoder they are rejected
+# as ``"no_decoder"``. Non-finite floats are written as JSON ``NaN``/``Infinity``
+# (Python's json), so recorded faults replay as they happened.
+#
+# Command frames: by default :func:`command_frame`, a canonical one-line JSON
+# encoding of the command (stable bytes); give ``command_encoder`` to record a
+# link's real encoding instead.
 
 
 def reading_to_dict(reading: Reading) -> dict[str, Any]:
@@ -195,7 +195,8 @@ class _InMemoryLink(Link[Reading | bytes]):
 
 
 class ReplayLink(_InMemoryLink):
-    """Feeds a recording one tick per poll; see the module docstring."""
+    """Feeds a recording one tick per poll (the k-th poll gets what was recorded for tick k); see the module
+    docstring and the recording format above."""
 
     name = "replay"
 

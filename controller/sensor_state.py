@@ -1,27 +1,10 @@
 """Sensor state: the latest reading of every sensor, the tick it arrived on, and whether it may be used.
 
-Rules (DESIGN.md, "Runtime contracts"; our reading where it is silent):
-
-* **Tick of arrival.** A reading belongs to the tick whose poll returned it.
-  It really arrived some time during the previous period, so on tick ``k + n``
-  a reading of tick ``k`` is between ``n`` and ``n + 1`` periods old.
-* **Staleness.** A reading is usable on the tick it arrived and the next
-  ``stale_ticks - 1`` ticks; at an age of ``stale_ticks`` ticks (default 3) it
-  is *stale*: it is then more than 3 periods (300 ms) old. So a sensor that goes
-  silent stops the robot on the third silent tick. A sensor never heard from is
-  *missing*.
-* **Ranges.** Whole cm as the links carry them. ``0xFFFF`` is the links'
-  "invalid / no measurement" marker and is implausible, as is anything outside
-  ``[min_range_cm, max_range_cm]``. A MaxBotix sonar that sees nothing reports
-  its *maximum* range (e.g. 765 cm for the XL series), which is a plausible
-  "far away", so the default maximum is 765 cm.
-* **Position.** In whole mm (rounded; the CAN and serial frames carry mm, so exactly what was
-  sent), inside the configured workspace, and no farther from
-  the last good fix than the robot can drive in the elapsed ticks
-  (``max_speed_mps × period × ticks + position_jump_margin_m``). A rejected fix
-  never becomes the reference, so a genuine relocation is accepted once the
-  allowance has grown enough.
-* **Heading.** Finite; stored wrapped to (-π, π].
+The controller's freshness and failsafe contracts (``docs/ARCHITECTURE.md``, "Runtime contracts") as
+data, with our reading where they are silent; :class:`SensorState` spells out the rules. A reading
+belongs to the tick whose poll returned it and is *stale* at an age of ``stale_ticks`` ticks (default
+3), so a sensor that goes silent stops the robot on the third silent tick; a sensor never heard from
+is *missing*; a range, position or heading outside what it may be is *implausible*.
 
 An implausible reading replaces the sensor's previous value: the latest thing
 the sensor said is not usable, so the controller stops until a good reading
@@ -99,7 +82,29 @@ class SensorLimits:
 
 
 class SensorState:
-    """The latest reading of each sensor with its tick and validity; see the module docstring."""
+    """The latest reading of each sensor with its tick and validity; see the module docstring. The rules:
+
+    * **Tick of arrival.** A reading belongs to the tick whose poll returned it.
+      It really arrived some time during the previous period, so on tick ``k + n``
+      a reading of tick ``k`` is between ``n`` and ``n + 1`` periods old.
+    * **Staleness.** A reading is usable on the tick it arrived and the next
+      ``stale_ticks - 1`` ticks; at an age of ``stale_ticks`` ticks (default 3) it
+      is *stale*: it is then more than 3 periods (300 ms) old. So a sensor that goes
+      silent stops the robot on the third silent tick. A sensor never heard from is
+      *missing*.
+    * **Ranges.** Whole cm as the links carry them. ``0xFFFF`` is the links'
+      "invalid / no measurement" marker and is implausible, as is anything outside
+      ``[min_range_cm, max_range_cm]``. A MaxBotix sonar that sees nothing reports
+      its *maximum* range (e.g. 765 cm for the XL series), which is a plausible
+      "far away", so the default maximum is 765 cm.
+    * **Position.** In whole mm (rounded; the CAN and serial frames carry mm, so exactly what was
+      sent), inside the configured workspace, and no farther from
+      the last good fix than the robot can drive in the elapsed ticks
+      (``max_speed_mps × period × ticks + position_jump_margin_m``). A rejected fix
+      never becomes the reference, so a genuine relocation is accepted once the
+      allowance has grown enough.
+    * **Heading.** Finite; stored wrapped to (-π, π].
+    """
 
     def __init__(self, limits: SensorLimits | None = None) -> None:
         self.limits = limits if limits is not None else SensorLimits()

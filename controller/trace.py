@@ -1,33 +1,15 @@
 """The per-tick trace: what the controller saw, decided and sent, as JSONL or CSV.
 
-Cheap on the hot path: :meth:`Trace.record` appends one :class:`TraceRecord`
-(a named tuple) to a buffer; formatting and writing happen in :meth:`Trace.flush`, which the loop
-calls between ticks once ``flush_every`` records are waiting
-(:meth:`Trace.flush_if_due`), and which :meth:`Trace.record` itself calls only
-when the buffer reaches ``max_buffered`` (the bound). :meth:`Trace.close`
-flushes and closes.
+Cheap on the hot path: :meth:`Trace.record` appends one :class:`TraceRecord` (a named tuple) to a buffer;
+formatting and writing happen in :meth:`Trace.flush`, which the loop calls between ticks once
+``flush_every`` records are waiting (:meth:`Trace.flush_if_due`), and which :meth:`Trace.record` itself
+calls only when the buffer reaches ``max_buffered`` (the bound). :meth:`Trace.close` flushes and closes.
 
-Deterministic: the content depends only on the inputs and the injected clock,
-except ``compute_ns`` (``perf_counter_ns``), which ``deterministic=True``
-leaves out, so a replay on the simulated clock gives byte-identical traces.
-Floats are written by ``repr`` (exact round trip); non-finite floats as the
-strings ``"nan"``, ``"inf"``, ``"-inf"`` (the JSON stays strict).
-
-Every file starts with a header naming the schema and its version
-(:data:`SCHEMA_VERSION`): the JSONL line ``{"schema": "pqlf-trace", "version": 2,
-"deterministic": false}``, or the CSV comment ``# pqlf-trace version 2`` before the
-column names. :func:`read_trace` reads version 2 and headerless version-1 files (the
-same records) and refuses anything else with the file named.
-
-Then one JSONL line per tick::
-
-    {"tick": 3, "t_ns": 300000000,
-     "inputs": {"ranges_cm": [50, 12, 80], "position_ne_m": [1.0, 2.0], "heading_rad": 0.5,
-                "ages": {"left": 0, "front": 0, "right": 0, "position": 0, "heading": 0}},
-     "decision": {"policy_class": 1, "class_id": 1, "mode": "AVOID", "reason": "FRONT",
-                  "distance_m": 4.2, "bearing_rad": -0.3},
-     "command": {"steering_deg": 90.0, "speed_mps": 0.2, "sent": true},
-     "timing": {"compute_ns": 41000}}
+Deterministic: the content depends only on the inputs and the injected clock, except ``compute_ns``
+(``perf_counter_ns``), which ``deterministic=True`` leaves out, so a replay on the simulated clock gives
+byte-identical traces. Floats are written by ``repr`` (exact round trip); non-finite floats as the
+strings ``"nan"``, ``"inf"``, ``"-inf"`` (the JSON stays strict). Every file starts with a header naming
+the schema and its version (:data:`SCHEMA_VERSION`; the file format is set out above :func:`header_json`).
 """
 
 from __future__ import annotations
@@ -91,6 +73,22 @@ def _clean(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return repr(value)
     return value
+
+
+# Every file starts with a header naming the schema and its version (SCHEMA_VERSION): the JSONL line
+# ``{"schema": "pqlf-trace", "version": 2, "deterministic": false}``, or the CSV comment
+# ``# pqlf-trace version 2`` before the column names. read_trace reads version 2 and headerless
+# version-1 files (the same records) and refuses anything else with the file named.
+#
+# Then one JSONL line per tick (record_to_json):
+#
+#     {"tick": 3, "t_ns": 300000000,
+#      "inputs": {"ranges_cm": [50, 12, 80], "position_ne_m": [1.0, 2.0], "heading_rad": 0.5,
+#                 "ages": {"left": 0, "front": 0, "right": 0, "position": 0, "heading": 0}},
+#      "decision": {"policy_class": 1, "class_id": 1, "mode": "AVOID", "reason": "FRONT",
+#                   "distance_m": 4.2, "bearing_rad": -0.3},
+#      "command": {"steering_deg": 90.0, "speed_mps": 0.2, "sent": true},
+#      "timing": {"compute_ns": 41000}}
 
 
 def header_json(deterministic: bool) -> str:

@@ -1,29 +1,16 @@
 """Integer units of the fixed-point model's inputs: what the firmware kernel sees instead of SI floats.
 
-The float model and the ONNX graph take the observation as it is (ranges in cm, the goal's
-bearing in rad, its distance in m). The integer kernel takes whole numbers, so the goal's two
-inputs get an integer unit; the export folds the unit into the first layer (with the [-1, 1]
-scaling) and renames the input, so every name carries its unit:
+The float model and the ONNX graph take the observation as it is (ranges in cm, the goal's bearing in
+rad, its distance in m). The integer kernel takes whole numbers, so the goal's two inputs get an integer
+unit (:data:`INTEGER_INPUTS`: mrad and cm); the export folds the unit into the first layer (with the
+[-1, 1] scaling) and renames the input, so every name carries its unit. The distance is in cm, not mm:
+the kernel has one weight scale per layer, so an input's weight-rounding error grows with its integer
+span (30 m is 3,000 cm but 30,000 mm), while 1 cm is still finer than the position fix.
 
-==================  =====================  ========  ==========================================
-observation         integer input (C, Q)   per unit  why this unit
-==================  =====================  ========  ==========================================
-left/front/right_cm left/front/right_cm    1         the sonar already sends whole cm (uint16)
-goal_bearing_rad    goal_bearing_mrad      1000      0.057° steps; ±π fits int16 (±3141 after clamp)
-goal_distance_m     goal_distance_cm       100       the sonars' unit; see below
-==================  =====================  ========  ==========================================
-
-Why cm and not mm for the distance: the kernel has one weight scale per layer, so an input's
-weight-rounding error grows with its integer span (30 m is 3,000 cm but 30,000 mm). Measured on a
-prior-fitted Q-network, mm gives ~8x the Q-value error of cm, while 1 cm is still finer than the
-position fix. The bearing's span (6,283 mrad) costs little because its weights are small.
-
-Conversion (:func:`to_integer`): ``value · per_unit`` in double precision, then **round half away
-from zero** — C99 ``lround`` — so mirrored bearings give mirrored integers (−x ↦ −n). The
-result is clamped to the model's integer box (the kernel clamps again; clamping first also keeps
-huge or infinite values out of int32). Names not in the table keep their name and unit. In the
-controller the goal's two inputs come from its integer geometry instead (1e-4 rad and mm, by
-``div_round``: ``controller.policies.EXACT_GETTERS``), as the C step converts them.
+:func:`to_integer` converts: ``value · per_unit`` rounded half away from zero (C99 ``lround``), clamped
+to the model's integer box. In the controller the goal's two inputs come from its integer geometry
+instead (1e-4 rad and mm, by ``div_round``: ``controller.policies.EXACT_GETTERS``), as the C step
+converts them.
 """
 
 from __future__ import annotations
@@ -57,7 +44,19 @@ INTEGER_INPUTS: Final = (
     IntegerInput("goal_bearing_rad", "goal_bearing_mrad", 1000, "goal bearing, clockwise +: lround(rad * 1000)"),
     IntegerInput("goal_distance_m", "goal_distance_cm", 100, "goal distance: lround(m * 100)"),
 )
-"""Every observation a model may take (``controller.policies.INPUT_GETTERS``) and its integer form."""
+"""Every observation a model may take (``controller.policies.INPUT_GETTERS``) and its integer form:
+
+==================  =====================  ========  ==========================================
+observation         integer input (C, Q)   per unit  why this unit
+==================  =====================  ========  ==========================================
+left/front/right_cm left/front/right_cm    1         the sonar already sends whole cm (uint16)
+goal_bearing_rad    goal_bearing_mrad      1000      0.057° steps; ±π fits int16 (±3141 after clamp)
+goal_distance_m     goal_distance_cm       100       the sonars' unit; finer than the position fix
+==================  =====================  ========  ==========================================
+
+The bearing's span (6,283 mrad) costs little weight resolution because its weights are small. Names not in
+the table keep their name and unit (:func:`integer_input`).
+"""
 
 _BY_FLOAT: Final = {entry.float_name: entry for entry in INTEGER_INPUTS}
 _BY_INTEGER: Final = {entry.name: entry for entry in INTEGER_INPUTS}
@@ -94,6 +93,9 @@ def round_half_away(value: float) -> int:
 def to_integer(value: float, per_unit: int, low: int, high: int) -> int:
     """``value`` in the integer unit, clamped to ``[low, high]``; raises ``ValueError`` for NaN.
 
+    ``value · per_unit`` in double precision, then **round half away from zero** — C99 ``lround`` — so
+    mirrored bearings give mirrored integers (−x ↦ −n). The result is clamped to the model's integer box
+    (the kernel clamps again; clamping first also keeps huge or infinite values out of int32).
     Clamping before rounding gives the same result as after (the bounds are integers and rounding
     is monotone) and keeps infinities out.
     """

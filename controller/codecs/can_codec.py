@@ -2,48 +2,15 @@
 
 Pure code: frames are ``(arbitration id, data)`` pairs; nothing here touches a bus.
 
-cantools parses the DBC once; from each message this module compiles a
-:class:`FrameLayout` (every signal's start bit, length, sign, scale and raw limits), and
-frames are packed and unpacked through that layout with integer shifts on the 64-bit
-payload. cantools' own ``encode``/``decode`` validate and re-derive all of that on every
-call (~50 µs of a 100 ms tick's compute); the layout does it once, and a test checks
-it against cantools on every frame of the DBC. The DBC stays the only definition.
+cantools parses the DBC once; each message is compiled into a :class:`FrameLayout` (every signal's
+start bit, length, sign, scale and raw limits), and frames are packed and unpacked through it with
+integer shifts on the 64-bit payload: cantools' own ``encode``/``decode`` validate and re-derive all
+of that on every call, a large share of a 100 ms tick's compute. A test holds the layout equal to
+cantools on every frame of the DBC, so the DBC stays the only definition.
 
-The DBC (loaded once) holds five 11-bit frames, all DLC 8, all with the same tail:
-byte 6 ``AliveCounter`` and byte 7 ``Checksum``.
-
-============  ===================  =====  =========================================
-id            frame                from   signals (little endian, DBC units)
-============  ===================  =====  =========================================
-0x100         SONAR_RANGES         robot  Left, Front, Right: uint16 cm (0xFFFF = none)
-0x110         POSITION             robot  North, East: int24, 0.001 m
-0x111         HEADING              robot  Heading: int16, 0.0001 rad, ±3.1416
-0x200         STEERING_CMD         ctrl   Mode uint8 (VAL_), ClassId uint8 (VAL_: the
-                                          steering table), Steering int16 0.01°,
-                                          Speed int16 0.001 m/s
-0x210         CONTROLLER_STATUS    ctrl   Mode, Faults (FaultFlag), RejectedFrames,
-                                          LongLoops: uint16
-============  ===================  =====  =========================================
-
-Checksum: CRC-8/SAE-J1850 (poly 0x1D, init 0xFF, final XOR 0xFF) over the frame id as
-two bytes little endian, then every data byte except the checksum byte — so a frame
-that arrives under the wrong id fails its checksum too.
-
-Alive counter: the sender's 100 ms cycle, wrapping at 256, per id: a sensor frame's counter
-advances every cycle whether or not the frame goes out (a silent sensor leaves a gap, not a
-pause), and the command and status frames carry the tick's low byte (so the same ticks give
-the same bytes). The receiver applies :class:`~controller.codecs.common.CounterCheck` per id:
-a repeat (``"alive_repeat"``: a frozen or replaying sender), a counter behind the newest
-accepted one (``"alive_backwards"``: reordered or delayed) and, given the receiver's tick, a
-frame behind its counter's schedule (``"alive_late"``: delayed, a backlog) are rejected; a jump
-is accepted and counted as the event ``"alive_jump"`` (frames lost); a new base confirmed by
-ten in-sequence frames is the event ``"reboot"`` (or ``"resync"``).
-
-Rejection reasons: ``"unknown_id"`` (not in the DBC, or a 29-bit id), ``"remote"``,
-``"error_frame"``, ``"dlc"``, ``"checksum"``, ``"unexpected_type"`` (a frame meant for
-the other end), ``"field"`` (Mode or ClassId outside its value table, unknown fault bits),
-``"range"`` (heading or steering outside its limits), ``"alive_repeat"``, ``"alive_backwards"``,
-``"alive_late"``.
+The five frames (listed above :data:`SONAR_RANGES`) are 11-bit, DLC 8, and end in byte 6
+``AliveCounter`` and byte 7 ``Checksum`` (:func:`checksum`). The alive-counter rules and every
+rejection reason are set out above :func:`check_frame`.
 """
 
 from __future__ import annotations
@@ -74,6 +41,19 @@ from controller.messages import RANGE_MAX_CM, HeadingReading, Mode, PositionFix,
 
 DBC_PATH: Final = Path(__file__).resolve().parent.parent / "pqlf.dbc"
 
+# The DBC's frames (signals little endian, in DBC units):
+#
+#   id     frame              from   signals
+#   0x100  SONAR_RANGES       robot  Left, Front, Right: uint16 cm (0xFFFF = none)
+#   0x110  POSITION           robot  North, East: int24, 0.001 m
+#   0x111  HEADING            robot  Heading: int16, 0.0001 rad, ±3.1416
+#   0x200  STEERING_CMD       ctrl   Mode uint8 (VAL_), ClassId uint8 (VAL_: the steering table),
+#                                    Steering int16 0.01°, Speed int16 0.001 m/s
+#   0x210  CONTROLLER_STATUS  ctrl   Mode, Faults (FaultFlag), RejectedFrames, LongLoops: uint16
+#
+# Checksum: CRC-8/SAE-J1850 (poly 0x1D, init 0xFF, final XOR 0xFF) over the frame id as two bytes
+# little endian, then every data byte except the checksum byte, so a frame that arrives under the
+# wrong id fails its checksum too.
 SONAR_RANGES: Final = "SONAR_RANGES"
 POSITION: Final = "POSITION"
 HEADING: Final = "HEADING"
@@ -314,6 +294,21 @@ class CanSensorEncoder:
 
 
 # --- decoding -----------------------------------------------------------------------------------
+#
+# Alive counter: the sender's 100 ms cycle, wrapping at 256, per id. A sensor frame's counter advances
+# every cycle whether or not the frame goes out (a silent sensor leaves a gap, not a pause); the command
+# and status frames carry the tick's low byte (so the same ticks give the same bytes). The receiver
+# applies ``CounterCheck`` (controller.codecs.common) per id: a repeat (``"alive_repeat"``: a frozen or
+# replaying sender), a counter behind the newest accepted one (``"alive_backwards"``: reordered or
+# delayed) and, given the receiver's tick, a frame behind its counter's schedule (``"alive_late"``:
+# delayed, a backlog) are rejected; a jump is accepted and counted as the event ``"alive_jump"``
+# (frames lost); a new base confirmed by ten in-sequence frames is the event ``"reboot"`` (or
+# ``"resync"``).
+#
+# Rejection reasons (``FrameError.reason``): ``"unknown_id"`` (not in the DBC, or a 29-bit id),
+# ``"remote"``, ``"error_frame"``, ``"dlc"``, ``"checksum"``, ``"unexpected_type"`` (a frame meant for
+# the other end), ``"field"`` (Mode or ClassId outside its value table, unknown fault bits), ``"range"``
+# (heading or steering outside its limits), ``"alive_repeat"``, ``"alive_backwards"``, ``"alive_late"``.
 
 
 def check_frame(
@@ -372,7 +367,7 @@ class CanSensorDecoder:
         is_remote: bool = False,
         is_error: bool = False,
     ) -> list[Reading]:
-        """The readings of one frame; raises :class:`FrameError` (see the module docstring)."""
+        """The readings of one frame; raises :class:`FrameError` (reasons: above :func:`check_frame`)."""
         spec, raw = check_frame(arbitration_id, data, is_extended=is_extended, is_remote=is_remote, is_error=is_error)
         name = spec.name
         readings: list[Reading]
@@ -408,7 +403,7 @@ class CanCommandDecoder:
         is_remote: bool = False,
         is_error: bool = False,
     ) -> SteeringCommand | ControllerStatus:
-        """The command or status of one frame; raises :class:`FrameError` (see the module docstring)."""
+        """The command or status of one frame; raises :class:`FrameError` (reasons: above :func:`check_frame`)."""
         spec, raw = check_frame(arbitration_id, data, is_extended=is_extended, is_remote=is_remote, is_error=is_error)
         name = spec.name
         if name not in CONTROLLER_FRAMES:

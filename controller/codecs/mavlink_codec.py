@@ -3,46 +3,12 @@
 Pure code: decoders take pymavlink message objects (from a connection or from
 ``MAVLink.parse_buffer``), encoders return message objects; a connection packs them.
 
-In (robot → controller), from the configured peer system id only:
-
-* ``DISTANCE_SENSOR``, one per sonar, by ``orientation`` (MAVLink spec):
-  ``MAV_SENSOR_ROTATION_NONE`` = front, ``YAW_90`` = right, ``YAW_270`` = left; other
-  orientations are someone else's rangefinder and are ignored (event
-  ``"ignored_orientation"``). ``current_distance`` in cm; ``UINT16_MAX`` ("unknown") is
-  passed on as the boundary's 0xFFFF "no measurement" (event ``"range_invalid"``); a
-  reading above ``max_distance`` reads as ``max_distance`` (nothing seen within range;
-  event ``"range_clamped"``); one below ``min_distance`` is passed on unchanged (closer
-  than the sensor resolves is still close). ``min_distance > max_distance`` is rejected
-  (``"field"``).
-* ``LOCAL_POSITION_NED``: ``x`` = north, ``y`` = east (m). Or, with
-  ``position="global"``, ``GLOBAL_POSITION_INT`` converted to local North-East metres
-  about a configured origin or, without one, the first fix (ArduPilot's flat-earth
-  scaling: 0.011131884502145034 m per 1e-7°, east scaled by cos(origin latitude)).
-  The other position message is ignored.
-* ``ATTITUDE``: ``yaw`` (NED: clockwise from north) is the heading, wrapped to (-π, π].
-* ``HEARTBEAT``: counted (event ``"heartbeat"``), carries no reading.
-
-Out (controller → robot): ``SET_POSITION_TARGET_LOCAL_NED`` in
-``MAV_FRAME_BODY_OFFSET_NED`` with ``yaw`` = steering angle (rad, clockwise-positive),
-``vx`` = forward speed (m/s; 0 on STOP), ``type_mask`` = 0x9C7 (use vx, vy, vz and yaw;
-ignore position, acceleration and yaw rate), ``time_boot_ms`` = tick × period. The
-message has no room for the mode and class: the robot side decodes them as STOP/0 when
-``vx`` is 0 and GOAL/0 otherwise. ``HEARTBEAT`` both ways (the controller's carries
-``custom_mode`` = mode | class << 8).
-
-Rejection reasons: ``"foreign_sysid"`` (from a system other than the peer: ignored and
-counted), ``"bad_msgid"`` (a message id the ``common`` dialect does not have: a corrupted id,
-whose checksum cannot be checked without the id's CRC extra), ``"non_finite"`` (a NaN or
-infinite float field), ``"checksum"``, ``"garbage"``, ``"length"``, ``"truncated"`` (a frame
-cut off by the end of its datagram), ``"signature"``, ``"bad_data"`` (pymavlink's BAD_DATA,
-by its reason),
-``"time_repeat"``, ``"time_backwards"``, ``"time_late"`` (a sensor message whose ``time_boot_ms``
-equals the newest accepted one of its sensor and sender: a frozen node or a duplicate; is behind it:
-reordered or delayed; or, given the receiver's tick, is behind the schedule it implies: delayed;
-:class:`~controller.codecs.common.CounterCheck` with the period in ms per tick; a reboot, a
-backwards step then ten messages on schedule, is accepted and counted as the event ``"reboot"``),
-``"range"`` (latitude or longitude out of range), ``"field"`` (inconsistent limits, the
-wrong frame or type mask in a command), ``"unexpected_type"``.
+In (robot → controller), from the configured peer system id only: ``DISTANCE_SENSOR`` per sonar
+(by ``orientation``), ``LOCAL_POSITION_NED`` or ``GLOBAL_POSITION_INT`` about an origin,
+``ATTITUDE`` (the heading) and ``HEARTBEAT``; :class:`MavlinkSensorDecoder` says how each is read.
+Out (controller → robot): ``SET_POSITION_TARGET_LOCAL_NED`` carrying the steering angle as ``yaw``
+and the speed as ``vx``, and ``HEARTBEAT`` both ways (set out under "encoding" below). The rejection
+reasons of both directions are listed at :class:`_PeerFilter`.
 """
 
 from __future__ import annotations
@@ -161,7 +127,22 @@ def check_bad_data(msg: Message) -> None:
 
 
 class _PeerFilter:
-    """What both decoders do first: BAD_DATA and foreign system ids are rejected."""
+    """What both decoders do first: BAD_DATA and foreign system ids are rejected.
+
+    Rejection reasons (:class:`FrameError` ``reason``) of both decoders: ``"foreign_sysid"`` (from a
+    system other than the peer: ignored and counted), ``"bad_msgid"`` (a message id the ``common``
+    dialect does not have: a corrupted id, whose checksum cannot be checked without the id's CRC
+    extra), ``"non_finite"`` (a NaN or infinite float field), ``"checksum"``, ``"garbage"``,
+    ``"length"``, ``"truncated"`` (a frame cut off by the end of its datagram), ``"signature"``,
+    ``"bad_data"`` (pymavlink's BAD_DATA, by its reason: :func:`check_bad_data`), ``"time_repeat"``,
+    ``"time_backwards"``, ``"time_late"`` (a sensor message whose ``time_boot_ms`` equals the newest
+    accepted one of its sensor and sender: a frozen node or a duplicate; is behind it: reordered or
+    delayed; or, given the receiver's tick, is behind the schedule it implies: delayed;
+    :class:`~controller.codecs.common.CounterCheck` with the period in ms per tick; a reboot, a
+    backwards step then ten messages on schedule, is accepted and counted as the event ``"reboot"``),
+    ``"range"`` (latitude or longitude out of range), ``"field"`` (inconsistent limits, the wrong
+    frame or type mask in a command), ``"unexpected_type"``.
+    """
 
     def __init__(self, peer_sysid: int | None, events: Counter[str] | None) -> None:
         self.peer_sysid = peer_sysid
@@ -181,7 +162,25 @@ class _PeerFilter:
 
 
 class MavlinkSensorDecoder(_PeerFilter):
-    """Controller side: sensor messages from the peer to readings (see the module docstring)."""
+    """Controller side: sensor messages from the peer to readings.
+
+    * ``DISTANCE_SENSOR``, one per sonar, by ``orientation`` (MAVLink spec):
+      ``MAV_SENSOR_ROTATION_NONE`` = front, ``YAW_90`` = right, ``YAW_270`` = left; other
+      orientations are someone else's rangefinder and are ignored (event
+      ``"ignored_orientation"``). ``current_distance`` in cm; ``UINT16_MAX`` ("unknown") is
+      passed on as the boundary's 0xFFFF "no measurement" (event ``"range_invalid"``); a
+      reading above ``max_distance`` reads as ``max_distance`` (nothing seen within range;
+      event ``"range_clamped"``); one below ``min_distance`` is passed on unchanged (closer
+      than the sensor resolves is still close). ``min_distance > max_distance`` is rejected
+      (``"field"``).
+    * ``LOCAL_POSITION_NED``: ``x`` = north, ``y`` = east (m). Or, with
+      ``position="global"``, ``GLOBAL_POSITION_INT`` converted to local North-East metres
+      about a configured origin or, without one, the first fix (ArduPilot's flat-earth
+      scaling: 0.011131884502145034 m per 1e-7°, east scaled by cos(origin latitude)).
+      The other position message is ignored.
+    * ``ATTITUDE``: ``yaw`` (NED: clockwise from north) is the heading, wrapped to (-π, π].
+    * ``HEARTBEAT``: counted (event ``"heartbeat"``), carries no reading.
+    """
 
     def __init__(
         self,
@@ -310,6 +309,13 @@ class MavlinkCommandDecoder(_PeerFilter):
 
 
 # --- encoding -----------------------------------------------------------------------------------
+#
+# Out (controller → robot): SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_BODY_OFFSET_NED with ``yaw`` =
+# steering angle (rad, clockwise-positive), ``vx`` = forward speed (m/s; 0 on STOP), ``type_mask`` =
+# 0x9C7 (use vx, vy, vz and yaw; ignore position, acceleration and yaw rate), ``time_boot_ms`` = tick ×
+# period. The message has no room for the mode and class: the robot side decodes them as STOP/0 when
+# ``vx`` is 0 and GOAL/0 otherwise. HEARTBEAT both ways (the controller's carries ``custom_mode`` =
+# mode | class << 8).
 
 
 def encode_command(

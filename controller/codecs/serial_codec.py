@@ -2,31 +2,10 @@
 
 Pure functions and stream deframers; nothing here touches a port.
 
-MaxBotix ASCII (one port per sonar, 9600 8N1)
-    ``R`` + ASCII digits + CR, per model (:data:`MAXBOTIX_MODELS`): XL-MaxSonar three digits
-    in cm (``R000``..``R765``, 765 = nothing seen), LV-MaxSonar three digits in inches (6..255),
-    HRLV/HRXL-MaxSonar four digits in mm (300..5000); converted to whole cm here, at the
-    boundary. :class:`MaxbotixDeframer` cuts a byte stream into readings and resynchronises
-    on the next ``R``.
-
-Binary frame (little endian)::
-
-    offset  size  field
-    0       2     sync 0xA5 0x5A
-    2       1     LEN, payload length (0..16)
-    3       1     TYPE
-    4       1     SEQ, per-type sequence number (wraps at 256)
-    5       LEN   payload
-    5+LEN   2     CRC-16/CCITT-FALSE over bytes 2 .. 4+LEN (LEN, TYPE, SEQ, payload)
-
-    TYPE  name     dir   LEN  payload
-    0x01  SONAR    R→C   6    left, front, right: uint16 cm (0xFFFF = no measurement)
-    0x02  POSE     R→C   11   flags uint8 (bit0 position, bit1 heading present),
-                              north int32 mm, east int32 mm, heading int16 (1e-4 rad, ±31416)
-    0x81  COMMAND  C→R   10   mode uint8, class uint8, steering int16 (0.01°, ±18000),
-                              speed int16 (mm/s), tick uint32; SEQ = tick mod 256
-    0x82  STATUS   C→R   10   mode uint8, faults uint8, rejected uint16, long loops uint16,
-                              tick uint32; SEQ = tick mod 256
+MaxBotix ASCII (one port per sonar, 9600 8N1): ``R`` + digits + CR, in cm, inches or mm by model
+(:data:`MAXBOTIX_MODELS`), converted to whole cm here, at the boundary. The binary frame (sync,
+length, type, sequence number, payload, CRC-16/CCITT-FALSE) carries SONAR and POSE from the robot,
+COMMAND and STATUS from the controller. Both layouts are set out in their sections below.
 
 Rejection reasons (:class:`~controller.errors.FrameError` ``reason``): ``"garbage"``
 (bytes outside any frame), ``"truncated"`` (a frame cut short), ``"length"`` (LEN too
@@ -58,6 +37,25 @@ from controller.messages import RANGE_MAX_CM, SONAR_MAX_CM, HeadingReading, Mode
 from controller.steering import NUM_CLASSES
 
 # --- the binary frame ---------------------------------------------------------------------------
+#
+# Binary frame (little endian):
+#
+#     offset  size  field
+#     0       2     sync 0xA5 0x5A
+#     2       1     LEN, payload length (0..16)
+#     3       1     TYPE
+#     4       1     SEQ, per-type sequence number (wraps at 256)
+#     5       LEN   payload
+#     5+LEN   2     CRC-16/CCITT-FALSE over bytes 2 .. 4+LEN (LEN, TYPE, SEQ, payload)
+#
+#     TYPE  name     dir   LEN  payload
+#     0x01  SONAR    R→C   6    left, front, right: uint16 cm (0xFFFF = no measurement)
+#     0x02  POSE     R→C   11   flags uint8 (bit0 position, bit1 heading present),
+#                               north int32 mm, east int32 mm, heading int16 (1e-4 rad, ±31416)
+#     0x81  COMMAND  C→R   10   mode uint8, class uint8, steering int16 (0.01°, ±18000),
+#                               speed int16 (mm/s), tick uint32; SEQ = tick mod 256
+#     0x82  STATUS   C→R   10   mode uint8, faults uint8, rejected uint16, long loops uint16,
+#                               tick uint32; SEQ = tick mod 256
 
 SYNC: Final = b"\xa5\x5a"
 HEADER_LEN: Final = 5
@@ -389,6 +387,11 @@ class BinaryDeframer:
 
 
 # --- MaxBotix ASCII ---------------------------------------------------------------------------------
+#
+# ``R`` + ASCII digits + CR, per model (MAXBOTIX_MODELS): XL-MaxSonar three digits in cm (``R000``..``R765``,
+# 765 = nothing seen), LV-MaxSonar three digits in inches (6..255), HRLV/HRXL-MaxSonar four digits in mm
+# (300..5000); converted to whole cm here, at the boundary. MaxbotixDeframer cuts a byte stream into
+# readings and resynchronises on the next ``R``.
 
 MAXBOTIX_MAX_CM: Final = SONAR_MAX_CM
 """What an XL-MaxSonar reports when it sees nothing (its largest reading)."""

@@ -8,17 +8,7 @@ header and handed to pymavlink's ``MAVLink.decode`` (CRC, signature, payload); a
 that fails (or has a message id the dialect does not know, so its checksum cannot be
 checked) is reported once, as a ``BAD_DATA`` (or ``UNKNOWN_<id>``) message, and the search
 resumes one byte after its start marker, so a good frame behind or inside garbage is
-still found.
-
-* :meth:`MavlinkFramer.datagram`: one UDP datagram on its own; nothing carries over to the
-  next one, and a frame cut off by the datagram's end is ``"truncated"``.
-* :meth:`MavlinkFramer.feed`: stream bytes (serial, TCP); an incomplete frame at the end
-  waits for the next call, at most :data:`MAX_FRAME_LEN` bytes.
-
-Work per call is bounded: after :data:`MAX_FAILED_FRAMES` failed candidates the rest of the
-input is dropped as one ``BAD_DATA``. BAD_DATA reasons are those
-:func:`controller.codecs.mavlink_codec.check_bad_data` classifies (``garbage``, ``checksum``,
-``length``, ``truncated``, ``signature``, ``bad_data``).
+still found. Work per call is bounded (:data:`MAX_FAILED_FRAMES`).
 """
 
 from __future__ import annotations
@@ -75,7 +65,17 @@ def _frame_length(data: bytes, start: int) -> int | None:
 
 
 class MavlinkFramer:
-    """Cuts frames out of datagrams or a byte stream and decodes them with ``mav`` (see the module docstring)."""
+    """Cuts frames out of datagrams or a byte stream and decodes them with ``mav`` (see the module docstring).
+
+    * :meth:`datagram`: one UDP datagram on its own; nothing carries over to the next one, and a frame
+      cut off by the datagram's end is ``"truncated"``.
+    * :meth:`feed`: stream bytes (serial, TCP); an incomplete frame at the end waits for the next call,
+      at most :data:`MAX_FRAME_LEN` bytes.
+
+    After :data:`MAX_FAILED_FRAMES` failed candidates the rest of the input is dropped as one
+    ``BAD_DATA``. BAD_DATA reasons are those :func:`controller.codecs.mavlink_codec.check_bad_data`
+    classifies (``garbage``, ``checksum``, ``length``, ``truncated``, ``signature``, ``bad_data``).
+    """
 
     def __init__(self, mav: Any) -> None:
         """``mav``: the connection's ``MAVLink`` object (its dialect and signing keys decode)."""

@@ -1,22 +1,16 @@
 """The MAVLink link (pymavlink): any ``mavutil.mavlink_connection`` URL, MAVLink 2, ``common`` dialect.
 
-The connection is opened with ``mavutil.mavlink_connection(url, source_system=...,
-source_component=...)`` and given a MAVLink 2 ``common`` parser of its own (pymavlink's
-module-wide dialect and its protocol auto-switching are left alone, so two links in one
-process do not disturb each other). Every poll reads with ``recv_match(blocking=False)``
-until nothing is left (bounded per poll). The raw unit is one pymavlink message object,
-sent with ``connection.mav.send`` (on UDP: one datagram per message). Messages:
-:mod:`controller.codecs.mavlink_codec`.
+Each connection gets a MAVLink 2 ``common`` parser of its own (:func:`connect`): pymavlink's module-wide
+dialect and its protocol auto-switching are left alone, so two links in one process do not disturb each
+other. Every poll drains what is waiting, bounded per poll, and cuts it into messages with
+:class:`~controller.links.mavlink_framing.MavlinkFramer`: on UDP each datagram on its own, from the one
+peer address (:mod:`controller.links.udp_peer`); on a stream (serial, TCP) byte reads. The raw unit is
+one pymavlink message object, sent with ``connection.mav.send`` (on UDP: one datagram per message).
+Messages: :mod:`controller.codecs.mavlink_codec`.
 
-HEARTBEAT both ways: each end sends one with its first output and then every
-``heartbeat_every`` outputs (commands or reading batches; 10 = 1 Hz at 100 ms). The
-controller's heartbeat carries ``custom_mode`` = mode | class << 8 of its latest command
-and ``MAV_STATE_CRITICAL`` while the latest status has faults.
-
-Defaults: the controller is system 1, component 191 (onboard computer), the robot
-(autopilot) system 1, component 1; each accepts only the peer's system id (default 1)
-and counts everything else as ``"foreign_sysid"``. For UDP, the listening end
-(``udpin:``) can answer only after it heard from the other end (``udpout:``).
+HEARTBEAT both ways: each end sends one with its first output and then every ``heartbeat_every`` outputs
+(commands or reading batches; 10 = 1 Hz at 100 ms). The controller's heartbeat carries ``custom_mode`` =
+mode | class << 8 of its latest command and ``MAV_STATE_CRITICAL`` while the latest status has faults.
 """
 
 from __future__ import annotations
@@ -74,7 +68,13 @@ def _udp_peer(connection: Any) -> UdpPeer | None:
 
 
 class MavlinkLink(Link[Any]):
-    """MAVLink backend of :class:`~controller.link.Link` (see the module docstring)."""
+    """MAVLink backend of :class:`~controller.link.Link` (see the module docstring).
+
+    Defaults: the controller is system 1, component 191 (onboard computer), the robot (autopilot)
+    system 1, component 1; each accepts only the peer's system id (default 1) and counts everything
+    else as ``"foreign_sysid"``. For UDP, the listening end (``udpin:``) can answer only after it heard
+    from the other end (``udpout:``).
+    """
 
     name = "mavlink"
 

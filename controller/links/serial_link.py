@@ -1,28 +1,17 @@
 """The serial link (pyserial): one port with binary frames, or MaxBotix ASCII per sonar.
 
-Two wirings (frames: :mod:`controller.codecs.serial_codec`):
+Two wirings (frames: :mod:`controller.codecs.serial_codec`). ``binary``: one port (``"main"``); the robot
+sends SONAR and POSE frames, the controller COMMAND and STATUS frames. ``maxbotix``: one port per sonar
+(``"left"``, ``"front"``, ``"right"``; MaxBotix ASCII, 9600 baud, sensor → controller only; ``model`` xl,
+lv or hrlv, converted to cm on receipt) and a command port (``"cmd"``) that carries binary frames both
+ways: POSE in, COMMAND and STATUS out.
 
-``binary``
-    One port (``"main"``). The robot sends SONAR and POSE frames; the controller sends
-    COMMAND and STATUS frames.
-``maxbotix``
-    One port per sonar (``"left"``, ``"front"``, ``"right"``; MaxBotix ASCII, 9600 baud,
-    sensor → controller only; ``model`` xl, lv or hrlv, converted to cm on receipt) and a
-    command port (``"cmd"``) that carries binary frames both ways: POSE in, COMMAND and
-    STATUS out.
-
-Ports are opened with ``serial.serial_for_url`` (any device name or pyserial URL:
-``/dev/ttyUSB0``, a pty path, ``loop://``, ``socket://host:port``, …) with
-``timeout=0`` and ``write_timeout=0``: reads never block, and a write that cannot go
-out at once is a :class:`~controller.errors.LinkError` (counted as ``"send_error"``;
-``loop://`` excepted, see :func:`open_port`).
-Any object with ``read(n)``, ``write(data)`` and ``close()`` works as a port (e.g.
-:class:`PtyMaster`, the other end of a pty, for the robot side of a bench).
-
-Bytes may arrive split or merged: the deframers keep a partial frame for the next
-poll, and report it as ``"truncated"`` when that poll brings no byte at all. Garbage is
-counted once per run; a MaxBotix stream resynchronises on the next ``R``, a binary one
-on the next sync.
+Ports never block (:func:`open_port`): a write that cannot go out at once is a
+:class:`~controller.errors.LinkError`, counted as ``"send_error"``. Any object with ``read(n)``,
+``write(data)`` and ``close()`` works as a port (e.g. :class:`PtyMaster`, the other end of a pty, for
+the robot side of a bench). Bytes may arrive split or merged: the deframers keep a partial frame for the
+next poll, and report it as ``"truncated"`` when that poll brings no byte at all. Garbage is counted once
+per run; a MaxBotix stream resynchronises on the next ``R``, a binary one on the next sync.
 """
 
 from __future__ import annotations
@@ -110,7 +99,9 @@ def pty_pair() -> tuple[PtyMaster, str]:
 def open_port(url: str, baud: int) -> serial.SerialBase:
     """``serial.serial_for_url`` without blocking; raises :class:`LinkError` when it cannot be opened.
 
-    ``loop://`` gets no write timeout: it emulates the baud rate's transmit time and
+    Any device name or pyserial URL (``/dev/ttyUSB0``, a pty path, ``loop://``, ``socket://host:port``, …),
+    opened with ``timeout=0`` and ``write_timeout=0``: reads never block, and a write that cannot go out
+    at once fails. ``loop://`` gets no write timeout: it emulates the baud rate's transmit time and
     would refuse every write with a timeout of 0; its buffer is in memory and never blocks.
     """
     write_timeout = None if url.startswith("loop://") else 0
