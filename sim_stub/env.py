@@ -1,41 +1,17 @@
-"""A Gymnasium environment over the plant: the MDP of DESIGN.md, "Q-learning and PQLF".
+"""A Gymnasium environment over the plant: the MDP of training and evaluation, one 100 ms tick a step.
 
-- **Observation** (``Box``, float32, shape (5,)): left, front, right sonar
-  ranges in cm (a dropout repeats that sonar's last reading; before any
-  reading, the maximum range), the goal's bearing relative to the heading in
-  radians (clockwise-positive, wrapped to (−π, π]), and the goal distance in
-  metres. Bearing and distance come from the (optionally noisy) position and
-  heading sensors, as the controller would compute them; ``info`` carries the
-  bearing unrounded (``goal_bearing_rad``, float64) and the sensed pose it came from
-  (``pose_neh``: north m, east m, heading rad) for an executor that must match the
-  controller's integer geometry to the last bit; ``sonar_dropout`` says that a sonar
-  delivered nothing this tick (a sensor node then sends "no measurement", and the
-  controller stops for the tick: an executor that models the controller does too).
-- **Actions** (``Box``, float64, shape (2,)): the plant's command, exactly what
-  the controller sends: steering in degrees clockwise (relative turn set-point,
-  [−180, 180]) and forward speed in m/s. ``sim_stub`` knows nothing of the
-  steering table's classes: training maps the eight classes to commands with
-  the controller's own executor (``training.rl_common.ClassActions``, a
-  Gymnasium wrapper around this environment).
+The MDP is our reading of the paper (``docs/ARCHITECTURE.md``, "Our reading of the paper"); :class:`NavEnv`
+spells out its spaces, reward and episode ends.
 
-  One action lasts ``ticks_per_action`` ticks of 100 ms (default 1); with
-  more, the command is sent on the first tick and held (its remaining turn
-  continues) on the others.
-- **Reward** (the paper's, after G2RL), with the guidance path = A* on the
-  static map from start to goal (cells of :attr:`Scenario.guidance_cells`):
-  ``goal`` on reaching the goal; ``k1 + k2`` on a step that ends in contact
-  with an obstacle; ``k1 + Me·k3`` on entering a guidance cell further along
-  the path than any reached before, where ``Me`` is the number of guidance
-  cells advanced (1 when following the path, more after a shortcut or a
-  detour that rejoins it); ``k1`` otherwise.
-- **Termination** on reaching the goal, and on a collision when
-  ``terminate_on_collision`` (default); **truncation** after ``max_steps``.
-- ``reset(seed=…)`` seeds the environment's generator, which draws the
-  scenario seed (unless fixed by ``scenario_seed``) and the sensor seed.
-  ``options`` may set ``map_type``, ``n_obstacles`` and ``scenario_seed`` for
-  one episode, or hand over a ready ``scenario`` (a :class:`Scenario`), and
-  ``sensor_seed`` (the plant's sensor noise; the evaluation uses the scenario
-  seed).
+- **Observation** (``Box``, float32, shape (5,)): left, front, right sonar ranges in cm, the goal's
+  bearing relative to the heading (rad, clockwise-positive) and its distance (m), from the (optionally
+  noisy) sensors, as the controller would compute them.
+- **Actions** (``Box``, float64, shape (2,)): the plant's command, exactly what the controller sends:
+  steering in degrees clockwise and forward speed in m/s. ``sim_stub`` knows nothing of the steering
+  table's classes: training maps them to commands with the controller's own executor
+  (``training.rl_common.ClassActions``, a Gymnasium wrapper around this environment).
+- **Reward** (the paper's, after G2RL, :class:`RewardConfig`): a step cost, a collision penalty, a
+  bonus for advancing along the A* guidance path, and the goal reward.
 """
 
 from __future__ import annotations
@@ -62,7 +38,7 @@ Action = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """The paper's reward terms (DESIGN.md). ``k1 < 0``, ``k2 < 0``, ``k3 > 0``."""
+    """The paper's reward terms (:class:`NavEnv` says when each is paid). ``k1 < 0``, ``k2 < 0``, ``k3 > 0``."""
 
     k1: float = -0.01
     """Every step (a free cell off the guidance path)."""
@@ -76,7 +52,45 @@ class RewardConfig:
 
 
 class NavEnv(gym.Env[Observation, Action]):
-    """The robot in a Regular / Random / Free scenario, one (steering, speed) command per step (module docstring)."""
+    """The robot in a Regular / Random / Free scenario, one (steering, speed) command per step.
+
+    - **Observation** (``Box``, float32, shape (5,)): left, front, right sonar
+      ranges in cm (a dropout repeats that sonar's last reading; before any
+      reading, the maximum range), the goal's bearing relative to the heading in
+      radians (clockwise-positive, wrapped to (−π, π]), and the goal distance in
+      metres. Bearing and distance come from the (optionally noisy) position and
+      heading sensors, as the controller would compute them; ``info`` carries the
+      bearing unrounded (``goal_bearing_rad``, float64) and the sensed pose it came from
+      (``pose_neh``: north m, east m, heading rad) for an executor that must match the
+      controller's integer geometry to the last bit; ``sonar_dropout`` says that a sonar
+      delivered nothing this tick (a sensor node then sends "no measurement", and the
+      controller stops for the tick: an executor that models the controller does too).
+    - **Actions** (``Box``, float64, shape (2,)): the plant's command, exactly what
+      the controller sends: steering in degrees clockwise (relative turn set-point,
+      [−180, 180]) and forward speed in m/s. ``sim_stub`` knows nothing of the
+      steering table's classes: training maps the eight classes to commands with
+      the controller's own executor (``training.rl_common.ClassActions``, a
+      Gymnasium wrapper around this environment).
+
+      One action lasts ``ticks_per_action`` ticks of 100 ms (default 1); with
+      more, the command is sent on the first tick and held (its remaining turn
+      continues) on the others.
+    - **Reward** (the paper's, after G2RL), with the guidance path = A* on the
+      static map from start to goal (cells of :attr:`Scenario.guidance_cells`):
+      ``goal`` on reaching the goal; ``k1 + k2`` on a step that ends in contact
+      with an obstacle; ``k1 + Me·k3`` on entering a guidance cell further along
+      the path than any reached before, where ``Me`` is the number of guidance
+      cells advanced (1 when following the path, more after a shortcut or a
+      detour that rejoins it); ``k1`` otherwise.
+    - **Termination** on reaching the goal, and on a collision when
+      ``terminate_on_collision`` (default); **truncation** after ``max_steps``.
+    - ``reset(seed=…)`` seeds the environment's generator, which draws the
+      scenario seed (unless fixed by ``scenario_seed``) and the sensor seed.
+      ``options`` may set ``map_type``, ``n_obstacles`` and ``scenario_seed`` for
+      one episode, or hand over a ready ``scenario`` (a :class:`Scenario`), and
+      ``sensor_seed`` (the plant's sensor noise; the evaluation uses the scenario
+      seed).
+    """
 
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012 (Gymnasium's class attribute)
 
@@ -140,7 +154,7 @@ class NavEnv(gym.Env[Observation, Action]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Observation, dict[str, Any]]:
-        """Start an episode in a new scenario (see the module docstring for ``options``)."""
+        """Start an episode in a new scenario (see the class docstring for ``seed`` and ``options``)."""
         super().reset(seed=seed)
         opts = options or {}
         map_type = MapType.parse(opts.get("map_type", self.map_type))

@@ -1,20 +1,13 @@
 """Differential-drive kinematics of a Pioneer 3-DX sized robot.
 
-Commands are what the controller sends: a steering angle in degrees,
-clockwise-positive, *relative to the heading at the moment the command
-arrives*, and a forward speed in m/s. The plant turns by that angle at its
-yaw-rate limit (90°/s by default: a 90° command takes 1 s, 10 ticks) while
-driving at the commanded speed, reached within the acceleration limit.
+Commands are what the controller sends: a steering angle in degrees, clockwise-positive, *relative to
+the heading at the moment the command arrives*, and a forward speed in m/s. The plant turns by that
+angle at its yaw-rate limit (90°/s by default: a 90° command takes 1 s, 10 ticks) while driving at the
+commanded speed, reached within the acceleration limit; a new command replaces the remaining turn, and
+speed 0 with a steering angle turns on the spot (:func:`apply_command` says the rest).
 
-- A new command replaces the remaining turn: sent every tick, ``+90`` keeps
-  the robot turning right at the rate limit; ``0`` stops the turn.
-- ``+180`` turns clockwise, ``-180`` anticlockwise (the sign is kept).
-- Speed 0 stops the wheels' forward motion; a non-zero steering angle with
-  speed 0 turns the robot on the spot (a differential drive can).
-- Speeds are clamped to ``[0, max_speed_mps]`` (no reversing).
-
-Pose: north, east in metres; heading in radians clockwise from north, kept in
-[-π, π). Motion over a tick is integrated exactly as a circular arc.
+Pose: north, east in metres; heading in radians clockwise from north, kept in [-π, π). Motion over a
+tick is integrated exactly as a circular arc.
 """
 
 from __future__ import annotations
@@ -56,7 +49,15 @@ class RobotState:
 
 
 def apply_command(state: RobotState, config: RobotConfig, steering_deg: float, speed_mps: float) -> None:
-    """Take a new command; raises ``ValueError`` for a non-finite value."""
+    """Take a new command; raises ``ValueError`` for a non-finite value.
+
+    - A new command replaces the remaining turn: sent every tick, ``+90`` keeps
+      the robot turning right at the rate limit; ``0`` stops the turn.
+    - ``+180`` turns clockwise, ``-180`` anticlockwise (the sign is kept).
+    - Speed 0 stops the wheels' forward motion; a non-zero steering angle with
+      speed 0 turns the robot on the spot (a differential drive can).
+    - Speeds are clamped to ``[0, max_speed_mps]`` (no reversing).
+    """
     if not (math.isfinite(steering_deg) and math.isfinite(speed_mps)):
         raise ValueError(f"command must be finite, got steering {steering_deg!r}, speed {speed_mps!r}")
     state.turn_left_rad = math.radians(steering_deg)

@@ -1,28 +1,16 @@
 """Scenarios: a room, its obstacles, a start and a goal — reproducible from a seed.
 
-Three map types after the paper's Section 4 (our reading in DESIGN.md):
+Three map types after the paper's Section 4 (our reading; :class:`MapType` and :class:`MapConfig` hold
+the figures): **Regular**, shelves of 0.4 m elements in a grid of slots with 1.2 m aisles (14 m × 14 m);
+**Random**, 0.4 m square elements that touch or keep at least 0.8 m apart (14 m × 14 m); **Free**, sparse
+0.25 m posts on a jittered lattice (20 m × 20 m). Walls enclose every room; a fraction of the ``n``
+obstacle elements are moving discs (:mod:`sim_stub.movers`).
 
-- **Regular**: a grid template of shelf slots; shelves (rows of 0.4 m
-  elements, up to five per shelf, 0.4 m deep) fill randomly chosen slots,
-  leaving 1.2 m aisles and 1.0 m cross gaps. Room 14 m × 14 m.
-- **Random**: 0.4 m square elements at random positions. Two elements either
-  touch or overlap (forming clusters) or keep a gap of at least 0.8 m, so
-  there are no slots the robot almost fits through. Room 14 m × 14 m.
-- **Free**: sparse 0.25 m posts on a jittered lattice (pitch ≈ 1.38 m, at
-  least 0.8 m between posts) in a larger 20 m × 20 m room.
-
-The obstacle count ``n`` is the number of obstacle *elements*; a fraction
-(10 % by default, rounded) of them are moving discs (radius 0.2 m, 0.15 m/s)
-that follow shortest paths to random goals (see :mod:`sim_stub.movers`). A
-shelf of k elements is stored as one box. Walls enclose every room.
-
-Start and goal are cell centres in the largest connected free region of the
-grid inflated by the robot radius, each with at least 0.5 m clearance from
-any static box, 5 m to 12 m apart in a straight line — so a 0.2 m/s robot
-needs roughly 250 to 900 ticks of 100 ms. The start heading is random.
-
-Everything is drawn from generators seeded by ``(seed, stream)``, so
-``Scenario.generate(map_type, n, seed)`` always returns the same scenario.
+Start and goal are cell centres in the largest connected free region of the grid inflated by the robot
+radius, each with at least 0.5 m clearance from any static box, 5 m to 12 m apart in a straight line —
+so a 0.2 m/s robot needs roughly 250 to 900 ticks of 100 ms; the start heading is random. Everything is
+drawn from generators seeded by ``(seed, stream)``, so ``Scenario.generate(map_type, n, seed)`` always
+returns the same scenario.
 """
 
 from __future__ import annotations
@@ -49,7 +37,22 @@ _MAX_LAYOUT_ATTEMPTS = 20
 
 
 class MapType(str, enum.Enum):
-    """The paper's three environment families."""
+    """The paper's three environment families (Section 4; our reading, the figures in :class:`MapConfig`).
+
+    - **Regular**: a grid template of shelf slots; shelves (rows of 0.4 m
+      elements, up to five per shelf, 0.4 m deep) fill randomly chosen slots,
+      leaving 1.2 m aisles and 1.0 m cross gaps. Room 14 m × 14 m.
+    - **Random**: 0.4 m square elements at random positions. Two elements either
+      touch or overlap (forming clusters) or keep a gap of at least 0.8 m, so
+      there are no slots the robot almost fits through. Room 14 m × 14 m.
+    - **Free**: sparse 0.25 m posts on a jittered lattice (pitch ≈ 1.38 m, at
+      least 0.8 m between posts) in a larger 20 m × 20 m room.
+
+    The obstacle count ``n`` is the number of obstacle *elements*; a fraction
+    (10 % by default, rounded) of them are moving discs (radius 0.2 m, 0.15 m/s)
+    that follow shortest paths to random goals (see :mod:`sim_stub.movers`). A
+    shelf of k elements is stored as one box. Walls enclose every room.
+    """
 
     REGULAR = "regular"
     RANDOM = "random"

@@ -10,18 +10,9 @@ This is the whole world the bench and the Gymnasium environment drive::
         heading = plant.read_heading()                # rad clockwise from north
         plant.step(0.1, steering_deg, speed_mps)      # one 100 ms tick
 
-Order within a tick: (1) a new command, if any, replaces the old one; (2) the
-robot moves — a move that would overlap a static box or a moving obstacle
-stops at the point of first contact (found by bisection; the robot still
-turns, its speed drops to 0) and counts as contact; (3) the moving obstacles move, waiting for the robot rather than
-driving into it. A *collision* is the start of a contact: touching the same
-kind of obstacle on consecutive ticks counts once. Collisions are counted per
-kind: static (walls and boxes) and dynamic (moving obstacles).
-
-Randomness: the moving obstacles draw from a generator seeded by the scenario
-seed (the world is fixed by the scenario); the sensors draw from generators
-seeded by ``seed`` (default: the scenario seed). Two plants built alike and
-driven alike produce identical readings, tick for tick.
+A move that would overlap an obstacle stops at the point of first contact (:meth:`Plant.step` gives the
+order within a tick); a *collision* is the start of a contact, counted per kind (static, moving). Plants
+built and driven alike give identical readings, tick for tick (:class:`Plant`: which generator draws what).
 """
 
 from __future__ import annotations
@@ -90,7 +81,12 @@ class PlantConfig:
 
 
 class Plant:
-    """One robot in one scenario. See the module docstring for the tick semantics."""
+    """One robot in one scenario; :meth:`step` gives the tick semantics.
+
+    Randomness: the moving obstacles draw from a generator seeded by the scenario seed (the world is
+    fixed by the scenario); the sensors draw from generators seeded by ``seed`` (default: the scenario
+    seed). Two plants built alike and driven alike produce identical readings, tick for tick.
+    """
 
     def __init__(self, scenario: Scenario, config: PlantConfig | None = None, seed: int | None = None) -> None:
         self.scenario = scenario
@@ -194,6 +190,13 @@ class Plant:
         command this tick (the last one goes on: its remaining turn and its
         speed). Giving only one of them raises ``ValueError``, as do a
         non-positive ``dt_s`` and non-finite values.
+
+        Order within a tick: (1) a new command, if any, replaces the old one; (2) the robot moves — a
+        move that would overlap a static box or a moving obstacle stops at the point of first contact
+        (found by bisection; the robot still turns, its speed drops to 0) and counts as contact; (3) the
+        moving obstacles move, waiting for the robot rather than driving into it. A *collision* is the
+        start of a contact: touching the same kind of obstacle on consecutive ticks counts once.
+        Collisions are counted per kind: static (walls and boxes) and dynamic (moving obstacles).
         """
         if not dt_s > 0:
             raise ValueError(f"dt must be positive, got {dt_s!r}")

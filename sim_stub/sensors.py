@@ -1,31 +1,16 @@
 """Sensor models: three sonars, a position source and a heading sensor.
 
-Sonars (left, front, right) point at heading −90°, 0°, +90° and sit on the
-body edge, ``mount_radius_m`` from the centre (by default the collision
-radius). Each beam is a cone sampled by ``rays_per_sonar`` rays; the reading
-is the nearest echo in the cone (the first echo, as an ultrasonic ranger
-reports) measured from the body edge: the rays fan out from the robot centre
-and the mount radius is subtracted, so a wall 20 cm from the body reads 20 cm
-whichever sonar faces it. (Rays from the three edge points instead would leave
-a blind strip about 0.3 m wide at each front shoulder, parallel to the beam
-edges, that no sonar ever sees — the robot would drive into posts there.)
+Sonars (left, front, right) point at heading −90°, 0°, +90° and sit on the body edge. Each beam is a
+cone sampled by rays fanning out from the robot centre; the reading is the nearest echo in the cone (the
+first echo, as an ultrasonic ranger reports) measured from the body edge, so a wall 20 cm from the body
+reads 20 cm whichever sonar faces it. The cones (±30° front, ±60° sides) cover ±150° around the heading
+without a gap: the paper's three sensors "covering the semi-circular front". The error model is a
+MaxBotix LV-MaxSonar-EZ-class ranger's (:class:`SonarConfig`: 2–400 cm, Gaussian noise, dropouts,
+whole cm).
 
-Beam widths: ±30° for the front sonar and ±60° for the side sonars, so the
-three cones cover ±150° around the heading without a gap (the paper's three
-sensors "covering the semi-circular front"). A wider front cone would make
-obstacles ahead-right read as "front" and the table would turn into them.
-
-Default error model, after a MaxBotix LV-MaxSonar-EZ-class ranger:
-
-- range 2 cm … 400 cm; nothing in range reads the maximum (as MaxBotix does),
-  anything closer than the minimum reads the minimum;
-- Gaussian noise of standard deviation ``noise_cm + noise_frac · range``;
-- each reading independently drops out (``None``) with ``dropout_prob``;
-- output in whole centimetres (``int``).
-
-The position source and the heading sensor add optional zero-mean Gaussian
-noise (off by default: the paper's GPS is ideal). Each sensor draws from its
-own generator, so reading one never changes another's noise.
+The position source and the heading sensor add optional zero-mean Gaussian noise (off by default: the
+paper's GPS is ideal). Each sensor draws from its own generator, so reading one never changes another's
+noise.
 """
 
 from __future__ import annotations
@@ -43,7 +28,23 @@ SONAR_ANGLES_DEG = (-90.0, 0.0, 90.0)
 
 @dataclass(frozen=True)
 class SonarConfig:
-    """The three sonars' geometry and error model. Ranges in cm."""
+    """The three sonars' geometry and error model. Ranges in cm.
+
+    Geometry: each sonar sits ``mount_radius_m`` from the centre (by default the collision radius); its
+    cone is sampled by ``rays_per_sonar`` rays that fan out from the robot centre, and the mount radius
+    is subtracted from the echo. Rays from the three edge points instead would leave a blind strip about
+    0.3 m wide at each front shoulder, parallel to the beam edges, that no sonar ever sees (the robot
+    would drive into posts there). A wider front cone than ±30° would make obstacles ahead-right read as
+    "front", and the table would turn into them.
+
+    Default error model, after a MaxBotix LV-MaxSonar-EZ-class ranger:
+
+    - range 2 cm … 400 cm; nothing in range reads the maximum (as MaxBotix does),
+      anything closer than the minimum reads the minimum;
+    - Gaussian noise of standard deviation ``noise_cm + noise_frac · range``;
+    - each reading independently drops out (``None``) with ``dropout_prob``;
+    - output in whole centimetres (``int``).
+    """
 
     half_angle_deg: float = 30.0
     """Front sonar beam half-angle, degrees."""
