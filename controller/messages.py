@@ -1,6 +1,6 @@
 """What crosses the controller's boundary: sensor readings in, steering commands out.
 
-Units at the boundary (DESIGN.md): ranges in whole cm (uint16), positions in
+Units at the boundary (``docs/ARCHITECTURE.md``, "Runtime contracts"): ranges in whole cm (uint16), positions in
 metres in a local North-East frame, heading in radians clockwise from north,
 steering in degrees clockwise-positive, speed in m/s. Every link decodes its
 frames into these values and encodes commands from them; nothing else in the

@@ -9,13 +9,9 @@ sample by the inverse frequency of its class in the training set
 (``class_weighting="balanced"``), so the rare all-blocked class pulls as hard
 as the common clear class.
 
-Verification over the finite domain (:class:`DomainRepairConfig`): the firmware sees whole cm,
-clamped to the trained range, so after the paper's training every one of the ~10⁶ integer
-inputs is checked against the table. Inputs where the network is wrong, or right by less than
-a logit margin (the fixed-point export's output error must not flip them), are added with their
-neighbours to the training set, weighted, and training continues; repeated until none is left
-or the round budget is spent (counterexample-guided fine-tuning). The Algorithm 2 dataset stays
-the training set; the domain only adds the points the network gets wrong.
+Verification over the finite domain (:class:`DomainRepairConfig`): the firmware sees whole cm, clamped
+to the trained range, so after the paper's training every one of the ~10⁶ integer inputs is checked
+against the table, and the inputs it gets wrong are trained on until none is left.
 """
 
 from __future__ import annotations
@@ -39,7 +35,15 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class DomainRepairConfig:
-    """Counterexample-guided fine-tuning until the network agrees with the table on every integer input."""
+    """Counterexample-guided fine-tuning until the network agrees with the table on every integer input.
+
+    The firmware sees whole cm, clamped to the trained range, so after the paper's training every one of
+    the ~10⁶ integer inputs is checked against the table. Inputs where the network is wrong, or right by
+    less than a logit margin (the fixed-point export's output error must not flip them), are added with
+    their neighbours to the training set, weighted, and training continues; repeated until none is left
+    or the round budget is spent. The Algorithm 2 dataset stays the training set; the domain only adds
+    the points the network gets wrong.
+    """
 
     max_rounds: int = 40
     """Budget of repair rounds; 0 skips the step (the domain is still checked and reported)."""

@@ -1,76 +1,17 @@
 """PQLF's TD learner: the perceptron's prior plus a learned Q-network (Eq. 5), read top to bottom.
 
-Not the shipped PQLF (that is :mod:`training.pqlf_evidence`, which keeps this module's prior): no variant of
-this learner beat the table on development seeds (docs/PQLF_RECORD.md). It trains Fig. 5's PQLF curves.
+Not the shipped PQLF (that is :mod:`training.pqlf_evidence`, which keeps this module's prior): no variant
+of this learner beat the table on development seeds (``docs/PQLF_RECORD.md`` records each and its score).
+It trains Fig. 5's PQLF curves.
 
-Fusion (our reading; the paper does not say how): the Q-function is
-
-    Q(s, a) = P(s, a) + Q_θ(s, a)
-
-- ``P`` is the prior: the perceptron's decision rule with a fixed margin. Each
-  class ``a`` has the (left, front, right) blocked pattern ``v_a`` on which the
-  perceptron answers ``a``; ``P(s, a) = m · (2 v_a·b(s) − |v_a|²)`` (centred over
-  the classes), with ``b(s)`` the three blocked indicators, each two ReLU units
-  that are exact on whole-cm readings. On every state the perceptron's class
-  leads by ``m`` (``prior_margin``) per differing sonar. (A smooth regression
-  of the perceptron blurs exactly where the robot spends its blocked ticks,
-  ranges just under 20 cm; its raw logits span ±15 between best and worst
-  class, which the learned part would have to undo first.)
-- ``Q_θ`` is a one-hidden-layer ReLU network on the five inputs (left, front,
-  right cm, goal bearing rad, goal distance m) whose output layer starts at
-  zero: the greedy policy starts as the perceptron's exactly.
-- The loss is the TD mean-squared error (Eq. 5) plus ``advantage_shrink`` ×
-  the mean squared *learned advantage* (``Q_θ`` minus its mean over classes):
-  where the replay data says nothing, the learned part does not reorder the
-  classes and the perceptron decides (the principled "fall back where the Q
-  values are not confident"); where TD targets keep disagreeing with the prior
-  by more than its margin (a collision costs 1, the margin is 0.1), they win.
-
-Both parts are one-hidden-layer ReLU networks on the same inputs, so their sum
-is one too (hidden units side by side, output layers added): :func:`to_network`
-returns a :class:`controller.mlp.DenseReluNetwork` whose argmax is the policy
-and that the export path takes like the perceptron.
-
-Execution: the chosen class goes through the controller's arbitration
-(``controller.goal.arbitrate``) before the environment executes it, in
-training as in evaluation, and the transition stores the class executed.
-What the agent can change is which manoeuvre is taken while a sonar is blocked
-(turn left or right, drive on along a wall, leave a corridor that closes in);
-while nothing is blocked the controller steers to the goal.
-
-Decisions (semi-Markov, our choice): the payoff of a manoeuvre (drive on along a
-wall instead of turning away, leave a corridor that closes in) shows tens of
-ticks later, far below what one 100 ms tick changes. So a class chosen while a
-sonar is blocked is kept while the same sonars stay blocked, up to
-``decision_hold`` ticks, and Q(s, a) is the value of keeping ``a`` that long and
-then acting greedily. The evaluated network still answers every tick (as a
-receding-horizon use of these values); where its answer stays the same within
-a blocked pattern, that is the held decision.
-
-Q-learning: replay buffer, minibatch 64, ``n_step``-tick returns: each tick's
-target is ``Σ_{i<k} γ^i r_i + γ^k · Q_target(s_k, a′)``, where the return runs
-``k ≤ n_step`` ticks and stops early at the next free decision (a tick where a
-class is chosen while a sonar is blocked, greedy or exploratory: Watkins' cut,
-so a return does not run on past a new choice; an exploratory class started on
-a clear tick is not cut when it acts), at a terminal step (then no bootstrap)
-or at truncation; ``a′`` is the class the controller would execute for the
-greedy answer in ``s_k`` (in a clear state only goal seeking can happen). Ticks
-without a free choice (clear ticks, ticks inside a held decision) do not cut
-the return. Target network synchronised every ``target_sync`` updates, Adam.
-Exploration: on a tick without a decision in force, a random class is started
-with probability ``blocked_epsilon`` (0.2) if a sonar is blocked and ε (0.01, the
-paper's) otherwise, and held for 1 … ``explore_hold`` ticks (temporally
-extended ε-greedy): exploration goes where the class matters, since on a clear
-tick the controller steers to the goal whatever is chosen. Because a blocked
-decision lasts up to ``decision_hold`` ticks, 0.2 per decision is of the order
-of the paper's 0.01 per tick. All randomness comes from ``(seed, episode)``; a
-checkpoint holds the parameters, optimiser moments, target network, prior,
-replay buffer (with each transition's return and discount γ^k) and history;
-episodes end with no open returns, so a resumed run continues exactly.
-
-What was tried to make PQLF beat the table, on development seeds only, and what each variant scored is
-recorded in ``docs/PQLF_RECORD.md`` (the defaults stay: no variant beats the table beyond the spread between
-training seeds).
+Fusion (our reading; the paper does not say how): ``Q(s, a) = P(s, a) + Q_θ(s, a)``. ``P`` is the prior,
+the perceptron's decision rule with a fixed margin (:func:`prior_params`); ``Q_θ`` is a one-hidden-layer
+ReLU network on the five inputs whose output layer starts at zero, so the greedy policy starts as the
+perceptron's; the loss is the TD error (Eq. 5) plus a shrink of the learned advantage, so the prior
+decides where the replay data says nothing (:func:`td_loss_and_grads`). The sum is one ReLU network
+(:func:`to_network`) that the export path takes like the perceptron. The chosen class goes through the
+controller's arbitration, a class chosen while a sonar is blocked is kept (a semi-Markov decision), and
+the Q-learning (n-step returns, exploration, checkpoints) is set out at :func:`run_episode`.
 """
 
 from __future__ import annotations
@@ -200,7 +141,13 @@ def table_patterns() -> FloatArray:
 
 
 def prior_params(perceptron: DenseReluNetwork | None, config: PqlfConfig) -> Params:
-    """The prior network: ``prior_margin`` · (2 v_a·b − |v_a|²), centred over the classes (module docstring).
+    """The prior network: ``prior_margin`` · (2 v_a·b − |v_a|²), centred over the classes.
+
+    ``P`` in ``Q(s, a) = P(s, a) + Q_θ(s, a)``: the perceptron's decision rule with a fixed margin. Each
+    class ``a`` has the (left, front, right) blocked pattern ``v_a`` on which the perceptron answers ``a``;
+    on every state the perceptron's class leads by ``m`` (``prior_margin``) per differing sonar. Exact on
+    whole-cm readings, where a smooth regression of the perceptron would blur the ranges just under 20 cm,
+    where the robot spends its blocked ticks.
 
     ``b`` are the three blocked indicators, each two ReLU units (``relu(T − r) − relu(T − 1 − r)``: 1 at
     ``T − 1`` cm and below, 0 from ``T`` up — exact on whole-cm readings); ``v_a`` is class a's pattern.
@@ -230,7 +177,12 @@ def total_q(params: Params, prior: Params, u: FloatArray) -> FloatArray:
 def td_loss_and_grads(params: Params, u: FloatArray, actions: NDArray[np.int64], targets: FloatArray,
                       prior_taken: FloatArray, shrink: float) -> tuple[float, Params]:  # fmt: skip
     """MSE between Q(s, a) = prior + Q_θ and the targets (Eq. 5) plus ``shrink`` · mean squared learned
-    advantage (Q_θ minus its mean over the classes); gradients for θ only."""
+    advantage (Q_θ minus its mean over the classes); gradients for θ only.
+
+    Where the replay data says nothing, the learned part does not reorder the classes and the perceptron
+    decides (the principled "fall back where the Q values are not confident"); where TD targets keep
+    disagreeing with the prior by more than its margin (a collision costs 1, the margin is 0.1), they win.
+    """
     w1, b1, w2, b2 = params
     n = len(actions)
     z = u @ w1.T + b1
@@ -254,7 +206,12 @@ def clip_grads(grads: Params, limit: float) -> None:
 
 
 def to_network(params: Params, prior: Params, config: PqlfConfig, seed: int, episodes: int) -> DenseReluNetwork:
-    """The fused Q-function as one network: hidden units side by side, output layers added."""
+    """The fused Q-function as one network: hidden units side by side, output layers added.
+
+    Both parts are one-hidden-layer ReLU networks on the same inputs, so their sum is one too: a
+    :class:`controller.mlp.DenseReluNetwork` whose argmax is the policy and that the export path takes
+    like the perceptron.
+    """
     w1 = np.vstack([params[0], prior[0]])
     b1 = np.concatenate([params[1], prior[1]])
     w2 = np.hstack([params[2], prior[2]])
@@ -311,7 +268,12 @@ class PqlfState:
 
 
 def new_state(config: PqlfConfig, seed: int, perceptron: DenseReluNetwork | None) -> PqlfState:
-    """Random hidden layer, zero output layer: Q starts as the prior."""
+    """Random hidden layer, zero output layer: Q starts as the prior.
+
+    ``Q_θ`` is a one-hidden-layer ReLU network on the five inputs (left, front, right cm, goal bearing
+    rad, goal distance m) whose output layer starts at zero: the greedy policy starts as the perceptron's
+    exactly.
+    """
     rng = np.random.default_rng([seed, 0xF05E])
     params = init_params(5, config.hidden, NUM_CLASSES, rng)
     params[2][:] = 0.0
@@ -416,6 +378,48 @@ def paired_rollouts(state: PqlfState, config: PqlfConfig, env: Any, obs: FloatAr
 
 
 def run_episode(state: PqlfState, config: PqlfConfig, seed: int, episode: int, env: Any) -> EpisodeRecord:
+    """One training episode: decisions, exploration, n-step returns and updates.
+
+    Execution: the chosen class goes through the controller's arbitration
+    (``controller.goal.arbitrate``) before the environment executes it, in
+    training as in evaluation, and the transition stores the class executed.
+    What the agent can change is which manoeuvre is taken while a sonar is blocked
+    (turn left or right, drive on along a wall, leave a corridor that closes in);
+    while nothing is blocked the controller steers to the goal.
+
+    Decisions (semi-Markov, our choice): the payoff of a manoeuvre (drive on along a
+    wall instead of turning away, leave a corridor that closes in) shows tens of
+    ticks later, far below what one 100 ms tick changes. So a class chosen while a
+    sonar is blocked is kept while the same sonars stay blocked, up to
+    ``decision_hold`` ticks, and Q(s, a) is the value of keeping ``a`` that long and
+    then acting greedily. The evaluated network still answers every tick (as a
+    receding-horizon use of these values); where its answer stays the same within
+    a blocked pattern, that is the held decision.
+
+    Q-learning: replay buffer, minibatch 64, ``n_step``-tick returns: each tick's
+    target is ``Σ_{i<k} γ^i r_i + γ^k · Q_target(s_k, a′)``, where the return runs
+    ``k ≤ n_step`` ticks and stops early at the next free decision (a tick where a
+    class is chosen while a sonar is blocked, greedy or exploratory: Watkins' cut,
+    so a return does not run on past a new choice; an exploratory class started on
+    a clear tick is not cut when it acts), at a terminal step (then no bootstrap)
+    or at truncation; ``a′`` is the class the controller would execute for the
+    greedy answer in ``s_k`` (in a clear state only goal seeking can happen). Ticks
+    without a free choice (clear ticks, ticks inside a held decision) do not cut
+    the return. Target network synchronised every ``target_sync`` updates, Adam.
+
+    Exploration: on a tick without a decision in force, a random class is started
+    with probability ``blocked_epsilon`` (0.2) if a sonar is blocked and ε (0.01, the
+    paper's) otherwise, and held for 1 … ``explore_hold`` ticks (temporally
+    extended ε-greedy): exploration goes where the class matters, since on a clear
+    tick the controller steers to the goal whatever is chosen. Because a blocked
+    decision lasts up to ``decision_hold`` ticks, 0.2 per decision is of the order
+    of the paper's 0.01 per tick.
+
+    All randomness comes from ``(seed, episode)``; a
+    checkpoint holds the parameters, optimiser moments, target network, prior,
+    replay buffer (with each transition's return and discount γ^k) and history;
+    episodes end with no open returns, so a resumed run continues exactly.
+    """
     rng = np.random.default_rng([seed, episode, 2])
     rollout_rng = np.random.default_rng([seed, episode, 3])
     obs32, info = env.reset(seed=episode_seed(seed, episode), options=episode_options(episode, config.configuration))

@@ -1,38 +1,17 @@
 """PQLF's shipped learner: the perceptron's prior, overruled where paired Monte Carlo evidence says so.
 
-The TD learner of :mod:`training.pqlf` ranks the manoeuvres by noise (docs/PQLF_RECORD.md): the gain to
-learn — drive on beside one blocked side instead of turning 45° away from it — is worth about 0.05–0.1
-in return, the prior's margin, and one-step TD compares manoeuvres across different futures. Here the
-manoeuvres are compared on the *same* future (common random numbers), and the prior decides wherever that
-comparison is not significant: a learned, state-dependent confidence instead of one fixed margin.
+The gain to learn (drive on beside one blocked side instead of turning 45° away from it) is worth about
+the prior's margin in return, and one-step TD compares manoeuvres across different futures, so it ranks
+them by noise (``docs/PQLF_RECORD.md``). Here the manoeuvres are compared on the *same* future (common
+random numbers), and the prior decides wherever that comparison is not significant: a learned,
+state-dependent confidence instead of one fixed margin.
 
 Q-function: tabular over *bins* — the (L, F, R) blocked pattern and the band (``band_cm`` wide) of the
 nearest blocked range — like the paper's Q-learning over bucketed sonar states. Every blocked tick is in
-one bin; clear ticks are goal seeking whatever is chosen (``controller.goal.arbitrate``).
-
-Learning is Monte Carlo policy iteration (Sutton & Barto 2018, ch. 5; options and their interruption,
-Sutton, Precup & Singh 1999). Policy π₀ answers the perceptron's class in every bin (exactly the prior of
-:mod:`training.pqlf`, margin and all). Iteration k:
-
-1. Run π_k on training episodes (scenario seeds never evaluated); at a blocked tick, with probability
-   ``sample_probability`` (× ``near_boost`` while the nearest blocked range is under ``near_boost_cm``, where
-   π₀ rarely goes), copy the environment once per candidate manoeuvre (one class per distinct steering
-   command). Each copy keeps its candidate while the same sonars stay blocked, up to ``hold`` ticks, then
-   follows π_k, for ``horizon`` ticks; all copies share the plant and its random generators, so their
-   discounted returns differ only by the manoeuvre (paired evidence of Q^π_k(s, a) − Q^π_k(s, π_k(s))).
-   Episodes run in rounds of ``round_episodes``: after a round, a bin with ``bin_cap`` samples is not sampled
-   again, and a candidate whose upper bound (mean + z·SE) is below 0 is not rolled out again there (racing).
-2. Per blocked pattern, a candidate becomes π_{k+1}'s class over a *run* of adjacent bands where its
-   paired advantage, pooled over the run's samples, has a lower bound mean − ``confidence_z`` · SE above 0
-   (each bin with at least ``min_samples`` samples of it); of all sets of disjoint such runs the one with the
-   largest estimated gain (Σ mean · n) is taken (:func:`choose_runs`). Elsewhere π_k's class stays. Pooling is
-   what a bin alone cannot do: a gain of ~0.05 in return is within one bin's noise (SE 0.02–0.07) and clear
-   over five (the policy improvement theorem needs the change to gain on the states it covers, not on each).
-
-The deployed network answers every tick, so a kept manoeuvre is re-chosen each tick (interrupting an option
-for a better one does not make a policy worse). :func:`to_network` writes π as one ReLU network, exact on
-whole-cm readings: the prior's Q-values plus, in each overruled bin, the bin's class one ``prior_margin``
-above the prior's class. Every sample, bin and decision is kept (:class:`EvidenceResult`) and reported.
+one bin; clear ticks are goal seeking whatever is chosen (``controller.goal.arbitrate``). Learning is
+Monte Carlo policy iteration from the prior (:func:`train` gives the algorithm); :func:`to_network`
+writes the policy as one ReLU network, exact on whole-cm readings; every sample, bin and decision is
+kept (:class:`EvidenceResult`) and reported.
 """
 
 from __future__ import annotations
@@ -79,8 +58,8 @@ class EvidenceConfig:
     """Hyperparameters (docs/PQLF_RECORD.md says what each was chosen on: development seeds only)."""
 
     iterations: int = 1
-    """Policy-improvement steps. Development seeds (810 trials, pooled runs): one step 788, two 779 — the
-    second drives on beside a side down to 4 cm and collides more (20 static collisions against 13)."""
+    """Policy-improvement steps: one, since a second drives on beside a side down to 4 cm and collides more
+    (docs/PQLF_RECORD.md, "Pooled runs, one improvement step")."""
     episodes: int = 240
     """Training episodes per iteration (cycling through the nine configurations)."""
     max_steps: int = 1000
@@ -89,21 +68,22 @@ class EvidenceConfig:
     near_boost_cm: float = 14.0
     horizon: int = 100
     """Ticks of each rollout, the hold included (10 s; what lies beyond is left out of every copy alike).
-    200 with ``bin_cap`` 80, 120 with 60 and 100 with 40 scored 262 / 263 / 261 of 270 on development seeds
-    (within the spread between runs) in 477 / 307 / 256 s: the cheapest ships, ``make paper`` has 30 minutes."""
+    Longer horizons scored within the spread between runs and cost more (docs/PQLF_RECORD.md): the cheapest
+    ships, ``make paper`` has 30 minutes."""
     hold: int = 10
     """Ticks a candidate is kept while the same sonars stay blocked, before π_k takes over."""
     gamma: float = 0.99
     confidence_z: float = 2.0
-    """z of the lower bound that overrules the prior (development seeds: z 3 253 of 270, z 2 262)."""
+    """z of the lower bound that overrules the prior (z 3 overrules fewer bins and scored less:
+    docs/PQLF_RECORD.md)."""
     min_samples: int = 10
     bin_cap: int = 40
     """Samples after which a bin is not sampled again (checked between rounds)."""
     round_episodes: int = 48
     band_cm: int = 2
     max_run_bands: int = 10
-    """Adjacent bands whose samples are pooled into one decision (1: bin by bin, the rule before; with two
-    iterations 781 of 810 development trials bin by bin, 779 pooled, 24 and 7 of them timeouts)."""
+    """Adjacent bands whose samples are pooled into one decision (1: bin by bin; docs/PQLF_RECORD.md compares
+    the two)."""
     threshold_cm: float = DEFAULT_THRESHOLD_CM
     prior_margin: float = PqlfConfig.prior_margin
     configuration: str = ""
@@ -339,7 +319,32 @@ def _map(jobs: list[EpisodeJob], workers: int) -> list[tuple[EpisodeRecord, list
 
 def train(config: EvidenceConfig, seed: int, patterns: FloatArray, workers: int = 1,
           on_iteration: Callable[[int, list[BinStats]], None] | None = None) -> EvidenceResult:  # fmt: skip
-    """Monte Carlo policy iteration from the prior (module docstring); the same for any ``workers``."""
+    """Monte Carlo policy iteration from the prior; the same for any ``workers``.
+
+    Learning is Monte Carlo policy iteration (Sutton & Barto 2018, ch. 5; options and their interruption,
+    Sutton, Precup & Singh 1999). Policy π₀ answers the perceptron's class in every bin (exactly the prior of
+    :mod:`training.pqlf`, margin and all). Iteration k:
+
+    1. Run π_k on training episodes (scenario seeds never evaluated); at a blocked tick, with probability
+       ``sample_probability`` (× ``near_boost`` while the nearest blocked range is under ``near_boost_cm``, where
+       π₀ rarely goes), copy the environment once per candidate manoeuvre (one class per distinct steering
+       command). Each copy keeps its candidate while the same sonars stay blocked, up to ``hold`` ticks, then
+       follows π_k, for ``horizon`` ticks; all copies share the plant and its random generators, so their
+       discounted returns differ only by the manoeuvre (paired evidence of Q^π_k(s, a) − Q^π_k(s, π_k(s))).
+       Episodes run in rounds of ``round_episodes``: after a round, a bin with ``bin_cap`` samples is not sampled
+       again, and a candidate whose upper bound (mean + z·SE) is below 0 is not rolled out again there (racing).
+    2. Per blocked pattern, a candidate becomes π_{k+1}'s class over a *run* of adjacent bands where its
+       paired advantage, pooled over the run's samples, has a lower bound mean − ``confidence_z`` · SE above 0
+       (each bin with at least ``min_samples`` samples of it); of all sets of disjoint such runs the one with the
+       largest estimated gain (Σ mean · n) is taken (:func:`choose_runs`). Elsewhere π_k's class stays. Pooling is
+       what a bin alone cannot do: a gain of ~0.05 in return is within one bin's noise (SE 0.02–0.07) and clear
+       over five (the policy improvement theorem needs the change to gain on the states it covers, not on each).
+
+    The deployed network answers every tick, so a kept manoeuvre is re-chosen each tick (interrupting an option
+    for a better one does not make a policy worse). :func:`to_network` writes π as one ReLU network, exact on
+    whole-cm readings: the prior's Q-values plus, in each overruled bin, the bin's class one ``prior_margin``
+    above the prior's class. Every sample, bin and decision is kept (:class:`EvidenceResult`) and reported.
+    """
     policy = EvidencePolicy(pattern_classes(patterns))
     all_stats, all_runs, history, count = [], [], [], 0
     for k in range(config.iterations):

@@ -1,38 +1,18 @@
 """The paper's PQLF recipe, as literally as the paper allows: DQN on an MLP that starts from the perceptron.
 
-Read beside :mod:`training.pqlf` (the project's tuned PQLF, which this does not
-change). What the paper fixes and what this module does with it:
+Read beside :mod:`training.pqlf` (the project's tuned PQLF, which this does not change). Literal
+(Section 3, the hyperparameter list and Eq. 5): a single-hidden-layer MLP predicts Q(s, ·) for the eight
+classes, fused with the perceptron: its hidden layer *is* the trained perceptron's, extended by zero
+weights for the two goal inputs (bearing, distance); one-step TD targets ``r + γ · max_a′ Q_target(s′, a′)``
+with a target network (Eq. 5's Q(E, C), "the Q-value from the previous iteration"); the mean squared error
+over a minibatch of stored tuples ``A_j = [state, action, reward, new state]``, minimised by plain gradient
+descent at α = 0.01; γ = 0.9; ε-greedy with ε = 0.01; batch 64; 1000 training episodes.
 
-Literal (Section 3, the hyperparameter list and Eq. 5):
-
-- a single-hidden-layer MLP predicts Q(s, ·) for the eight classes, fused with
-  the perceptron: its hidden layer *is* the trained perceptron's (weights and
-  biases), extended by zero weights for the two goal inputs (bearing, distance),
-  so at episode 0 every hidden unit computes what it computes in the perceptron;
-- one-step TD targets ``r + γ · max_a′ Q_target(s′, a′)`` (no bootstrap at a
-  terminal step), where ``Q_target`` is "the Q-value from the previous
-  iteration" (Eq. 5's Q(E, C)): a target network;
-- the loss is the mean squared error over a minibatch of stored tuples
-  ``A_j = [state, action, reward, new state]`` (Eq. 5), minimised by plain
-  gradient descent at α = 0.01; γ = 0.9; ε-greedy with ε = 0.01; batch 64;
-- 1000 training episodes (Fig. 5, Fig. 14 and Table 8 run 0 … 1000 episodes).
-
-Left open by the paper (our choices, each a field of :class:`PaperPqlfConfig`):
-the output layer's start (the perceptron's, scaled so the initial Q-values are of
-the reward's size: the greedy policy starts as the perceptron's), how often the
-target network is synchronised, the replay buffer's size and warm-up, one update
-per tick, no gradient clipping, ε constant (no schedule), no extra hidden units.
-
-Execution, as for the tuned PQLF: the network's answer goes through the
-controller's arbitration (``controller.goal.arbitrate``) and executor
-(:class:`training.rl_common.ClassActions`) before the plant sees it. The action
-the agent learns about is its *answer* (arbitration is part of the environment
-it acts on), so ``max_a′`` ranges over all eight answers, each of which has a
-real consequence. Episodes are the nine configurations in turn (or one, e.g.
-``regular100`` for Fig. 5) on training scenario seeds
-(:data:`training.rl_common.TRAIN_SCENARIO_SEED0` + episode, far from any
-evaluation seed). All randomness comes from ``(seed, episode)``: the same seed
-gives a byte-identical network; a checkpoint resumes exactly.
+Left open by the paper (our choices, each a field of :class:`PaperPqlfConfig`): the output layer's start
+(the perceptron's, scaled so the initial Q-values are of the reward's size: the greedy policy starts as the
+perceptron's), how often the target network is synchronised, the replay buffer's size and warm-up, one
+update per tick, no gradient clipping, ε constant (no schedule), no extra hidden units. :func:`run_episode`
+says how an answer reaches the plant; the same seed gives a byte-identical network.
 """
 
 from __future__ import annotations
@@ -213,7 +193,19 @@ def _update(state: PaperState, config: PaperPqlfConfig, rng: np.random.Generator
 
 
 def run_episode(state: PaperState, config: PaperPqlfConfig, seed: int, episode: int, env: Any) -> EpisodeRecord:
-    """One ε-greedy episode, an update every ``train_every`` ticks once the buffer holds ``warmup_steps``."""
+    """One ε-greedy episode, an update every ``train_every`` ticks once the buffer holds ``warmup_steps``.
+
+    Execution, as for the tuned PQLF: the network's answer goes through the
+    controller's arbitration (``controller.goal.arbitrate``) and executor
+    (:class:`training.rl_common.ClassActions`) before the plant sees it. The action
+    the agent learns about is its *answer* (arbitration is part of the environment
+    it acts on), so ``max_a′`` ranges over all eight answers, each of which has a
+    real consequence. Episodes are the nine configurations in turn (or one, e.g.
+    ``regular100`` for Fig. 5) on training scenario seeds
+    (:data:`training.rl_common.TRAIN_SCENARIO_SEED0` + episode, far from any
+    evaluation seed). All randomness comes from ``(seed, episode)``: the same seed
+    gives a byte-identical network; a checkpoint resumes exactly.
+    """
     rng = np.random.default_rng([seed, episode, 3])
     obs32, info = env.reset(seed=episode_seed(seed, episode), options=episode_options(episode, config.configuration))
     obs = obs32.astype(np.float64)
