@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.codecs import can_codec as cc
+from controller.codecs import can_codec
 from controller.codecs.common import crc8_sae_j1850, group_readings
 from controller.errors import FrameError
 from controller.link import ControllerStatus, FaultFlag
@@ -25,7 +25,7 @@ BOUNDED = settings(max_examples=150, deadline=None)
 
 
 def _fresh_db():
-    return cantools.database.load_file(str(cc.DBC_PATH))
+    return cantools.database.load_file(str(can_codec.DBC_PATH))
 
 
 def _library_frame(name: str, signals: dict, alive: int) -> tuple[int, bytes]:
@@ -54,7 +54,7 @@ def test_mode_value_tables_are_the_mode_enum():
 
 def test_every_frame_is_11_bit_dlc_8_with_alive_counter_and_checksum():
     db = _fresh_db()
-    assert {m.name for m in db.messages} == {*cc.SENSOR_FRAMES, *cc.CONTROLLER_FRAMES}
+    assert {m.name for m in db.messages} == {*can_codec.SENSOR_FRAMES, *can_codec.CONTROLLER_FRAMES}
     for message in db.messages:
         assert not message.is_extended_frame and message.frame_id <= 0x7FF
         assert message.length == 8
@@ -66,15 +66,15 @@ def test_every_frame_is_11_bit_dlc_8_with_alive_counter_and_checksum():
 def test_steering_angles_of_the_table_fit_the_steering_signal():
     for row in STEERING_TABLE:
         command = SteeringCommand(0, Mode.AVOID, row.class_id, float(row.steering_deg or 0), 0.2)
-        frame_id, data = cc.encode_command(command)
-        assert cc.CanCommandDecoder().decode(frame_id, data) == command
+        frame_id, data = can_codec.encode_command(command)
+        assert can_codec.CanCommandDecoder().decode(frame_id, data) == command
 
 
 # --- library-made frames ---------------------------------------------------------------------
 
 
 def test_frames_made_by_cantools_decode():
-    decoder = cc.CanSensorDecoder()
+    decoder = can_codec.CanSensorDecoder()
     sonar = decoder.decode(*_library_frame("SONAR_RANGES", {"Left": 12, "Front": 80, "Right": 0xFFFF}, 0))
     assert sonar == [
         SonarReading(Sonar.LEFT, 12),
@@ -87,7 +87,7 @@ def test_frames_made_by_cantools_decode():
 
 
 def test_our_command_frames_decode_with_cantools():
-    frame_id, data = cc.encode_command(SteeringCommand(300, Mode.AVOID, 5, -45.0, 0.2))
+    frame_id, data = can_codec.encode_command(SteeringCommand(300, Mode.AVOID, 5, -45.0, 0.2))
     decoded = _fresh_db().decode_message(frame_id, data)
     assert decoded["Mode"] == "AVOID" and decoded["ClassId"] == "RIGHT"
     assert decoded["Steering"] == -45.0 and decoded["Speed"] == 0.2
@@ -110,14 +110,14 @@ command_st = st.builds(
 @BOUNDED
 @given(command_st)
 def test_command_round_trip(command):
-    assert cc.CanCommandDecoder().decode(*cc.encode_command(command)) == command
+    assert can_codec.CanCommandDecoder().decode(*can_codec.encode_command(command)) == command
 
 
 @BOUNDED
 @given(st.integers(0, 255), st.sampled_from(list(Mode)), st.integers(0, 0xFFFF), st.integers(0, 0xFFFF))
 def test_status_round_trip(tick, mode, rejected, long_loops):
     status = ControllerStatus(tick, mode, FaultFlag.SONAR | FaultFlag.FRAME, rejected, long_loops)
-    assert cc.CanCommandDecoder().decode(*cc.encode_status(status)) == status
+    assert can_codec.CanCommandDecoder().decode(*can_codec.encode_status(status)) == status
 
 
 @BOUNDED
@@ -132,8 +132,12 @@ def test_sensor_round_trip(ranges, position_mm, heading_count):
         readings.append(PositionFix(position_mm[0] / 1000, position_mm[1] / 1000))
     if heading_count is not None:
         readings.append(HeadingReading(heading_count / 10000))
-    decoder = cc.CanSensorDecoder()
-    out = [r for fid, data in cc.CanSensorEncoder().encode(group_readings(readings)) for r in decoder.decode(fid, data)]
+    decoder = can_codec.CanSensorDecoder()
+    out = [
+        r
+        for fid, data in can_codec.CanSensorEncoder().encode(group_readings(readings))
+        for r in decoder.decode(fid, data)
+    ]
     expected = group_readings(readings)
     if expected.has_ranges:
         assert out[:3] == [SonarReading(s, r) for s, r in zip(Sonar, expected.ranges_or_invalid(), strict=True)]
@@ -150,7 +154,7 @@ def test_sensor_round_trip(ranges, position_mm, heading_count):
     st.booleans(),
 )
 def test_arbitrary_frames_raise_only_frame_error(arbitration_id, data, extended, remote):
-    sensors, commands = cc.CanSensorDecoder(), cc.CanCommandDecoder()
+    sensors, commands = can_codec.CanSensorDecoder(), can_codec.CanCommandDecoder()
     for decode in (sensors.decode, commands.decode):
         try:
             decode(arbitration_id, data, is_extended=extended, is_remote=remote)
@@ -168,14 +172,14 @@ def test_any_single_corrupted_byte_is_rejected(index, flip, left, front):
     corrupted = bytearray(data)
     corrupted[index] ^= flip
     with pytest.raises(FrameError) as caught:
-        cc.CanSensorDecoder().decode(frame_id, bytes(corrupted))
+        can_codec.CanSensorDecoder().decode(frame_id, bytes(corrupted))
     assert caught.value.reason == "checksum"
 
 
 def test_a_frame_under_another_id_fails_its_checksum():
     _, data = _library_frame("HEADING", {"Heading": 0.5}, 0)
     with pytest.raises(FrameError) as caught:
-        cc.CanSensorDecoder().decode(cc.frame_id("POSITION"), data)
+        can_codec.CanSensorDecoder().decode(can_codec.frame_id("POSITION"), data)
     assert caught.value.reason == "checksum"
 
 
@@ -194,26 +198,26 @@ def test_rejection_reasons(kwargs, reason):
     args = {"arbitration_id": frame_id, "data": data, **kwargs}
     arbitration_id, payload = args.pop("arbitration_id"), args.pop("data")
     with pytest.raises(FrameError) as caught:
-        cc.CanSensorDecoder().decode(arbitration_id, payload, **args)
+        can_codec.CanSensorDecoder().decode(arbitration_id, payload, **args)
     assert caught.value.reason == reason
 
 
 def test_wrong_direction_and_field_checks():
     with pytest.raises(FrameError) as caught:
-        cc.CanSensorDecoder().decode(*cc.encode_command(SteeringCommand(0, Mode.GOAL, 0, 0.0, 0.2)))
+        can_codec.CanSensorDecoder().decode(*can_codec.encode_command(SteeringCommand(0, Mode.GOAL, 0, 0.0, 0.2)))
     assert caught.value.reason == "unexpected_type"
     bad_case = _library_frame("STEERING_CMD", {"Mode": 1, "ClassId": 7, "Steering": 0, "Speed": 0}, 0)
     data = bytearray(bad_case[1])
     data[1] = 9  # ClassId outside the value table
     data[7] = crc8_sae_j1850(bad_case[0].to_bytes(2, "little") + bytes(data[:7]))
     with pytest.raises(FrameError) as caught:
-        cc.CanCommandDecoder().decode(bad_case[0], bytes(data))
+        can_codec.CanCommandDecoder().decode(bad_case[0], bytes(data))
     assert caught.value.reason == "field"
 
 
 def test_alive_counter_rejects_repeats_and_counts_jumps():
     events: Counter[str] = Counter()
-    decoder = cc.CanSensorDecoder(events)
+    decoder = can_codec.CanSensorDecoder(events)
     signals = {"Left": 100, "Front": 100, "Right": 100}
     decoder.decode(*_library_frame("SONAR_RANGES", signals, 254))
     decoder.decode(*_library_frame("SONAR_RANGES", signals, 255))
@@ -232,7 +236,7 @@ def test_alive_counter_rejects_repeats_and_counts_jumps():
 
 def test_a_delayed_frame_is_late_when_the_receiver_knows_its_tick():
     ticks = [0]
-    decoder = cc.CanSensorDecoder(clock=lambda: ticks[0])
+    decoder = can_codec.CanSensorDecoder(clock=lambda: ticks[0])
     signals = {"Left": 100, "Front": 100, "Right": 100}
     decoder.decode(*_library_frame("SONAR_RANGES", signals, 99))
     ticks[0] = 6
@@ -242,9 +246,9 @@ def test_a_delayed_frame_is_late_when_the_receiver_knows_its_tick():
 
 
 def test_the_sensor_encoder_counts_cycles_also_for_frames_not_sent():
-    encoder = cc.CanSensorEncoder()
+    encoder = can_codec.CanSensorEncoder()
     full = group_readings([SonarReading(s, 50) for s in Sonar] + [PositionFix(0.0, 0.0)])
-    alive = cc.frame("SONAR_RANGES").signals["AliveCounter"].start // 8
+    alive = can_codec.frame("SONAR_RANGES").signals["AliveCounter"].start // 8
     first = encoder.encode(full)
     encoder.encode(group_readings([PositionFix(0.0, 0.0)]))  # the sonars are silent this cycle
     third = encoder.encode(full)
@@ -253,11 +257,11 @@ def test_the_sensor_encoder_counts_cycles_also_for_frames_not_sent():
 
 def test_encoder_refuses_what_the_dbc_cannot_carry():
     with pytest.raises(ValueError):
-        cc.encode_command(SteeringCommand(0, Mode.GOAL, 0, 181.0, 0.2))
+        can_codec.encode_command(SteeringCommand(0, Mode.GOAL, 0, 181.0, 0.2))
     with pytest.raises(ValueError):
-        cc.encode_command(SteeringCommand(0, Mode.GOAL, 0, float("nan"), 0.2))
+        can_codec.encode_command(SteeringCommand(0, Mode.GOAL, 0, float("nan"), 0.2))
     with pytest.raises(ValueError):
-        cc.CanSensorEncoder().encode(group_readings([PositionFix(9000.0, 0.0)]))
+        can_codec.CanSensorEncoder().encode(group_readings([PositionFix(9000.0, 0.0)]))
 
 
 # --- the compiled layouts agree with cantools on every frame of the DBC -----------------------
@@ -276,13 +280,13 @@ def _raw_values(message) -> st.SearchStrategy[dict[str, int]]:
     return st.fixed_dictionaries(fields)
 
 
-@pytest.mark.parametrize("name", [*cc.SENSOR_FRAMES, *cc.CONTROLLER_FRAMES])
+@pytest.mark.parametrize("name", [*can_codec.SENSOR_FRAMES, *can_codec.CONTROLLER_FRAMES])
 @BOUNDED
 @given(data=st.data())
 def test_layout_packs_and_unpacks_as_cantools(name, data):
     message = _fresh_db().get_message_by_name(name)
     raw = data.draw(_raw_values(message))
-    layout = cc.frame(name)
+    layout = can_codec.frame(name)
     packed = bytes(layout.pack(raw))
     assert packed == message.encode(raw, scaling=False, strict=False)
     assert layout.unpack(packed) == message.decode(packed, scaling=False, decode_choices=False)
@@ -292,7 +296,7 @@ def test_layout_packs_and_unpacks_as_cantools(name, data):
 
 def test_layout_limits_and_value_tables_are_the_dbc_s():
     for message in _fresh_db().messages:
-        layout = cc.frame(message.name)
+        layout = can_codec.frame(message.name)
         assert layout.frame_id == message.frame_id and layout.length == message.length
         for signal in message.signals:
             compiled = layout.signals[signal.name]
@@ -308,16 +312,22 @@ def test_layout_limits_and_value_tables_are_the_dbc_s():
 @pytest.mark.parametrize(
     ("name", "signals", "signal", "count", "decoder"),
     [
-        ("HEADING", {"Heading": 0}, "Heading", 31417, cc.CanSensorDecoder),
-        ("HEADING", {"Heading": 0}, "Heading", -31417, cc.CanSensorDecoder),
-        ("STEERING_CMD", {"Mode": 1, "ClassId": 1, "Steering": 0, "Speed": 0}, "Steering", 18001, cc.CanCommandDecoder),
+        ("HEADING", {"Heading": 0}, "Heading", 31417, can_codec.CanSensorDecoder),
+        ("HEADING", {"Heading": 0}, "Heading", -31417, can_codec.CanSensorDecoder),
+        (
+            "STEERING_CMD",
+            {"Mode": 1, "ClassId": 1, "Steering": 0, "Speed": 0},
+            "Steering",
+            18001,
+            can_codec.CanCommandDecoder,
+        ),
     ],
 )
 def test_counts_beyond_the_dbc_limits_are_rejected_as_range(name, signals, signal, count, decoder):
     message = _fresh_db().get_message_by_name(name)
     raw = {**signals, signal: count, "AliveCounter": 0, "Checksum": 0}
     data = bytearray(message.encode(raw, scaling=False, strict=False))
-    data[7] = cc.checksum(message.frame_id, data)
+    data[7] = can_codec.checksum(message.frame_id, data)
     with pytest.raises(FrameError) as caught:
         decoder().decode(message.frame_id, bytes(data))
     assert caught.value.reason == "range"

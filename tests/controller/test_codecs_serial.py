@@ -15,7 +15,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from controller.codecs import serial_codec as sc
+from controller.codecs import serial_codec
 from controller.codecs.common import crc8_sae_j1850, crc16_ccitt_false
 from controller.errors import FrameError
 from controller.link import ControllerStatus, FaultFlag
@@ -24,11 +24,11 @@ from controller.messages import HeadingReading, Mode, PositionFix, Reading, Sona
 
 
 def decode_sensor_bytes(data: bytes) -> list[Reading]:
-    return sc.decode_sensor_frame(sc.parse_frame(data))
+    return serial_codec.decode_sensor_frame(serial_codec.parse_frame(data))
 
 
 def decode_controller_bytes(data: bytes) -> SteeringCommand | ControllerStatus:
-    return sc.decode_controller_frame(sc.parse_frame(data))
+    return serial_codec.decode_controller_frame(serial_codec.parse_frame(data))
 
 
 BOUNDED = settings(max_examples=150, deadline=None)
@@ -57,7 +57,7 @@ def test_crc_catalogue_check_values():
 
 
 def test_sonar_frame_layout_is_the_documented_one():
-    frame = sc.encode_sonar_frame((10, 20, 0xFFFF), seq=3)
+    frame = serial_codec.encode_sonar_frame((10, 20, 0xFFFF), seq=3)
     assert frame[:2] == b"\xa5\x5a"
     assert frame[2:5] == bytes((6, 0x01, 3))
     assert struct.unpack("<HHH", frame[5:11]) == (10, 20, 0xFFFF)
@@ -66,7 +66,7 @@ def test_sonar_frame_layout_is_the_documented_one():
 
 
 def test_command_frame_layout_is_the_documented_one():
-    frame = sc.encode_command_frame(SteeringCommand(258, Mode.AVOID, 6, -90.0, 0.2))
+    frame = serial_codec.encode_command_frame(SteeringCommand(258, Mode.AVOID, 6, -90.0, 0.2))
     assert frame[2:5] == bytes((10, 0x81, 258 & 0xFF))
     assert struct.unpack("<BBhhI", frame[5:15]) == (1, 6, -9000, 200, 258)
 
@@ -77,7 +77,7 @@ def test_command_frame_layout_is_the_documented_one():
 @BOUNDED
 @given(ranges_st, seq_st)
 def test_sonar_round_trip(ranges, seq):
-    readings = decode_sensor_bytes(sc.encode_sonar_frame(ranges, seq))
+    readings = decode_sensor_bytes(serial_codec.encode_sonar_frame(ranges, seq))
     assert readings == [SonarReading(s, ranges[int(s)]) for s in Sonar]
 
 
@@ -86,16 +86,16 @@ def test_sonar_round_trip(ranges, seq):
 def test_pose_round_trip(position, heading, seq):
     if position is None and heading is None:
         with pytest.raises(ValueError):
-            sc.encode_pose_frame(position, heading, seq)
+            serial_codec.encode_pose_frame(position, heading, seq)
         return
-    readings = decode_sensor_bytes(sc.encode_pose_frame(position, heading, seq))
+    readings = decode_sensor_bytes(serial_codec.encode_pose_frame(position, heading, seq))
     assert readings == [r for r in (position, heading) if r is not None]
 
 
 @BOUNDED
 @given(command_st)
 def test_command_round_trip(command):
-    assert decode_controller_bytes(sc.encode_command_frame(command)) == command
+    assert decode_controller_bytes(serial_codec.encode_command_frame(command)) == command
 
 
 @BOUNDED
@@ -110,11 +110,11 @@ def test_command_round_trip(command):
     )
 )
 def test_status_round_trip(status):
-    assert decode_controller_bytes(sc.encode_status_frame(status)) == status
+    assert decode_controller_bytes(serial_codec.encode_status_frame(status)) == status
 
 
 def test_heading_is_wrapped_before_encoding():
-    (reading,) = decode_sensor_bytes(sc.encode_pose_frame(None, HeadingReading(3 * math.pi / 2), 0))
+    (reading,) = decode_sensor_bytes(serial_codec.encode_pose_frame(None, HeadingReading(3 * math.pi / 2), 0))
     assert reading == HeadingReading(round(-math.pi / 2, 4))
 
 
@@ -130,7 +130,7 @@ def test_heading_is_wrapped_before_encoding():
 )
 def test_commands_the_frame_cannot_carry_raise_value_error(command):
     with pytest.raises(ValueError):
-        sc.encode_command_frame(command)
+        serial_codec.encode_command_frame(command)
 
 
 # --- every decoder on arbitrary bytes ---------------------------------------------------------
@@ -139,25 +139,25 @@ def test_commands_the_frame_cannot_carry_raise_value_error(command):
 @settings(max_examples=400, deadline=None)
 @given(st.binary(max_size=40))
 def test_arbitrary_bytes_raise_only_frame_error(data):
-    for decode in (decode_sensor_bytes, decode_controller_bytes, sc.parse_maxbotix):
+    for decode in (decode_sensor_bytes, decode_controller_bytes, serial_codec.parse_maxbotix):
         with contextlib.suppress(FrameError):
             decode(data)
     try:
-        frame = sc.parse_frame(data)
+        frame = serial_codec.parse_frame(data)
     except FrameError:
         return
-    assert sc.build_frame(frame.type, frame.seq, frame.payload) == data  # accepted only with its own CRC
+    assert serial_codec.build_frame(frame.type, frame.seq, frame.payload) == data  # accepted only with its own CRC
 
 
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.binary(max_size=30), max_size=8))
 def test_deframer_on_arbitrary_chunks_never_raises_and_emits_only_good_frames(chunks):
-    deframer = sc.BinaryDeframer()
+    deframer = serial_codec.BinaryDeframer()
     stream = b"".join(chunks)
     for chunk in [*chunks, b""]:
         for item in deframer.feed(chunk):
-            if isinstance(item, sc.BinaryFrame):
-                rebuilt = sc.build_frame(item.type, item.seq, item.payload)
+            if isinstance(item, serial_codec.BinaryFrame):
+                rebuilt = serial_codec.build_frame(item.type, item.seq, item.payload)
                 assert rebuilt in stream  # a frame comes out only when its exact bytes went in
             else:
                 assert isinstance(item, FrameError)
@@ -165,7 +165,7 @@ def test_deframer_on_arbitrary_chunks_never_raises_and_emits_only_good_frames(ch
 
 
 def _frames(draw_ranges, seqs):
-    return [sc.encode_sonar_frame(r, s) for r, s in zip(draw_ranges, seqs, strict=True)]
+    return [serial_codec.encode_sonar_frame(r, s) for r, s in zip(draw_ranges, seqs, strict=True)]
 
 
 @BOUNDED
@@ -175,15 +175,15 @@ def test_frames_split_or_merged_any_way_come_out_the_same(ranges, data):
     stream = b"".join(frames)
     cuts = sorted(data.draw(st.lists(st.integers(0, len(stream)), max_size=10)))
     pieces = [stream[a:b] for a, b in zip([0, *cuts], [*cuts, len(stream)], strict=True)]
-    deframer = sc.BinaryDeframer()
+    deframer = serial_codec.BinaryDeframer()
     out = [item for piece in pieces if piece for item in deframer.feed(piece)]
-    assert out == [sc.parse_frame(f) for f in frames]
+    assert out == [serial_codec.parse_frame(f) for f in frames]
 
 
 @BOUNDED
 @given(ranges_st, st.integers(0, 12), st.integers(1, 255))
 def test_any_single_corrupted_byte_is_rejected(ranges, index, flip):
-    frame = bytearray(sc.encode_sonar_frame(ranges, 0))
+    frame = bytearray(serial_codec.encode_sonar_frame(ranges, 0))
     frame[index] ^= flip
     with pytest.raises(FrameError):
         decode_sensor_bytes(bytes(frame))
@@ -192,12 +192,12 @@ def test_any_single_corrupted_byte_is_rejected(ranges, index, flip):
 @BOUNDED
 @given(ranges_st, ranges_st, st.integers(1, 12), st.binary(max_size=12))
 def test_after_a_truncated_frame_or_garbage_the_next_frame_is_found(first, second, cut, garbage):
-    good = sc.encode_sonar_frame(second, 1)
-    stream = sc.encode_sonar_frame(first, 0)[:cut] + garbage.replace(b"\xa5", b"") + good
-    assume(not stream.startswith(sc.encode_sonar_frame(first, 0)))  # garbage that completes the cut frame
-    deframer = sc.BinaryDeframer()
+    good = serial_codec.encode_sonar_frame(second, 1)
+    stream = serial_codec.encode_sonar_frame(first, 0)[:cut] + garbage.replace(b"\xa5", b"") + good
+    assume(not stream.startswith(serial_codec.encode_sonar_frame(first, 0)))  # garbage that completes the cut frame
+    deframer = serial_codec.BinaryDeframer()
     out = deframer.feed(stream)
-    assert out[-1] == sc.parse_frame(good)
+    assert out[-1] == serial_codec.parse_frame(good)
     assert all(isinstance(item, FrameError) for item in out[:-1])
     # a cut frame followed by garbage cannot be told from a corrupted one: any reason but no frame
     assert {item.reason for item in out[:-1]} <= {"truncated", "garbage", "checksum", "length"}
@@ -206,7 +206,7 @@ def test_after_a_truncated_frame_or_garbage_the_next_frame_is_found(first, secon
 
 
 def test_rejection_reasons_are_distinct():
-    good = sc.encode_sonar_frame((1, 2, 3), 0)
+    good = serial_codec.encode_sonar_frame((1, 2, 3), 0)
     bad_crc = good[:-1] + bytes([good[-1] ^ 1])
     cases = {
         "garbage": b"hello",
@@ -216,20 +216,20 @@ def test_rejection_reasons_are_distinct():
     }
     for reason, data in cases.items():
         with pytest.raises(FrameError) as caught:
-            sc.parse_frame(data)
+            serial_codec.parse_frame(data)
         assert caught.value.reason == reason
-    deframer = sc.BinaryDeframer()
+    deframer = serial_codec.BinaryDeframer()
     reasons = [i.reason for i in deframer.feed(b"xx" + bad_crc + good[:5]) if isinstance(i, FrameError)]
     reasons += [i.reason for i in deframer.feed(b"") if isinstance(i, FrameError)]
     assert reasons == ["garbage", "checksum", "truncated"]
 
 
 def test_payload_checks():
-    unknown = sc.build_frame(0x33, 0, b"")
-    short_sonar = sc.build_frame(sc.FrameType.SONAR, 0, b"\x00\x01")
-    command = sc.encode_command_frame(SteeringCommand(1, Mode.GOAL, 0, 0.0, 0.2))
-    bad_flags = sc.build_frame(sc.FrameType.POSE, 0, bytes([0x80]) + bytes(10))
-    far_heading = sc.build_frame(sc.FrameType.POSE, 0, struct.pack("<Biih", 2, 0, 0, 32000))
+    unknown = serial_codec.build_frame(0x33, 0, b"")
+    short_sonar = serial_codec.build_frame(serial_codec.FrameType.SONAR, 0, b"\x00\x01")
+    command = serial_codec.encode_command_frame(SteeringCommand(1, Mode.GOAL, 0, 0.0, 0.2))
+    bad_flags = serial_codec.build_frame(serial_codec.FrameType.POSE, 0, bytes([0x80]) + bytes(10))
+    far_heading = serial_codec.build_frame(serial_codec.FrameType.POSE, 0, struct.pack("<Biih", 2, 0, 0, 32000))
     for data, reason in [
         (unknown, "unknown_type"),
         (short_sonar, "length"),
@@ -241,7 +241,7 @@ def test_payload_checks():
             decode_sensor_bytes(data)
         assert caught.value.reason == reason
     with pytest.raises(FrameError) as caught:
-        decode_controller_bytes(sc.encode_sonar_frame((1, 2, 3), 0))
+        decode_controller_bytes(serial_codec.encode_sonar_frame((1, 2, 3), 0))
     assert caught.value.reason == "unexpected_type"
 
 
@@ -251,15 +251,15 @@ def test_payload_checks():
 @BOUNDED
 @given(st.integers(0, 999))
 def test_maxbotix_round_trip(value):
-    token = sc.encode_maxbotix(value, max_cm=999)
+    token = serial_codec.encode_maxbotix(value, max_cm=999)
     assert token == b"R%03d\r" % value
-    assert sc.parse_maxbotix(token) == value
+    assert serial_codec.parse_maxbotix(token) == value
 
 
 def test_maxbotix_encoder_saturates_like_the_sensor_and_refuses_invalid():
-    assert sc.encode_maxbotix(5000) == b"R765\r"
+    assert serial_codec.encode_maxbotix(5000) == b"R765\r"
     with pytest.raises(ValueError):
-        sc.encode_maxbotix(0xFFFF)
+        serial_codec.encode_maxbotix(0xFFFF)
 
 
 @pytest.mark.parametrize(
@@ -274,12 +274,12 @@ def test_maxbotix_encoder_saturates_like_the_sensor_and_refuses_invalid():
 )
 def test_maxbotix_parse_reasons(token, reason):
     with pytest.raises(FrameError) as caught:
-        sc.parse_maxbotix(token)
+        serial_codec.parse_maxbotix(token)
     assert caught.value.reason == reason
 
 
 def test_maxbotix_deframer_resynchronises_and_counts():
-    deframer = sc.MaxbotixDeframer()
+    deframer = serial_codec.MaxbotixDeframer()
     out = deframer.feed(b"junkR123\rR12R045\r\x00R7")
     assert out[1] == b"R123\r" and out[3] == b"R045\r"
     assert [o.reason for o in out if isinstance(o, FrameError)] == ["garbage", "truncated", "garbage"]
@@ -291,12 +291,12 @@ def test_maxbotix_deframer_resynchronises_and_counts():
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.binary(max_size=16), max_size=8))
 def test_maxbotix_stream_on_arbitrary_bytes(chunks):
-    deframer = sc.MaxbotixDeframer()
+    deframer = serial_codec.MaxbotixDeframer()
     for chunk in [*chunks, b""]:
         for item in deframer.feed(chunk):
             if isinstance(item, bytes):
                 try:
-                    value = sc.parse_maxbotix(item)
+                    value = serial_codec.parse_maxbotix(item)
                 except FrameError:
                     continue
                 assert item == b"R%03d\r" % value  # a reading only from a well-formed token
@@ -307,26 +307,26 @@ def test_maxbotix_stream_on_arbitrary_bytes(chunks):
 @BOUNDED
 @given(st.lists(st.integers(0, 765), min_size=1, max_size=10), st.data())
 def test_maxbotix_readings_split_any_way(values, data):
-    stream = b"".join(sc.encode_maxbotix(v) for v in values)
+    stream = b"".join(serial_codec.encode_maxbotix(v) for v in values)
     cuts = sorted(data.draw(st.lists(st.integers(0, len(stream)), max_size=8)))
-    deframer = sc.MaxbotixDeframer()
+    deframer = serial_codec.MaxbotixDeframer()
     out = []
     for a, b in zip([0, *cuts], [*cuts, len(stream)], strict=True):
         if a != b:
             out += deframer.feed(stream[a:b])
-    assert [sc.parse_maxbotix(t) for t in out if isinstance(t, bytes)] == values
+    assert [serial_codec.parse_maxbotix(t) for t in out if isinstance(t, bytes)] == values
 
 
 def test_the_sequence_number_rejects_a_reordered_or_delayed_frame_over_loop():
     """The binary frame's SEQ goes through the shared counter rule (loop:// echoes what is written)."""
     with SerialLink.open({"main": "loop://"}) as link:
         port = link.ports["main"]
-        port.write(sc.encode_sonar_frame((50, 50, 50), 7) + sc.encode_sonar_frame((60, 60, 60), 5))
+        port.write(serial_codec.encode_sonar_frame((50, 50, 50), 7) + serial_codec.encode_sonar_frame((60, 60, 60), 5))
         assert [r.range_cm for r in link.poll()] == [50, 50, 50]
         assert link.rejected["seq_backwards"] == 1
         for _ in range(5):  # five silent ticks, then the frame sent right after the last one
             assert link.poll() == []
-        port.write(sc.encode_sonar_frame((70, 70, 70), 8))
+        port.write(serial_codec.encode_sonar_frame((70, 70, 70), 8))
         assert link.poll() == [] and link.rejected["seq_late"] == 1
-        port.write(sc.encode_sonar_frame((80, 80, 80), 14))  # the frame of this very tick
+        port.write(serial_codec.encode_sonar_frame((80, 80, 80), 14))  # the frame of this very tick
         assert [r.range_cm for r in link.poll()] == [80, 80, 80]

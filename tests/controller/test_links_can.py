@@ -10,7 +10,7 @@ import itertools
 import can
 import pytest
 
-from controller.codecs import can_codec as cc
+from controller.codecs import can_codec
 from controller.link import ControllerStatus, FaultFlag
 from controller.links import open_link
 from controller.links.can_link import CanLink
@@ -61,10 +61,10 @@ def test_both_roles_round_trip(buses):
 def test_frames_sent_by_plain_python_can_and_cantools(buses):
     with buses("link") as controller:
         raw = buses("bus")
-        db = cc.database()
+        db = can_codec.database()
         message = db.get_message_by_name("SONAR_RANGES")
         data = bytearray(message.encode({"Left": 30, "Front": 40, "Right": 50, "AliveCounter": 9, "Checksum": 0}))
-        data[7] = cc.checksum(message.frame_id, data)
+        data[7] = can_codec.checksum(message.frame_id, data)
         raw.send(can.Message(arbitration_id=message.frame_id, data=bytes(data), is_extended_id=False))
         raw.send(can.Message(arbitration_id=message.frame_id, data=bytes(data[:7]), is_extended_id=False))
         raw.send(can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False))  # filtered out
@@ -109,10 +109,10 @@ def test_bus_open_failure_is_a_link_error():
 
 
 def test_foreign_traffic_never_delays_our_frames(buses):
-    """Another node's frames (2 of id 0x123 per tick) must not leave our frames queued (issue 15, item 1).
+    """Another node's frames (2 of id 0x123 per tick) must not leave our frames queued.
 
     python-can's ``recv(timeout=0)`` answers None also when its software filter drops a frame; a drain
-    that stopped there read half a tick's frames per tick and drove on a growing backlog.
+    that stops there reads half a tick's frames per tick and drives on a growing backlog.
     """
     from controller.loop import Controller, ControllerConfig
     from controller.policies import TablePolicy

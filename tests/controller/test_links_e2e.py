@@ -26,7 +26,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from controller import failsafe
-from controller.codecs import serial_codec as sc
+from controller.codecs import serial_codec
 from controller.codecs.common import crc8_sae_j1850
 from controller.links import open_link
 from controller.links.mavlink_link import connect
@@ -95,19 +95,19 @@ class SerialBinaryBench(Bench):
     def open(self):
         self.master, path = pty_pair()
         self.seq = itertools.count()
-        self.deframer = sc.BinaryDeframer()
+        self.deframer = serial_codec.BinaryDeframer()
         return open_link(f"serial:{path}")
 
     def send(self, ranges, position, heading, fault=None):
         seq = next(self.seq) & 0xFF
-        sonar = sc.encode_sonar_frame((ranges[0], 0xFFFF, ranges[2]) if fault == "range" else ranges, seq)
+        sonar = serial_codec.encode_sonar_frame((ranges[0], 0xFFFF, ranges[2]) if fault == "range" else ranges, seq)
         if fault == "checksum":
             sonar = sonar[:-1] + bytes([sonar[-1] ^ 0x5A])
         elif fault == "truncated":
             sonar = sonar[:8]
         elif fault == "garbage":
             sonar = b"\x13\x37 line noise \x00\xff"
-        data = sonar + sc.encode_pose_frame(PositionFix(*position), HeadingReading(heading), seq)
+        data = sonar + serial_codec.encode_pose_frame(PositionFix(*position), HeadingReading(heading), seq)
         self.master.write(data)
         port = self.link.ports["main"]
         deadline = time.monotonic() + TIMEOUT_S
@@ -123,7 +123,7 @@ class SerialBinaryBench(Bench):
             if not data:
                 continue  # (an empty feed would cut a frame still arriving)
             for item in self.deframer.feed(data):
-                if isinstance(item, sc.BinaryFrame) and item.type == 0x81:
+                if isinstance(item, serial_codec.BinaryFrame) and item.type == 0x81:
                     mode, class_id, steering, speed, tick = struct.unpack("<BBhhI", item.payload)
                     assert item.seq == tick & 0xFF
                     got.append(Got(tick, mode, class_id, steering / 100, speed / 1000))
@@ -149,7 +149,7 @@ class MaxbotixBench(SerialBinaryBench):
         self.sonars = [master for master, _ in pairs[:3]]
         self.master = pairs[3][0]
         self.seq = itertools.count()
-        self.deframer = sc.BinaryDeframer()
+        self.deframer = serial_codec.BinaryDeframer()
         left, front, right, cmd = (path for _, path in pairs)
         return open_link(f"serial:maxbotix?left={left}&front={front}&right={right}&cmd={cmd}")
 
@@ -158,7 +158,9 @@ class MaxbotixBench(SerialBinaryBench):
         writes["front"] = {"truncated": b"R01", "garbage": b"#!?x~", "range": b"R999\r"}.get(fault, writes["front"])
         for master, name in zip(self.sonars, ("left", "front", "right"), strict=True):
             master.write(writes[name])
-        writes["cmd"] = sc.encode_pose_frame(PositionFix(*position), HeadingReading(heading), next(self.seq) & 0xFF)
+        writes["cmd"] = serial_codec.encode_pose_frame(
+            PositionFix(*position), HeadingReading(heading), next(self.seq) & 0xFF
+        )
         self.master.write(writes["cmd"])
         deadline = time.monotonic() + TIMEOUT_S
         for name, data in writes.items():

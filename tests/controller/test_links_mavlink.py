@@ -128,7 +128,7 @@ def _garbage_datagrams(rng: random.Random, mav) -> list[bytes]:
 
 
 def test_a_garbage_burst_never_blinds_the_link(udp_pair):
-    """Issue 15, item 2: every datagram is parsed on its own, so garbage never swallows good traffic.
+    """Every datagram is parsed on its own, so garbage never swallows good traffic.
 
     The garbage comes from the robot's own address (a corrupting radio) and from a stranger.
     """
@@ -203,7 +203,7 @@ def _tick_times_ns(controller, robot, ticks: int = 60) -> list[int]:
 
 
 def test_ten_thousand_sender_ports_leave_the_tick_and_memory_flat(udp_pair):
-    """Issue 15, item 4: one peer address is remembered and answered; strangers are counted, not answered."""
+    """One peer address is remembered and answered; strangers are counted, not answered."""
     controller, robot = udp_pair
     before = statistics.median(_tick_times_ns(controller, robot))
     hello = bytes(mavlink2.MAVLink_heartbeat_message(10, 0, 0, 0, 4, 3).pack(mavlink2.MAVLink(None, 1, 1)))

@@ -13,7 +13,7 @@ import time
 import pytest
 import serial
 
-from controller.codecs import serial_codec as sc
+from controller.codecs import serial_codec
 from controller.errors import LinkError
 from controller.link import ControllerStatus, FaultFlag
 from controller.links import open_link
@@ -50,7 +50,7 @@ def pty_links():
 def test_loop_url_opens_and_reads_without_blocking():
     with open_link("serial:loop://") as link:
         assert link.poll() == []
-        frame = sc.encode_sonar_frame((10, 20, 30), 0)
+        frame = serial_codec.encode_sonar_frame((10, 20, 30), 0)
         link.ports["main"].write(frame[:6])
         assert link.poll() == []
         link.ports["main"].write(frame[6:])
@@ -86,7 +86,7 @@ def test_both_roles_over_a_pty(pty_links):
 
 def test_a_partial_frame_waits_one_poll_then_counts_as_truncated(pty_links):
     controller, robot = pty_links
-    frame = sc.encode_sonar_frame((10, 20, 30), 0)
+    frame = serial_codec.encode_sonar_frame((10, 20, 30), 0)
     robot.ports["main"].write(frame[:5])
     wait_readable(controller.ports["main"], 5)
     assert controller.poll() == []  # the rest may still come
@@ -102,7 +102,7 @@ def test_a_partial_frame_waits_one_poll_then_counts_as_truncated(pty_links):
 
 def test_sequence_numbers_repeat_rejected_jump_counted(pty_links):
     controller, robot = pty_links
-    frames = [sc.encode_sonar_frame((50, 50, 50), seq) for seq in (0, 1, 1, 5)]
+    frames = [serial_codec.encode_sonar_frame((50, 50, 50), seq) for seq in (0, 1, 1, 5)]
     robot.ports["main"].write(b"".join(frames))
     wait_readable(controller.ports["main"], 13 * 4)
     assert len(controller.poll()) == 9
@@ -118,7 +118,7 @@ def test_maxbotix_raw_bytes_through_four_ptys():
         left.write(b"R015\r")
         front.write(b"R1")  # split inside a reading
         right.write(b"garbageR200\r")
-        cmd.write(sc.encode_pose_frame(PositionFix(2.0, 1.0), HeadingReading(0.25), 0))
+        cmd.write(serial_codec.encode_pose_frame(PositionFix(2.0, 1.0), HeadingReading(0.25), 0))
         for name, size in (("left", 5), ("front", 2), ("right", 12), ("cmd", 18)):
             wait_readable(controller.ports[name], size)
         first = controller.poll()
@@ -131,7 +131,9 @@ def test_maxbotix_raw_bytes_through_four_ptys():
         assert controller.rejected == {"garbage": 1}
         assert controller.send_command(SteeringCommand(3, Mode.GOAL, 0, -12.5, 0.2))
         frame = read_master(cmd, 15)
-        assert sc.decode_controller_frame(sc.parse_frame(frame)) == SteeringCommand(3, Mode.GOAL, 0, -12.5, 0.2)
+        assert serial_codec.decode_controller_frame(serial_codec.parse_frame(frame)) == SteeringCommand(
+            3, Mode.GOAL, 0, -12.5, 0.2
+        )
     for master in masters:
         master.close()
 

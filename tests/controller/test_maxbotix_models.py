@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from controller.codecs import serial_codec as sc
+from controller.codecs import serial_codec
 from controller.errors import FrameError
 from controller.links import open_link, parse_link_url, pty_pair
 from controller.messages import RANGE_MAX_CM, Sonar, SonarReading
@@ -23,13 +23,13 @@ STREAMS = {
 
 
 def read_stream(chunks: list[bytes], model: str) -> tuple[list[int], list[str]]:
-    deframer, ranges, errors = sc.MaxbotixDeframer(), [], []
+    deframer, ranges, errors = serial_codec.MaxbotixDeframer(), [], []
     for chunk in chunks:
         for item in deframer.feed(chunk):
             try:
                 if isinstance(item, FrameError):
                     raise item
-                ranges.append(sc.parse_maxbotix(item, model))
+                ranges.append(serial_codec.parse_maxbotix(item, model))
             except FrameError as error:
                 errors.append(error.reason)
     return ranges, errors
@@ -44,14 +44,14 @@ def test_each_model_stream_reads_in_cm(model: str) -> None:
 
 
 def test_lv_inches_are_not_read_as_cm_and_hrlv_four_digits_are_accepted() -> None:
-    assert sc.parse_maxbotix(b"R100\r", "lv") == 254  # 100 in, not 100 cm
-    assert sc.parse_maxbotix(b"R100\r") == 100  # the default is XL: cm
-    assert sc.parse_maxbotix(b"R1000\r", "hrlv") == 100
+    assert serial_codec.parse_maxbotix(b"R100\r", "lv") == 254  # 100 in, not 100 cm
+    assert serial_codec.parse_maxbotix(b"R100\r") == 100  # the default is XL: cm
+    assert serial_codec.parse_maxbotix(b"R1000\r", "hrlv") == 100
     with pytest.raises(FrameError) as caught:
-        sc.parse_maxbotix(b"R1000\r")  # four digits from an XL: too long
+        serial_codec.parse_maxbotix(b"R1000\r")  # four digits from an XL: too long
     assert caught.value.reason == "length"
     with pytest.raises(FrameError) as caught:
-        sc.parse_maxbotix(b"R100\r", "hrlv")
+        serial_codec.parse_maxbotix(b"R100\r", "hrlv")
     assert caught.value.reason == "truncated"
 
 
@@ -59,7 +59,7 @@ def test_lv_inches_are_not_read_as_cm_and_hrlv_four_digits_are_accepted() -> Non
     ("token", "model"), [(b"R256\r", "lv"), (b"R999\r", "lv"), (b"R5001\r", "hrlv"), (b"R9999\r", "hrlv")]
 )
 def test_a_reading_above_the_datasheet_maximum_is_no_measurement(token: bytes, model: str) -> None:
-    assert sc.parse_maxbotix(token, model) == RANGE_MAX_CM
+    assert serial_codec.parse_maxbotix(token, model) == RANGE_MAX_CM
 
 
 @pytest.mark.parametrize(
@@ -68,7 +68,7 @@ def test_a_reading_above_the_datasheet_maximum_is_no_measurement(token: bytes, m
      (123, "hrlv", b"R1230\r"), (765, "hrlv", b"R5000\r"), (10, "xl", b"R010\r"), (5000, "xl", b"R765\r")],
 )  # fmt: skip
 def test_the_robot_side_says_what_that_sensor_would(range_cm: int, model: str, token: bytes) -> None:
-    assert sc.encode_maxbotix(range_cm, model=model) == token
+    assert serial_codec.encode_maxbotix(range_cm, model=model) == token
 
 
 def test_the_model_is_a_url_option_and_an_unknown_one_is_refused() -> None:

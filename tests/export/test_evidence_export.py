@@ -14,9 +14,9 @@ import pytest
 from controller.fixed_point import FixedPointModel
 from export.build import build_all, check_vectors, run_host, run_qemu
 from tests.export.test_pqlf_export import FLASH_BUDGET, RAM_BUDGET, export_q_network
-from training import pqlf_evidence as pe
+from training import pqlf_evidence
 
-CONFIG = pe.EvidenceConfig()
+CONFIG = pqlf_evidence.EvidenceConfig()
 DECISIONS = {(1, b): 2 for b in range(3, 10)} | {(4, 4): 2, (4, 7): 2, (5, 6): 5, (3, 5): 5, (7, 5): 1, (2, 9): 6}
 """A policy of the kind training finds: drive on beside one side, a few multi-sonar bins."""
 
@@ -24,8 +24,8 @@ DECISIONS = {(1, b): 2 for b in range(3, 10)} | {(4, 4): 2, (4, 7): 2, (5, 6): 5
 @pytest.fixture(scope="module")
 def evidence_export(tmp_path_factory):
     root = tmp_path_factory.mktemp("evidence")
-    policy = pe.EvidencePolicy(pe.pattern_classes(pe.table_patterns()), DECISIONS)
-    network = pe.to_network(policy, pe.table_patterns(), CONFIG, seed=0)
+    policy = pqlf_evidence.EvidencePolicy(pqlf_evidence.pattern_classes(pqlf_evidence.table_patterns()), DECISIONS)
+    network = pqlf_evidence.to_network(policy, pqlf_evidence.table_patterns(), CONFIG, seed=0)
     result = export_q_network(root, network)
     fixed = FixedPointModel.load(root / "artifacts")
     vectors = check_vectors(fixed)

@@ -1,4 +1,4 @@
-"""Delayed frames on the bench never make old data current (issue 15 item 3), on every link.
+"""Delayed frames on the bench never make old data current, on every link.
 
 ``delay=@100+10/5`` holds every sensor frame of ticks 100-109 back five ticks: on ticks
 105-109 only the frames of ticks 100-104 arrive. The controller must not drive on them: it

@@ -140,7 +140,7 @@ def test_check_fails_on_a_missed_target_only(report: tuple[dict, str]) -> None:
 
 
 def test_the_c_step_rows_have_the_promised_shape(report: tuple[dict, str]) -> None:
-    """Issue 11: the C step in a C harness (≥ 10⁵ steps), through ctypes, and as the host controller's core."""
+    """The C step in a C harness (≥ 10⁵ steps), through ctypes, and as the host controller's core."""
     data, markdown = report
     harness, through_ctypes = data["c_step"]["harness"], data["c_step"]["ctypes"]
     assert harness["n"] >= 100_000 and harness["stops"] == 0 and harness["valid"]
