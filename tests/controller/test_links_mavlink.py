@@ -127,7 +127,7 @@ def _garbage_datagrams(rng: random.Random, mav) -> list[bytes]:
 
 
 def test_a_garbage_burst_never_blinds_the_link(udp_pair):
-    """Issue 15, item 2: every datagram is parsed on its own, so garbage never swallows good traffic.
+    """Every datagram is parsed on its own, so garbage never swallows good traffic.
 
     The garbage comes from the robot's own address (a corrupting radio) and from a stranger.
     """
@@ -199,7 +199,7 @@ def _exchange(controller, robot, ticks: int = 60) -> None:
 
 
 def test_ten_thousand_sender_ports_leave_the_tick_and_memory_flat(udp_pair):
-    """Issue 15, item 4: one peer address is remembered and answered; strangers are counted, not answered."""
+    """One peer address is remembered and answered; strangers are counted, not answered."""
     # The tick stays flat because nothing grows per stranger: the memory kept and pymavlink's client list are
     # asserted (deterministic); the tick's time itself is the latency benchmark's, not a timed unit test's.
     controller, robot = udp_pair
