@@ -53,7 +53,7 @@ and, handled by the controller itself:
 
 def _scheme_help() -> str:
     """The URL scheme as controller.links documents it (its docstring)."""
-    return "link URLs (controller.links):\n\n" + (links.__doc__ or "").strip() + "\n\n" + _REPLAY_HELP
+    return "link URLs (controller.links):\n\n" + links.LINK_URLS_HELP.strip() + "\n\n" + _REPLAY_HELP
 
 
 def _pair(text: str) -> tuple[float, float]:

@@ -43,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m hil",
         description=__doc__.split("\n\n")[0],
-        epilog="fault spec:\n" + (faults_module.__doc__ or "").split("\n\n", 1)[1].split("\n\nSeeded")[0],
+        epilog="fault spec:\n" + faults_module.FAULT_SPEC_HELP,
         formatter_class=HelpFormatter,
     )
     add = parser.add_argument

@@ -1,5 +1,24 @@
 """The link backends and the one URL scheme that opens them: :func:`open_link`.
 
+Each ``--link`` URL names a backend (``serial:``, ``serial:maxbotix``, ``can:``, ``mavlink:``) and its options;
+:data:`LINK_URLS_HELP` lists them (``python -m controller --help`` prints it) and docs/LINKS.md describes the wire
+formats behind them. ``role="robot"`` opens the other end of the same wire (the bench and the tests use it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, Final
+from urllib.parse import parse_qsl
+
+from controller.codecs.mavlink_codec import GeoOrigin
+from controller.codecs.serial_codec import DEFAULT_MAXBOTIX_MODEL, maxbotix_model
+from controller.link import ROLES, Link, Role
+from controller.links.can_link import CanLink
+from controller.links.mavlink_link import MavlinkLink
+from controller.links.serial_link import SONAR_PORTS, SerialFormat, SerialLink, pty_pair
+
+LINK_URLS_HELP: Final = """\
 Link URLs (``--link``)::
 
     | URL                                                      | link                                                |
@@ -46,19 +65,7 @@ dropped unparsed and counted as the event ``"foreign_address"``; nothing is sent
 Ranges (``ValueError`` outside them): ``sysid``, ``compid``, ``peer`` 1..255; ``baud``,
 ``cmd_baud``, ``bitrate`` positive; ``heartbeat_every`` ≥ 1; a UDP/TCP port 0..65535.
 """
-
-from __future__ import annotations
-
-from collections.abc import Mapping
-from typing import Any, Final
-from urllib.parse import parse_qsl
-
-from controller.codecs.mavlink_codec import GeoOrigin
-from controller.codecs.serial_codec import DEFAULT_MAXBOTIX_MODEL, maxbotix_model
-from controller.link import ROLES, Link, Role
-from controller.links.can_link import CanLink
-from controller.links.mavlink_link import MavlinkLink
-from controller.links.serial_link import SONAR_PORTS, SerialFormat, SerialLink, pty_pair
+"""The URL scheme, its options and their ranges, as ``--help`` prints them."""
 
 __all__ = ["CanLink", "MavlinkLink", "SerialLink", "open_link", "parse_link_url", "pty_pair"]
 

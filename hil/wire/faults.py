@@ -26,6 +26,57 @@ from controller.link import Link
 from controller.messages import HeadingReading, PositionFix, Reading, Sonar, SonarReading, SteeringCommand
 from hil.wire.units import SONAR_NAMES, carries, corrupt, frame_key, noise_unit, restarted, sensors_of
 
+FAULT_SPEC_HELP: Final = """\
+A fault *spec* is a comma-separated list of rules::
+
+    KIND[.TARGET]=WHEN[/PARAM]
+
+    WHEN   P           probability: per frame (drop, delay, corrupt, duplicate) or, for the
+                       window kinds, per tick that a window starts
+           @START+LEN  one window: ticks START .. START+LEN-1 (every frame of the target)
+    PARAM  delay: ticks a frame is held back (default 3); foreign, garbage: units per tick
+           (default 2, 4); reorder: ticks a held frame is sent late (default 1); the other
+           window kinds with a probability: window length in ticks (default 5)
+
+Kinds (what the wire does; the controller is never told):
+
+``drop``        the frame is lost.
+``delay``       the frame is held back PARAM ticks, then sent (out of order with newer ones).
+``corrupt``     one bit of the frame flips (its checksum no longer matches).
+``duplicate``   the frame is sent twice (the copy is a verbatim repeat).
+``stuck``       the target sensor's node freezes: it keeps sending its last frame before
+                the window, byte for byte (same alive counter / sequence number).
+``burst``       the target sensor goes silent: its readings are not sent at all
+                (dropout burst); one sonar of a shared sonar frame reads "no measurement".
+``disconnect``  the wire is cut both ways: nothing is sent, every received frame is lost.
+``foreign``     another node talks on the wire, PARAM units a tick beside the robot's own
+                frames: CAN frames of foreign ids (another bus node), NMEA sentences on the
+                serial line (another protocol), MAVLink of system 42 from another UDP sender
+                (see ``hil.wire.units``). The robot's frames still go out: nothing needs to stop.
+``garbage``     the target's frames are replaced by PARAM units a tick of random bytes /
+                frames (CAN frames whose checksum fails, random serial bytes, random and
+                truncated MAVLink datagrams from the robot's own address).
+``reorder``     frames swap places: a target frame of every other tick is held and sent
+                PARAM ticks later *after* that tick's own frames (an older frame arrives last).
+``reboot``      the robot's sensor node restarts: silent for the window, then its counters,
+                sequence numbers and ``time_boot_ms`` start again from 0 (target: always all).
+
+Targets: ``sonar`` (all three), ``left``, ``front``, ``right``, ``position``, ``heading``
+or ``all``. Frame kinds, ``stuck``, ``garbage`` and ``reorder`` act on the frames that carry
+the target (a sonar frame carries all three sonars on CAN and serial, so ``left`` there
+means the sonar frame); the default target is ``all`` (``sonar`` for ``stuck`` and ``burst``).
+
+Examples: ``drop=0.05``, ``corrupt=@100+5``, ``delay=@100+6/4``, ``stuck.sonar=@120+10``,
+``burst.front=@200+5``, ``burst.position=0.01/4``, ``disconnect=@300+10``,
+``foreign=@100+20/2``, ``garbage=@100+20``, ``reorder=@100+6``, ``reboot=@100+6``.
+
+Every link lets the controller notice a stuck node and a duplicate, each its own way:
+CAN and serial frames carry an alive counter / sequence number (``alive_repeat``,
+``seq_repeat``); a MAVLink sensor message repeats its sensor's ``time_boot_ms``
+(``time_repeat``).
+"""
+"""The fault spec's syntax, kinds and targets: ``python -m hil --help`` prints it."""
+
 FRAME_KINDS: Final = ("drop", "delay", "corrupt", "duplicate")
 WINDOW_KINDS: Final = ("stuck", "burst", "disconnect", "foreign", "garbage", "reorder", "reboot")
 KINDS: Final = (*FRAME_KINDS, *WINDOW_KINDS)
