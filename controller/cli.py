@@ -184,6 +184,14 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"largest plausible sonar range; 0xFFFF is always invalid (default {DEFAULT_MAX_RANGE_CM})",
     )
     add(
+        "--sonar-floor-cm",
+        type=bounded_int(0, MAX_RANGE_FIELD_CM - 2),
+        metavar="CM",
+        help="the sonars' floor: a range at or below it means 'this near or nearer' and counts as 0 cm (blocked); "
+        "0 = an ideal sensor (default: the link's: the MaxBotix model's on serial:maxbotix, xl 20, lv 15, hrlv 30; "
+        "0 on every other link)",
+    )
+    add(
         "--workspace",
         type=_workspace,
         default=(-1000.0, 1000.0, -1000.0, 1000.0),
@@ -238,6 +246,7 @@ def config_from_args(args: argparse.Namespace) -> ControllerConfig:
         forward_speed_mps=args.speed_mps,
         max_steering_step_deg=args.max_steer_step_deg or None,
         max_range_cm=args.max_range_cm,
+        sonar_floor_cm=args.sonar_floor_cm,
         workspace_ne_m=args.workspace,
         max_speed_mps=args.max_speed_mps,
         require_position=not args.sonar_only,

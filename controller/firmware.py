@@ -172,7 +172,16 @@ class Decision(ctypes.Structure):
 
 
 def integer_config(config: ControllerConfig, use_kernel: bool = False) -> Config:
-    """``config`` in the step's integer units, converted as the Python model converts it."""
+    """``config`` in the step's integer units, converted as the Python model converts it.
+
+    Raises ``ValueError`` for a sonar floor other than 0: the C step does not apply one yet, and would
+    otherwise run beside the Python model with another rule.
+    """
+    if config.sonar_floor_cm:
+        raise ValueError(
+            f"the C step has no sonar floor yet (sonar_floor_cm={config.sonar_floor_cm}): "
+            "run the Python step, or a floor of 0"
+        )
     execution = config.execution()
     limits = config.sensor_limits()
     step = execution.step_cdeg
@@ -216,6 +225,7 @@ def make_controller(
     the table and a fixed-point kernel: the perceptron's or the PQLF Q-network's), a library that is
     missing or was built without the kernel of the fixed policy's model (its model.json sha256).
     """
+    config = config.for_link(link)
     if firmware == "python":
         return Controller(link, policy, config, trace)
     if firmware != "host":

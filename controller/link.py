@@ -70,6 +70,10 @@ class Link(abc.ABC, Generic[RawT]):
     """Base of every link. ``RawT`` is the backend's unit of transport (bytes, ``can.Message``, ...)."""
 
     name: str = "link"
+    sonar_floor_cm: int = 0
+    """The floor of the sonars behind this link (cm): what they report for anything nearer, so a reading at
+    it means "this near or nearer". 0 (an ideal sensor) unless the link knows its sensors: MaxBotix ASCII
+    (``serial:maxbotix``) has its model's. A controller whose ``sonar_floor_cm`` is None takes this one."""
 
     def __init__(self, role: Role = "controller") -> None:
         if role not in ROLES:

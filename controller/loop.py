@@ -19,7 +19,7 @@ import time
 from array import array
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Final, NamedTuple, Protocol
 
 from controller import failsafe
@@ -94,6 +94,10 @@ class ControllerConfig:
     min_range_cm: int = 0
     max_range_cm: int = DEFAULT_MAX_RANGE_CM
     """Plausible sonar ranges (0xFFFF is always invalid)."""
+    sonar_floor_cm: int | None = None
+    """The sonars' floor: a plausible range at or below it is taken as 0 cm, "this near or nearer", so
+    blocked (``controller.sensor_state``). None: the link's (``Link.sonar_floor_cm``: the MaxBotix model's
+    on ``serial:maxbotix``, 0 on every other link); 0: an ideal sensor, which changes nothing."""
     workspace_ne_m: tuple[float, float, float, float] = (-1000.0, 1000.0, -1000.0, 1000.0)
     """(north_min, north_max, east_min, east_max) of plausible positions."""
     max_speed_mps: float = 2.0
@@ -134,11 +138,18 @@ class ControllerConfig:
             self.centring_max_cdeg,
         )
 
+    def for_link(self, link: Link[Any]) -> ControllerConfig:
+        """This config with its sonar floor decided: its own, or when None the link's."""
+        if self.sonar_floor_cm is not None:
+            return self
+        return replace(self, sonar_floor_cm=link.sonar_floor_cm)
+
     def sensor_limits(self) -> SensorLimits:
         return SensorLimits(
             stale_ticks=self.stale_ticks,
             min_range_cm=self.min_range_cm,
             max_range_cm=self.max_range_cm,
+            sonar_floor_cm=self.sonar_floor_cm or 0,
             workspace_ne_m=self.workspace_ne_m,
             max_speed_mps=self.max_speed_mps,
             position_jump_margin_m=self.position_jump_margin_m,
@@ -154,7 +165,8 @@ class Controller:
     def __init__(self, link: Link[Any], policy: Policy, config: ControllerConfig, trace: Trace | None = None) -> None:
         self.link = link
         self.policy = policy
-        self.config = config
+        self.config = config = config.for_link(link)
+        """The config, its sonar floor decided (:meth:`ControllerConfig.for_link`)."""
         self.trace = trace
         self.state = SensorState(config.sensor_limits())
         self.failsafe = Failsafe()

@@ -53,6 +53,9 @@ class SensorLimits:
     """Smallest plausible range (cm)."""
     max_range_cm: int = DEFAULT_MAX_RANGE_CM
     """Largest plausible range (cm); 0xFFFF is always invalid."""
+    sonar_floor_cm: int = 0
+    """The sonars' floor (cm): a plausible range at or below it means "this near or nearer" and is taken
+    as 0 cm (blocked). 0: an ideal sensor (a 0 stays 0: nothing changes)."""
     workspace_ne_m: tuple[float, float, float, float] = (-1000.0, 1000.0, -1000.0, 1000.0)
     """(north_min, north_max, east_min, east_max) of plausible positions, metres."""
     max_speed_mps: float = 2.0
@@ -71,6 +74,10 @@ class SensorLimits:
             raise ValueError(f"stale_ticks must be at least 1, got {self.stale_ticks}")
         if not 0 <= self.min_range_cm <= self.max_range_cm:
             raise ValueError(f"need 0 <= min_range_cm <= max_range_cm, got {self.min_range_cm}, {self.max_range_cm}")
+        if isinstance(self.sonar_floor_cm, bool) or not isinstance(self.sonar_floor_cm, int):
+            raise ValueError(f"sonar_floor_cm must be whole cm, got {self.sonar_floor_cm!r}")
+        if not 0 <= self.sonar_floor_cm < self.max_range_cm:
+            raise ValueError(f"need 0 <= sonar_floor_cm < max_range_cm, got {self.sonar_floor_cm}, {self.max_range_cm}")
         n0, n1, e0, e1 = self.workspace_ne_m
         if not (all(math.isfinite(v) for v in self.workspace_ne_m) and n0 < n1 and e0 < e1):
             raise ValueError(f"workspace must be finite with min < max, got {self.workspace_ne_m}")
@@ -97,6 +104,10 @@ class SensorState:
       ``[min_range_cm, max_range_cm]``. A MaxBotix sonar that sees nothing reports
       its *maximum* range (e.g. 765 cm for the XL series), which is a plausible
       "far away", so the default maximum is 765 cm.
+    * **Floor.** A MaxBotix sonar reports anything nearer than its floor as the floor
+      (XL 20 cm, LV 15 cm, HRLV 30 cm), so a plausible range at or below
+      ``sonar_floor_cm`` means "this near or nearer" and is used as 0 cm: blocked.
+      The trace keeps what was received (:meth:`raw_ranges_cm`).
     * **Position.** In whole mm (rounded; the CAN and serial frames carry mm, so exactly what was
       sent), inside the configured workspace, and no farther from
       the last good fix than the robot can drive in the elapsed ticks
@@ -110,12 +121,13 @@ class SensorState:
         self.limits = limits if limits is not None else SensorLimits()
         lim = self.limits
         self._stale = lim.stale_ticks
-        self._rmin, self._rmax = lim.min_range_cm, lim.max_range_cm
+        self._rmin, self._rmax, self._floor = lim.min_range_cm, lim.max_range_cm, lim.sonar_floor_cm
         self._n0, self._e0 = position_mm(lim.workspace_ne_m[0], lim.workspace_ne_m[2])
         self._n1, self._e1 = position_mm(lim.workspace_ne_m[1], lim.workspace_ne_m[3])
         self._step_mm = to_units(lim.max_speed_mps * lim.period_s, MM_PER_M)
         self._margin_mm = to_units(lim.position_jump_margin_m, MM_PER_M)
         self._range: list[int] = [0, 0, 0]
+        self._received: list[int] = [0, 0, 0]
         self._range_tick: list[int] = [_NEVER, _NEVER, _NEVER]
         self._range_ok: list[bool] = [False, False, False]
         self.position: tuple[float, float] | None = None
@@ -148,7 +160,8 @@ class SensorState:
         index = int(reading.sonar)
         value = reading.range_cm
         ok = value != INVALID_RANGE_CM and self._rmin <= value <= self._rmax
-        self._range[index] = value
+        self._received[index] = value
+        self._range[index] = 0 if ok and value <= self._floor else value
         self._range_tick[index] = tick
         self._range_ok[index] = ok
         if not ok:
@@ -211,13 +224,15 @@ class SensorState:
             reasons.append(keys[2])
 
     def ranges_cm(self) -> tuple[int, int, int]:
-        """The latest ranges (left, front, right); use only on a tick :meth:`evaluate` cleared."""
+        """The latest ranges (left, front, right), 0 for one at or below the floor; use only on a tick
+        :meth:`evaluate` cleared."""
         r = self._range
         return (r[0], r[1], r[2])
 
     def raw_ranges_cm(self) -> tuple[int | None, int | None, int | None]:
-        """The latest ranges received, ``None`` for a sonar never heard from (for the trace)."""
-        r, t = self._range, self._range_tick
+        """The latest ranges as received (before the floor), ``None`` for a sonar never heard from (for
+        the trace)."""
+        r, t = self._received, self._range_tick
         return (
             None if t[0] == _NEVER else r[0],
             None if t[1] == _NEVER else r[1],

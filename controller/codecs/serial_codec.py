@@ -388,10 +388,11 @@ class BinaryDeframer:
 
 # --- MaxBotix ASCII ---------------------------------------------------------------------------------
 #
-# ``R`` + ASCII digits + CR, per model (MAXBOTIX_MODELS): XL-MaxSonar three digits in cm (``R000``..``R765``,
+# ``R`` + ASCII digits + CR, per model (MAXBOTIX_MODELS): XL-MaxSonar three digits in cm (``R020``..``R765``,
 # 765 = nothing seen), LV-MaxSonar three digits in inches (6..255), HRLV/HRXL-MaxSonar four digits in mm
-# (300..5000); converted to whole cm here, at the boundary. MaxbotixDeframer cuts a byte stream into
-# readings and resynchronises on the next ``R``.
+# (300..5000); converted to whole cm here, at the boundary. The smallest value is each model's floor: what it
+# sends for anything nearer. MaxbotixDeframer cuts a byte stream into readings and resynchronises on the
+# next ``R``.
 
 MAXBOTIX_MAX_CM: Final = SONAR_MAX_CM
 """What an XL-MaxSonar reports when it sees nothing (its largest reading)."""
@@ -405,11 +406,12 @@ _TOKEN_MAX: Final = 8
 class MaxbotixModel:
     """One MaxBotix family's serial output, as its datasheet gives it (9600 8N1, ``R`` + digits + CR).
 
-    ``min_raw`` is the closest it reports (anything nearer reads as ``min_raw``), ``max_raw`` the
-    farthest, also what it sends when it sees nothing. Readings become whole cm at the boundary,
-    rounded to nearest (``cm_of``); a reading above ``max_raw`` is one the sensor cannot send and
-    becomes 0xFFFF (no measurement), except for the cm models, whose value passes unchanged to
-    the sensor state (which refuses anything above 765 cm).
+    ``min_raw`` is the sensor's *floor*: the closest it reports, and what it reports for anything nearer
+    (so a reading at the floor means "this near or nearer"); ``max_raw`` the farthest, also what it sends
+    when it sees nothing. Readings become whole cm at the boundary, rounded to nearest (``cm_of``); a
+    reading above ``max_raw`` is one the sensor cannot send and becomes 0xFFFF (no measurement), except
+    for the cm models, whose value passes unchanged to the sensor state (which refuses anything above
+    765 cm). A reading below the floor is read as it is (the ideal sensor of the bench sends them).
     """
 
     name: str
@@ -419,6 +421,12 @@ class MaxbotixModel:
     min_raw: int
     max_raw: int
 
+    @property
+    def floor_cm(self) -> int:
+        """The floor in whole cm, as a reading at it is read (``cm_of(min_raw)``): what the controller's
+        ``sonar_floor_cm`` is on this model's link."""
+        return self.cm_of(self.min_raw)
+
     def cm_of(self, raw: int) -> int:
         """``raw`` (in :attr:`unit`) in whole cm."""
         if self.unit == "cm":
@@ -427,27 +435,34 @@ class MaxbotixModel:
             return RANGE_MAX_CM
         return (raw * 254 + 50) // 100 if self.unit == "in" else (raw + 5) // 10
 
-    def raw_of(self, range_cm: int) -> int:
-        """What the sensor sends for an object at ``range_cm``: rounded to its unit, within its limits."""
+    def raw_of(self, range_cm: int, floor: bool = True) -> int:
+        """What the sensor sends for an object at ``range_cm``: rounded to its unit, at most ``max_raw``,
+        and at least its floor ``min_raw`` (``floor=False``: the ideal sensor, down to 0)."""
         raw = range_cm if self.unit == "cm" else round(range_cm / 2.54) if self.unit == "in" else range_cm * 10
-        return max(self.min_raw, min(raw, self.max_raw))
+        return max(self.min_raw if floor else 0, min(raw, self.max_raw))
 
 
 MAXBOTIX_MODELS: Final = {
-    "xl": MaxbotixModel("xl", 3, "cm", 0, MAXBOTIX_MAX_CM),
+    "xl": MaxbotixModel("xl", 3, "cm", 20, MAXBOTIX_MAX_CM),
     "lv": MaxbotixModel("lv", 3, "in", 6, 255),
     "hrlv": MaxbotixModel("hrlv", 4, "mm", 300, 5000),
 }
-"""``xl``: XL-MaxSonar-EZ/AE (MB12x0), cm, 765 = nothing seen (it reads 20 cm for anything nearer;
-this reader also takes 0..19, as the simulated bench sends them). ``lv``: LV-MaxSonar-EZ (MB10x0),
-inches 6..255, 255 = nothing seen. ``hrlv``: HRLV-MaxSonar-EZ and 5 m HRXL-MaxSonar-WR (MB1003..,
-MB73x0), four digits in mm 300..5000, 5000 = nothing seen: it never reports a sonar blocked (< 20 cm)."""
+"""The families and their floors (datasheets; docs/LINKS.md). ``xl``: XL-MaxSonar-EZ/AE (MB12x0), cm
+20..765, 765 = nothing seen, anything nearer than 20 cm reads 20 (floor 20 cm). ``lv``: LV-MaxSonar-EZ
+(MB10x0), inches 6..255, 255 = nothing seen, anything nearer than 6 in reads 6 (floor 15 cm).
+``hrlv``: HRLV-MaxSonar-EZ and 5 m HRXL-MaxSonar-WR (MB1003.., MB73x0), four digits in mm 300..5000,
+5000 = nothing seen, anything nearer than 300 mm reads 300 (floor 30 cm). Without the floor rule the
+XL and the HRLV never report a sonar blocked (< 20 cm): ``ControllerConfig.sonar_floor_cm``."""
 DEFAULT_MAXBOTIX_MODEL: Final = "xl"
 
 
-def encode_maxbotix(range_cm: int, max_cm: int = MAXBOTIX_MAX_CM, model: str = DEFAULT_MAXBOTIX_MODEL) -> bytes:
-    """``R`` + digits + CR of ``model`` for an object at ``range_cm``; a range above ``max_cm`` reads as
-    ``max_cm`` (what the sensor does), and the other models keep to their datasheet limits.
+def encode_maxbotix(
+    range_cm: int, max_cm: int = MAXBOTIX_MAX_CM, model: str = DEFAULT_MAXBOTIX_MODEL, floor: bool = True
+) -> bytes:
+    """``R`` + digits + CR of ``model`` for an object at ``range_cm``, as the sensor sends it: a range
+    above ``max_cm`` reads as ``max_cm``, the other models keep to their datasheet maximum, and anything
+    nearer than the model's floor reads as the floor (``floor=False``: the ideal sensor, which sends
+    nearer ranges as they are; the bench's default).
 
     Raises ``ValueError`` for a negative range, 0xFFFF (a MaxBotix cannot say "invalid"), an
     unknown ``model`` or ``max_cm`` above 999.
@@ -458,7 +473,10 @@ def encode_maxbotix(range_cm: int, max_cm: int = MAXBOTIX_MAX_CM, model: str = D
     if value == RANGE_MAX_CM:
         raise ValueError("0xFFFF cannot be said in MaxBotix ASCII")
     spec = maxbotix_model(model)
-    raw = min(value, max_cm) if spec.unit == "cm" else spec.raw_of(min(value, max_cm))
+    if spec.unit == "cm":
+        raw = max(spec.min_raw, min(value, max_cm)) if floor else min(value, max_cm)
+    else:
+        raw = spec.raw_of(min(value, max_cm), floor)
     return b"R%0*d\r" % (spec.digits, raw)
 
 

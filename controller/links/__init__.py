@@ -12,7 +12,7 @@ from typing import Any, Final
 from urllib.parse import parse_qsl
 
 from controller.codecs.mavlink_codec import GeoOrigin
-from controller.codecs.serial_codec import DEFAULT_MAXBOTIX_MODEL, maxbotix_model
+from controller.codecs.serial_codec import DEFAULT_MAXBOTIX_MODEL, MAXBOTIX_MAX_CM, maxbotix_model
 from controller.link import ROLES, Link, Role
 from controller.links.can_link import CanLink
 from controller.links.mavlink_link import MavlinkLink
@@ -27,8 +27,9 @@ Link URLs (``--link``)::
     |                                                          | anything pyserial opens: /dev/ttyUSB0, a pty path,  |
     |                                                          | loop://, socket://host:port                         |
     | serial:maxbotix?left=<port>&front=<port>&right=<port>    | MaxBotix ASCII, one port per sonar (9600 baud),     |
-    |   &cmd=<port>[&model=xl][&baud=9600][&cmd_baud=115200]   | and a command port: binary pose in, command out;    |
-    |                                                          | default xl (cm); lv (inches); hrlv (4 digits, mm)   |
+    |   &cmd=<port>[&model=xl][&floor=CM][&baud=9600]          | and a command port: binary pose in, command out;    |
+    |   [&cmd_baud=115200]                                     | default xl (cm); lv (inches); hrlv (4 digits, mm);  |
+    |                                                          | floor: the model's (xl 20, lv 15, hrlv 30 cm)       |
     | can:<interface>:<channel>[?bitrate=500000]               | python-can can.Bus(interface, channel, bitrate);    |
     |                                                          | frames of controller/pqlf.dbc (virtual by default)  |
     | mavlink:<pymavlink-url>[?sysid=1&compid=191&peer=1       | pymavlink mavlink_connection(url), MAVLink 2;       |
@@ -57,13 +58,18 @@ messages from system ``peer`` (default 1) only and counts the rest as
 (default: the first fix) instead of LOCAL_POSITION_NED; ``heartbeat_every=10`` sets the
 HEARTBEAT rate in outputs (10 = 1 Hz at 100 ms).
 
+MaxBotix sonars report anything nearer than their floor as the floor (XL 20 cm, LV 6 in =
+15 cm, HRLV 300 mm = 30 cm), so a reading at or below the floor means "this near or nearer"
+and the controller takes it as 0 cm: blocked. ``floor=CM`` overrides the model's (``floor=0``:
+an ideal sensor); the controller's ``--sonar-floor-cm`` overrides both.
+
 MAVLink over UDP talks to one address (:mod:`controller.links.udp_peer`): ``udpout`` to its
 destination; ``udpin`` to the first address a message from system ``peer`` came from, until
 that address has been silent for 30 polls (3 s). Datagrams from any other address are
 dropped unparsed and counted as the event ``"foreign_address"``; nothing is sent to them.
 
 Ranges (``ValueError`` outside them): ``sysid``, ``compid``, ``peer`` 1..255; ``baud``,
-``cmd_baud``, ``bitrate`` positive; ``heartbeat_every`` ≥ 1; a UDP/TCP port 0..65535.
+``cmd_baud``, ``bitrate`` positive; ``heartbeat_every`` ≥ 1; ``floor`` 0..764; a UDP/TCP port 0..65535.
 """
 """The URL scheme, its options and their ranges, as ``--help`` prints them."""
 
@@ -71,10 +77,10 @@ __all__ = ["CanLink", "MavlinkLink", "SerialLink", "open_link", "parse_link_url"
 
 SCHEMES: Final = ("serial", "can", "mavlink")
 _SERIAL_KEYS: Final = frozenset({"format", "baud", "cmd_baud"})
-_MAXBOTIX_KEYS: Final = frozenset({"baud", "cmd_baud", *SONAR_PORTS, "cmd", "model"})
+_MAXBOTIX_KEYS: Final = frozenset({"baud", "cmd_baud", *SONAR_PORTS, "cmd", "model", "floor"})
 _CAN_KEYS: Final = frozenset({"bitrate"})
 _MAVLINK_KEYS: Final = frozenset({"sysid", "compid", "peer", "baud", "position", "origin", "heartbeat_every"})
-_INT_KEYS: Final = frozenset({"baud", "cmd_baud", "bitrate", "sysid", "compid", "peer", "heartbeat_every"})
+_INT_KEYS: Final = frozenset({"baud", "cmd_baud", "bitrate", "sysid", "compid", "peer", "heartbeat_every", "floor"})
 _INT_RANGES: Final = {
     "baud": (1, 100_000_000),
     "cmd_baud": (1, 100_000_000),
@@ -83,6 +89,7 @@ _INT_RANGES: Final = {
     "compid": (1, 255),
     "peer": (1, 255),
     "heartbeat_every": (1, 1_000_000),
+    "floor": (0, MAXBOTIX_MAX_CM - 1),
 }
 """Inclusive ranges of the integer options (MAVLink ids are one byte, 0 meaning "all" is not an id)."""
 _MAVLINK_NET: Final = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:")
@@ -185,14 +192,15 @@ def _open_serial(target: str, role: Role, options: dict[str, Any]) -> SerialLink
         urls = {name: str(port) for name, port in ports.items()}
         model = str(options.pop("model", DEFAULT_MAXBOTIX_MODEL))
         maxbotix_model(model)  # an unknown model: ValueError naming the choices
+        floor = options.pop("floor", None)
     else:
         if options.pop("format", "binary") != "binary":
             raise ValueError("format=maxbotix needs serial:maxbotix?left=..&front=..&right=..&cmd=..")
-        fmt, model = "binary", DEFAULT_MAXBOTIX_MODEL
+        fmt, model, floor = "binary", DEFAULT_MAXBOTIX_MODEL, None
         urls = {"main": target}
     if options:
         raise ValueError(f"unknown serial option(s) {sorted(options)}")
-    return SerialLink.open(urls, fmt, role, baud=baud, cmd_baud=cmd_baud, model=model)
+    return SerialLink.open(urls, fmt, role, baud=baud, cmd_baud=cmd_baud, model=model, floor_cm=floor)
 
 
 def _open_can(target: str, role: Role, options: dict[str, Any]) -> CanLink:

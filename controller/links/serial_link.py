@@ -3,7 +3,8 @@
 Two wirings (frames: :mod:`controller.codecs.serial_codec`). ``binary``: one port (``"main"``); the robot
 sends SONAR and POSE frames, the controller COMMAND and STATUS frames. ``maxbotix``: one port per sonar
 (``"left"``, ``"front"``, ``"right"``; MaxBotix ASCII, 9600 baud, sensor → controller only; ``model`` xl,
-lv or hrlv, converted to cm on receipt) and a command port (``"cmd"``) that carries binary frames both
+lv or hrlv, converted to cm on receipt; the link's ``sonar_floor_cm`` is the model's floor, or the
+``floor`` option's) and a command port (``"cmd"``) that carries binary frames both
 ways: POSE in, COMMAND and STATUS out.
 
 Ports never block (:func:`open_port`): a write that cannot go out at once is a
@@ -123,8 +124,16 @@ class SerialLink(Link[Chunk]):
         role: Role = "controller",
         max_range_cm: int = codec.MAXBOTIX_MAX_CM,
         model: str = codec.DEFAULT_MAXBOTIX_MODEL,
+        floor_cm: int | None = None,
+        simulate_floor: bool = False,
     ) -> None:
-        """Use already open ``ports``; raises ``ValueError`` when they do not fit ``fmt`` or ``model`` is unknown."""
+        """Use already open ``ports``; raises ``ValueError`` when they do not fit ``fmt``, ``model`` is unknown
+        or ``floor_cm`` is outside 0..765.
+
+        MaxBotix only: ``floor_cm`` overrides the model's floor as :attr:`sonar_floor_cm` (None: the model's);
+        ``simulate_floor`` (robot role) sends readings as the model does, anything nearer than its floor as
+        the floor (False: the ideal sensor, whole cm down to 0, the bench's default).
+        """
         super().__init__(role)
         expected = {MAIN} if fmt == "binary" else {*SONAR_PORTS, CMD}
         if fmt not in ("binary", "maxbotix") or set(ports) != expected:
@@ -132,8 +141,17 @@ class SerialLink(Link[Chunk]):
         self.format: SerialFormat = fmt
         self.ports = dict(ports)
         self.max_range_cm = max_range_cm
-        self.model = codec.maxbotix_model(model).name
+        spec = codec.maxbotix_model(model)
+        self.model = spec.name
         """The MaxBotix family on the sonar ports (:data:`~controller.codecs.serial_codec.MAXBOTIX_MODELS`)."""
+        if floor_cm is not None and (isinstance(floor_cm, bool) or not 0 <= floor_cm < codec.MAXBOTIX_MAX_CM):
+            raise ValueError(f"floor must be whole cm in 0..{codec.MAXBOTIX_MAX_CM - 1}, got {floor_cm!r}")
+        if fmt == "maxbotix":
+            self.sonar_floor_cm = spec.floor_cm if floor_cm is None else floor_cm
+        elif floor_cm is not None:
+            raise ValueError("floor is a MaxBotix option: the binary frames carry whole cm of any sensor")
+        self.simulate_floor = simulate_floor
+        """Robot role, MaxBotix: readings as the model sends them, floor included (False: the ideal sensor)."""
         self._frame_port = MAIN if fmt == "binary" else CMD
         self._binary = codec.BinaryDeframer()
         self._ascii = {name: codec.MaxbotixDeframer() for name in SONAR_PORTS if fmt == "maxbotix"}
@@ -151,6 +169,7 @@ class SerialLink(Link[Chunk]):
         baud: int | None = None,
         cmd_baud: int = BINARY_BAUD,
         model: str = codec.DEFAULT_MAXBOTIX_MODEL,
+        floor_cm: int | None = None,
     ) -> SerialLink:
         """Open every port of ``urls`` (names as in :meth:`__init__`); raises :class:`LinkError`.
 
@@ -163,7 +182,7 @@ class SerialLink(Link[Chunk]):
                 default = BINARY_BAUD if name == MAIN else MAXBOTIX_BAUD
                 rate = cmd_baud if name == CMD else (baud or default)
                 opened[name] = open_port(url, rate)
-            return cls(opened, fmt, role, model=model)
+            return cls(opened, fmt, role, model=model, floor_cm=floor_cm)
         except (LinkError, ValueError):
             for port in opened.values():
                 port.close()
@@ -251,7 +270,7 @@ class SerialLink(Link[Chunk]):
         batch = group_readings(readings)
         if self.format == "maxbotix":
             chunks = [
-                Chunk(name, codec.encode_maxbotix(value, self.max_range_cm, self.model))
+                Chunk(name, codec.encode_maxbotix(value, self.max_range_cm, self.model, self.simulate_floor))
                 for name, sonar in SONAR_PORTS.items()
                 if (value := batch.ranges_cm[int(sonar)]) is not None
             ]

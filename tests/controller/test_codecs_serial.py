@@ -251,13 +251,22 @@ def test_payload_checks():
 @BOUNDED
 @given(st.integers(0, 999))
 def test_maxbotix_round_trip(value):
-    token = serial_codec.encode_maxbotix(value, max_cm=999)
+    token = serial_codec.encode_maxbotix(value, max_cm=999, floor=False)
     assert token == b"R%03d\r" % value
     assert serial_codec.parse_maxbotix(token) == value
 
 
+@BOUNDED
+@given(st.integers(0, 765))
+def test_maxbotix_encoder_reads_anything_nearer_than_the_floor_as_the_floor(value):
+    """An XL-MaxSonar never sends less than 20 cm; the ideal sensor (floor=False) sends what it measured."""
+    assert serial_codec.encode_maxbotix(value) == b"R%03d\r" % max(value, 20)
+    assert serial_codec.parse_maxbotix(serial_codec.encode_maxbotix(value)) == max(value, 20)
+
+
 def test_maxbotix_encoder_saturates_like_the_sensor_and_refuses_invalid():
     assert serial_codec.encode_maxbotix(5000) == b"R765\r"
+    assert serial_codec.encode_maxbotix(5000, floor=False) == b"R765\r"
     with pytest.raises(ValueError):
         serial_codec.encode_maxbotix(0xFFFF)
 
@@ -307,7 +316,7 @@ def test_maxbotix_stream_on_arbitrary_bytes(chunks):
 @BOUNDED
 @given(st.lists(st.integers(0, 765), min_size=1, max_size=10), st.data())
 def test_maxbotix_readings_split_any_way(values, data):
-    stream = b"".join(serial_codec.encode_maxbotix(v) for v in values)
+    stream = b"".join(serial_codec.encode_maxbotix(v, floor=False) for v in values)
     cuts = sorted(data.draw(st.lists(st.integers(0, len(stream)), max_size=8)))
     deframer = serial_codec.MaxbotixDeframer()
     out = []

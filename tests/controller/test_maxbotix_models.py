@@ -65,10 +65,19 @@ def test_a_reading_above_the_datasheet_maximum_is_no_measurement(token: bytes, m
 @pytest.mark.parametrize(
     ("range_cm", "model", "token"),
     [(10, "lv", b"R006\r"), (100, "lv", b"R039\r"), (2000, "lv", b"R255\r"), (10, "hrlv", b"R0300\r"),
-     (123, "hrlv", b"R1230\r"), (765, "hrlv", b"R5000\r"), (10, "xl", b"R010\r"), (5000, "xl", b"R765\r")],
+     (123, "hrlv", b"R1230\r"), (765, "hrlv", b"R5000\r"), (10, "xl", b"R020\r"), (5000, "xl", b"R765\r")],
 )  # fmt: skip
 def test_the_robot_side_says_what_that_sensor_would(range_cm: int, model: str, token: bytes) -> None:
     assert serial_codec.encode_maxbotix(range_cm, model=model) == token
+
+
+@pytest.mark.parametrize(
+    ("range_cm", "model", "token"),
+    [(10, "xl", b"R010\r"), (0, "xl", b"R000\r"), (10, "lv", b"R004\r"), (10, "hrlv", b"R0100\r"),
+     (5000, "xl", b"R765\r"), (2000, "lv", b"R255\r")],
+)  # fmt: skip
+def test_the_ideal_sensor_sends_near_ranges_as_they_are(range_cm: int, model: str, token: bytes) -> None:
+    assert serial_codec.encode_maxbotix(range_cm, model=model, floor=False) == token
 
 
 def test_the_model_is_a_url_option_and_an_unknown_one_is_refused() -> None:
