@@ -45,8 +45,9 @@ from evaluation.training_jobs import (
     table12_defaults,
 )
 from hil.lockstep import ControllerRun, drive_controller
-from hil.trial import GridSteps, controller_config, detour_pct, grid_steps
+from hil.trial import IDEAL_SONAR, GridSteps, controller_config, detour_pct, grid_steps, plant_with_sonar
 from sim_stub import TICK_S, Plant, Scenario
+from sim_stub.plant import PlantConfig
 
 ABLATED: Final = "-ablated"
 """Suffix of a learned method run without the table fallback (``ControllerConfig(arbitrate=False)``)."""
@@ -82,6 +83,9 @@ class Trial:
     max_ticks: int = 3000
     variant: str = ""
     """A sensitivity variant's name, "confirm" for the confirmation run ("" for the main runs)."""
+    sonar: str = IDEAL_SONAR
+    """The sonar simulated (``hil.trial.SONAR_MODELS``): the ideal sensor, or a MaxBotix model's floor in the
+    plant and in the controller (``python -m evaluation.floors``)."""
 
 
 @dataclass
@@ -225,10 +229,12 @@ def drive(
 
 
 def run_controller(scenario: Scenario, policy: Policy, max_ticks: int, arbitrate: bool = True,
-                   keep_readings: bool = False) -> ControllerRun:  # fmt: skip
-    """A class method's trial: the controller commissioned for ``scenario`` (``hil.trial.controller_config``)."""
-    config: ControllerConfig = replace(controller_config(scenario), arbitrate=arbitrate)
-    return drive_controller(scenario, policy, config, max_ticks, keep_readings)
+                   keep_readings: bool = False, sonar: str = IDEAL_SONAR) -> ControllerRun:  # fmt: skip
+    """A class method's trial: the controller commissioned for ``scenario`` (``hil.trial.controller_config``),
+    the plant and the controller with ``sonar``'s floor (the ideal sensor: the plant's own, no floor)."""
+    config: ControllerConfig = replace(controller_config(scenario, sonar), arbitrate=arbitrate)
+    plant_config = None if sonar == IDEAL_SONAR else plant_with_sonar(PlantConfig(), sonar)
+    return drive_controller(scenario, policy, config, max_ticks, keep_readings, plant_config)
 
 
 def run_trial(trial: Trial) -> TrialResult:
@@ -241,12 +247,13 @@ def run_trial(trial: Trial) -> TrialResult:
         policy = shipped_policy(trial.method, Path(trial.models))
         if (reference := float_policy(trial.method, Path(trial.models))) is not None:
             policy = shadow = ShadowedPolicy(policy, reference)
-        run = run_controller(scenario, policy, trial.max_ticks, arbitrate=not trial.method.endswith(ABLATED))
+        run = run_controller(scenario, policy, trial.max_ticks, not trial.method.endswith(ABLATED), sonar=trial.sonar)
         plant, spent_ns = run.plant, run.compute_ns
         pairs = tuple(int(v) for v in run.class_pairs.ravel())
         overrides = sum(run.controller.overrides.values())
     else:
-        plant, spent_ns = drive(scenario, make_navigator(trial.method), trial.max_ticks)
+        fresh = None if trial.sonar == IDEAL_SONAR else Plant(scenario, plant_with_sonar(PlantConfig(), trial.sonar))
+        plant, spent_ns = drive(scenario, make_navigator(trial.method), trial.max_ticks, fresh)
     counts = np.reshape(pairs, (NUM_CLASSES, NUM_CLASSES)) if pairs else np.zeros((NUM_CLASSES, NUM_CLASSES))
     blocked = int(counts[1:].sum())
     deviating = int(counts.sum() - np.trace(counts))

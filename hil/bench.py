@@ -21,7 +21,7 @@ from controller.files import write_json_atomic
 from controller.policies import Policy
 from hil.fault_matrix import trial_escapes
 from hil.metrics import aggregate, format_table
-from hil.trial import DEFAULT_STEP_LIMIT, TrialSpec
+from hil.trial import DEFAULT_STEP_LIMIT, IDEAL_SONAR, TrialSpec
 from hil.wire.faults import FaultConfig
 from sim_stub.plant import PlantConfig
 
@@ -50,6 +50,8 @@ class BenchOptions:
     """None = a progress bar only when stderr is a terminal."""
     firmware: str = "python"
     model_dir: Path | None = None
+    sonar: str = IDEAL_SONAR
+    """The sonar simulated (``hil.trial.SONAR_MODELS``): the ideal sensor, or a MaxBotix model's floor."""
 
     def spec(self, index: int) -> TrialSpec:
         seed = self.seed + index
@@ -63,6 +65,7 @@ class BenchOptions:
         return TrialSpec(
             self.world, self.obstacles, seed, self.link, self.step_limit, faults, self.plant,
             trace, record, log_movers=self.plot_dir is not None, firmware=self.firmware, model_dir=self.model_dir,
+            sonar=self.sonar,
         )  # fmt: skip
 
 
@@ -144,6 +147,7 @@ def run_bench(options: BenchOptions, policy: Policy) -> dict[str, Any]:
             "mode": "realtime" if options.realtime else "lockstep",
             "step_limit": options.step_limit,
             "faults": options.faults.to_dict(),
+            "sonar": options.sonar,
         },
         "trials": [public(r) for r in records],
         "aggregate": aggregate([public(r) for r in records], compute),

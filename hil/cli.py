@@ -30,7 +30,7 @@ from hil import fault_matrix
 from hil.bench import BenchOptions, run_bench, table
 from hil.firmware.step import BENCH_FIRMWARE
 from hil.recording import check_record_path
-from hil.trial import DEFAULT_STEP_LIMIT
+from hil.trial import DEFAULT_STEP_LIMIT, IDEAL_SONAR, SONAR_MODELS
 from hil.wire import faults as faults_module
 from hil.wire.ends import LINK_KINDS
 from hil.wire.faults import FaultConfig
@@ -63,6 +63,10 @@ def build_parser() -> argparse.ArgumentParser:
         "(can) or a process (serial, mavlink); default lockstep on one simulated clock")  # fmt: skip
     add("--steps", type=int, default=DEFAULT_STEP_LIMIT, metavar="N",
         help=f"step limit per trial, ticks of 100 ms (default {DEFAULT_STEP_LIMIT})")  # fmt: skip
+    add("--sonar", choices=SONAR_MODELS, default=IDEAL_SONAR,
+        help="the sonar simulated: ideal (the plant's own, no floor) or a MaxBotix model's floor (xl 20, lv 15, "
+        "hrlv 30 cm): the plant reads anything nearer as the floor, the controller takes the floor as blocked "
+        "(default ideal)")  # fmt: skip
     add("--faults", default="", metavar="SPEC", help="fault injection, e.g. 'drop=0.05,burst.front=@200+5'")
     add("--json", type=output_file, metavar="FILE", help="write the report (one record per trial + aggregates)")
     add("--record", type=output_file, metavar="FILE", help="record the CAN traffic (.blf or .asc; --link can only)")
@@ -101,7 +105,7 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
         policy=args.policy, realtime=args.realtime, step_limit=args.steps,
         faults=FaultConfig.parse(args.faults, args.seed), json_path=args.json, record_path=args.record,
         trace_dir=args.trace_dir, plot_dir=args.plot, progress=False if args.no_progress else None,
-        firmware=args.firmware, model_dir=args.model,
+        firmware=args.firmware, model_dir=args.model, sonar=args.sonar,
     )  # fmt: skip
 
 

@@ -52,7 +52,7 @@ from hil.wire.ends import open_pair
 from hil.wire.faults import FaultInjector, FaultyLink
 from hil.wire.plant_end import RobotSide
 from sim_stub.maps import Scenario
-from sim_stub.plant import DEFAULT_GOAL_RADIUS_M, TICK_S, Plant
+from sim_stub.plant import DEFAULT_GOAL_RADIUS_M, TICK_S, Plant, PlantConfig
 
 _SENSOR_STAMP_S = 1e-6
 """Sensor frames of tick k are stamped k·period + 1 µs + i µs (see :mod:`hil.recording`)."""
@@ -79,7 +79,7 @@ class Observer:
 def run_lockstep(spec: TrialSpec, policy: Policy) -> dict[str, Any]:
     """Run one trial in lockstep; returns its record (see :mod:`hil.metrics`)."""
     plant = spec.make_plant()
-    config = controller_config(plant.scenario)
+    config = controller_config(plant.scenario, spec.sonar)
     period_s = config.period_ns / 1e9
     command_stamp_s = period_s / 2
     injector = FaultInjector(spec.faults)
@@ -170,10 +170,16 @@ def memory_readings(plant: Plant) -> list[Reading]:
 
 
 def drive_controller(
-    scenario: Scenario, policy: Policy, config: ControllerConfig, max_ticks: int, keep_readings: bool = False
+    scenario: Scenario,
+    policy: Policy,
+    config: ControllerConfig,
+    max_ticks: int,
+    keep_readings: bool = False,
+    plant_config: PlantConfig | None = None,
 ) -> ControllerRun:
-    """Tick a :class:`Controller` on ``scenario``'s plant until the goal, a collision or ``max_ticks``."""
-    plant = Plant(scenario)
+    """Tick a :class:`Controller` on ``scenario``'s plant (``plant_config``, default the plant's own) until the
+    goal, a collision or ``max_ticks``."""
+    plant = Plant(scenario, plant_config)
     link = MemoryLink(command_encoder=_no_frame)
     run = ControllerRun(plant, Controller(link, policy, config), readings=[] if keep_readings else None)
     controller, pairs, threshold = run.controller, run.class_pairs, config.threshold_cm

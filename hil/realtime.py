@@ -128,7 +128,7 @@ def run_realtime(spec: TrialSpec, policy: Policy) -> dict[str, Any]:
 
 def _run_can(spec: TrialSpec, policy: Policy) -> dict[str, Any]:
     plant = spec.make_plant()
-    config = controller_config(plant.scenario)
+    config = controller_config(plant.scenario, spec.sonar)
     injector = FaultInjector(spec.faults)
     trace, buffer = new_trace(deterministic=False)
     with open_can_pair() as pair:
@@ -217,7 +217,7 @@ def _run_process(spec: TrialSpec, policy: Policy) -> dict[str, Any]:
     parent, child = ctx.Pipe()
     done, goal = ctx.Event(), ctx.Event()
     scenario = spec.scenario()
-    config = controller_config(scenario)
+    config = controller_config(scenario, spec.sonar)
     process = ctx.Process(target=robot_process, args=(spec, child, done, goal), name="hil-robot", daemon=True)
     process.start()
     controller_link: Link[Any] | None = None

@@ -14,6 +14,7 @@ from typing import Any, Final
 
 import numpy as np
 
+from controller.codecs.serial_codec import MAXBOTIX_MODELS
 from controller.files import write_text_atomic
 from controller.loop import Controller, ControllerConfig, LoopStats
 from controller.messages import Mode
@@ -28,6 +29,26 @@ from sim_stub.plant import DEFAULT_GOAL_RADIUS_M, Plant, PlantConfig
 DEFAULT_STEP_LIMIT: Final = 1500
 """Ticks per trial: 150 s, 30 m at 0.2 m/s (start and goal are 5–12 m apart)."""
 STOP_WITHIN_TICKS: Final = 3
+IDEAL_SONAR: Final = "ideal"
+SONAR_MODELS: Final = (IDEAL_SONAR, *MAXBOTIX_MODELS)
+"""The sonar a trial simulates: the ideal sensor (the plant's own model, no floor: the default) or a MaxBotix
+model's floor (``controller.codecs.serial_codec.MAXBOTIX_MODELS``: xl 20, lv 15, hrlv 30 cm), both in the
+plant (anything nearer reads as the floor) and in the controller (a reading at the floor is blocked)."""
+
+
+def sonar_floor_cm(sonar: str) -> int:
+    """The floor of ``sonar`` (one of :data:`SONAR_MODELS`) in cm, 0 for the ideal sensor; ``ValueError`` otherwise."""
+    if sonar == IDEAL_SONAR:
+        return 0
+    if sonar not in MAXBOTIX_MODELS:
+        raise ValueError(f"sonar must be one of {', '.join(SONAR_MODELS)}, got {sonar!r}")
+    return MAXBOTIX_MODELS[sonar].floor_cm
+
+
+def plant_with_sonar(config: PlantConfig, sonar: str) -> PlantConfig:
+    """``config`` whose sonars read anything nearer than ``sonar``'s floor as the floor (the ideal: unchanged)."""
+    floor = sonar_floor_cm(sonar)
+    return config if sonar == IDEAL_SONAR else replace(config, sonar=replace(config.sonar, min_range_cm=floor))
 
 
 @dataclass(frozen=True)
@@ -50,20 +71,24 @@ class TrialSpec:
     """The controller step: ``"python"`` (the model) or ``"host"`` (the C step, ``hil.firmware.step``)."""
     model_dir: Path | None = None
     """The artefacts folder whose kernel the C step links in for the fixed policy."""
+    sonar: str = IDEAL_SONAR
+    """The sonar simulated (:data:`SONAR_MODELS`): its floor in the plant and in the controller."""
 
     def scenario(self) -> Scenario:
         return Scenario.generate(self.world, self.obstacles, self.seed)
 
     def make_plant(self) -> Plant:
         config = replace(self.plant, log_movers=True) if self.log_movers else self.plant
-        return Plant(self.scenario(), config)
+        return Plant(self.scenario(), plant_with_sonar(config, self.sonar))
 
 
-def controller_config(scenario: Scenario) -> ControllerConfig:
-    """The mission: the goal and the room (with a 1 m margin) as the plausible workspace; the rest as shipped."""
+def controller_config(scenario: Scenario, sonar: str = IDEAL_SONAR) -> ControllerConfig:
+    """The mission: the goal and the room (with a 1 m margin) as the plausible workspace, the floor of ``sonar``
+    (the ideal sensor: the link's, 0 on the bench's links); the rest as shipped."""
     north, east = scenario.room_m
     goal = (float(scenario.goal[0]), float(scenario.goal[1]))
-    return ControllerConfig(goal_ne=goal, workspace_ne_m=(-1.0, north + 1.0, -1.0, east + 1.0))
+    floor = None if sonar == IDEAL_SONAR else sonar_floor_cm(sonar)
+    return ControllerConfig(goal_ne=goal, workspace_ne_m=(-1.0, north + 1.0, -1.0, east + 1.0), sonar_floor_cm=floor)
 
 
 def new_trace(deterministic: bool) -> tuple[Trace, io.StringIO]:
