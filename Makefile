@@ -136,6 +136,13 @@ paper-firmware: setup debs-required ## after make paper: the shipped PQLF in the
 	$(PY) -m hil.firmware.check --model $(PAPER)/pqlf_artefacts --evaluation $(PAPER)/trials.csv \
 	  --json $(PAPER)/firmware_check.json
 
+# after make paper: what the sonar floor rule costs. The shipped PQLF and the table-only controller on the main
+# trials (nine configurations x evaluation seeds 0-29) with the ideal sensor, the XL floor (20 cm) and the HRLV
+# floor (30 cm), in the plant and in the controller -> $(PAPER)/floors/floors.md + floors.json
+.PHONY: sonar-floors
+sonar-floors: setup ## after make paper: PQLF and the table with the XL and HRLV sonar floors -> build/paper/floors/
+	$(PY) -m evaluation.floors --models $(PAPER)/models --out $(PAPER)/floors --trials 30 --workers 2
+
 # --- fault matrix and fuzzing -------------------------------------------------------------------
 FUZZ := $(BUILD)/fuzz
 FUZZ_INPUTS ?= 1000000
