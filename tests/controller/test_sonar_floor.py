@@ -243,3 +243,14 @@ def test_python_m_controller_with_a_floor_avoids_a_reading_at_it(tmp_path):
         modes[floor] = [r["decision"]["mode"] for r in records]
     assert modes["0"] == ["GOAL"] * 5 + ["STOP"]
     assert modes["20"] == ["GOAL", "GOAL", "AVOID", "GOAL", "GOAL", "STOP"]
+
+
+# --- the C step ------------------------------------------------------------------------------------
+
+
+def test_the_c_step_config_refuses_a_floor_it_does_not_apply():
+    from controller.firmware import integer_config
+
+    assert integer_config(ControllerConfig(goal_ne=GOAL_AHEAD, sonar_floor_cm=0)).threshold_cm == 20
+    with pytest.raises(ValueError, match="no sonar floor"):
+        integer_config(ControllerConfig(goal_ne=GOAL_AHEAD, sonar_floor_cm=20))
