@@ -1,5 +1,6 @@
-"""Tests write only under their temporary folders: a session that adds or changes a file in the
-working tree's build/ fails, naming the files (a test that forgets ``tmp_path`` shows up here)."""
+"""Suite-wide rules: tests write only under their temporary folders (a session that adds or changes a file
+in the working tree's build/ fails, naming the files), and a test that needs a trained and exported model
+is ``slow`` (``make test-fast`` leaves it to ``make test``)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,25 @@ from pathlib import Path
 import pytest
 
 BUILD = Path(__file__).resolve().parents[1] / "build"
+HEAVY_FIXTURES = {
+    "default_export": "trains the default perceptron and runs the whole export",
+    "kernel_export": "trains a perceptron and exports its kernel",
+    "pqlf_kernel_export": "trains a PQLF network and exports its kernel",
+    "trained": "trains the default perceptron",
+    "exported": "exports a trained perceptron",
+    "trained_q_network": "trains a PQLF Q-network",
+    "q_export": "trains and exports a PQLF Q-network",
+    "evidence_export": "trains and exports a PQLF evidence policy",
+    "export_fixture": "one of the kernel exports, chosen by parameter",
+    "perceptron": "trains a perceptron for the Q-learners' prior",
+}
+"""Fixtures that cost tens of seconds: every test that uses one is marked ``slow``."""
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if HEAVY_FIXTURES.keys() & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)
 
 
 def _snapshot() -> dict[Path, int]:

@@ -11,6 +11,8 @@ from evaluation.cli import parse_args
 from evaluation.executors import check_spec, open_executor
 from evaluation.trials import Trial, TrialResult, run_trials
 
+pytestmark = pytest.mark.slow  # starts a dask cluster
+
 
 def untimed(results: list[TrialResult]) -> list[TrialResult]:
     return [replace(r, mean_decide_s=0.0) for r in results]

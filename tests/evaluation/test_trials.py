@@ -7,6 +7,8 @@ import math
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
+import pytest
+
 from evaluation.cli import main
 from evaluation.report import tables
 from evaluation.report.stats import done_when
@@ -51,6 +53,7 @@ def test_success_statistics_fisher_and_the_claim():
     assert tables.strongest_baseline([*ours, *theirs]) == "table"
 
 
+@pytest.mark.slow
 def test_quick_run_writes_every_table_figure_and_check(tmp_path):
     assert main(["--quick", "--out", str(tmp_path), "--workers", "1"]) == 0
     for name in ("report.md", "trials.csv", "moving_cost.csv", "detour_pct.csv", "moving_cost_grid.csv",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from export.pipeline import export_model
 
 from .conftest import train_into
@@ -19,6 +21,7 @@ def _export(root, seed):
     }
 
 
+@pytest.mark.slow
 def test_same_seed_gives_byte_identical_artifacts(tmp_path):
     first = _export(tmp_path / "a", seed=7)
     second = _export(tmp_path / "b", seed=7)

@@ -71,6 +71,7 @@ def test_duplicates_are_rejected_and_need_no_stop() -> None:
     assert record["controller"]["stop_events"] == 0 and record["success"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("link", ["serial", "mavlink"])
 def test_faults_over_the_other_links_stop_and_recover(link: str) -> None:
     for spec in ("drop=@100+6", "corrupt=@100+6", "burst.sonar=@100+6", "stuck.sonar=@100+6", "disconnect=@100+6"):

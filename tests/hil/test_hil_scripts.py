@@ -21,6 +21,7 @@ def test_the_speed_script_reports_ticks_per_second(tmp_path: Path, capsys: pytes
     assert result["link"] == "can" and isinstance(result["meets_target"], bool)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("link", ["can", "serial", "mavlink"])
 def test_the_realtime_check_reports_period_error_and_long_loops(
     link: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]

@@ -18,6 +18,8 @@ import pytest
 
 from hil.latency import BACKENDS, LINKS, PAPER_TABLE4_S
 
+pytestmark = pytest.mark.slow  # builds and runs the whole benchmark at a small budget
+
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 STEPS = 200

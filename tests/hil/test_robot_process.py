@@ -14,6 +14,8 @@ import pytest
 
 from hil.robot import build_parser
 
+pytestmark = pytest.mark.slow  # a controller and a robot process per link, in real time
+
 
 def _command_line(robot: subprocess.Popen[str]) -> list[str]:
     assert robot.stdout is not None

@@ -18,6 +18,7 @@ NO_REPAIR = DomainRepairConfig(max_rounds=0)
 QUICK = replace(PerceptronConfig(), max_epochs=15, patience=0, repair=NO_REPAIR)
 
 
+@pytest.mark.slow
 def test_same_seed_gives_byte_identical_model_file(tmp_path):
     for name in ("a", "b"):
         assert (
@@ -31,6 +32,7 @@ def test_same_seed_gives_byte_identical_model_file(tmp_path):
     assert (tmp_path / "a" / "history.csv").read_bytes() == (tmp_path / "b" / "history.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_other_seed_gives_other_model():
     a = train(QUICK, seed=1).network
     b = train(QUICK, seed=2).network
@@ -119,6 +121,7 @@ def _domain_predictions(network):
     return network.predict(points.astype(np.float64)), classify_many(points.astype(np.float64))
 
 
+@pytest.mark.slow
 def test_repair_makes_a_briefly_trained_network_exact_on_every_clamped_input():
     """15 epochs leave thousands of whole-cm inputs wrong; the repair step fixes every one (checked here afresh)."""
     unrepaired = train(QUICK, seed=5)
