@@ -307,7 +307,7 @@ def read_results_csv(path: Path) -> list[TrialResult]:
     try:
         return [TrialResult(**{name: parse(row[name]) for name, parse in columns}) for row in rows]
     except KeyError as error:
-        raise ValueError(f"{path} has no column {error} (not a trials.csv of python -m evaluation.trials?)") from error
+        raise ValueError(f"{path} has no column {error} (not a trials.csv of python -m evaluation?)") from error
 
 
 # --- the run ---------------------------------------------------------------------------------------

@@ -14,8 +14,9 @@ from pqlf.cli import COMMANDS, entry, main
 
 ROOT = Path(__file__).resolve().parents[1]
 MODULES = ["controller", "hil", "training", "training.rl", "export", "export.build", "sim_stub", "hil.latency",
-           "evaluation", "evaluation.report.targets", "hil.firmware.oracle", "hil.firmware.check", "hil.speed",
-           "hil.timing", "hil.fault_matrix", "hil.fuzz", "hil.robot", "pqlf"]  # fmt: skip
+           "evaluation", "evaluation.compare", "evaluation.report.targets", "hil.firmware.oracle",
+           "hil.firmware.check", "hil.speed", "hil.timing", "hil.fault_matrix", "hil.fuzz", "hil.robot",
+           "pqlf"]  # fmt: skip
 
 
 def test_version_comes_from_the_package_metadata(capsys: pytest.CaptureFixture[str]) -> None:
