@@ -30,12 +30,27 @@ _INT32_MIN: Final = -(2**31)
 _WRAP: Final = 100
 
 
+C_FOLDERS: Final = ("src", "harness")
+"""The hand-written C under ``export/c/``: ``src/`` is what firmware copies (the kernel, the controller step
+and its example); ``harness/`` builds and measures it here (host runner, start-up, linker script,
+semihosting, the QEMU, size, cost and PIL mains, the step bench). A file name is in one of them only."""
+
+
+def static_names(folder: str) -> list[str]:
+    """The file names in ``export/c/<folder>/`` (one of :data:`C_FOLDERS`), sorted."""
+    return sorted(entry.name for entry in (resources.files("export") / "c" / folder).iterdir() if entry.is_file())
+
+
 def static_source(name: str) -> str:
-    """A static C file shipped in ``export/c/`` (kernel, runner, startup, linker script)."""
-    try:
-        return (resources.files("export") / "c" / name).read_text(encoding="utf-8")
-    except FileNotFoundError as error:
-        raise ExportError(f"missing static C source export/c/{name}") from error
+    """The text of a hand-written C file of ``export/c/src/`` or ``export/c/harness/``, by its file name.
+
+    Raises :class:`ExportError` when neither folder has it.
+    """
+    for folder in C_FOLDERS:
+        path = resources.files("export") / "c" / folder / name
+        if path.is_file():
+            return path.read_text(encoding="utf-8")
+    raise ExportError(f"missing static C source {name} (neither export/c/src/ nor export/c/harness/)")
 
 
 def c_int(value: int) -> str:

@@ -1,7 +1,7 @@
 """The whole controller on the target: flash, RAM and worst stack per Cortex-M, instructions per step on the M4.
 
 The image measured is the CAN step with the fixed-point kernel, its model and one ``pqlf_state``
-(``export/c/pqlf_controller_size.c``), linked with the start-up code and ``memcpy``/``memset``:
+(``export/c/harness/pqlf_controller_size.c``), linked with the start-up code and ``memcpy``/``memset``:
 
 - ``flash_bytes`` = text + rodata + initialised data of the linked image (vectors, start-up and the
   measuring ``main`` included);
@@ -9,7 +9,7 @@ The image measured is the CAN step with the fixed-point kernel, its model and on
   stack below any of its entry points (``-fcallgraph-info``; libgcc helpers bounded by their pushes);
   ``image_ram_bytes`` is the whole image's, the measuring ``main``'s locals and inputs included.
 
-Instructions: ``export/c/pqlf_controller_cost.c`` replays recorded CAN ticks (clear, then a blocked
+Instructions: ``export/c/harness/pqlf_controller_cost.c`` replays recorded CAN ticks (clear, then a blocked
 front sonar, then silence until STOP) on QEMU ``mps2-an386`` under ``-icount`` and times each
 ``pqlf_step`` with SysTick; a block of 1,000 ``nop`` calibrates SysTick counts to instructions.
 :func:`controller_figures` is what ``make firmware`` and the export's manifest record.

@@ -2,7 +2,7 @@
 
 ``python -m hil --firmware qemu-m4 --link serial`` builds the bare-metal image
 (``export.controller_sil.build_pil_image``: the step, the serial protocol and
-``export/c/pqlf_controller_pil.c``; for ``--policy fixed`` also the kernel exported to ``--model``),
+``export/c/harness/pqlf_controller_pil.c``; for ``--policy fixed`` also the kernel exported to ``--model``),
 starts ``qemu-system-arm -M mps2-an386 -icount shift=0 -serial stdio`` and, each tick, sends the
 bytes the controller's serial link read and waits for the image's COMMAND/STATUS frames and
 decision (the message format is in the image's source). Instruction counting (``-icount``) makes

@@ -1,8 +1,8 @@
-"""Part 5, the C controller step (``export/c/pqlf_controller.c``, fixed-point kernel) in the benchmark.
+"""Part 5, the C controller step (``export/c/src/pqlf_controller.c``, fixed-point kernel) in the benchmark.
 
 Three rows, on the CAN frames of the same recorded stream as the Python rows:
 
-- ``harness``: ``export/c/pqlf_step_bench.c``, a C ``main`` timing each ``pqlf_step`` with
+- ``harness``: ``export/c/harness/pqlf_step_bench.c``, a C ``main`` timing each ``pqlf_step`` with
   ``clock_gettime`` (≥ 10⁵ steps, no Python; built by ``export.host_c``);
 - ``ctypes``: :class:`controller.firmware.FirmwareStep` from Python, frames in → frames out;
 - the host controller with the C core (python-can receive + C step + send) is a cell of the step
