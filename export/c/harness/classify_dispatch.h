@@ -1,22 +1,26 @@
+/* SPDX-License-Identifier: MIT */
 /*
  * classify_dispatch.h - what both test runners (host_runner.c, qemu_main.c) call per vector:
  * the typed entry point the firmware would use (pqlf_classify_cm for the perceptron,
  * pqlf_classify_goal for the Q-network) whenever the ranges fit its uint16 arguments,
- * otherwise the generic pqlf_predict. Include after pqlf_infer.h.
+ * otherwise the generic pqlf_predict.
  */
 #ifndef PQLF_CLASSIFY_DISPATCH_H
 #define PQLF_CLASSIFY_DISPATCH_H
 
+#include <stdbool.h>
 #include <stdint.h>
+
+#include "pqlf_infer.h"
 
 #if PQLF_N_INPUTS == 3 || PQLF_HAS_GOAL_INPUTS
 /* The first three inputs fit the sonar's uint16 ranges. */
-static int ranges_fit(const int32_t *values)
+static bool ranges_fit(const int32_t *values)
 {
-    int fits = 1;
+    bool fits = true;
     int i;
     for (i = 0; i < 3; ++i) {
-        fits = fits && values[i] >= 0 && values[i] <= 65535;
+        fits = fits && values[i] >= 0 && values[i] <= UINT16_MAX;
     }
     return fits;
 }

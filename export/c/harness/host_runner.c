@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /*
  * host_runner.c - host test-vector runner for the pqlf kernel.
  *

@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /* mps2.ld - memory map for QEMU's mps2-an386 (Cortex-M4): code in ZBT SSRAM1 at 0x0,
  * data in SSRAM2 at 0x20000000. Also used for the size-measurement images. */
 MEMORY

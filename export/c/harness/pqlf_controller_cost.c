@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /*
  * pqlf_controller_cost.c - instructions per pqlf_step on QEMU mps2-an386 (Cortex-M4) under -icount:
  * replays the recorded ticks of pqlf_cost_frames.h (written by export/controller_cost.py) and times
@@ -6,6 +7,7 @@
  *   "tick <kernel> <k> <count> <mode> <class>"  per tick, with the fixed-point kernel (1) and the
  *                                   table (0); the Python side scales counts to instructions.
  */
+#include <stdbool.h>
 #include <stdint.h>
 
 #include "pqlf_controller.h"
@@ -45,7 +47,7 @@ static void calibrate(void)
     report("cal", values, 3);
 }
 
-static void replay(uint8_t use_kernel)
+static void replay(bool use_kernel)
 {
     pqlf_config config;
     pqlf_can_frame out[2];
@@ -62,7 +64,7 @@ static void replay(uint8_t use_kernel)
         (void)pqlf_step(&controller, &pqlf_cost_frames[first], n, (int64_t)k, out, &decision);
         after = SYST_CVR;
         {
-            const int32_t values[5] = {use_kernel, (int32_t)k, (int32_t)elapsed(before, after), decision.mode,
+            const int32_t values[5] = {use_kernel ? 1 : 0, (int32_t)k, (int32_t)elapsed(before, after), decision.mode,
                                        decision.class_id};
             report("tick", values, 5);
         }
@@ -75,7 +77,7 @@ int main(void)
     SYST_CVR = 0u;
     SYST_CSR = 5u; /* enabled, processor clock, no interrupt */
     calibrate();
-    replay(1u);
-    replay(0u);
+    replay(true);
+    replay(false);
     return 0;
 }

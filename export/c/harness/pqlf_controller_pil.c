@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /*
  * pqlf_controller_pil.c - the controller step on QEMU's mps2-an386 (Cortex-M4), in lockstep with the
  * bench over the emulated UART0 (CMSDK APB UART at 0x40004000; QEMU's first -serial). Per message:

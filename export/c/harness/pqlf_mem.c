@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /*
  * pqlf_mem.c - the two C library functions the controller step and its struct copies need, for the
  * bare-metal images that link no C library (the PIL image, the size and cost images).

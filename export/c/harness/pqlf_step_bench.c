@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /*
  * pqlf_step_bench.c - the C step timed in C, no Python (hil/latency, `make bench`): argv[1] steps of
  * pqlf_step over the recorded ticks of pqlf_cost_frames.h (restarting from a fresh pqlf_state at the

@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /*
  * qemu_main.c - bare-metal test image: runs the kernel on the compiled-in vectors of
  * pqlf_vectors.h and reports over semihosting:

@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /* semihost.h - the few ARM semihosting calls the bare-metal images use (no C library). */
 #ifndef PQLF_SEMIHOST_H
 #define PQLF_SEMIHOST_H

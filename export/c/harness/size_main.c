@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /*
  * size_main.c - the smallest firmware that uses the kernel, linked only to measure what the
  * kernel and model cost in flash and RAM on a Cortex-M (startup and vector table included).

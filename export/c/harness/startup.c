@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /*
  * startup.c - minimal Cortex-M start-up for the bare-metal images: vector table, reset
  * handler (copy .data, zero .bss, call main, exit over semihosting), fault handler and the

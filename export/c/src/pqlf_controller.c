@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /*
  * pqlf_controller.c - one Controller.tick in C99 integer arithmetic (see pqlf_controller.h).
  *
@@ -5,6 +6,7 @@
  * byte-identical. Divisions and shifts work on non-negative values only, so nothing depends on
  * the implementation-defined rounding of negative operands.
  */
+#include <stdbool.h>
 #include <string.h>
 
 #define PQLF_CONTROLLER_IMPLEMENTATION
@@ -18,10 +20,30 @@
 
 #define NEVER (-((int64_t)1 << 62)) /* tick of a sensor never heard from */
 #define TAU_UNITS (2 * PQLF_PI_UNITS)
-#define MODULUS 256
+#define MODULUS 256 /* the alive counter's (and serial sequence number's) range */
 #define HALF (MODULUS / 2)
+#define COUNTER_MASK (MODULUS - 1)
+#define ALIVE_BYTE 6 /* controller/pqlf.dbc: every frame's AliveCounter ... */
+#define CRC_BYTE 7   /* ... and Checksum (over the id and bytes 0..6) */
+#define RATIO_BITS 16 /* atan_ratio: num/den in 16-bit fixed point ... */
+#define FRAC_BITS 8   /* ... of which the low 8 interpolate between table steps */
+#define FRAC_MASK ((1u << FRAC_BITS) - 1u)
+#define MRAD_PER_RAD 1000
+#define CM_PER_M 100
+/* table_class: the blocked pattern's bits (pqlf_class_by_bits in pqlf_controller_config.h) */
+#define BLOCKED_LEFT 4
+#define BLOCKED_FRONT 2
+#define BLOCKED_RIGHT 1
 
-enum { SENSOR_SONAR, SENSOR_POSITION, SENSOR_HEADING };
+/* What a received CAN frame is: one of the sensor frames (the index of its alive counter), one the
+ * controller sends itself, or one the DBC does not define. */
+typedef enum {
+    SENSOR_SONAR,
+    SENSOR_POSITION,
+    SENSOR_HEADING,
+    FRAME_OUR_OWN,
+    FRAME_UNKNOWN
+} frame_kind;
 
 /* --- integer geometry (controller/goal.py) --------------------------------------------------- */
 
@@ -47,20 +69,22 @@ static int32_t wrap_units(int64_t angle)
 /* _atan_ratio: atan(num/den) for 0 <= num <= den, den > 0. */
 static int32_t atan_ratio(uint64_t num, uint64_t den)
 {
-    uint32_t ratio = (uint32_t)((num << 16) / den);
-    uint32_t index = ratio >> 8, frac = ratio & 0xFFu;
+    uint32_t ratio = (uint32_t)((num << RATIO_BITS) / den);
+    uint32_t index = ratio >> FRAC_BITS;
+    uint32_t frac = ratio & FRAC_MASK;
     int32_t low;
     if (index == PQLF_ATAN_STEPS) {
         return pqlf_atan_table[PQLF_ATAN_STEPS];
     }
     low = pqlf_atan_table[index];
-    return low + (int32_t)(((uint32_t)(pqlf_atan_table[index + 1] - low) * frac + 128u) >> 8);
+    return low + (int32_t)(((uint32_t)(pqlf_atan_table[index + 1] - low) * frac + (1u << (FRAC_BITS - 1))) >> FRAC_BITS);
 }
 
 /* atan2_units. */
 static int32_t atan2_units(int64_t y, int64_t x)
 {
-    uint64_t ay = (uint64_t)abs64(y), ax = (uint64_t)abs64(x);
+    uint64_t ay = (uint64_t)abs64(y);
+    uint64_t ax = (uint64_t)abs64(x);
     int32_t angle;
     if (ay == 0 && ax == 0) {
         return 0;
@@ -75,7 +99,8 @@ static int32_t atan2_units(int64_t y, int64_t x)
 /* math.isqrt of a 64-bit value, bit by bit. */
 static uint32_t isqrt64(uint64_t v)
 {
-    uint64_t root = 0, bit = (uint64_t)1 << 62;
+    uint64_t root = 0;
+    uint64_t bit = (uint64_t)1 << 62; /* the highest power of 4 in 64 bits */
     while (bit > v) {
         bit >>= 2;
     }
@@ -96,10 +121,10 @@ static uint32_t isqrt64(uint64_t v)
 static uint8_t crc8(uint32_t frame_id, const uint8_t *data)
 {
     uint8_t crc = 0xFFu;
-    int i;
+    uint32_t i;
     crc = pqlf_crc8_table[crc ^ (uint8_t)(frame_id & 0xFFu)];
     crc = pqlf_crc8_table[crc ^ (uint8_t)(frame_id >> 8)];
-    for (i = 0; i < 7; ++i) {
+    for (i = 0; i < CRC_BYTE; ++i) {
         crc = pqlf_crc8_table[crc ^ data[i]];
     }
     return (uint8_t)(crc ^ 0xFFu);
@@ -109,13 +134,13 @@ static void finish_frame(pqlf_can_frame *frame, uint32_t frame_id)
 {
     frame->id = frame_id;
     frame->flags = 0;
-    frame->dlc = 8;
-    frame->data[7] = crc8(frame_id, frame->data);
+    frame->dlc = PQLF_CAN_MAX_DLC;
+    frame->data[CRC_BYTE] = crc8(frame_id, frame->data);
 }
 
 /* --- the alive counter (CounterCheck.check, _fault, _confirms) ----------------------------------- */
 
-static int counter_fault(const pqlf_counter *t, int32_t step, int64_t now)
+static pqlf_reject counter_fault(const pqlf_counter *t, int32_t step, int64_t now)
 {
     if (now - t->due >= HALF) {
         return PQLF_REJECT_ALIVE_LATE;
@@ -126,12 +151,13 @@ static int counter_fault(const pqlf_counter *t, int32_t step, int64_t now)
     if (now - (t->due + step) > PQLF_LATE_TICKS) {
         return PQLF_REJECT_ALIVE_LATE;
     }
-    return -1;
+    return PQLF_REJECT_NONE;
 }
 
-static int counter_confirms(pqlf_counter *t, int32_t value, int64_t now, int reason)
+/* Whether a value the counter rejected confirms a new run (enough in a row: then it is accepted). */
+static bool counter_confirms(pqlf_counter *t, int32_t value, int64_t now, pqlf_reject reason)
 {
-    int32_t step = (value - t->base) & (MODULUS - 1);
+    int32_t step = (value - t->base) & COUNTER_MASK;
     int64_t lag = now - (t->base_at + step);
     if (t->run && step > 0 && step < HALF && lag >= 0 && lag <= PQLF_LATE_TICKS) {
         t->run += 1;
@@ -143,45 +169,45 @@ static int counter_confirms(pqlf_counter *t, int32_t value, int64_t now, int rea
     }
     t->base = value;
     if (t->run < PQLF_CONFIRM_FRAMES) {
-        return 0;
+        return false;
     }
     t->last = value;
     t->due = now;
     t->run = 0;
-    return 1;
+    return true;
 }
 
-int pqlf_i_counter_check(pqlf_counter *t, int32_t value, int64_t now)
+pqlf_reject pqlf_i_counter_check(pqlf_counter *t, int32_t value, int64_t now)
 {
     int32_t step;
-    int reason;
+    pqlf_reject reason;
     if (!t->present) {
         memset(t, 0, sizeof *t);
-        t->present = 1;
+        t->present = true;
         t->last = value;
         t->due = now;
-        return -1;
+        return PQLF_REJECT_NONE;
     }
-    step = (value - t->last) & (MODULUS - 1);
+    step = (value - t->last) & COUNTER_MASK;
     if (step == 0) {
         return PQLF_REJECT_ALIVE_REPEAT;
     }
     reason = counter_fault(t, step, now);
-    if (reason < 0) {
+    if (reason == PQLF_REJECT_NONE) {
         t->last = value;
         t->due = now < t->due + step ? now : t->due + step;
         t->run = 0;
-        return -1;
+        return PQLF_REJECT_NONE;
     }
-    return counter_confirms(t, value, now, reason) ? -1 : reason;
+    return counter_confirms(t, value, now, reason) ? PQLF_REJECT_NONE : reason;
 }
 
 /* --- the sensor state (SensorState._take_*) --------------------------------------------------- */
 
-void pqlf_i_take_ranges(pqlf_state *s, const uint16_t values[3], int64_t tick)
+void pqlf_i_take_ranges(pqlf_state *s, const uint16_t values[PQLF_N_RANGES], int64_t tick)
 {
-    int i;
-    for (i = 0; i < 3; ++i) {
+    uint32_t i;
+    for (i = 0; i < PQLF_N_RANGES; ++i) {
         s->range_cm[i] = values[i];
         s->range_tick[i] = tick;
         s->range_ok[i] = values[i] != PQLF_RANGE_INVALID && values[i] >= s->config.min_range_cm &&
@@ -192,7 +218,7 @@ void pqlf_i_take_ranges(pqlf_state *s, const uint16_t values[3], int64_t tick)
 void pqlf_i_take_position(pqlf_state *s, int32_t north, int32_t east, int64_t tick)
 {
     const pqlf_config *c = &s->config;
-    int ok;
+    bool ok;
     s->position_tick = tick;
     s->position_known = abs64(north) <= PQLF_POSITION_LIMIT_MM && abs64(east) <= PQLF_POSITION_LIMIT_MM;
     s->position_mm[0] = north;
@@ -200,17 +226,19 @@ void pqlf_i_take_position(pqlf_state *s, int32_t north, int32_t east, int64_t ti
     ok = s->position_known && north >= c->workspace_mm[0] && north <= c->workspace_mm[1] &&
          east >= c->workspace_mm[2] && east <= c->workspace_mm[3];
     if (ok && s->has_good) {
-        int64_t dt = tick - s->good_tick < 1 ? 1 : tick - s->good_tick, allowed = PQLF_JUMP_CAP_MM;
-        int64_t dn = (int64_t)north - s->good_mm[0], de = (int64_t)east - s->good_mm[1];
+        int64_t dt = tick - s->good_tick < 1 ? 1 : tick - s->good_tick;
+        int64_t allowed = PQLF_JUMP_CAP_MM;
+        int64_t dn = (int64_t)north - s->good_mm[0];
+        int64_t de = (int64_t)east - s->good_mm[1];
         if (c->jump_step_mm == 0 || dt <= PQLF_JUMP_CAP_MM / c->jump_step_mm) { /* else saturated anyway */
             allowed = c->jump_step_mm * dt + c->jump_margin_mm;
             allowed = allowed > PQLF_JUMP_CAP_MM ? PQLF_JUMP_CAP_MM : allowed;
         }
         ok = dn * dn + de * de <= allowed * allowed;
     }
-    s->position_ok = (uint8_t)ok;
+    s->position_ok = ok;
     if (ok) {
-        s->has_good = 1;
+        s->has_good = true;
         s->good_mm[0] = north;
         s->good_mm[1] = east;
         s->good_tick = tick;
@@ -221,12 +249,12 @@ void pqlf_i_take_heading(pqlf_state *s, int32_t raw, int64_t tick)
 {
     s->heading = wrap_units(raw);
     s->heading_tick = tick;
-    s->heading_ok = 1;
+    s->heading_ok = true;
 }
 
 /* --- one frame (CanSensorDecoder.decode, then SensorState.update) --------------------------------- */
 
-static int sensor_index(uint32_t frame_id)
+static frame_kind kind_of(uint32_t frame_id)
 {
     switch (frame_id) {
     case PQLF_DBC_SONAR_RANGES_FRAME_ID:
@@ -237,19 +265,20 @@ static int sensor_index(uint32_t frame_id)
         return SENSOR_HEADING;
     case PQLF_DBC_STEERING_CMD_FRAME_ID:
     case PQLF_DBC_CONTROLLER_STATUS_FRAME_ID:
-        return 3;
+        return FRAME_OUR_OWN;
     default:
-        return -1;
+        return FRAME_UNKNOWN;
     }
 }
 
-/* -1 when the frame passes its checks (the reading then taken), else why it was rejected. */
-static int take_frame(pqlf_state *s, const pqlf_can_frame *f, int64_t tick)
+/* PQLF_REJECT_NONE when the frame passes its checks (the reading then taken), else why it was rejected. */
+static pqlf_reject take_frame(pqlf_state *s, const pqlf_can_frame *f, int64_t tick)
 {
     struct pqlf_dbc_sonar_ranges_t sonar;
     struct pqlf_dbc_position_t position;
     struct pqlf_dbc_heading_t heading;
-    int index, reason;
+    frame_kind kind;
+    pqlf_reject reason;
     uint8_t alive;
     if (f->flags & PQLF_FRAME_ERROR) {
         return PQLF_REJECT_ERROR_FRAME;
@@ -257,49 +286,49 @@ static int take_frame(pqlf_state *s, const pqlf_can_frame *f, int64_t tick)
     if (f->flags & PQLF_FRAME_REMOTE) {
         return PQLF_REJECT_REMOTE;
     }
-    index = (f->flags & PQLF_FRAME_EXTENDED) ? -1 : sensor_index(f->id);
-    if (index < 0) {
+    kind = (f->flags & PQLF_FRAME_EXTENDED) ? FRAME_UNKNOWN : kind_of(f->id);
+    if (kind == FRAME_UNKNOWN) {
         return PQLF_REJECT_UNKNOWN_ID;
     }
-    if (f->dlc != 8) {
+    if (f->dlc != PQLF_CAN_MAX_DLC) {
         return PQLF_REJECT_DLC;
     }
-    if (f->data[7] != crc8(f->id, f->data)) {
+    if (f->data[CRC_BYTE] != crc8(f->id, f->data)) {
         return PQLF_REJECT_CHECKSUM;
     }
-    if (index == 3) {
+    if (kind == FRAME_OUR_OWN) {
         return PQLF_REJECT_UNEXPECTED_TYPE;
     }
-    alive = f->data[6];
-    if (index == SENSOR_HEADING) {
-        pqlf_dbc_heading_unpack(&heading, f->data, 8);
+    alive = f->data[ALIVE_BYTE];
+    if (kind == SENSOR_HEADING) {
+        pqlf_dbc_heading_unpack(&heading, f->data, PQLF_CAN_MAX_DLC);
         if (heading.heading < PQLF_HEADING_RAW_MIN || heading.heading > PQLF_HEADING_RAW_MAX) {
             return PQLF_REJECT_RANGE;
         }
     }
-    reason = pqlf_i_counter_check(&s->alive[index], alive, s->rx_ticks);
-    if (reason >= 0) {
+    reason = pqlf_i_counter_check(&s->alive[kind], alive, s->rx_ticks);
+    if (reason != PQLF_REJECT_NONE) {
         return reason;
     }
-    if (index == SENSOR_SONAR) {
-        uint16_t ranges[3];
-        pqlf_dbc_sonar_ranges_unpack(&sonar, f->data, 8);
+    if (kind == SENSOR_SONAR) {
+        uint16_t ranges[PQLF_N_RANGES];
+        pqlf_dbc_sonar_ranges_unpack(&sonar, f->data, PQLF_CAN_MAX_DLC);
         ranges[0] = sonar.left;
         ranges[1] = sonar.front;
         ranges[2] = sonar.right;
         pqlf_i_take_ranges(s, ranges, tick);
-    } else if (index == SENSOR_POSITION) {
-        pqlf_dbc_position_unpack(&position, f->data, 8);
+    } else if (kind == SENSOR_POSITION) {
+        pqlf_dbc_position_unpack(&position, f->data, PQLF_CAN_MAX_DLC);
         pqlf_i_take_position(s, position.north, position.east, tick);
     } else {
         pqlf_i_take_heading(s, heading.heading, tick);
     }
-    return -1;
+    return PQLF_REJECT_NONE;
 }
 
 /* --- the verdict (SensorState.evaluate, loop._faults) ----------------------------------------- */
 
-static int usable(int64_t received, uint8_t ok, int64_t tick, int32_t stale)
+static bool usable(int64_t received, bool ok, int64_t tick, int32_t stale)
 {
     return received != NEVER && tick - received < stale && ok;
 }
@@ -309,8 +338,8 @@ static uint8_t evaluate(const pqlf_state *s, int64_t tick)
 {
     const pqlf_config *c = &s->config;
     uint8_t faults = 0;
-    int i;
-    for (i = 0; i < 3; ++i) {
+    uint32_t i;
+    for (i = 0; i < PQLF_N_RANGES; ++i) {
         if (!usable(s->range_tick[i], s->range_ok[i], tick, c->stale_ticks)) {
             faults |= PQLF_FAULT_SONAR;
         }
@@ -326,30 +355,33 @@ static uint8_t evaluate(const pqlf_state *s, int64_t tick)
 
 /* --- deciding (Controller._step) ---------------------------------------------------------------- */
 
-/* Controller._goal_geometry: 1 with (E mm, relative bearing) when position and heading are usable. */
-static int goal_geometry(const pqlf_state *s, int64_t tick, int32_t *distance, int32_t *bearing)
+/* Controller._goal_geometry: true with (E mm, relative bearing) when position and heading are usable. */
+static bool goal_geometry(const pqlf_state *s, int64_t tick, int32_t *distance, int32_t *bearing)
 {
     const pqlf_config *c = &s->config;
-    int64_t dn, de;
+    int64_t dn;
+    int64_t de;
     if (!s->position_known || s->heading_tick == NEVER || s->position_tick == NEVER) {
-        return 0;
+        return false;
     }
     if (!(c->require_position && c->require_heading) &&
         !(usable(s->position_tick, s->position_ok, tick, c->stale_ticks) &&
           usable(s->heading_tick, s->heading_ok, tick, c->stale_ticks))) {
-        return 0;
+        return false;
     }
     dn = (int64_t)s->config.goal_mm[0] - s->position_mm[0];
     de = (int64_t)s->config.goal_mm[1] - s->position_mm[1];
     *distance = (int32_t)isqrt64((uint64_t)(dn * dn + de * de));
     *bearing = wrap_units((int64_t)atan2_units(de, dn) - s->heading);
-    return 1;
+    return true;
 }
 
-static int table_class(const pqlf_state *s)
+/* The steering table's class of the blocked pattern (controller/steering.py). */
+static uint8_t table_class(const pqlf_state *s)
 {
     int32_t t = s->config.threshold_cm;
-    int bits = (s->range_cm[0] < t ? 4 : 0) | (s->range_cm[1] < t ? 2 : 0) | (s->range_cm[2] < t ? 1 : 0);
+    uint32_t bits = (s->range_cm[0] < t ? BLOCKED_LEFT : 0) | (s->range_cm[1] < t ? BLOCKED_FRONT : 0) |
+                    (s->range_cm[2] < t ? BLOCKED_RIGHT : 0);
     return pqlf_class_by_bits[bits];
 }
 
@@ -357,29 +389,35 @@ static int table_class(const pqlf_state *s)
 #error "the step runs a kernel of the three ranges (pqlf_classify_cm) or of ranges + goal (pqlf_classify_goal)"
 #endif
 
-void pqlf_i_goal_inputs(int known, int32_t bearing, int32_t distance, int32_t *bearing_mrad, int32_t *distance_cm)
+void pqlf_i_goal_inputs(bool known, int32_t bearing, int32_t distance, int32_t *bearing_mrad, int32_t *distance_cm)
 {
-    *bearing_mrad = known ? (int32_t)div_round((int64_t)bearing * 1000, PQLF_ANGLE_PER_RAD) : 0;
-    *distance_cm = known ? (int32_t)div_round((int64_t)distance * 100, PQLF_MM_PER_M) : 0;
+    *bearing_mrad = known ? (int32_t)div_round((int64_t)bearing * MRAD_PER_RAD, PQLF_ANGLE_PER_RAD) : 0;
+    *distance_cm = known ? (int32_t)div_round((int64_t)distance * CM_PER_M, PQLF_MM_PER_M) : 0;
 }
 
 /* FixedPointPolicy.decide: the kernel's class, or the table's. A Q-network of the goal too gets
  * the integer geometry in its units (pqlf_i_goal_inputs). */
-static int policy_class(const pqlf_state *s, int table, int known, int32_t bearing, int32_t distance)
+static uint8_t policy_class(const pqlf_state *s, uint8_t table, bool known, int32_t bearing, int32_t distance)
 {
 #ifdef PQLF_CONTROLLER_KERNEL
     if (s->config.use_kernel) {
 #if PQLF_HAS_GOAL_INPUTS
-        int32_t mrad, cm;
+        int32_t mrad;
+        int32_t cm;
         pqlf_i_goal_inputs(known, bearing, distance, &mrad, &cm);
         return pqlf_classify_goal(s->range_cm[0], s->range_cm[1], s->range_cm[2], mrad, cm);
 #else
-        (void)known, (void)bearing, (void)distance;
+        (void)known;
+        (void)bearing;
+        (void)distance;
         return pqlf_classify_cm(s->range_cm[0], s->range_cm[1], s->range_cm[2]);
 #endif
     }
 #endif
-    (void)s, (void)known, (void)bearing, (void)distance;
+    (void)s;
+    (void)known;
+    (void)bearing;
+    (void)distance;
     return table;
 }
 
@@ -397,7 +435,7 @@ static int32_t centring_cdeg(const uint16_t range_cm[3], const pqlf_config *c)
 }
 
 /* execute_class (controller/execute.py). */
-static void execute(const pqlf_state *s, int class_id, int32_t bearing, pqlf_decision *d)
+static void execute(const pqlf_state *s, uint8_t class_id, int32_t bearing, pqlf_decision *d)
 {
     const pqlf_config *c = &s->config;
     if (class_id == 0) {
@@ -423,8 +461,11 @@ static void execute(const pqlf_state *s, int class_id, int32_t bearing, pqlf_dec
 
 static void decide(pqlf_state *s, int64_t tick, pqlf_decision *d)
 {
-    int32_t distance = -1, bearing = 0;
-    int known, table, chosen;
+    int32_t distance = -1;
+    int32_t bearing = 0;
+    bool known;
+    uint8_t table;
+    uint8_t chosen;
     d->faults = evaluate(s, tick);
     if (d->faults) {
         s->stop_ticks += 1;
@@ -434,7 +475,7 @@ static void decide(pqlf_state *s, int64_t tick, pqlf_decision *d)
     d->distance_mm = distance;
     d->bearing = known ? bearing : 0;
     if (known && distance < s->config.arrival_mm) {
-        s->arrived = 1;
+        s->arrived = true;
     }
     if (s->arrived) {
         d->mode = PQLF_MODE_ARRIVED;
@@ -443,13 +484,13 @@ static void decide(pqlf_state *s, int64_t tick, pqlf_decision *d)
     table = table_class(s);
     chosen = policy_class(s, table, known, bearing, distance);
     d->policy_class = (int8_t)chosen;
-    if (chosen < 0 || chosen >= PQLF_NUM_CLASSES) {
+    if (chosen >= PQLF_NUM_CLASSES) {
         chosen = table;
     }
     if (s->config.arbitrate) {
         chosen = table == 0 ? 0 : (chosen == 0 ? table : chosen);
     }
-    d->class_id = (uint8_t)chosen;
+    d->class_id = chosen;
     d->mode = chosen ? PQLF_MODE_AVOID : PQLF_MODE_GOAL;
     execute(s, chosen, d->bearing, d);
 }
@@ -463,9 +504,9 @@ static void command_frame(const pqlf_decision *d, int64_t tick, pqlf_can_frame *
     m.class_id = d->class_id;
     m.steering = (int16_t)d->steering_cdeg;
     m.speed = (int16_t)d->speed_mmps;
-    m.alive_counter = (uint8_t)(tick & 0xFF);
+    m.alive_counter = (uint8_t)(tick & COUNTER_MASK);
     m.checksum = 0;
-    pqlf_dbc_steering_cmd_pack(out->data, &m, 8);
+    pqlf_dbc_steering_cmd_pack(out->data, &m, PQLF_CAN_MAX_DLC);
     finish_frame(out, PQLF_DBC_STEERING_CMD_FRAME_ID);
 }
 
@@ -492,9 +533,9 @@ static void status_frame(pqlf_state *s, const pqlf_decision *d, int64_t tick, pq
     m.faults = pqlf_i_status_faults(s, d);
     m.rejected_frames = pqlf_i_saturate16(s->rejected_total);
     m.long_loops = pqlf_i_saturate16(s->long_loops);
-    m.alive_counter = (uint8_t)(tick & 0xFF);
+    m.alive_counter = (uint8_t)(tick & COUNTER_MASK);
     m.checksum = 0;
-    pqlf_dbc_controller_status_pack(out->data, &m, 8);
+    pqlf_dbc_controller_status_pack(out->data, &m, PQLF_CAN_MAX_DLC);
     finish_frame(out, PQLF_DBC_CONTROLLER_STATUS_FRAME_ID);
 }
 
@@ -508,7 +549,7 @@ void pqlf_i_begin(pqlf_state *s, pqlf_decision *d)
     s->rx_ticks += 1;
 }
 
-void pqlf_i_reject(pqlf_state *s, int reason)
+void pqlf_i_reject(pqlf_state *s, pqlf_reject reason)
 {
     s->rejected[reason] += 1;
     s->rejected_total += 1;
@@ -520,19 +561,19 @@ void pqlf_i_decide(pqlf_state *s, int64_t tick, pqlf_decision *d)
     s->previous_cdeg = d->steering_cdeg;
 }
 
-int pqlf_i_status_due(const pqlf_state *s, int64_t tick)
+bool pqlf_i_status_due(const pqlf_state *s, int64_t tick)
 {
     return s->config.status_every > 0 && tick % s->config.status_every == 0;
 }
 
 /* --- the public functions -------------------------------------------------------------------- */
 
-uint8_t pqlf_kernel_linked(void)
+bool pqlf_kernel_linked(void)
 {
 #ifdef PQLF_CONTROLLER_KERNEL
-    return 1;
+    return true;
 #else
-    return 0;
+    return false;
 #endif
 }
 
@@ -552,8 +593,10 @@ void pqlf_config_defaults(pqlf_config *c)
     c->threshold_cm = PQLF_DEFAULT_THRESHOLD_CM;
     c->stale_ticks = PQLF_DEFAULT_STALE_TICKS;
     c->max_range_cm = PQLF_DEFAULT_MAX_RANGE_CM;
-    c->workspace_mm[0] = c->workspace_mm[2] = -PQLF_DEFAULT_WORKSPACE_MM;
-    c->workspace_mm[1] = c->workspace_mm[3] = PQLF_DEFAULT_WORKSPACE_MM;
+    c->workspace_mm[0] = -PQLF_DEFAULT_WORKSPACE_MM; /* north min */
+    c->workspace_mm[1] = PQLF_DEFAULT_WORKSPACE_MM;  /* north max */
+    c->workspace_mm[2] = -PQLF_DEFAULT_WORKSPACE_MM; /* east min */
+    c->workspace_mm[3] = PQLF_DEFAULT_WORKSPACE_MM;  /* east max */
     c->jump_step_mm = PQLF_DEFAULT_JUMP_STEP_MM;
     c->jump_margin_mm = PQLF_DEFAULT_JUMP_MARGIN_MM;
     c->forward_mmps = PQLF_DEFAULT_FORWARD_MMPS;
@@ -563,26 +606,30 @@ void pqlf_config_defaults(pqlf_config *c)
     c->centring_cdeg_per_cm = PQLF_DEFAULT_CENTRING_CDEG_PER_CM;
     c->centring_range_cm = PQLF_DEFAULT_CENTRING_RANGE_CM;
     c->centring_max_cdeg = PQLF_DEFAULT_CENTRING_MAX_CDEG;
-    c->status_every = 1;
-    c->require_position = c->require_heading = c->arbitrate = 1;
+    c->status_every = PQLF_DEFAULT_STATUS_EVERY;
+    c->require_position = true;
+    c->require_heading = true;
+    c->arbitrate = true;
 }
 
 void pqlf_init(pqlf_state *s, const pqlf_config *config)
 {
-    int i;
+    uint32_t i;
     memset(s, 0, sizeof *s);
     s->config = *config;
-    for (i = 0; i < 3; ++i) {
+    for (i = 0; i < PQLF_N_RANGES; ++i) {
         s->range_tick[i] = NEVER;
     }
-    s->position_tick = s->heading_tick = s->good_tick = NEVER;
+    s->position_tick = NEVER;
+    s->heading_tick = NEVER;
+    s->good_tick = NEVER;
 }
 
 void pqlf_set_goal(pqlf_state *s, int32_t north_mm, int32_t east_mm)
 {
     s->config.goal_mm[0] = north_mm;
     s->config.goal_mm[1] = east_mm;
-    s->arrived = 0;
+    s->arrived = false;
 }
 
 uint8_t pqlf_step(pqlf_state *s, const pqlf_can_frame *frames_in, uint32_t n, int64_t now_tick,
@@ -593,8 +640,8 @@ uint8_t pqlf_step(pqlf_state *s, const pqlf_can_frame *frames_in, uint32_t n, in
     uint32_t i;
     pqlf_i_begin(s, d);
     for (i = 0; i < n; ++i) {
-        int reason = take_frame(s, &frames_in[i], now_tick);
-        if (reason >= 0) {
+        pqlf_reject reason = take_frame(s, &frames_in[i], now_tick);
+        if (reason != PQLF_REJECT_NONE) {
             pqlf_i_reject(s, reason);
         }
     }

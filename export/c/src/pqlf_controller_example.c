@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /*
  * pqlf_controller_example.c - how firmware calls the controller step: the CAN receive interrupt
  * queues frames, a 100 ms timer runs pqlf_step on them and sends what it returns. The board_*
@@ -5,6 +6,7 @@
  * for Cortex-M0 and M4 (tests/firmware/test_arm.py). For a UART, feed the bytes read since the last
  * tick to pqlf_step_serial and write out[0..n-1] instead.
  */
+#include <stddef.h>
 #include <stdint.h>
 #include <string.h>
 
@@ -42,7 +44,7 @@ void pqlf_example_can_rx(uint32_t id, uint8_t flags, uint8_t dlc, const uint8_t 
     frame->id = id;
     frame->flags = flags;
     frame->dlc = dlc;
-    memcpy(frame->data, data, dlc < 8u ? dlc : 8u);
+    memcpy(frame->data, data, dlc < PQLF_CAN_MAX_DLC ? dlc : PQLF_CAN_MAX_DLC);
     rx_count = rx_count + 1u;
 }
 
@@ -57,7 +59,8 @@ void pqlf_example_tick(void)
     memcpy(frames, rx, n * sizeof frames[0]);
     rx_count = 0;
     board_irq_enable();
-    count = pqlf_step(&controller, frames, n, tick++, out, 0);
+    count = pqlf_step(&controller, frames, n, tick, out, NULL);
+    ++tick;
     for (i = 0; i < count; ++i) {
         board_can_send(&out[i]);
     }

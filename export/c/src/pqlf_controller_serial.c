@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /*
  * pqlf_controller_serial.c - pqlf_step_serial: the controller tick over the binary serial frames.
  *
@@ -6,14 +7,34 @@
  * tick followed by this tick's input, without copying them, and keeps what is left (always the
  * start of one frame, shorter than PQLF_SERIAL_MAX_FRAME) for the next tick.
  */
+#include <stdbool.h>
 #include <string.h>
 
 #define PQLF_CONTROLLER_IMPLEMENTATION
 #include "pqlf_controller.h"
 #include "pqlf_controller_internal.h"
 
+/* A frame: SYNC0 SYNC1 LEN TYPE SEQ, LEN bytes of payload, CRC-16 (little endian) over LEN..payload. */
 #define HEADER_LEN 5u
 #define CRC_LEN 2u
+#define AT_LEN 2u  /* offsets in the header */
+#define AT_TYPE 3u
+#define AT_SEQ 4u
+/* offsets in the payloads: SONAR <HHH left, front, right; POSE <Biih flags, north, east, heading;
+ * COMMAND <BBhhI mode, class, steering, speed, tick; STATUS <BBHHI mode, faults, rejected, long loops, tick */
+#define SONAR_LEFT 0u
+#define SONAR_FRONT 2u
+#define SONAR_RIGHT 4u
+#define POSE_FLAGS 0u
+#define POSE_NORTH 1u
+#define POSE_EAST 5u
+#define POSE_HEADING 9u
+#define OUT_MODE 0u
+#define OUT_CLASS_OR_FAULTS 1u
+#define OUT_STEERING_OR_REJECTED 2u
+#define OUT_SPEED_OR_LONG_LOOPS 4u
+#define OUT_TICK 6u
+#define SEQ_MASK 0xFFu
 
 /* The bytes not consumed yet: state->held[0..n_held-1], then in[0..n_in-1], from pos on. */
 typedef struct {
@@ -54,11 +75,12 @@ static uint16_t crc16_update(uint16_t crc, uint8_t byte)
 }
 
 /* Whether the frame of `total` bytes at `start` has a good CRC over LEN, TYPE, SEQ and the payload. */
-static int crc_ok(const stream *b, uint32_t start, uint32_t total)
+static bool crc_ok(const stream *b, uint32_t start, uint32_t total)
 {
-    uint16_t crc = 0xFFFFu, want = (uint16_t)(at(b, start + total - 2) | (at(b, start + total - 1) << 8));
+    uint16_t crc = 0xFFFFu;
+    uint16_t want = (uint16_t)(at(b, start + total - 2) | (at(b, start + total - 1) << 8));
     uint32_t i;
-    for (i = start + 2; i < start + total - CRC_LEN; ++i) {
+    for (i = start + AT_LEN; i < start + total - CRC_LEN; ++i) {
         crc = crc16_update(crc, at(b, i));
     }
     return crc == want;
@@ -73,11 +95,19 @@ static int32_t le32s(const stream *b, uint32_t i)
     return (int32_t)v;
 }
 
-/* decode_sensor_frame + the SEQ check of SerialLink._decode: -1 when taken, else the rejection. */
-static int take_serial_frame(pqlf_state *s, const stream *b, uint32_t length, int64_t tick)
+/* The serial stream's name of a counter's rejection: PQLF_REJECT_ALIVE_* -> PQLF_REJECT_SEQ_*. */
+static pqlf_reject seq_reason(pqlf_reject alive)
 {
-    uint8_t type = at(b, 3), flags;
-    int32_t heading, reason;
+    return (pqlf_reject)(alive - PQLF_REJECT_ALIVE_REPEAT + PQLF_REJECT_SEQ_REPEAT);
+}
+
+/* decode_sensor_frame + the SEQ check of SerialLink._decode: PQLF_REJECT_NONE when taken, else the rejection. */
+static pqlf_reject take_serial_frame(pqlf_state *s, const stream *b, uint32_t length, int64_t tick)
+{
+    uint8_t type = at(b, AT_TYPE);
+    uint8_t flags;
+    int32_t heading;
+    pqlf_reject reason;
     if (type == PQLF_SERIAL_COMMAND || type == PQLF_SERIAL_STATUS) {
         return PQLF_REJECT_UNEXPECTED_TYPE;
     }
@@ -87,91 +117,95 @@ static int take_serial_frame(pqlf_state *s, const stream *b, uint32_t length, in
     if (length != (type == PQLF_SERIAL_SONAR ? PQLF_SERIAL_SONAR_LEN : PQLF_SERIAL_POSE_LEN)) {
         return PQLF_REJECT_LENGTH;
     }
-    flags = at(b, HEADER_LEN);
-    heading = type == PQLF_SERIAL_POSE ? le16s(b, HEADER_LEN + 9) : 0; /* <Biih: flags, north, east, heading */
+    flags = at(b, HEADER_LEN + POSE_FLAGS);
+    heading = type == PQLF_SERIAL_POSE ? le16s(b, HEADER_LEN + POSE_HEADING) : 0;
     if (type == PQLF_SERIAL_POSE && ((flags & ~(PQLF_SERIAL_POSE_POSITION | PQLF_SERIAL_POSE_HEADING)) || !flags)) {
         return PQLF_REJECT_FIELD;
     }
     if (heading < -PQLF_SERIAL_HEADING_LIMIT || heading > PQLF_SERIAL_HEADING_LIMIT) {
         return PQLF_REJECT_RANGE;
     }
-    reason = pqlf_i_counter_check(&s->seq[type == PQLF_SERIAL_POSE], at(b, 4), s->rx_ticks);
-    if (reason >= 0) {
-        return reason - PQLF_REJECT_ALIVE_REPEAT + PQLF_REJECT_SEQ_REPEAT;
+    reason = pqlf_i_counter_check(&s->seq[type == PQLF_SERIAL_POSE ? 1 : 0], at(b, AT_SEQ), s->rx_ticks);
+    if (reason != PQLF_REJECT_NONE) {
+        return seq_reason(reason);
     }
     if (type == PQLF_SERIAL_SONAR) {
-        uint16_t ranges[3];
-        ranges[0] = (uint16_t)le16s(b, HEADER_LEN);
-        ranges[1] = (uint16_t)le16s(b, HEADER_LEN + 2);
-        ranges[2] = (uint16_t)le16s(b, HEADER_LEN + 4);
+        uint16_t ranges[PQLF_N_RANGES];
+        ranges[0] = (uint16_t)le16s(b, HEADER_LEN + SONAR_LEFT);
+        ranges[1] = (uint16_t)le16s(b, HEADER_LEN + SONAR_FRONT);
+        ranges[2] = (uint16_t)le16s(b, HEADER_LEN + SONAR_RIGHT);
         pqlf_i_take_ranges(s, ranges, tick);
-        return -1;
+        return PQLF_REJECT_NONE;
     }
     if (flags & PQLF_SERIAL_POSE_POSITION) {
-        pqlf_i_take_position(s, le32s(b, HEADER_LEN + 1), le32s(b, HEADER_LEN + 5), tick);
+        pqlf_i_take_position(s, le32s(b, HEADER_LEN + POSE_NORTH), le32s(b, HEADER_LEN + POSE_EAST), tick);
     }
     if (flags & PQLF_SERIAL_POSE_HEADING) {
         pqlf_i_take_heading(s, heading, tick);
     }
-    return -1;
+    return PQLF_REJECT_NONE;
 }
 
-static void count(pqlf_state *s, int reason)
+static void count(pqlf_state *s, pqlf_reject reason)
 {
-    if (reason >= 0) {
+    if (reason != PQLF_REJECT_NONE) {
         pqlf_i_reject(s, reason);
     }
 }
 
-/* BinaryDeframer._resync_on_complete_frame: 1 when a complete good frame after a cut header wins. */
-static int resync_on_complete(pqlf_state *s, stream *b)
+/* BinaryDeframer._resync_on_complete_frame: true when a complete good frame after a cut header wins. */
+static bool resync_on_complete(pqlf_state *s, stream *b)
 {
     uint32_t n = remaining(b);
     int64_t r = find_sync(b, 2, n);
     while (r > 0) {
         uint32_t at_r = (uint32_t)r;
-        if (n - at_r >= HEADER_LEN + CRC_LEN && at(b, at_r + 2) <= PQLF_SERIAL_MAX_PAYLOAD) {
-            uint32_t total = HEADER_LEN + at(b, at_r + 2) + CRC_LEN;
+        if (n - at_r >= HEADER_LEN + CRC_LEN && at(b, at_r + AT_LEN) <= PQLF_SERIAL_MAX_PAYLOAD) {
+            uint32_t total = HEADER_LEN + at(b, at_r + AT_LEN) + CRC_LEN;
             if (at_r + total <= n && crc_ok(b, at_r, total)) {
                 count(s, PQLF_REJECT_TRUNCATED);
                 b->pos += at_r;
-                return 1;
+                return true;
             }
         }
         r = find_sync(b, at_r + 1, n);
     }
-    return 0;
+    return false;
 }
 
-/* BinaryDeframer._step: consume one item; 0 when more bytes are needed. */
-static int deframe_step(pqlf_state *s, stream *b, int64_t tick)
+/* BinaryDeframer._step: consume one item; false when more bytes are needed. */
+static bool deframe_step(pqlf_state *s, stream *b, int64_t tick)
 {
-    int64_t start = find_sync(b, 0, remaining(b)), resync;
-    uint32_t n, length, total;
+    int64_t start = find_sync(b, 0, remaining(b));
+    int64_t resync;
+    uint32_t n;
+    uint32_t length;
+    uint32_t total;
     if (start < 0) {
-        uint32_t keep = remaining(b) > 0 && at(b, remaining(b) - 1) == PQLF_SERIAL_SYNC0;
+        uint32_t keep = remaining(b) > 0 && at(b, remaining(b) - 1) == PQLF_SERIAL_SYNC0 ? 1u : 0u;
         if (remaining(b) > keep) {
             count(s, PQLF_REJECT_GARBAGE);
             b->pos += remaining(b) - keep;
         }
-        return 0;
+        return false;
     }
     if (start > 0) {
         count(s, PQLF_REJECT_GARBAGE);
         b->pos += (uint32_t)start;
     }
     n = remaining(b);
-    if (n < 3) {
-        return 0;
+    if (n < AT_LEN + 1) {
+        return false;
     }
-    length = at(b, 2);
+    length = at(b, AT_LEN);
     if (length > PQLF_SERIAL_MAX_PAYLOAD) {
-        if (length == PQLF_SERIAL_SYNC0 && n < 4) {
-            return 0; /* maybe a new sync: wait for its second byte */
+        if (length == PQLF_SERIAL_SYNC0 && n < AT_LEN + 2) {
+            return false; /* maybe a new sync: wait for its second byte */
         }
-        count(s, length == PQLF_SERIAL_SYNC0 && at(b, 3) == PQLF_SERIAL_SYNC1 ? PQLF_REJECT_TRUNCATED : PQLF_REJECT_LENGTH);
-        b->pos += 2;
-        return 1;
+        count(s, length == PQLF_SERIAL_SYNC0 && at(b, AT_LEN + 1) == PQLF_SERIAL_SYNC1 ? PQLF_REJECT_TRUNCATED
+                                                                                          : PQLF_REJECT_LENGTH);
+        b->pos += 2; /* past the sync */
+        return true;
     }
     total = HEADER_LEN + length + CRC_LEN;
     if (n < total) {
@@ -180,17 +214,17 @@ static int deframe_step(pqlf_state *s, stream *b, int64_t tick)
     if (crc_ok(b, 0, total)) {
         count(s, take_serial_frame(s, b, length, tick));
         b->pos += total;
-        return 1;
+        return true;
     }
     resync = find_sync(b, 2, total + 1); /* a sync starting inside this frame */
     if (resync > 0) {
         count(s, PQLF_REJECT_TRUNCATED);
         b->pos += (uint32_t)resync;
-        return 1;
+        return true;
     }
     count(s, PQLF_REJECT_CHECKSUM);
     b->pos += at(b, total - 1) == PQLF_SERIAL_SYNC0 && n == total ? total - 1 : total;
-    return 1;
+    return true;
 }
 
 /* BinaryDeframer.feed: every item of held + input, then keep the rest; an empty feed flushes. */
@@ -198,7 +232,8 @@ static void feed(pqlf_state *s, const uint8_t *bytes_in, uint32_t n, int64_t tic
 {
     stream b;
     uint8_t rest[PQLF_SERIAL_MAX_FRAME];
-    uint32_t keep, i;
+    uint32_t keep;
+    uint32_t i;
     if (n == 0) {
         if (s->n_held) {
             count(s, PQLF_REJECT_TRUNCATED);
@@ -233,14 +268,15 @@ static void put16(uint8_t *p, uint32_t v)
 static uint32_t put_frame(uint8_t *out, uint8_t type, const uint8_t *payload, int64_t tick)
 {
     uint16_t crc = 0xFFFFu;
-    uint32_t i, len = PQLF_SERIAL_COMMAND_LEN; /* = PQLF_SERIAL_STATUS_LEN (the generator checks) */
+    uint32_t i;
+    uint32_t len = PQLF_SERIAL_COMMAND_LEN; /* = PQLF_SERIAL_STATUS_LEN (the generator checks) */
     out[0] = PQLF_SERIAL_SYNC0;
     out[1] = PQLF_SERIAL_SYNC1;
-    out[2] = (uint8_t)len;
-    out[3] = type;
-    out[4] = (uint8_t)(tick & 0xFF);
+    out[AT_LEN] = (uint8_t)len;
+    out[AT_TYPE] = type;
+    out[AT_SEQ] = (uint8_t)(tick & SEQ_MASK);
     memcpy(out + HEADER_LEN, payload, len);
-    for (i = 2; i < HEADER_LEN + len; ++i) {
+    for (i = AT_LEN; i < HEADER_LEN + len; ++i) {
         crc = crc16_update(crc, out[i]);
     }
     put16(out + HEADER_LEN + len, crc);
@@ -267,17 +303,18 @@ uint32_t pqlf_step_serial(pqlf_state *s, const uint8_t *bytes_in, uint32_t n, in
     if (cap < PQLF_SERIAL_OUT_BYTES / 2) {
         return 0;
     }
-    payload[0] = d->mode;
-    payload[1] = d->class_id;
-    put16(payload + 2, (uint32_t)d->steering_cdeg);
-    put16(payload + 4, (uint32_t)d->speed_mmps);
-    put_tick(payload + 6, now_tick);
+    payload[OUT_MODE] = d->mode;
+    payload[OUT_CLASS_OR_FAULTS] = d->class_id;
+    put16(payload + OUT_STEERING_OR_REJECTED, (uint32_t)d->steering_cdeg);
+    put16(payload + OUT_SPEED_OR_LONG_LOOPS, (uint32_t)d->speed_mmps);
+    put_tick(payload + OUT_TICK, now_tick);
     written = put_frame(out, PQLF_SERIAL_COMMAND, payload, now_tick);
     if (pqlf_i_status_due(s, now_tick) && cap >= PQLF_SERIAL_OUT_BYTES) {
-        payload[0] = d->mode;
-        payload[1] = pqlf_i_status_faults(s, d);
-        put16(payload + 2, pqlf_i_saturate16(s->rejected_total));
-        put16(payload + 4, pqlf_i_saturate16(s->long_loops));
+        payload[OUT_MODE] = d->mode;
+        payload[OUT_CLASS_OR_FAULTS] = pqlf_i_status_faults(s, d);
+        put16(payload + OUT_STEERING_OR_REJECTED, pqlf_i_saturate16(s->rejected_total));
+        put16(payload + OUT_SPEED_OR_LONG_LOOPS, pqlf_i_saturate16(s->long_loops));
+        /* the tick at OUT_TICK is the command's */
         written += put_frame(out + written, PQLF_SERIAL_STATUS, payload, now_tick);
     }
     return written;

@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /*
  * pqlf_infer.c — the integer kernel (C99, no heap, no float, no C library).
  * See pqlf_infer.h for the API and pqlf_model.h for the number formats.
