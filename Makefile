@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
-DEBS := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm valgrind
+DEBS := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm valgrind clang-format
 BUILD := build
 ARTIFACTS := $(BUILD)/artifacts
 PACKAGES := controller export hil training sim_stub pqlf
@@ -15,7 +15,7 @@ export OPENBLAS_NUM_THREADS := 1
 export OMP_NUM_THREADS := 1
 export MKL_NUM_THREADS := 1
 
-.PHONY: setup debs run test lint train clean help
+.PHONY: setup debs run test lint format train clean help
 
 help: ## this list: every target, what it does
 	@grep -E '^[a-z][a-z-]*:.*## ' $(MAKEFILE_LIST) | sed -E 's/^([a-z-]+):.*## (.*)/  make \1\t\2/' | expand -t 18
@@ -31,7 +31,7 @@ $(STAMP): pyproject.toml
 # only what builds or runs firmware needs them (make firmware, test, bench): installed as root with
 # apt-get, otherwise one line with the install command (make firmware and make test stop there, make bench
 # goes on and reports the figures it could not measure)
-debs: ## the Debian packages (cross gcc, QEMU, valgrind) when root; otherwise the command that installs them
+debs: ## the Debian packages (cross gcc, QEMU, valgrind, clang-format) when root; otherwise the command that installs them
 	@scripts/ensure-debs.sh $(DEBS)
 
 train: setup ## train the perceptron into build/artifacts/perceptron (SEED=N)
@@ -47,10 +47,23 @@ run: export ## the main job on the simulated default: train, export, a 3-trial H
 	  "reference (make firmware)$(if $(HAVE_ARM),,; Cortex-M4/M0 flash/RAM sizes (no arm-none-eabi-gcc))." \
 	  "Enable: $(if $(HAVE_ARM),,sudo apt-get install -y $(DEBS) && )make firmware"
 
-lint: setup ## ruff on everything, mypy --strict on every package
+# the hand-written C (export/c/src: what firmware copies; export/c/harness: what builds and measures it),
+# formatted by .clang-format; the generated C is not
+C_SOURCES := $(wildcard export/c/src/*.[ch] export/c/harness/*.[ch])
+CLANG_FORMAT ?= clang-format
+NEED_CLANG_FORMAT = @command -v $(CLANG_FORMAT) >/dev/null || { echo "pqlf: $(CLANG_FORMAT) not found:" \
+	  "sudo apt-get install -y clang-format (or make debs)" >&2; exit 1; }
+
+lint: setup ## ruff on everything, mypy --strict on every package, clang-format on the hand-written C
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 	$(PY) -m mypy $(PACKAGES)
+	$(NEED_CLANG_FORMAT)
+	$(CLANG_FORMAT) --dry-run --Werror $(C_SOURCES)
+
+format: ## clang-format the hand-written C of export/c/ in place (ruff format does the Python)
+	$(NEED_CLANG_FORMAT)
+	$(CLANG_FORMAT) -i $(C_SOURCES)
 
 test: setup debs-required lint ## lint + the whole test suite (what CI runs; the firmware tests need the Debian packages)
 	$(PY) -m pytest -q

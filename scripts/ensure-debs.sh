@@ -11,8 +11,13 @@ if command -v dpkg-query >/dev/null; then
     dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
   done
 else
-  # not Debian: the packages cannot be checked by name, so check the tools they bring
-  for tool in arm-none-eabi-gcc qemu-system-arm valgrind; do
+  # not Debian: the packages cannot be checked by name, so check the command each brings
+  for pkg in "$@"; do
+    case "$pkg" in
+      gcc-arm-none-eabi) tool=arm-none-eabi-gcc ;;
+      libnewlib-arm-none-eabi) continue ;;  # a C library, no command (arm-none-eabi-gcc finds it or fails)
+      *) tool=$pkg ;;  # qemu-system-arm, valgrind, clang-format: the command is the package's name
+    esac
     command -v "$tool" >/dev/null || missing+=("$tool")
   done
   if [ ${#missing[@]} -gt 0 ]; then

@@ -35,8 +35,7 @@ static uint16_t classify(const int32_t *values)
     }
 #elif PQLF_HAS_GOAL_INPUTS
     if (ranges_fit(values)) {
-        return pqlf_classify_goal((uint16_t)values[0], (uint16_t)values[1], (uint16_t)values[2], values[3],
-                                  values[4]);
+        return pqlf_classify_goal((uint16_t)values[0], (uint16_t)values[1], (uint16_t)values[2], values[3], values[4]);
     }
 #endif
     return pqlf_predict(values);

@@ -17,8 +17,8 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "pqlf_infer.h"
 #include "classify_dispatch.h"
+#include "pqlf_infer.h"
 
 static int parse_line(const char *line, int32_t *values)
 {

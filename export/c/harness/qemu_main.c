@@ -10,13 +10,12 @@
  */
 #include <stdint.h>
 
-#include "pqlf_infer.h"
 #include "classify_dispatch.h"
+#include "pqlf_infer.h"
 #include "pqlf_vectors.h"
 #include "semihost.h"
 
 static char line[16 * 32 + 64];
-
 
 int main(void)
 {

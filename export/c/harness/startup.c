@@ -24,12 +24,15 @@ __attribute__((section(".vectors"), used)) static const vector_t vectors[16] = {
     fault_handler,                 /* MemManage */
     fault_handler,                 /* BusFault */
     fault_handler,                 /* UsageFault */
-    0, 0, 0, 0,
-    fault_handler, /* SVCall */
-    fault_handler, /* DebugMonitor */
-    0,
-    fault_handler, /* PendSV */
-    fault_handler, /* SysTick */
+    0,                             /* reserved */
+    0,                             /* reserved */
+    0,                             /* reserved */
+    0,                             /* reserved */
+    fault_handler,                 /* SVCall */
+    fault_handler,                 /* DebugMonitor */
+    0,                             /* reserved */
+    fault_handler,                 /* PendSV */
+    fault_handler,                 /* SysTick */
 };
 
 static uint32_t semihost_call(uint32_t op, const void *arg)
@@ -40,10 +43,7 @@ static uint32_t semihost_call(uint32_t op, const void *arg)
     return r0;
 }
 
-void semihost_write0(const char *text)
-{
-    (void)semihost_call(SEMIHOST_SYS_WRITE0, text);
-}
+void semihost_write0(const char *text) { (void)semihost_call(SEMIHOST_SYS_WRITE0, text); }
 
 void semihost_exit(uint32_t reason)
 {

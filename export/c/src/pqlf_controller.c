@@ -23,8 +23,8 @@
 #define MODULUS 256 /* the alive counter's (and serial sequence number's) range */
 #define HALF (MODULUS / 2)
 #define COUNTER_MASK (MODULUS - 1)
-#define ALIVE_BYTE 6 /* controller/pqlf.dbc: every frame's AliveCounter ... */
-#define CRC_BYTE 7   /* ... and Checksum (over the id and bytes 0..6) */
+#define ALIVE_BYTE 6  /* controller/pqlf.dbc: every frame's AliveCounter ... */
+#define CRC_BYTE 7    /* ... and Checksum (over the id and bytes 0..6) */
 #define RATIO_BITS 16 /* atan_ratio: num/den in 16-bit fixed point ... */
 #define FRAC_BITS 8   /* ... of which the low 8 interpolate between table steps */
 #define FRAC_MASK ((1u << FRAC_BITS) - 1u)
@@ -77,7 +77,8 @@ static int32_t atan_ratio(uint64_t num, uint64_t den)
         return pqlf_atan_table[PQLF_ATAN_STEPS];
     }
     low = pqlf_atan_table[index];
-    return low + (int32_t)(((uint32_t)(pqlf_atan_table[index + 1] - low) * frac + (1u << (FRAC_BITS - 1))) >> FRAC_BITS);
+    return low +
+           (int32_t)(((uint32_t)(pqlf_atan_table[index + 1] - low) * frac + (1u << (FRAC_BITS - 1))) >> FRAC_BITS);
 }
 
 /* atan2_units. */
@@ -632,8 +633,8 @@ void pqlf_set_goal(pqlf_state *s, int32_t north_mm, int32_t east_mm)
     s->arrived = false;
 }
 
-uint8_t pqlf_step(pqlf_state *s, const pqlf_can_frame *frames_in, uint32_t n, int64_t now_tick,
-                  pqlf_can_frame out[2], pqlf_decision *decision)
+uint8_t pqlf_step(pqlf_state *s, const pqlf_can_frame *frames_in, uint32_t n, int64_t now_tick, pqlf_can_frame out[2],
+                  pqlf_decision *decision)
 {
     pqlf_decision local;
     pqlf_decision *d = decision ? decision : &local;

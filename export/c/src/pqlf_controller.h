@@ -44,17 +44,17 @@ extern "C" {
 #define PQLF_FRAME_ERROR 0x04u    /**< an error frame reported by the CAN controller */
 /**@}*/
 
-#define PQLF_CAN_MAX_DLC 8u       /**< bytes of a classic CAN frame's payload */
-#define PQLF_N_RANGES 3u          /**< sonars: left, front, right (in this order everywhere) */
-#define PQLF_N_SENSOR_FRAMES 3u   /**< CAN sensor frames with an alive counter: SONAR_RANGES, POSITION, HEADING */
-#define PQLF_N_SERIAL_STREAMS 2u  /**< serial sensor frames with a sequence number: SONAR, POSE */
+#define PQLF_CAN_MAX_DLC 8u      /**< bytes of a classic CAN frame's payload */
+#define PQLF_N_RANGES 3u         /**< sonars: left, front, right (in this order everywhere) */
+#define PQLF_N_SENSOR_FRAMES 3u  /**< CAN sensor frames with an alive counter: SONAR_RANGES, POSITION, HEADING */
+#define PQLF_N_SERIAL_STREAMS 2u /**< serial sensor frames with a sequence number: SONAR, POSE */
 
 /** One classic CAN frame, received or to send. */
 typedef struct {
-    uint32_t id;                     /**< the identifier (11 bits unless PQLF_FRAME_EXTENDED) */
-    uint8_t flags;                   /**< PQLF_FRAME_* bits; 0 for a plain data frame */
-    uint8_t dlc;                     /**< payload length in bytes; bytes beyond 8 are never read */
-    uint8_t data[PQLF_CAN_MAX_DLC];  /**< the payload */
+    uint32_t id;                    /**< the identifier (11 bits unless PQLF_FRAME_EXTENDED) */
+    uint8_t flags;                  /**< PQLF_FRAME_* bits; 0 for a plain data frame */
+    uint8_t dlc;                    /**< payload length in bytes; bytes beyond 8 are never read */
+    uint8_t data[PQLF_CAN_MAX_DLC]; /**< the payload */
 } pqlf_can_frame;
 
 /**
@@ -130,33 +130,33 @@ typedef struct {
  * fields are the step's; a caller reads the counters and writes long_loops only.
  */
 typedef struct {
-    pqlf_config config;                        /**< the tuning, copied by pqlf_init() */
-    pqlf_counter alive[PQLF_N_SENSOR_FRAMES];  /**< CAN alive counters: SONAR_RANGES, POSITION, HEADING */
-    int64_t rx_ticks;                          /**< steps so far: the clock that dates frames */
-    int64_t range_tick[PQLF_N_RANGES];         /**< the tick each range was received */
-    int64_t position_tick;                     /**< the tick the position fix was received */
-    int64_t good_tick;                         /**< the tick of the last plausible position fix */
-    int64_t heading_tick;                      /**< the tick the heading was received */
-    int32_t position_mm[2];                    /**< the last position fix: north, east in mm */
-    int32_t good_mm[2];                        /**< the last plausible position fix: north, east in mm */
-    int32_t heading;                           /**< the last heading, 1e-4 rad in (-pi, pi] */
-    int32_t previous_cdeg;                     /**< the steering sent last tick, cdeg */
-    uint32_t rejected[PQLF_REJECT_COUNT];      /**< rejections so far, by pqlf_reject */
-    uint32_t rejected_total;                   /**< rejections so far, all reasons */
-    uint32_t status_rejected;                  /**< rejected_total at the last status frame */
-    uint32_t long_loops;                       /**< long loops so far: set by the caller, reported in the status */
-    uint32_t status_long_loops;                /**< long_loops at the last status frame */
-    uint32_t stop_ticks;                       /**< ticks decided in STOP for a fault */
-    uint16_t range_cm[PQLF_N_RANGES];          /**< the last ranges, cm (0xFFFF: no measurement) */
-    bool range_ok[PQLF_N_RANGES];              /**< each last range was plausible */
-    bool position_known;                       /**< a fix within the wire's range was received */
-    bool position_ok;                          /**< the last fix was plausible (workspace and jump) */
-    bool has_good;                             /**< a plausible fix was ever received */
-    bool heading_ok;                           /**< a heading was received */
-    bool arrived;                              /**< the goal was reached (cleared by pqlf_set_goal) */
-    pqlf_counter seq[PQLF_N_SERIAL_STREAMS];   /**< serial sequence numbers: SONAR, POSE */
-    uint8_t held[PQLF_SERIAL_MAX_FRAME];       /**< serial: the start of a frame not complete yet */
-    uint8_t n_held;                            /**< serial: bytes in held */
+    pqlf_config config;                       /**< the tuning, copied by pqlf_init() */
+    pqlf_counter alive[PQLF_N_SENSOR_FRAMES]; /**< CAN alive counters: SONAR_RANGES, POSITION, HEADING */
+    int64_t rx_ticks;                         /**< steps so far: the clock that dates frames */
+    int64_t range_tick[PQLF_N_RANGES];        /**< the tick each range was received */
+    int64_t position_tick;                    /**< the tick the position fix was received */
+    int64_t good_tick;                        /**< the tick of the last plausible position fix */
+    int64_t heading_tick;                     /**< the tick the heading was received */
+    int32_t position_mm[2];                   /**< the last position fix: north, east in mm */
+    int32_t good_mm[2];                       /**< the last plausible position fix: north, east in mm */
+    int32_t heading;                          /**< the last heading, 1e-4 rad in (-pi, pi] */
+    int32_t previous_cdeg;                    /**< the steering sent last tick, cdeg */
+    uint32_t rejected[PQLF_REJECT_COUNT];     /**< rejections so far, by pqlf_reject */
+    uint32_t rejected_total;                  /**< rejections so far, all reasons */
+    uint32_t status_rejected;                 /**< rejected_total at the last status frame */
+    uint32_t long_loops;                      /**< long loops so far: set by the caller, reported in the status */
+    uint32_t status_long_loops;               /**< long_loops at the last status frame */
+    uint32_t stop_ticks;                      /**< ticks decided in STOP for a fault */
+    uint16_t range_cm[PQLF_N_RANGES];         /**< the last ranges, cm (0xFFFF: no measurement) */
+    bool range_ok[PQLF_N_RANGES];             /**< each last range was plausible */
+    bool position_known;                      /**< a fix within the wire's range was received */
+    bool position_ok;                         /**< the last fix was plausible (workspace and jump) */
+    bool has_good;                            /**< a plausible fix was ever received */
+    bool heading_ok;                          /**< a heading was received */
+    bool arrived;                             /**< the goal was reached (cleared by pqlf_set_goal) */
+    pqlf_counter seq[PQLF_N_SERIAL_STREAMS];  /**< serial sequence numbers: SONAR, POSE */
+    uint8_t held[PQLF_SERIAL_MAX_FRAME];      /**< serial: the start of a frame not complete yet */
+    uint8_t n_held;                           /**< serial: bytes in held */
 } pqlf_state;
 
 /** What one step decided, for the caller's trace (the frames out carry the same). */

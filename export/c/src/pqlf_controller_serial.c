@@ -17,7 +17,7 @@
 /* A frame: SYNC0 SYNC1 LEN TYPE SEQ, LEN bytes of payload, CRC-16 (little endian) over LEN..payload. */
 #define HEADER_LEN 5u
 #define CRC_LEN 2u
-#define AT_LEN 2u  /* offsets in the header */
+#define AT_LEN 2u /* offsets in the header */
 #define AT_TYPE 3u
 #define AT_SEQ 4u
 /* offsets in the payloads: SONAR <HHH left, front, right; POSE <Biih flags, north, east, heading;
@@ -203,7 +203,7 @@ static bool deframe_step(pqlf_state *s, stream *b, int64_t tick)
             return false; /* maybe a new sync: wait for its second byte */
         }
         count(s, length == PQLF_SERIAL_SYNC0 && at(b, AT_LEN + 1) == PQLF_SERIAL_SYNC1 ? PQLF_REJECT_TRUNCATED
-                                                                                          : PQLF_REJECT_LENGTH);
+                                                                                       : PQLF_REJECT_LENGTH);
         b->pos += 2; /* past the sync */
         return true;
     }

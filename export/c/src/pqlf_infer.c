@@ -127,10 +127,7 @@ uint8_t pqlf_classify_goal(uint16_t left_cm, uint16_t front_cm, uint16_t right_c
 #endif
 
 #if PQLF_HAS_CLASS_TABLE
-const char *pqlf_class_name(uint8_t class_id)
-{
-    return class_id < PQLF_N_CLASSES ? pqlf_class_names[class_id] : "?";
-}
+const char *pqlf_class_name(uint8_t class_id) { return class_id < PQLF_N_CLASSES ? pqlf_class_names[class_id] : "?"; }
 
 int16_t pqlf_class_steering_deg(uint8_t class_id)
 {
