@@ -5,8 +5,7 @@ builds from the exported sources in ARTIFACTS and checks them against the Python
 reference (``controller.fixed_point``): the host runner, the same runner under
 ``-fsanitize=undefined,address``, and the Cortex-M4 image under ``qemu-system-arm -M mps2-an386``.
 
-Sizes (per CPU, ``arm-none-eabi-gcc -mthumb -O2``; -O2 rather than -Os because the step must fit an
-instruction budget per tick: the whole controller is ~0.3 KiB larger, its blocked tick ~10 % cheaper):
+Sizes per CPU (the toolchain is ``export.arm``'s):
 - ``flash_bytes`` = text + rodata of ``pqlf_infer.o`` (kernel + model tables) + the libgcc
   helpers it pulls in (measured in a minimal linked image);
 - ``ram_bytes`` = data + bss of ``pqlf_infer.o`` + the worst-case stack of the deepest entry point,
@@ -18,19 +17,32 @@ from __future__ import annotations
 import argparse
 import itertools
 import random
-import re
 import shutil
 import subprocess
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
 from controller.cli_args import HelpFormatter
+from controller.codecs.can_codec import DBC_PATH
 from controller.errors import ExportError
 from controller.files import write_json_atomic, write_text_atomic
 from controller.fixed_point import FixedPointModel
+from export.arm import (
+    CPUS,
+    CallGraph,
+    arm_compile,
+    arm_link,
+    defined_symbols,
+    float_symbols,
+    helper_stack,
+    linked_helpers,
+    section_sizes,
+    toolchain_version,
+)
+from export.arm import QEMU_MACHINE as QEMU_MACHINE  # hil.firmware_pil reads it here
 from export.c_codegen import (
     KERNEL_HEADER,
     KERNEL_SOURCE,
@@ -39,12 +51,10 @@ from export.c_codegen import (
     static_source,
     vectors_header,
 )
+from export.controller_cost import compile_cantools_c, compile_example, controller_figures
 from export.domain_check import ALLOW_FLAG, check_host
-from export.host_c import compile_host
-from export.host_c import run as run
-from export.host_c import tool as tool
+from export.host_c import compile_host, run, tool
 
-CPUS: Final = ("cortex-m4", "cortex-m0")
 BOUNDARY_CM: Final = (0, 19, 20, 21, 99, 100, 400, 65535)
 """Ranges around the 20 cm edge, the trained range's end, and what a sonar can send but training never saw."""
 EDGE_RANDOM_VECTORS: Final = 2000
@@ -60,34 +70,7 @@ STATIC_SOURCES: Final = (
     "mps2.ld",
 )
 EXPORTED_SOURCES: Final = (MODEL_HEADER, KERNEL_HEADER, KERNEL_SOURCE)
-ARM_CFLAGS: Final = (
-    "-std=c99",
-    "-Wall",
-    "-Wextra",
-    "-Werror",
-    "-mthumb",
-    "-O2",
-    "-ffreestanding",
-    "-ffunction-sections",
-    "-fdata-sections",
-    "-fno-tree-loop-distribute-patterns",
-    "-fstack-usage",
-    "-fcallgraph-info=su",
-)
-ARM_LDFLAGS: Final = ("-nostdlib", "-Wl,--gc-sections", "-Wl,--build-id=none")
-QEMU_MACHINE: Final = "mps2-an386"
 QEMU_TIMEOUT_S: Final = 120.0
-FLOAT_SYMBOL: Final = re.compile(
-    r"^(__aeabi_[fd]\w*|__(add|sub|mul|div|neg|cmp|eq|ne|lt|le|gt|ge|un|extend|trunc)[sdt]f\d\w*"
-    r"|__(fix|fixuns|float|floatun)\w*[sdt]f\w*|__aeabi_[il]2[fd]|__aeabi_ui2[fd]|__aeabi_ul2[fd]|"
-    r"__aeabi_[fd]2\w+)$"
-)
-"""Soft-float helper names of libgcc (ARM EABI and generic): none may appear in the M0 image."""
-
-
-def toolchain_version() -> str:
-    """First line of ``arm-none-eabi-gcc --version``."""
-    return run([tool("arm-none-eabi-gcc"), "--version"]).splitlines()[0]
 
 
 def prepare_sources(artifacts: Path, src: Path) -> Path:
@@ -126,135 +109,6 @@ def run_host(runner: Path, vectors: Sequence[Sequence[int]], raw: bool = False) 
 
 
 # --- Cortex-M ---------------------------------------------------------------------------------------
-
-
-def arm_compile(src: Path, out: Path, cpu: str, name: str, extra: Sequence[str] = ()) -> Path:
-    obj = out / f"{Path(name).stem}.o"
-    run(
-        [
-            tool("arm-none-eabi-gcc"),
-            *ARM_CFLAGS,
-            f"-mcpu={cpu}",
-            *extra,
-            "-c",
-            str(src / name),
-            "-o",
-            str(obj),
-        ]
-    )
-    return obj
-
-
-def arm_link(src: Path, objects: Sequence[Path], elf: Path, cpu: str) -> Path:
-    command = [tool("arm-none-eabi-gcc"), "-mthumb", f"-mcpu={cpu}", *ARM_LDFLAGS, "-T", str(src / "mps2.ld")]
-    run([*command, "-o", str(elf), *map(str, objects), "-lgcc"])
-    return elf
-
-
-def section_sizes(binary: Path) -> dict[str, int]:
-    """text / rodata / data / bss bytes of an object or image (``arm-none-eabi-size -A``)."""
-    sizes = {"text": 0, "rodata": 0, "data": 0, "bss": 0}
-    for line in run([tool("arm-none-eabi-size"), "-A", str(binary)]).splitlines():
-        parts = line.split()
-        if len(parts) < 2 or not parts[1].isdigit():
-            continue
-        name = parts[0]
-        for kind in sizes:
-            if name == f".{kind}" or name.startswith(f".{kind}."):
-                sizes[kind] += int(parts[1])
-        if name.startswith(".ARM.exidx"):
-            sizes["rodata"] += int(parts[1])
-    return sizes
-
-
-def defined_symbols(binary: Path) -> dict[str, tuple[int, int]]:
-    """Symbols with a size defined in a binary: name → (address, size)."""
-    result: dict[str, tuple[int, int]] = {}
-    for line in run([tool("arm-none-eabi-nm"), "-S", "--defined-only", str(binary)]).splitlines():
-        parts = line.split()
-        if len(parts) == 4:
-            result[parts[3]] = (int(parts[0], 16), int(parts[1], 16))
-    return result
-
-
-def linked_helpers(elf: Path, ours: set[str]) -> dict[str, int]:
-    """Library functions in a linked image (not defined by our objects): first alias name → size."""
-    by_address: dict[int, tuple[str, int]] = {}
-    for name, (address, size) in sorted(defined_symbols(elf).items()):
-        if name in ours or size == 0 or "$" in name:
-            continue
-        if address not in by_address or name.startswith("__aeabi"):
-            by_address[address] = (name, size)
-    return dict(sorted(by_address.values()))
-
-
-def float_symbols(binary: Path) -> list[str]:
-    """Soft-float helpers referenced or defined in ``binary`` (``arm-none-eabi-nm``)."""
-    names = [line.split()[-1] for line in run([tool("arm-none-eabi-nm"), str(binary)]).splitlines() if line.strip()]
-    return sorted(name for name in names if FLOAT_SYMBOL.match(name))
-
-
-@dataclass
-class CallGraph:
-    """Static frame sizes and call edges from ``-fcallgraph-info=su``."""
-
-    frames: dict[str, int] = field(default_factory=dict)
-    dynamic: set[str] = field(default_factory=set)
-    edges: dict[str, set[str]] = field(default_factory=dict)
-
-    def read(self, ci_file: Path) -> None:
-        text = ci_file.read_text(encoding="utf-8")
-        for title, label in re.findall(r'node: \{ title: "([^"]+)" label: "([^"]*)"', text):
-            match = re.search(r"(\d+) bytes \(([a-z, ]+)\)", label)
-            if match:
-                self.frames[title] = int(match.group(1))
-                if "dynamic" in match.group(2) and "bounded" not in match.group(2):
-                    self.dynamic.add(title)
-        for source, target in re.findall(r'edge: \{ sourcename: "([^"]+)" targetname: "([^"]+)"', text):
-            self.edges.setdefault(source, set()).add(target)
-
-    def worst(self, root: str, external: dict[str, int], seen: tuple[str, ...] = ()) -> int:
-        """Deepest stack below and including ``root``; raises :class:`ExportError` on recursion."""
-        if root in seen:
-            raise ExportError(f"recursion through {root}: stack not bounded")
-        if root in self.dynamic:
-            raise ExportError(f"{root} has an unbounded dynamic stack")
-        if root in self.frames:
-            frame = self.frames[root]
-        elif root in external:
-            frame = external[root]
-        else:
-            raise ExportError(f"no stack figure for {root}")
-        callees = self.edges.get(root, set())
-        return frame + max((self.worst(c, external, (*seen, root)) for c in sorted(callees)), default=0)
-
-
-def helper_stack(elf: Path, names: Sequence[str]) -> dict[str, int]:
-    """Upper bound of each libgcc helper's stack: every push and ``sub sp, #n`` in its code."""
-    listing = run([tool("arm-none-eabi-objdump"), "-d", "--no-show-raw-insn", str(elf)])
-    result = {}
-    for name in names:
-        body = re.search(rf"<{re.escape(name)}>:\n(.*?)(?:\n\n|\n[0-9a-f]+ <|\Z)", listing, re.S)
-        if body is None:
-            raise ExportError(f"helper {name} not found in {elf.name}")
-        total = 0
-        for line in body.group(1).splitlines():
-            push = re.search(r"\bpush(?:\.w)?\s+\{([^}]*)\}", line)
-            if push:
-                regs = [r.strip() for r in push.group(1).split(",")]
-                total += 4 * sum(register_count(r) for r in regs)
-            sub = re.search(r"\bsub(?:\.w)?\s+sp,\s*(?:sp,\s*)?#(\d+)", line)
-            if sub:
-                total += int(sub.group(1))
-        result[name] = total
-    return result
-
-
-def register_count(spec: str) -> int:
-    if "-" in spec:
-        first, last = (int(r.strip().lstrip("r")) for r in spec.split("-"))
-        return last - first + 1
-    return 1
 
 
 ENTRY_POINTS: Final = ("pqlf_classify_cm", "pqlf_classify_goal", "pqlf_predict", "pqlf_infer")
@@ -435,14 +289,11 @@ def build_all(
 def whole_controller(artifacts: Path, work: Path) -> dict[str, Any]:
     """The whole controller's sizes and instructions per step, the README's example built for M0 and M4,
     and cantools' C of the DBC built with the strict host flags (``export.controller_cost``)."""
-    from controller.codecs.can_codec import DBC_PATH
-    from export import controller_cost  # it builds on this module's ARM helpers
-
-    figures = controller_cost.controller_figures(artifacts, work)
+    figures = controller_figures(artifacts, work)
     if "skipped" in figures:
         return figures
-    figures["example_objects"] = controller_cost.compile_example(work / "src", work)
-    figures["cantools_c"] = str(controller_cost.compile_cantools_c(DBC_PATH, work / "cantools").relative_to(work))
+    figures["example_objects"] = compile_example(work / "src", work)
+    figures["cantools_c"] = str(compile_cantools_c(DBC_PATH, work / "cantools").relative_to(work))
     return figures
 
 

@@ -31,7 +31,8 @@ from controller.files import write_text_atomic
 from controller.firmware import Frame, runs_in_step
 from controller.fixed_point import FixedPointModel
 from controller.messages import HeadingReading, Mode, PositionFix
-from export.build import (
+from export.arm import (
+    CPUS,
     QEMU_MACHINE,
     CallGraph,
     arm_compile,
@@ -46,9 +47,8 @@ from export.c_codegen import c_array, static_source
 from export.controller_codegen import EXAMPLE, KERNEL_UNIT, copy_kernel, write_controller_sources
 from export.host_c import compile_host, run, tool
 
-CPUS: Final = ("cortex-m4", "cortex-m0")
 BUDGETS: Final = {"cortex-m4": {"flash_bytes": 8192, "ram_bytes": 1024}, "cortex-m0": {"flash_bytes": 12288}}
-"""Issue 11's targets for the whole controller image."""
+"""The size targets of the whole controller image, per CPU."""
 BLOCKED_TICK_BUDGET: Final = 4000
 COST_QEMU_ICOUNT: Final = "shift=5"
 """32 ns per instruction: finer than SysTick's 40 ns at the machine's 25 MHz, so a count resolves one instruction."""
@@ -270,7 +270,7 @@ def compile_cantools_c(dbc: Path, work: Path) -> Path:
 
 
 def targets(figures: dict[str, Any]) -> dict[str, Any]:
-    """Issue 11's size and cost targets, each with its figure and whether it is met."""
+    """The size and cost targets, each with its figure and whether it is met."""
     out: dict[str, Any] = {}
     for cpu, budget in BUDGETS.items():
         for key, limit in budget.items():

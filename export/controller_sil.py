@@ -17,7 +17,7 @@ from typing import Final
 from controller.errors import ExportError
 from controller.files import write_text_atomic
 from controller.firmware import DEFAULT_LIBRARY
-from export.build import arm_compile, arm_link
+from export.arm import arm_compile, arm_link
 from export.c_codegen import static_source
 from export.controller_codegen import EXAMPLE, PIL_MAIN, copy_kernel, write_controller_sources
 from export.host_c import compile_host

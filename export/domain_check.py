@@ -29,6 +29,7 @@ from controller.fixed_point import ACT_MAX, FixedPointModel
 from controller.mlp import DenseReluNetwork
 from controller.policies import RANGE_INPUTS
 from controller.steering import STEERING_TABLE, classify_many
+from export.host_c import run
 
 IntArray = NDArray[np.int64]
 MAX_LISTED: Final = 10
@@ -138,8 +139,6 @@ def check_export(
 
 def run_host_domain(runner: Path, model: FixedPointModel) -> IntArray:
     """The host runner's ids over the whole clamp box (``host_runner --domain lo0 hi0 ...``)."""
-    from export.build import run
-
     box = [str(v) for pair in zip(model.input_low, model.input_high, strict=True) for v in pair]
     out = run([str(runner), "--domain", *box], timeout=600.0)
     return np.array(out.split(), dtype=np.int64)

@@ -1,26 +1,17 @@
 """Float :class:`DenseReluNetwork` → ONNX (opset 17): float32 in, the firmware's input conversion inside.
 
-Graph: ``inputs`` (**float32**, [N, n_inputs], the float model's units: cm, rad, m) → Cast to
-double → Mul(per_unit) → Max/Min to the integer clamp box → integer conversion → Sub/Div to
-[-1, 1] → Cast to float32 → (MatMul → Add → Relu)* → MatMul → Add → ``outputs`` (float32,
-[N, n_outputs]). The graph sees what the firmware sees (see :func:`firmware_inputs`):
+Graph: ``inputs`` (float32, [N, n_inputs], the float model's units: cm, rad, m) → Cast to double →
+Mul(per_unit) → Max/Min to the integer clamp box → integer conversion → Sub/Div to [-1, 1] → Cast to
+float32 → (MatMul → Add → Relu)* → MatMul → Add → ``outputs`` (float32, [N, n_outputs]).
 
-- an input the firmware receives as an integer (per unit 1: the sonar ranges, or any input
-  without a unit in ``controller.units``) is **floored**, as the sensor reports whole cm; a reading
-  in [19.5, 20) cm is 19 cm, blocked, as the table says;
-- an input the controller converts (the goal's bearing → mrad, distance → cm) is rounded **half
-  away from zero**, as ``controller.units.to_integer`` and C99 ``lround`` (ONNX ``Round`` is
-  half-to-even, so the graph builds it from Abs, Floor and Sign: ``|x| - floor(|x|)`` is exact).
-
-The conversion runs in double: a float32 value times 1000 or 100 is exact in double, so the integer
-equals ``to_integer(float(np.float32(value)), ...)`` exactly. The one place it can differ from the
-``fixed`` policy, which converts the double it is given: a value the caller rounds to float32 first
-may cross a .5 step — within one float32 ulp of it (about 1.2e-4 mrad at π rad, 1.9e-4 cm at 30 m).
-
-Dense layers are MatMul + Add in float32 (weights stored ``[in][out]``, the transpose of
-``model.json``): what ONNX consumers expect, and what ``onnxruntime.quantization.quantize_dynamic``
-quantises (it handles MatMul, not Gemm). The serialisation is deterministic (no timestamps; fixed
-producer).
+The integer conversion is the firmware's (:func:`firmware_inputs`): an input the firmware receives as
+an integer (the sonar ranges) is floored, as the sensor reports whole cm; one the controller converts
+(the goal's bearing → mrad, distance → cm) is rounded half away from zero, as C99 ``lround`` (built
+from Abs, Floor and Sign: ONNX ``Round`` is half-to-even). In double, so a float32 input converts
+exactly; only a value the caller rounded to float32 first may land across a .5 step (within one
+float32 ulp) from the ``fixed`` policy, which converts the double. Dense layers are MatMul + Add
+(weights ``[in][out]``), what ``onnxruntime.quantization.quantize_dynamic`` handles; the
+serialisation is deterministic.
 """
 
 from __future__ import annotations

@@ -21,15 +21,8 @@ from controller.files import write_bytes_atomic, write_json_atomic, write_text_a
 from controller.fixed_point import FIXED_POINT_FILENAME, FixedPointModel
 from controller.mlp import MODEL_FILENAME, DenseReluNetwork, layer_sizes
 from controller.units import round_half_away
-from export.build import (
-    ARM_CFLAGS,
-    CPUS,
-    boundary_vectors,
-    build_cortex,
-    clamp_edge_vectors,
-    prepare_sources,
-    toolchain_version,
-)
+from export.arm import ARM_CFLAGS, CPUS, toolchain_version
+from export.build import boundary_vectors, build_cortex, clamp_edge_vectors, prepare_sources
 from export.c_codegen import KERNEL_HEADER, KERNEL_SOURCE, MODEL_HEADER, model_header, static_source
 from export.controller_cost import controller_figures
 from export.dataset_file import DATASET_FILENAME, LabelledSplit, read_dataset_csv

@@ -1,32 +1,17 @@
 """Float :class:`DenseReluNetwork` → integer :class:`FixedPointModel` (format: ``controller.fixed_point``).
 
-Choices, and why:
-
-- **int16 weights** (not int8): the perceptron's first layer sees raw centimetres, so folding the
-  [-1, 1] scaling into it gives weights spanning several orders of magnitude; 8 bits lose
-  too much of them (argmax flips near the 20 cm edge). int16 costs 2 bytes per weight — 352 B
-  of flash for 3→16→8 — and the Cortex-M multiplies 16×16→32 natively (no soft helpers).
-- **One scale per output unit** (per channel, as CMSIS-NN; symmetric, zero point 0): each hidden
-  unit's weights get the finest scale its own row allows, and its own activation scale (its
-  calibrated maximum); one multiplier and shift per unit join the two. One scale per layer let
-  the largest unit set everyone's resolution: the PQLF network's prior units (weights ~1 per cm)
-  left the learned units (weights ~0.01) a few weight steps, and the fixed-point network agreed
-  with its float network on only ~98 % of states. The output layer shares one scale, so its
-  raw integers compare (argmax) as the float Q-values do.
-- **Calibration**: each hidden unit's float activation maximum over the calibration set
-  (the training split; for the Q-network, which has no dataset, ``python -m export`` passes a
-  seeded uniform sample of its input box) maps to :data:`ACT_CALIBRATED` = 2**14, leaving 2x
-  headroom before saturation at 32767; a unit never active there takes its layer's largest scale.
-  Without a calibration set the interval bound over the clamp box is used.
-- **Integer input units** (``controller.units``): the goal's bearing and distance reach the kernel
-  as mrad and cm. :func:`in_integer_units` rescales the trained range (``x = n / k`` turns
-  ``(x − c)/h`` into ``(n − k·c)/(k·h)``), so :func:`folded_layers` folds the unit and the [-1, 1]
-  scaling into layer 0 together; the inputs are renamed with their unit.
-- **No overflow by construction**: the weight scale of a unit is the smallest one for which
-  the worst-case accumulator over *every* input in the clamp box stays below 2**31, each hidden
-  input at the largest activation it can reach (:meth:`FixedLayer.activation_max`, exact in
-  integers; half of ``ACT_MAX`` when calibration is tight, so the output layer's weights get a
-  bit more than with the saturation limit); the result is checked exactly in integers.
+- **int16 weights**: the first layer sees raw centimetres, so its folded weights span orders of
+  magnitude that 8 bits cannot hold; the Cortex-M multiplies 16×16→32 natively.
+- **One scale per output unit** (per channel, as CMSIS-NN; symmetric, zero point 0), one multiplier
+  and shift per hidden unit; the output layer shares one scale, so its integers compare as the floats.
+- **Calibration**: each hidden unit's float maximum over the calibration set maps to
+  :data:`ACT_CALIBRATED` = 2**14 (2x headroom below 32767); without a set, the interval bound over
+  the clamp box. A unit never active there takes its layer's largest scale.
+- **Integer input units** (``controller.units``): :func:`in_integer_units` rescales the trained range
+  and :func:`folded_layers` folds it and the [-1, 1] scaling into layer 0.
+- **No overflow by construction**: each unit's weight scale is the smallest for which the worst-case
+  accumulator over every input of the clamp box stays below 2**31 (each hidden input at the largest
+  activation it can reach, :meth:`FixedLayer.activation_max`); checked exactly in integers.
 """
 
 from __future__ import annotations

@@ -91,7 +91,8 @@ def test_generation_is_deterministic(default_export):
 
 
 def test_tiny_model_compiles_and_matches_the_reference(tmp_path):
-    from export.build import build_host_runner, run_host, static_source
+    from export.build import build_host_runner, run_host
+    from export.c_codegen import static_source
 
     for name in ("pqlf_infer.h", "pqlf_infer.c", "host_runner.c", "classify_dispatch.h"):
         (tmp_path / name).write_text(static_source(name))

@@ -12,10 +12,11 @@ from controller.domain import domain_points
 from controller.errors import ExportError
 from controller.mlp import DenseLayer, DenseReluNetwork
 from controller.steering import classify_many
-from export.build import build_host_runner, run
+from export.build import build_host_runner
 from export.cli import main
 from export.dataset_file import DATASET_FILENAME
 from export.domain_check import ALLOW_FLAG, check_host, fixed_outputs, fixed_predict
+from export.host_c import run
 from export.pipeline import export_model
 
 

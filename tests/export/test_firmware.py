@@ -7,7 +7,7 @@ import subprocess
 import pytest
 
 from controller.messages import Mode
-from export.build import CPUS, FLOAT_SYMBOL, arm_compile, arm_link, float_symbols
+from export.arm import CPUS, FLOAT_SYMBOL, arm_compile, arm_link, float_symbols
 
 FLASH_BUDGET = 4096
 RAM_BUDGET = 512

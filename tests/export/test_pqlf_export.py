@@ -22,16 +22,9 @@ from controller.fixed_point import GOAL_INPUTS, FixedPointModel
 from controller.mlp import DenseReluNetwork
 from controller.policies import PolicyInput, make_policy
 from controller.units import round_half_away
-from export.build import (
-    build_all,
-    check_vectors,
-    run,
-    run_host,
-    run_qemu,
-    tool,
-    vectors_text,
-)
+from export.build import build_all, check_vectors, run_host, run_qemu, vectors_text
 from export.c_codegen import model_header
+from export.host_c import run, tool
 from export.onnx_export import firmware_inputs, run_onnx
 from export.pipeline import ExportResult, export_model
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from export.build import arm_compile, float_symbols, section_sizes
+from export.arm import arm_compile, float_symbols, section_sizes
 from export.controller_codegen import write_controller_sources
 
 pytestmark = pytest.mark.skipif(

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from controller.errors import ExportError
-from export.build import arm_compile
+from export.arm import arm_compile
 from export.c_codegen import static_names
 from export.controller_codegen import KERNEL_UNIT, copy_kernel, write_controller_sources
 from export.host_c import run, tool
