@@ -108,7 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--firmware",
         choices=FIRMWARE_CHOICES,
         default="python",
-        help="the step: python (this model) or host (the C step, export/c/pqlf_controller.c, run through "
+        help="the step: python (this model) or host (the C step, export/c/src/pqlf_controller.c, run through "
         "ctypes; CAN or binary serial links, table or fixed policy; build it with `make sil-lib`) (default python)",
     )
     add(

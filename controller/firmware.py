@@ -1,4 +1,4 @@
-"""The C controller step (``export/c/pqlf_controller.c``) driven through ctypes: software in the loop.
+"""The C controller step (``export/c/src/pqlf_controller.c``) driven through ctypes: software in the loop.
 
 :class:`FirmwareStep` is one ``pqlf_state`` in a shared library built by ``python -m
 export.controller_sil`` (``make sil-lib``): CAN frames (or serial bytes) in, frames out, the

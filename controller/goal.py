@@ -15,7 +15,7 @@ from north (DESIGN.md). For the robot at (x1, y1) and the goal at (x2, y2):
   (Mode.ARRIVED). Arrival latches until the goal is set again, so position
   noise at the edge of the radius cannot make the robot creep on.
 
-**Integer arithmetic** (the firmware's, so the C step ``export/c/pqlf_controller.c`` gives the
+**Integer arithmetic** (the firmware's, so the C step ``export/c/src/pqlf_controller.c`` gives the
 same bytes): positions in whole mm (the wire's unit; :func:`position_mm`), angles in 1e-4 rad
 with π = 31416 units (so the circle is exactly 62832 units and wrapping is exact), E =
 ``isqrt`` of the squared mm (floored, so ``E < r`` is exact), atan2 by octant reduction and a
@@ -101,7 +101,7 @@ def wrap_pi(angle_rad: float) -> float:
     return wrapped
 
 
-# --- integer geometry: the firmware's arithmetic, held equal to export/c/pqlf_controller.c -------------
+# --- integer geometry: the firmware's arithmetic, held equal to export/c/src/pqlf_controller.c -------------
 
 MM_PER_M: Final = 1000
 """Positions in whole mm, as the CAN and serial frames carry them."""
