@@ -9,7 +9,7 @@ class 7), rate-limited by :func:`limit_step`. Steering commands are *relative* t
 latches until the goal is set again (:class:`GoalSeeker`).
 
 Positions, angles and steering are integers (mm, 1e-4 rad, centidegrees; "integer geometry" below), so
-the C step ``export/c/pqlf_controller.c`` gives the same bytes; the float functions (``goal_bearing_rad``,
+the C step ``export/c/src/pqlf_controller.c`` gives the same bytes; the float functions (``goal_bearing_rad``,
 ``wrap_deg``) serve the float baselines only. :func:`arbitrate`: the table decides *whether* a sonar is
 blocked, the policy *which* manoeuvre. :func:`wrap_pi` is the controller's one wrap-to-π, (−π, π].
 """
@@ -78,7 +78,7 @@ def wrap_pi(angle_rad: float) -> float:
     return wrapped
 
 
-# --- integer geometry: the firmware's arithmetic, held equal to export/c/pqlf_controller.c -------------
+# --- integer geometry: the firmware's arithmetic, held equal to export/c/src/pqlf_controller.c -------------
 #
 # Positions in whole mm (the wire's unit; position_mm), angles in 1e-4 rad with π = 31416 units (so the
 # circle is exactly 62832 units and wrapping is exact), E = isqrt of the squared mm (floored, so E < r is

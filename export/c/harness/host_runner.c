@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /*
  * host_runner.c - host test-vector runner for the pqlf kernel.
  *
@@ -16,8 +17,8 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "pqlf_infer.h"
 #include "classify_dispatch.h"
+#include "pqlf_infer.h"
 
 static int parse_line(const char *line, int32_t *values)
 {

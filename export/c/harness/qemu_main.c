@@ -1,3 +1,4 @@
+/* SPDX-License-Identifier: MIT */
 /*
  * qemu_main.c - bare-metal test image: runs the kernel on the compiled-in vectors of
  * pqlf_vectors.h and reports over semihosting:
@@ -9,13 +10,12 @@
  */
 #include <stdint.h>
 
-#include "pqlf_infer.h"
 #include "classify_dispatch.h"
+#include "pqlf_infer.h"
 #include "pqlf_vectors.h"
 #include "semihost.h"
 
 static char line[16 * 32 + 64];
-
 
 int main(void)
 {
