@@ -96,6 +96,7 @@ class Config(ctypes.Structure):
         ("stale_ticks", _I32),
         ("min_range_cm", _I32),
         ("max_range_cm", _I32),
+        ("sonar_floor_cm", _I32),
         ("workspace_mm", _I32 * 4),
         ("jump_step_mm", _I32),
         ("jump_margin_mm", _I32),
@@ -172,16 +173,8 @@ class Decision(ctypes.Structure):
 
 
 def integer_config(config: ControllerConfig, use_kernel: bool = False) -> Config:
-    """``config`` in the step's integer units, converted as the Python model converts it.
-
-    Raises ``ValueError`` for a sonar floor other than 0: the C step does not apply one yet, and would
-    otherwise run beside the Python model with another rule.
-    """
-    if config.sonar_floor_cm:
-        raise ValueError(
-            f"the C step has no sonar floor yet (sonar_floor_cm={config.sonar_floor_cm}): "
-            "run the Python step, or a floor of 0"
-        )
+    """``config`` in the step's integer units, converted as the Python model converts it (a sonar floor of
+    None, the link's, is 0 here: resolve it first with :meth:`ControllerConfig.for_link`)."""
     execution = config.execution()
     limits = config.sensor_limits()
     step = execution.step_cdeg
@@ -192,6 +185,7 @@ def integer_config(config: ControllerConfig, use_kernel: bool = False) -> Config
     out.arrival_mm = goal.to_units(config.arrival_radius_m, goal.MM_PER_M)
     out.threshold_cm = threshold_cm(config.threshold_cm)
     out.stale_ticks, out.min_range_cm, out.max_range_cm = config.stale_ticks, config.min_range_cm, config.max_range_cm
+    out.sonar_floor_cm = limits.sonar_floor_cm
     out.workspace_mm[:] = (n0, n1, e0, e1)
     out.jump_step_mm = goal.to_units(limits.max_speed_mps * limits.period_s, goal.MM_PER_M)
     out.jump_margin_mm = goal.to_units(limits.position_jump_margin_m, goal.MM_PER_M)

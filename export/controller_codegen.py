@@ -93,6 +93,7 @@ def _defaults() -> list[str]:
     return [
         _define("PQLF_DEFAULT_STALE_TICKS", config.stale_ticks),
         _define("PQLF_DEFAULT_MAX_RANGE_CM", config.max_range_cm),
+        _define("PQLF_DEFAULT_SONAR_FLOOR_CM", limits.sonar_floor_cm, "a range at or below this is 0 cm; 0: ideal"),
         _define("PQLF_DEFAULT_ARRIVAL_MM", goal.to_units(config.arrival_radius_m, goal.MM_PER_M)),
         _define("PQLF_DEFAULT_FORWARD_MMPS", forward),
         _define("PQLF_DEFAULT_AVOID_MMPS", avoid),

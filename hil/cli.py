@@ -96,8 +96,6 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
         raise ValueError("--firmware host runs the C step in lockstep over --link can or serial")
     if args.firmware == "qemu-m4" and (args.link != "serial" or args.policy not in ("table", "fixed")):
         raise ValueError("--firmware qemu-m4 runs the table or the fixed policy over --link serial")
-    if args.firmware != "python" and args.sonar != IDEAL_SONAR:
-        raise ValueError("--sonar with a floor runs the Python step: the C step has no sonar floor yet")
     if args.record is not None:
         check_record_path(args.record)
         if args.link != "can":

@@ -47,7 +47,7 @@ def frames_difference(a: Sequence[tuple[int, bytes]], b: Sequence[tuple[int, byt
 
 
 def random_config(rng: random.Random) -> ControllerConfig:
-    """A configuration around the shipped one: goal, room, staleness, flags and speeds varied."""
+    """A configuration around the shipped one: goal, room, staleness, flags, speeds and the sonar floor varied."""
     north, east = rng.uniform(2.0, 30.0), rng.uniform(2.0, 30.0)
     return ControllerConfig(
         goal_ne=(rng.uniform(0.0, north), rng.uniform(0.0, east)),
@@ -66,6 +66,7 @@ def random_config(rng: random.Random) -> ControllerConfig:
         require_heading=rng.random() < 0.85,
         status_every_ticks=rng.choice((1, 1, 1, 0, 3)),
         min_range_cm=rng.choice((0, 0, 5)),
+        sonar_floor_cm=rng.choice((0, 0, 0, 15, 20, 30)),
     )
 
 

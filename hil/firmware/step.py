@@ -48,6 +48,7 @@ def make_controller(
 
     Raises ``ValueError`` for what the choice cannot run, :class:`LinkError` when it cannot be built or started.
     """
+    config = config.for_link(link)  # the sonar floor decided once, for the step on any target
     if firmware == "python":
         return Controller(link, policy, config, trace)
     folder = Path(DEFAULT_MODEL_DIR if model_dir is None else model_dir)

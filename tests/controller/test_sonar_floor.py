@@ -245,12 +245,11 @@ def test_python_m_controller_with_a_floor_avoids_a_reading_at_it(tmp_path):
     assert modes["20"] == ["GOAL", "GOAL", "AVOID", "GOAL", "GOAL", "STOP"]
 
 
-# --- the C step ------------------------------------------------------------------------------------
+# --- the C step's configuration ----------------------------------------------------------------------
 
 
-def test_the_c_step_config_refuses_a_floor_it_does_not_apply():
+def test_the_c_step_config_carries_the_floor():
     from controller.firmware import integer_config
 
-    assert integer_config(ControllerConfig(goal_ne=GOAL_AHEAD, sonar_floor_cm=0)).threshold_cm == 20
-    with pytest.raises(ValueError, match="no sonar floor"):
-        integer_config(ControllerConfig(goal_ne=GOAL_AHEAD, sonar_floor_cm=20))
+    assert integer_config(ControllerConfig(goal_ne=GOAL_AHEAD)).sonar_floor_cm == 0
+    assert integer_config(ControllerConfig(goal_ne=GOAL_AHEAD, sonar_floor_cm=30)).sonar_floor_cm == 30

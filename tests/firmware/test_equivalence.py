@@ -74,6 +74,24 @@ def test_the_oracle_notices_a_different_controller(library: Path) -> None:
     assert differing > 0
 
 
+@pytest.mark.parametrize(("model_floor", "step_floor"), [(30, 0), (20, 21), (0, 20)])
+def test_the_oracle_notices_a_different_sonar_floor(library: Path, model_floor: int, step_floor: int) -> None:
+    """A floor off by one cm between the model and the step shows in the frames: the floor is compared too."""
+    rng = random.Random(4)
+    config = replace(random_config(rng), sonar_floor_cm=model_floor, require_position=True, require_heading=True)
+    model, firmware = PythonStep(config), FirmwareStep(library, replace(config, sonar_floor_cm=step_floor))
+    differing = sum(
+        frames_difference(model.step(f, k), firmware.step(f, k)) for k, f in enumerate(traffic(rng, config, 2000))
+    )
+    assert differing > 0
+
+
+def test_the_random_configurations_vary_the_sonar_floor() -> None:
+    rng = random.Random(0)
+    floors = {random_config(rng).sonar_floor_cm for _ in range(60)}
+    assert {0, 15, 20, 30} <= floors
+
+
 # --- hypothesis: any frames, any order, any length --------------------------------------------
 
 
@@ -83,7 +101,7 @@ def _sensor_frame() -> st.SearchStrategy[Frame]:
         lambda left, front, right, a: crafted(
             "SONAR_RANGES", {"Left": left, "Front": front, "Right": right, "AliveCounter": a}
         ),
-        *[st.sampled_from((0, 5, 19, 20, 21, 300, 765, 766, 0xFFFF)) | st.integers(0, 0xFFFF)] * 3,
+        *[st.sampled_from((0, 5, 19, 20, 21, 29, 30, 31, 300, 765, 766, 0xFFFF)) | st.integers(0, 0xFFFF)] * 3,
         alive,
     )
     position = st.builds(
@@ -112,6 +130,8 @@ _CONFIGS = st.sampled_from(
         ControllerConfig(goal_ne=(5.0, 5.0), workspace_ne_m=(-1.0, 11.0, -1.0, 11.0), arrival_radius_m=2.0),
         ControllerConfig(goal_ne=(-3.0, 8000.0), stale_ticks=1, require_heading=False, status_every_ticks=2),
         ControllerConfig(goal_ne=(0.0, 0.0), require_position=False, arbitrate=False, max_steering_step_deg=None),
+        ControllerConfig(goal_ne=(5.0, 5.0), workspace_ne_m=(-1.0, 11.0, -1.0, 11.0), sonar_floor_cm=20),
+        ControllerConfig(goal_ne=(-3.0, 8000.0), min_range_cm=5, sonar_floor_cm=30, status_every_ticks=2),
     ]
 )
 

@@ -50,3 +50,12 @@ def test_an_image_that_does_not_answer_is_a_clear_error(tmp_path: Path) -> None:
     bogus.write_bytes(b"not an image")
     with pytest.raises(LinkError, match=r"did not answer|stopped listening"):  # at the config or the first tick
         QemuStep(ControllerConfig(goal_ne=(1.0, 1.0)), image=bogus).step_serial(b"", 0)
+
+
+def test_a_pil_trial_with_the_hrlv_floor_commands_what_the_model_commands() -> None:
+    """The floor travels in the configuration the bench sends the image: on the Cortex-M4 as in the model."""
+    spec = TrialSpec("regular", 150, 10_004, "serial", step_limit=300, stop_at_goal=False, sonar="hrlv")
+    model = run_lockstep(spec, TablePolicy())
+    target = run_lockstep(replace(spec, firmware="qemu-m4"), TablePolicy())
+    assert target["_commands"] == model["_commands"] and len(model["_commands"]) == 300
+    assert model["_commands"] != run_lockstep(replace(spec, sonar="ideal"), TablePolicy())["_commands"]

@@ -39,7 +39,7 @@ def test_every_mode_occurs_over_serial() -> None:
 def _frame() -> st.SearchStrategy[bytes]:
     sonar = st.builds(
         lambda r, seq: codec.build_frame(codec.FrameType.SONAR, seq, b"".join(v.to_bytes(2, "little") for v in r)),
-        st.tuples(*[st.sampled_from((0, 19, 20, 21, 300, 765, 766, 0xFFFF))] * 3),
+        st.tuples(*[st.sampled_from((0, 19, 20, 21, 29, 30, 31, 300, 765, 766, 0xFFFF))] * 3),
         st.integers(0, 255),
     )
     pose = st.builds(
@@ -66,12 +66,14 @@ _TICKS = st.lists(st.lists(_CHUNK, max_size=5).map(b"".join), min_size=1, max_si
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(ticks=_TICKS, split=st.integers(0, 7))
-def test_any_byte_stream_is_byte_identical(library: Path, ticks: list[bytes], split: int) -> None:
-    """Any bytes, cut anywhere: frames split across ticks, merged, interleaved with garbage."""
+@given(ticks=_TICKS, split=st.integers(0, 7), floor=st.sampled_from((0, 0, 20, 30)))
+def test_any_byte_stream_is_byte_identical(library: Path, ticks: list[bytes], split: int, floor: int) -> None:
+    """Any bytes, cut anywhere: frames split across ticks, merged, interleaved with garbage; with and without
+    a sonar floor."""
     stream = b"".join(ticks)
     if split:  # re-cut the whole stream into pieces of `split` bytes, with silent ticks between
         ticks = [stream[i : i + split] for i in range(0, len(stream), split)] + [b""]
-    config = ControllerConfig(goal_ne=(5.0, 5.0), workspace_ne_m=(-1.0, 11.0, -1.0, 11.0), arrival_radius_m=2.0)
+    config = ControllerConfig(goal_ne=(5.0, 5.0), workspace_ne_m=(-1.0, 11.0, -1.0, 11.0), arrival_radius_m=2.0,
+                              sonar_floor_cm=floor)  # fmt: skip
     result = compare_serial(ticks, config, library)
     assert result.differing_bytes == 0, result.first_difference

@@ -45,8 +45,7 @@ def test_an_unknown_sonar_is_refused() -> None:
 def test_the_cli_passes_the_sonar_on() -> None:
     assert options_from_args(build_parser().parse_args([])).sonar == IDEAL_SONAR
     assert options_from_args(build_parser().parse_args(["--sonar", "hrlv"])).sonar == "hrlv"
-    with pytest.raises(ValueError, match="C step"):
-        options_from_args(build_parser().parse_args(["--sonar", "xl", "--firmware", "host"]))
+    assert options_from_args(build_parser().parse_args(["--sonar", "xl", "--firmware", "host"])).sonar == "xl"
 
 
 def test_an_hrlv_trial_reads_nothing_below_30_cm_and_avoids_at_30(tmp_path: Path) -> None:

@@ -213,6 +213,10 @@ void pqlf_i_take_ranges(pqlf_state *s, const uint16_t values[PQLF_N_RANGES], int
         s->range_tick[i] = tick;
         s->range_ok[i] = values[i] != PQLF_RANGE_INVALID && values[i] >= s->config.min_range_cm &&
                          values[i] <= s->config.max_range_cm;
+        /* a sonar reports anything nearer than its floor as the floor: "this near or nearer", blocked */
+        if (s->range_ok[i] && values[i] <= s->config.sonar_floor_cm) {
+            s->range_cm[i] = 0;
+        }
     }
 }
 
@@ -594,6 +598,7 @@ void pqlf_config_defaults(pqlf_config *c)
     c->threshold_cm = PQLF_DEFAULT_THRESHOLD_CM;
     c->stale_ticks = PQLF_DEFAULT_STALE_TICKS;
     c->max_range_cm = PQLF_DEFAULT_MAX_RANGE_CM;
+    c->sonar_floor_cm = PQLF_DEFAULT_SONAR_FLOOR_CM;
     c->workspace_mm[0] = -PQLF_DEFAULT_WORKSPACE_MM; /* north min */
     c->workspace_mm[1] = PQLF_DEFAULT_WORKSPACE_MM;  /* north max */
     c->workspace_mm[2] = -PQLF_DEFAULT_WORKSPACE_MM; /* east min */

@@ -96,6 +96,7 @@ typedef struct {
     int32_t stale_ticks;          /**< a reading this many ticks old (or older) is stale */
     int32_t min_range_cm;         /**< a sonar range below this is implausible, cm */
     int32_t max_range_cm;         /**< a sonar range above this is implausible, cm */
+    int32_t sonar_floor_cm;       /**< a plausible range at or below this is used as 0 cm, blocked; 0: ideal */
     int32_t workspace_mm[4];      /**< plausible positions: north min, north max, east min, east max in mm */
     int32_t jump_step_mm;         /**< farthest plausible move per tick, mm */
     int32_t jump_margin_mm;       /**< added to the plausible move of any span, mm */
