@@ -21,6 +21,7 @@ HEAVY_FIXTURES = {
     "evidence_export": "trains and exports a PQLF evidence policy",
     "export_fixture": "one of the kernel exports, chosen by parameter",
     "perceptron": "trains a perceptron for the Q-learners' prior",
+    "floors_models": "trains a PQLF Q-network for python -m evaluation.floors",
 }
 """Fixtures that cost tens of seconds: every test that uses one is marked ``slow``."""
 

@@ -16,7 +16,7 @@ from evaluation.trials import Trial, build_trials, run_trial
 
 
 @pytest.fixture(scope="module")
-def models(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def floors_models(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A models folder with a briefly trained PQLF Q-network (pqlf/model.json), as python -m evaluation writes it."""
     from training import pqlf
     from training.perceptron import PerceptronConfig
@@ -54,9 +54,9 @@ def test_a_floor_changes_what_the_robot_reads_and_the_ideal_changes_nothing(tmp_
     assert any((a.ticks, a.travelled_m) != (b.ticks, b.travelled_m) for a, b in zip(ideal, floored, strict=True))
 
 
-def test_a_tiny_run_writes_the_table_and_the_json(models: Path, tmp_path: Path, capsys) -> None:
+def test_a_tiny_run_writes_the_table_and_the_json(floors_models: Path, tmp_path: Path, capsys) -> None:
     out = tmp_path / "out"
-    argv = ["--models", str(models), "--out", str(out), "--trials", "1", "--max-ticks", "400", "--workers", "1"]
+    argv = ["--models", str(floors_models), "--out", str(out), "--trials", "1", "--max-ticks", "400", "--workers", "1"]
     assert main(argv) == 0
     text = (out / "floors.md").read_text()
     assert "## pqlf" in text and "## table" in text and "hrlv (30 cm) success" in text and "xl (20 cm)" in text
