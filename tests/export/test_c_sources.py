@@ -19,6 +19,8 @@ SHIPPED = {
     "pqlf_controller_internal.h",
     "pqlf_controller_serial.c",
     "pqlf_controller_example.c",
+    "pqlf_cmac.c",
+    "pqlf_cmac.h",
 }
 
 

@@ -1,8 +1,8 @@
 """The shipped C compiles warning-free with the strict set, for the host and for Cortex-M0 and M4.
 
-Every C file a user copies (export/c/src/, the step also as its kernel unit, cantools' pqlf_dbc.c) with
-the generated headers of a real export: the perceptron's (three ranges) and the PQLF Q-network's
-(ranges and goal), so both kernel entry points of the step are compiled.
+Every C file a user copies (export/c/src/, the step also as its kernel unit, cantools' pqlf_dbc.c, the
+AES-CMAC pqlf_cmac.c) with the generated headers of a real export: the perceptron's (three ranges) and
+the PQLF Q-network's (ranges and goal), so both kernel entry points of the step are compiled.
 """
 
 from __future__ import annotations
@@ -14,7 +14,9 @@ import pytest
 
 from controller.errors import ExportError
 from export.arm import arm_compile
-from export.c_codegen import static_names
+from export.c_codegen import static_names, static_source
+from export.cmac_build import HEADER as CMAC_HEADER
+from export.cmac_build import SOURCE as CMAC_SOURCE
 from export.controller_codegen import KERNEL_UNIT, copy_kernel, write_controller_sources
 from export.host_c import run, tool
 
@@ -52,13 +54,15 @@ def shipped(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFac
     src = tmp_path_factory.mktemp(f"shipped-{request.param}")
     write_controller_sources(src)
     copy_kernel(artifacts, src)
+    for name in (CMAC_HEADER, CMAC_SOURCE):  # not part of the step (yet): copied beside it
+        (src / name).write_text(static_source(name), encoding="utf-8")
     return src
 
 
 @pytest.mark.parametrize("target", TARGETS)
 def test_every_shipped_c_file_compiles_without_a_warning(shipped: Path, target: str, tmp_path: Path) -> None:
     needs(target)
-    assert {"pqlf_controller.c", "pqlf_controller_serial.c", "pqlf_infer.c"} <= set(SHIPPED_UNITS)
+    assert {"pqlf_controller.c", "pqlf_controller_serial.c", "pqlf_infer.c", "pqlf_cmac.c"} <= set(SHIPPED_UNITS)
     for name in SHIPPED_UNITS:
         assert strict_compile(shipped, tmp_path, target, name).is_file()
 
