@@ -4,6 +4,8 @@
 builds from the exported sources in ARTIFACTS and checks them against the Python integer
 reference (``controller.fixed_point``): the host runner, the same runner under
 ``-fsanitize=undefined,address``, and the Cortex-M4 image under ``qemu-system-arm -M mps2-an386``.
+The firmware's AES-CMAC (``export.cmac_build``) is checked the same three ways against FIPS-197, RFC 4493
+and the Python model, and measured.
 
 Sizes per CPU (the toolchain is ``export.arm``'s):
 - ``flash_bytes`` = text + rodata of ``pqlf_infer.o`` (kernel + model tables) + the libgcc
@@ -51,6 +53,9 @@ from export.c_codegen import (
     static_source,
     vectors_header,
 )
+from export.cmac_build import cmac_figures
+from export.cmac_build import prepare as prepare_cmac
+from export.cmac_build import verify_all as verify_cmac
 from export.controller_cost import compile_cantools_c, compile_example, controller_figures
 from export.domain_check import ALLOW_FLAG, check_host
 from export.host_c import compile_host, run, tool
@@ -268,7 +273,9 @@ def build_all(
     image = build_qemu_image(src, out, reference_vectors_header(model, vectors))
     summary["qemu_image"] = image.name
     summary["controller"] = whole_controller(artifacts, out / "controller")
+    summary["cmac"] = cmac_figures(out / "cmac")
     if verify:
+        summary["cmac"]["verify"] = verify_cmac(prepare_cmac(out / "cmac" / "src"), out / "cmac")
         expected = [model.predict(v) for v in vectors]
         host = [row[0] for row in run_host(runner, vectors)]
         boundary = check_vectors(model)
@@ -342,6 +349,7 @@ def main(argv: list[str] | None = None) -> int:
             f"(stack {sizes['worst_stack_bytes']} B), float symbols: {sizes['float_symbols'] or 'none'}"
         )
     _print_controller(summary["controller"])
+    _print_cmac(summary["cmac"])
     if "verify" in summary:
         print(f"{summary['n_vectors']} vectors: host, sanitized host and QEMU {QEMU_MACHINE} agree with the reference")
         domain = summary["verify"]["domain"]
@@ -367,6 +375,17 @@ def _print_controller(figures: dict[str, Any]) -> None:
     print("cortex-m4 instructions per step: " + ", ".join(f"{k} {v['instructions']}" for k, v in ticks.items()))
     missed = [name for name, target in figures["targets"].items() if not target["met"]]
     print(f"size and cost targets: {'all met' if not missed else 'missed: ' + ', '.join(missed)}")
+
+
+def _print_cmac(figures: dict[str, Any]) -> None:
+    for cpu, sizes in figures["cortex"].items():
+        stack = sizes["worst_stack_bytes"]
+        print(f"AES-CMAC, {cpu}: flash {sizes['flash_bytes']} B, RAM {sizes['ram_bytes']} B + stack {stack} B")
+    ops = figures["instructions"]
+    print(f"cortex-m4 instructions: AES-CMAC of 16 bytes {ops['cmac_16']}, of 64 bytes {ops['cmac_64']}, "
+          f"key set-up {ops['cmac_init']}")  # fmt: skip
+    if "verify" in figures:
+        print(f"AES-CMAC: FIPS-197 C.1, RFC 4493 and random vectors agree on {', '.join(figures['verify'])}")
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ from controller.units import round_half_away
 from export.arm import ARM_CFLAGS, CPUS, toolchain_version
 from export.build import boundary_vectors, build_cortex, clamp_edge_vectors, prepare_sources
 from export.c_codegen import KERNEL_HEADER, KERNEL_SOURCE, MODEL_HEADER, model_header, static_source
+from export.cmac_build import cmac_figures
 from export.controller_cost import controller_figures
 from export.dataset_file import DATASET_FILENAME, LabelledSplit, read_dataset_csv
 from export.domain_check import check_export, fixed_outputs
@@ -142,16 +143,18 @@ def onnx_check(
 
 
 def firmware_sizes(out: Path) -> dict[str, Any]:
-    """Cross-compile the exported kernel for each CPU in a scratch folder and measure it."""
+    """Cross-compile the exported kernel for each CPU in a scratch folder and measure it; with it the whole
+    controller (``export.controller_cost``) and the AES-CMAC the secured links will add (``export.cmac_build``)."""
     with tempfile.TemporaryDirectory(prefix="pqlf-fw-") as scratch:
         work = Path(scratch)
         src = prepare_sources(out, work / "src")
         cortex = {cpu: build_cortex(src, work, cpu) for cpu in CPUS}
         controller = controller_figures(out, work / "controller")
+        cmac = cmac_figures(work / "cmac")
     for sizes in cortex.values():
         sizes.pop("object", None)
     firmware = {"toolchain": toolchain_version(), "cflags": [*ARM_CFLAGS, "-mcpu=<cpu>"], "cortex": cortex}
-    return firmware | {"controller": controller}
+    return firmware | {"controller": controller, "cmac": cmac}
 
 
 def quantize_for_export(network: DenseReluNetwork, data: LabelledSplit | None, model_sha: str) -> FixedPointModel:

@@ -121,6 +121,19 @@ def test_instructions_per_step_on_the_emulated_m4(default_export):
     assert target == {"value": kernel["blocked"]["instructions"], "met": kernel["blocked"]["instructions"] <= 4000}
 
 
+def test_the_aes_cmac_figures_are_in_the_manifest_beside_the_controller(default_export):
+    """What the secured links will add (export.cmac_build): the MAC's object and its instructions per message."""
+    cmac = default_export.manifest["firmware"]["cmac"]
+    controller = default_export.manifest["firmware"]["controller"]
+    for cpu in CPUS:
+        sizes = cmac["cortex"][cpu]
+        assert sizes["flash_bytes"] == sizes["object"]["text"] + sizes["object"]["rodata"] + sizes["object"]["data"]
+        assert 0 < sizes["flash_bytes"] < controller["cortex"][cpu]["flash_bytes"] / 3
+        assert sizes["ram_bytes"] == 0 and sizes["undefined_symbols"] == [] and sizes["float_symbols"] == []
+    ops = cmac["instructions"]
+    assert ops["aes_block"] < ops["cmac_16"] < ops["cmac_64"] and "SysTick" in cmac["method"]
+
+
 def test_a_tick_in_the_wrong_mode_is_refused():
     from controller.errors import ExportError
     from export.controller_cost import instructions
