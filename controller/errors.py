@@ -34,3 +34,10 @@ class ModelError(PqlfError, ValueError):
 
 class ExportError(PqlfError):
     """An artefact could not be generated, built or verified."""
+
+
+class KeyFileError(PqlfError, ValueError):
+    """A key file is unusable: not a regular file, readable by others, or not exactly one key long.
+
+    The message names the file, its mode or its length; never a byte of the key.
+    """

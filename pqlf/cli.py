@@ -36,6 +36,7 @@ COMMANDS: dict[str, Command] = {
     "bench": Command("hil.latency.cli", "the latency benchmark (python -m hil.latency)", True),
     "paper": Command("pqlf.pipelines", "the paper's evaluation and the PQLF export (make paper)", True),
     "controller": Command("controller.cli", "the 100 ms controller on a real link (python -m controller)", True),
+    "keygen": Command("controller.keys", "a new link key in a mode-0600 file (python -m controller.keys)"),
 }
 _ENTRY = {"run": "run_main", "paper": "paper_main"}
 

@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MODULES = ["controller", "hil", "training", "training.rl", "export", "export.build", "sim_stub", "hil.latency",
            "evaluation", "evaluation.compare", "evaluation.report.targets", "hil.firmware.oracle",
            "hil.firmware.check", "hil.speed", "hil.timing", "hil.fault_matrix", "hil.fuzz", "hil.robot",
-           "pqlf"]  # fmt: skip
+           "controller.keys", "pqlf"]  # fmt: skip
 
 
 def test_version_comes_from_the_package_metadata(capsys: pytest.CaptureFixture[str]) -> None:
@@ -30,7 +30,9 @@ def test_the_console_script_is_declared_and_lists_every_subcommand(capsys: pytes
     tomllib = pytest.importorskip("tomllib")  # Python 3.11+
     scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
     assert scripts == {"pqlf": "pqlf.cli:main"}
-    assert {"train", "export", "firmware", "run", "hil", "bench", "paper", "controller", "robot"} <= set(COMMANDS)
+    assert {"train", "export", "firmware", "run", "hil", "bench", "paper", "controller", "robot", "keygen"} <= set(
+        COMMANDS
+    )
     with pytest.raises(SystemExit):
         main(["--help"])
     out = capsys.readouterr().out
