@@ -210,8 +210,11 @@ def build_host_check(src: Path, out: Path, *, sanitize: bool = False) -> Path:
     return compile_host([src / CHECK_MAIN, src / SOURCE], target, include=[src], sanitize=sanitize)
 
 
-def check_host(binary: Path) -> CheckReport:
-    done = subprocess.run([str(binary)], capture_output=True, text=True, timeout=60, check=False)
+def check_host(binary: Path, timeout: float = QEMU_TIMEOUT_S) -> CheckReport:
+    try:
+        done = subprocess.run([str(binary)], capture_output=True, text=True, timeout=timeout, check=False)
+    except subprocess.TimeoutExpired as error:
+        raise ExportError(f"{binary.name} did not finish within {timeout} s") from error
     return read_report(done.stdout + done.stderr, done.returncode)
 
 
@@ -297,7 +300,9 @@ class HostCmac:
         return (_U8 * max(len(data), 1)).from_buffer_copy(data or b"\x00")
 
     def context(self, key: bytes) -> CmacContext:
-        """A ``pqlf_cmac_ctx`` set up by ``pqlf_cmac_init`` for ``key``."""
+        """A ``pqlf_cmac_ctx`` set up by ``pqlf_cmac_init`` for ``key`` (16 bytes: the C reads 16)."""
+        if len(key) != KEY_BYTES:
+            raise ValueError(f"an AES-128 key is {KEY_BYTES} bytes, this one is {len(key)}")
         ctx = CmacContext()
         self._lib.pqlf_cmac_init(ctypes.byref(ctx), self._buffer(key))
         return ctx
@@ -316,6 +321,8 @@ class HostCmac:
         return bool(self._lib.pqlf_tag_equal(self._buffer(a), self._buffer(b), min(len(a), len(b))))
 
     def encrypt_block(self, key: bytes, block: bytes) -> bytes:
+        if len(key) != KEY_BYTES or len(block) != 16:
+            raise ValueError("AES-128 takes a 16-byte key and a 16-byte block")
         schedule = (ctypes.c_uint32 * 44)()
         out = (_U8 * 16)()
         self._lib.pqlf_aes128_key_schedule(schedule, self._buffer(key))
