@@ -38,6 +38,11 @@ ARM_LDFLAGS: Final = ("-nostdlib", "-Wl,--gc-sections", "-Wl,--build-id=none")
 LINKER_SCRIPT: Final = "mps2.ld"
 QEMU_MACHINE: Final = "mps2-an386"
 """QEMU's Cortex-M4 board the test, cost and PIL images run on."""
+PIL_MACHINES: Final = {"cortex-m4": QEMU_MACHINE, "cortex-m0": "microbit"}
+"""QEMU's board per CPU for the PIL images: the M0's is the nRF51822 of the BBC micro:bit."""
+PIL_LINKER_SCRIPTS: Final = {"cortex-m4": LINKER_SCRIPT, "cortex-m0": "nrf51.ld"}
+PIL_UART_DRIVERS: Final = {"cortex-m4": "pil_uart_cmsdk.c", "cortex-m0": "pil_uart_nrf51.c"}
+"""Per CPU, the memory map and the UART driver of its PIL board (``export/c/harness/``)."""
 FLOAT_SYMBOL: Final = re.compile(
     r"^(__aeabi_[fd]\w*|__(add|sub|mul|div|neg|cmp|eq|ne|lt|le|gt|ge|un|extend|trunc)[sdt]f\d\w*"
     r"|__(fix|fixuns|float|floatun)\w*[sdt]f\w*|__aeabi_[il]2[fd]|__aeabi_ui2[fd]|__aeabi_ul2[fd]|"
@@ -68,8 +73,8 @@ def arm_compile(src: Path, out: Path, cpu: str, name: str, extra: Sequence[str] 
     return obj
 
 
-def arm_link(src: Path, objects: Sequence[Path], elf: Path, cpu: str) -> Path:
-    command = [tool("arm-none-eabi-gcc"), "-mthumb", f"-mcpu={cpu}", *ARM_LDFLAGS, "-T", str(src / LINKER_SCRIPT)]
+def arm_link(src: Path, objects: Sequence[Path], elf: Path, cpu: str, script: str = LINKER_SCRIPT) -> Path:
+    command = [tool("arm-none-eabi-gcc"), "-mthumb", f"-mcpu={cpu}", *ARM_LDFLAGS, "-T", str(src / script)]
     run([*command, "-o", str(elf), *map(str, objects), "-lgcc"])
     return elf
 

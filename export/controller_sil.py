@@ -17,7 +17,7 @@ from typing import Final
 from controller.errors import ExportError
 from controller.files import write_text_atomic
 from controller.firmware import DEFAULT_LIBRARY
-from export.arm import arm_compile, arm_link
+from export.arm import PIL_LINKER_SCRIPTS, PIL_MACHINES, PIL_UART_DRIVERS, arm_compile, arm_link
 from export.c_codegen import static_source
 from export.controller_codegen import EXAMPLE, PIL_MAIN, copy_kernel, write_controller_sources
 from export.host_c import compile_host
@@ -43,22 +43,27 @@ PIL_CPU: Final = "cortex-m4"
 _PIL_UNITS: Final = ("startup.c", "pqlf_mem.c", "pqlf_dbc.c", "pqlf_controller.c", "pqlf_controller_serial.c", PIL_MAIN)
 
 
-def build_pil_image(out: Path, kernel_artifacts: Path | None = None) -> Path:
-    """The bare-metal Cortex-M4 image for QEMU mps2-an386 that runs the step in lockstep over UART0.
+def build_pil_image(out: Path, kernel_artifacts: Path | None = None, cpu: str = PIL_CPU) -> Path:
+    """The bare-metal image that runs the step in lockstep over UART0 of ``cpu``'s QEMU board
+    (``export.arm.PIL_MACHINES``: Cortex-M4 on mps2-an386, Cortex-M0 on microbit).
 
     With ``kernel_artifacts`` (an export folder) the exported fixed-point kernel is linked in, as for
     :func:`build_library`. Raises :class:`~controller.errors.ExportError` when the ARM toolchain is
-    missing or fails.
+    missing or fails, or ``cpu`` has no PIL board.
     """
+    if cpu not in PIL_MACHINES:
+        raise ExportError(f"no PIL board for {cpu}: one of {', '.join(PIL_MACHINES)}")
     write_controller_sources(out)
-    for name in ("startup.c", "semihost.h", "mps2.ld", "pqlf_mem.c"):  # no C library: pqlf_mem.c has memcpy/memset
+    script, driver = PIL_LINKER_SCRIPTS[cpu], PIL_UART_DRIVERS[cpu]
+    # No C library: pqlf_mem.c has memcpy/memset.
+    for name in ("startup.c", "semihost.h", "pqlf_mem.c", "pil_uart.h", script, driver):
         write_text_atomic(out / name, static_source(name))
-    units = list(_PIL_UNITS)
+    units = [*_PIL_UNITS, driver]
     if kernel_artifacts is not None:
         kernel_units = [path.name for path in copy_kernel(kernel_artifacts, out)]
         units = [*(name for name in units if name != "pqlf_controller.c"), *kernel_units]
-    objects = [arm_compile(out, out, PIL_CPU, name) for name in units]
-    return arm_link(out, objects, out / "pqlf_controller_pil.elf", PIL_CPU)
+    objects = [arm_compile(out, out, cpu, name) for name in units]
+    return arm_link(out, objects, out / "pqlf_controller_pil.elf", cpu, script)
 
 
 def main(argv: list[str] | None = None) -> int:

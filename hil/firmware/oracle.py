@@ -240,7 +240,7 @@ def run_oracle(
 def compare_trials(
     trials: int, link: str = "can", firmware: str = "host", world: str = "free", obstacles: int = 50
 ) -> tuple[int, int, int]:
-    """Lockstep trials run by the Python step and by the C step (``firmware``: host or qemu-m4) over ``link``.
+    """Lockstep trials run by the Python step and by the C step (``firmware``: host, qemu-m4 or qemu-m0) over ``link``.
 
     Returns (trials, trials whose commands differ at some tick or whose success differs, ticks).
     """
@@ -262,8 +262,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="write the result as JSON")
     parser.add_argument("--trials", type=int, default=0, help="also N Free-50 bench trials, C vs Python (default 0)")
     parser.add_argument("--link", choices=("can", "serial"), default="can", help="the protocol (default can)")
-    parser.add_argument("--trials-firmware", choices=("host", "qemu-m4"), default="host",
-                        help="the trials' C step: host (SIL) or qemu-m4 (PIL, serial) (default host)")  # fmt: skip
+    parser.add_argument("--trials-firmware", choices=("host", "qemu-m4", "qemu-m0"), default="host",
+                        help="the trials' C step: host (SIL), qemu-m4 or qemu-m0 (PIL; default host)")  # fmt: skip
     args = parser.parse_args(argv)
     run: RunFn = _can_run
     if args.link == "serial":

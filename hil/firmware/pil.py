@@ -1,9 +1,11 @@
-"""Processor in the loop: the C step on an emulated Cortex-M4 (QEMU mps2-an386), in lockstep over its UART.
+"""Processor in the loop: the C step on an emulated Cortex-M4 (QEMU mps2-an386) or Cortex-M0 (QEMU
+microbit, the nRF51822), in lockstep over its UART.
 
-``python -m hil --firmware qemu-m4 --link serial`` builds the bare-metal image
-(``export.controller_sil.build_pil_image``: the step, the serial protocol and
-``export/c/harness/pqlf_controller_pil.c``; for ``--policy fixed`` also the kernel exported to ``--model``),
-starts ``qemu-system-arm -M mps2-an386 -icount shift=0 -serial stdio`` and, each tick, sends the
+``python -m hil --firmware qemu-m4 --link serial`` (``qemu-m0``: the M0) builds the bare-metal image
+(``export.controller_sil.build_pil_image``: the step, the serial protocol,
+``export/c/harness/pqlf_controller_pil.c`` and the board's UART driver; for ``--policy fixed`` also the
+kernel exported to ``--model``), starts ``qemu-system-arm -M mps2-an386 -icount shift=0 -serial stdio``
+(``-M microbit``) and, each tick, sends the
 bytes the controller's serial link read and waits for the image's COMMAND/STATUS frames and
 decision (the message format is in the image's source). Instruction counting (``-icount``) makes
 the emulation deterministic. QEMU missing, an image that does not build
@@ -26,22 +28,25 @@ from typing import Final
 from controller.errors import ExportError, LinkError
 from controller.firmware import Decision, Frame, integer_config
 from controller.loop import ControllerConfig
-from export.arm import QEMU_MACHINE
+from export.arm import PIL_MACHINES
 from export.controller_sil import build_pil_image
 from export.host_c import tool
 
 ANSWER_TIMEOUT_S: Final = 10.0
 _DECISION_BYTES: Final = 20
+PIL_TARGETS: Final = {"qemu-m4": "cortex-m4", "qemu-m0": "cortex-m0"}
+"""``--firmware`` choice → the CPU whose image runs on its QEMU board (``export.arm.PIL_MACHINES``)."""
+_NAMES: Final = {"cortex-m4": "Cortex-M4", "cortex-m0": "Cortex-M0"}
 
 
 @functools.cache
-def pil_image(kernel_dir: Path | None = None) -> Path:
-    """The image (with the kernel exported to ``kernel_dir``), built once per process; raises
-    :class:`LinkError` when the ARM toolchain fails."""
+def pil_image(kernel_dir: Path | None = None, cpu: str = "cortex-m4") -> Path:
+    """The image for ``cpu`` (with the kernel exported to ``kernel_dir``), built once per process;
+    raises :class:`LinkError` when the ARM toolchain fails."""
     try:
-        return build_pil_image(Path(tempfile.mkdtemp(prefix="pqlf-pil-")), kernel_artifacts=kernel_dir)
+        return build_pil_image(Path(tempfile.mkdtemp(prefix="pqlf-pil-")), kernel_artifacts=kernel_dir, cpu=cpu)
     except ExportError as error:
-        raise LinkError(f"cannot build the Cortex-M4 image: {error}") from error
+        raise LinkError(f"cannot build the {_NAMES[cpu]} image: {error}") from error
 
 
 def _stop(process: subprocess.Popen[bytes]) -> None:
@@ -56,15 +61,24 @@ def _stop(process: subprocess.Popen[bytes]) -> None:
 class QemuStep:
     """The step inside QEMU: one emulated controller, fed one tick per call (serial protocol only)."""
 
-    def __init__(self, config: ControllerConfig, image: Path | None = None, kernel_dir: Path | None = None) -> None:
-        """The step on ``image`` (default: built here, with the kernel exported to ``kernel_dir`` when
-        given, which then decides: the fixed policy)."""
+    def __init__(
+        self,
+        config: ControllerConfig,
+        image: Path | None = None,
+        kernel_dir: Path | None = None,
+        firmware: str = "qemu-m4",
+    ) -> None:
+        """The step on ``image`` (default: built here for ``firmware``'s CPU, with the kernel exported
+        to ``kernel_dir`` when given, which then decides: the fixed policy) on ``firmware``'s board."""
+        if firmware not in PIL_TARGETS:
+            raise ValueError(f"no PIL target {firmware!r}: one of {', '.join(PIL_TARGETS)}")
+        cpu = PIL_TARGETS[firmware]
         try:
             qemu = tool("qemu-system-arm")
         except ExportError as error:
             raise LinkError(str(error)) from error
-        image = image or pil_image(kernel_dir)
-        command = [qemu, "-M", QEMU_MACHINE, "-display", "none", "-monitor", "none", "-semihosting",
+        image = image or pil_image(kernel_dir, cpu)
+        command = [qemu, "-M", PIL_MACHINES[cpu], "-display", "none", "-monitor", "none", "-semihosting",
                    "-icount", "shift=0", "-serial", "stdio", "-kernel", str(image)]  # fmt: skip
         self.process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         self._finalizer = weakref.finalize(self, _stop, self.process)

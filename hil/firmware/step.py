@@ -2,8 +2,8 @@
 
 The bench builds the step itself (with the kernel of the artefacts folder for the fixed policy), so
 ``python -m hil --firmware host`` needs no separate build; ``python -m controller --firmware host``
-loads the library ``make sil-lib`` built. ``--firmware qemu-m4`` runs the step on the emulated
-Cortex-M4 instead (processor in the loop, ``hil.firmware.pil``).
+loads the library ``make sil-lib`` built. ``--firmware qemu-m4`` (``qemu-m0``) runs the step on the
+emulated Cortex-M4 (Cortex-M0) instead (processor in the loop, ``hil.firmware.pil``).
 """
 
 from __future__ import annotations
@@ -22,10 +22,10 @@ from controller.loop import Controller, ControllerConfig
 from controller.policies import DEFAULT_MODEL_DIR, Policy, TablePolicy
 from controller.trace import Trace
 from export.controller_sil import build_library
-from hil.firmware.pil import QemuStep
+from hil.firmware.pil import PIL_TARGETS, QemuStep
 
-BENCH_FIRMWARE: Final = (*FIRMWARE_CHOICES, "qemu-m4")
-"""``python -m hil --firmware``: also the step on QEMU's Cortex-M4 (processor in the loop)."""
+BENCH_FIRMWARE: Final = (*FIRMWARE_CHOICES, *PIL_TARGETS)
+"""``python -m hil --firmware``: also the step on QEMU's Cortex-M4 or Cortex-M0 (processor in the loop)."""
 
 
 @functools.cache
@@ -43,8 +43,8 @@ def make_controller(
     model_dir: Path | None = None,
 ) -> Controller:
     """The Python controller, the C step built here (see ``controller.firmware.make_controller``) or the
-    step on the emulated Cortex-M4 (``"qemu-m4"``: binary serial; the table, or the fixed policy with
-    the kernel exported to ``model_dir`` linked in; ``hil.firmware.pil``).
+    step on the emulated Cortex-M4 or Cortex-M0 (``"qemu-m4"``, ``"qemu-m0"``: binary serial; the table,
+    or the fixed policy with the kernel exported to ``model_dir`` linked in; ``hil.firmware.pil``).
 
     Raises ``ValueError`` for what the choice cannot run, :class:`LinkError` when it cannot be built or started.
     """
@@ -53,11 +53,11 @@ def make_controller(
         return Controller(link, policy, config, trace)
     folder = Path(DEFAULT_MODEL_DIR if model_dir is None else model_dir)
     kernel = None if isinstance(policy, TablePolicy) else (folder if folder.is_dir() else folder.parent).resolve()
-    if firmware == "qemu-m4":
+    if firmware in PIL_TARGETS:
         if not (isinstance(link, SerialLink) and link.format == "binary"):
-            raise ValueError("--firmware qemu-m4 runs over --link serial (the binary protocol)")
+            raise ValueError(f"--firmware {firmware} runs over --link serial (the binary protocol)")
         step_uses_kernel(policy)  # the same policies as the host step
-        return FirmwareController(link, policy, config, trace, QemuStep(config, kernel_dir=kernel))
+        return FirmwareController(link, policy, config, trace, QemuStep(config, kernel_dir=kernel, firmware=firmware))
     try:
         library = host_library(kernel)
     except ExportError as error:

@@ -1,8 +1,10 @@
-"""Processor in the loop: the step on QEMU's Cortex-M4, in lockstep over its UART, commands what the model does."""
+"""Processor in the loop: the step on QEMU's Cortex-M4 (and Cortex-M0), in lockstep over its UART, commands what
+the model does."""
 
 from __future__ import annotations
 
 import shutil
+import subprocess
 from dataclasses import replace
 from pathlib import Path
 
@@ -11,7 +13,8 @@ import pytest
 from controller.errors import LinkError
 from controller.loop import ControllerConfig
 from controller.policies import TablePolicy, make_policy
-from hil.firmware.pil import QemuStep
+from export.arm import defined_symbols, float_symbols
+from hil.firmware.pil import QemuStep, pil_image
 from hil.lockstep import run_lockstep
 from hil.trial import TrialSpec
 
@@ -59,3 +62,59 @@ def test_a_pil_trial_with_the_hrlv_floor_commands_what_the_model_commands() -> N
     target = run_lockstep(replace(spec, firmware="qemu-m4"), TablePolicy())
     assert target["_commands"] == model["_commands"] and len(model["_commands"]) == 300
     assert model["_commands"] != run_lockstep(replace(spec, sonar="ideal"), TablePolicy())["_commands"]
+
+
+# --- the Cortex-M0: QEMU microbit (nRF51822) -------------------------------------------------------
+
+
+def test_a_pil_trial_on_the_cortex_m0_commands_what_the_model_commands_tick_by_tick() -> None:
+    spec = TrialSpec("free", 50, 1, "serial", step_limit=150, stop_at_goal=False)
+    model = run_lockstep(spec, TablePolicy())
+    target = run_lockstep(replace(spec, firmware="qemu-m0"), TablePolicy())
+    assert target["_commands"] == model["_commands"] and len(model["_commands"]) == 150
+    assert {mode for mode, *_ in model["_commands"]} >= {1, 2}
+
+
+@pytest.mark.parametrize("export_fixture", ["kernel_export", "pqlf_kernel_export"])
+def test_a_pil_trial_on_the_cortex_m0_with_a_kernel_commands_what_the_model_commands(
+    export_fixture: str, request: pytest.FixtureRequest
+) -> None:
+    """The kernel's fixed-point arithmetic on the M0 (no hardware divide, no DSP) ≡ the fixed policy."""
+    artifacts: Path = request.getfixturevalue(export_fixture)
+    policy = make_policy("fixed", artifacts)
+    spec = TrialSpec("random", 100, 1, "serial", step_limit=200, stop_at_goal=False, model_dir=artifacts)
+    model = run_lockstep(spec, policy)
+    target = run_lockstep(replace(spec, firmware="qemu-m0"), policy)
+    assert target["_commands"] == model["_commands"] and len(model["_commands"]) == 200
+
+
+def test_the_m0_image_is_an_armv6m_image_for_the_microbit_memory_map() -> None:
+    """Built for the M0 (ARMv6-M: Thumb-1 only) and linked at the nRF51's flash and 16 KiB of RAM."""
+    image = pil_image(None, "cortex-m0")
+    attributes = subprocess.run(["arm-none-eabi-readelf", "-A", str(image)], capture_output=True, text=True).stdout
+    assert "Tag_CPU_arch: v6S-M" in attributes and "Tag_THUMB_ISA_use: Thumb-1" in attributes
+    symbols = defined_symbols(image)
+    assert 0x20000000 <= symbols["state"][0] < symbols["state"][0] + symbols["state"][1] <= 0x20004000
+    assert float_symbols(image) == []
+
+
+def test_each_image_answers_only_on_its_own_board() -> None:
+    """The UART drivers differ (CMSDK at 0x40004000, nRF51 at 0x40002000): the M4's image is mute on the microbit."""
+    config = ControllerConfig(goal_ne=(1.0, 1.0))
+    own = QemuStep(config, firmware="qemu-m0")
+    assert own.step_serial(b"", 0)[:2] == b"\xa5\x5a"  # a frame's sync bytes: it answered
+    with pytest.raises(LinkError, match=r"did not answer"):
+        QemuStep(config, image=pil_image(None, "cortex-m4"), firmware="qemu-m0").step_serial(b"", 0)
+
+
+def test_an_unknown_pil_target_is_refused() -> None:
+    with pytest.raises(ValueError, match=r"qemu-m4, qemu-m0"):
+        QemuStep(ControllerConfig(goal_ne=(1.0, 1.0)), firmware="qemu-m3")
+
+
+def test_a_missing_qemu_or_toolchain_is_a_clear_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("PATH", str(tmp_path))  # neither qemu-system-arm nor arm-none-eabi-gcc
+    with pytest.raises(LinkError, match=r"qemu-system-arm not found \(Debian package qemu-system-arm"):
+        QemuStep(ControllerConfig(goal_ne=(1.0, 1.0)), firmware="qemu-m0")
+    with pytest.raises(LinkError, match=r"cannot build the Cortex-M0 image: arm-none-eabi-gcc not found"):
+        pil_image.__wrapped__(None, "cortex-m0")

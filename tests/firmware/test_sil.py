@@ -67,6 +67,10 @@ def test_the_controller_cli_runs_the_c_step(library: Path, tmp_path: Path) -> No
         (("-m", "hil", "--link", "can", "--firmware", "qemu-m4", "--trials", "1"), "over --link serial"),
         (("-m", "hil", "--link", "serial", "--firmware", "qemu-m4", "--policy", "mlp", "--trials", "1"),
          "the table or the fixed policy"),
+        (("-m", "hil", "--link", "can", "--firmware", "qemu-m0", "--trials", "1"), "--firmware qemu-m0 runs"),
+        (("-m", "hil", "--link", "serial", "--firmware", "qemu-m0", "--policy", "mlp", "--trials", "1"),
+         "--firmware qemu-m0 runs the table or the fixed policy"),
+        (("-m", "hil", "--link", "mavlink", "--firmware", "qemu-m0", "--trials", "1"), "--link can or serial"),
     ],
 )  # fmt: skip
 def test_firmware_host_elsewhere_is_a_clear_usage_error(args: tuple[str, ...], message: str) -> None:
