@@ -33,6 +33,8 @@ from controller.fixed_point import FixedPointModel
 from controller.messages import HeadingReading, Mode, PositionFix
 from export.arm import (
     CPUS,
+    PIL_LINKER_SCRIPTS,
+    PIL_MACHINES,
     QEMU_MACHINE,
     CallGraph,
     arm_compile,
@@ -52,6 +54,10 @@ BUDGETS: Final = {"cortex-m4": {"flash_bytes": 8192, "ram_bytes": 1024}, "cortex
 BLOCKED_TICK_BUDGET: Final = 4000
 COST_QEMU_ICOUNT: Final = "shift=5"
 """32 ns per instruction: finer than SysTick's 40 ns at the machine's 25 MHz, so a count resolves one instruction."""
+M0_COST_QEMU_ICOUNT: Final = "shift=7"
+"""On the microbit SysTick counts QEMU's 16 MHz cpuclk (62.5 ns): 128 ns per instruction, two counts each."""
+M0_COST_NOPS: Final = 256
+"""The M0's calibration block (a Thumb-1 literal load reaches 1 KiB: 1,000 nops do not assemble there)."""
 GOAL_MM: Final = (5000, 3000)
 PHASES: Final = (("clear", 15, (300, 300, 300), Mode.GOAL), ("blocked", 6, (300, 10, 300), Mode.AVOID))
 SILENT_TICKS: Final = 6
@@ -59,6 +65,7 @@ _STATIC: Final = (
     "startup.c",
     "semihost.h",
     "mps2.ld",
+    "nrf51.ld",
     "pqlf_mem.c",
     "pqlf_controller_size.c",
     "pqlf_controller_cost.c",
@@ -79,10 +86,13 @@ def prepare(artifacts: Path, src: Path) -> Path:
     return src
 
 
-def _link(src: Path, work: Path, cpu: str, main: str) -> tuple[Path, list[Path]]:
+def _link(
+    src: Path, work: Path, cpu: str, main: str, main_flags: Sequence[str] = (), script: str | None = None
+) -> tuple[Path, list[Path]]:
     work.mkdir(parents=True, exist_ok=True)
-    objects = [arm_compile(src, work, cpu, name) for name in (*_UNITS, main)]
-    return arm_link(src, objects, work / f"{Path(main).stem}.elf", cpu), objects
+    objects = [arm_compile(src, work, cpu, name) for name in _UNITS] + [arm_compile(src, work, cpu, main, main_flags)]
+    elf = work / f"{Path(main).stem}.elf"
+    return (arm_link(src, objects, elf, cpu) if script is None else arm_link(src, objects, elf, cpu, script)), objects
 
 
 def image_sizes(src: Path, work: Path, cpu: str) -> dict[str, Any]:
@@ -182,10 +192,13 @@ def cost_frames_header(ticks: Sequence[Sequence[Frame]]) -> str:
     )
 
 
-def run_cost_image(image: Path, timeout: float = 120.0) -> str:
-    """The image's semihosting output on QEMU under ``-icount``; raises :class:`ExportError` when it fails."""
-    command = [tool("qemu-system-arm"), "-M", QEMU_MACHINE, "-nographic", "-semihosting", "-icount",
-               COST_QEMU_ICOUNT, "-monitor", "none", "-serial", "none", "-kernel", str(image)]  # fmt: skip
+def run_cost_image(
+    image: Path, timeout: float = 120.0, machine: str = QEMU_MACHINE, icount: str = COST_QEMU_ICOUNT
+) -> str:
+    """The image's semihosting output on QEMU ``machine`` under ``-icount``; raises :class:`ExportError`
+    when it fails."""
+    command = [tool("qemu-system-arm"), "-M", machine, "-nographic", "-semihosting", "-icount",
+               icount, "-monitor", "none", "-serial", "none", "-kernel", str(image)]  # fmt: skip
     try:
         done = subprocess.run(
             command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
@@ -198,7 +211,9 @@ def run_cost_image(image: Path, timeout: float = 120.0) -> str:
     return done.stdout
 
 
-def instructions(output: str, measured: dict[str, tuple[int, Mode]]) -> dict[str, Any]:
+def instructions(
+    output: str, measured: dict[str, tuple[int, Mode]], machine: str = QEMU_MACHINE, icount: str = COST_QEMU_ICOUNT
+) -> dict[str, Any]:
     """Instructions of each measured tick, kernel and table, from the image's report.
 
     Raises :class:`ExportError` when the report is incomplete or a tick's mode is not the one meant.
@@ -230,19 +245,26 @@ def instructions(output: str, measured: dict[str, tuple[int, Mode]]) -> dict[str
     return {
         "ticks": out["kernel"],
         "ticks_table_policy": out["table"],
-        "method": f"SysTick around pqlf_step on QEMU {QEMU_MACHINE} -icount {COST_QEMU_ICOUNT}, "
+        "method": f"SysTick around pqlf_step on QEMU {machine} -icount {icount}, "
         f"scaled by a {n_nops}-nop block ({nops - empty} counts), empty span ({empty}) subtracted",
         "policy": "ticks: the fixed-point kernel decides (use_kernel=1, the firmware's path); "
         "ticks_table_policy: the steering table; CAN, 3 frames in, 2 out",
     }
 
 
-def step_instructions(src: Path, work: Path) -> dict[str, Any]:
-    """Instructions per step on the emulated Cortex-M4 for a clear, a blocked and a STOP tick."""
+def step_instructions(src: Path, work: Path, cpu: str = "cortex-m4") -> dict[str, Any]:
+    """Instructions per step on the emulated Cortex-M4 (mps2-an386) or Cortex-M0 (microbit, its own memory
+    map and a finer ``-icount``) for a clear, a blocked and a STOP tick."""
     ticks, measured = cost_ticks()
     write_text_atomic(src / COST_FRAMES_HEADER, cost_frames_header(ticks))
-    elf, _ = _link(src, work, "cortex-m4", "pqlf_controller_cost.c")
-    return instructions(run_cost_image(elf), measured)
+    if cpu == "cortex-m4":
+        elf, _ = _link(src, work, cpu, "pqlf_controller_cost.c")
+        return instructions(run_cost_image(elf), measured)
+    machine = PIL_MACHINES[cpu]
+    flags = (f"-DPQLF_COST_NOPS={M0_COST_NOPS}",)
+    elf, _ = _link(src, work, cpu, "pqlf_controller_cost.c", flags, PIL_LINKER_SCRIPTS[cpu])
+    output = run_cost_image(elf, machine=machine, icount=M0_COST_QEMU_ICOUNT)
+    return instructions(output, measured, machine, M0_COST_QEMU_ICOUNT)
 
 
 # --- what make firmware also compiles ----------------------------------------------------------------
@@ -299,3 +321,28 @@ def controller_figures(artifacts: Path, work: Path) -> dict[str, Any]:
     figures["instructions"] = step_instructions(src, work / "cost")
     figures["targets"] = targets(figures)
     return figures
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m export.controller_cost --model DIR``: instructions per step on the M4 and the M0, as JSON."""
+    import argparse
+    import json
+    import tempfile
+
+    parser = argparse.ArgumentParser(prog="python -m export.controller_cost", description=main.__doc__)
+    parser.add_argument("--model", type=Path, default=Path("build/artifacts"), help="export folder (build/artifacts)")
+    parser.add_argument("--cpu", choices=CPUS, action="append", help="the CPUs (default: both)")
+    args = parser.parse_args(argv)
+    try:
+        with tempfile.TemporaryDirectory(prefix="pqlf-cost-") as folder:
+            src = prepare(args.model, Path(folder) / "src")
+            result = {cpu: step_instructions(src, Path(folder) / cpu, cpu) for cpu in args.cpu or CPUS}
+    except (ExportError, OSError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 1
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,8 +1,10 @@
 /* SPDX-License-Identifier: MIT */
 /*
- * pqlf_controller_cost.c - instructions per pqlf_step on QEMU mps2-an386 (Cortex-M4) under -icount:
- * replays the recorded ticks of pqlf_cost_frames.h (written by export/controller_cost.py) and times
- * each step with SysTick. Reports over semihosting:
+ * pqlf_controller_cost.c - instructions per pqlf_step on QEMU mps2-an386 (Cortex-M4) or microbit
+ * (Cortex-M0; its SysTick is QEMU's armv7m one, clocked at 16 MHz) under -icount: replays the recorded
+ * ticks of pqlf_cost_frames.h (written by export/controller_cost.py) and times each step with SysTick.
+ * The M0 is built with a shorter nop block (-DPQLF_COST_NOPS=256): Thumb-1 literal loads reach 1 KiB.
+ * Reports over semihosting:
  *   "cal <empty> <nops>"            SysTick counts of an empty span and of PQLF_COST_NOPS nops
  *   "tick <kernel> <k> <count> <mode> <class>"  per tick, with the fixed-point kernel (1) and the
  *                                   table (0); the Python side scales counts to instructions.
@@ -17,7 +19,11 @@
 #define SYST_CSR (*(volatile uint32_t *)0xE000E010u)
 #define SYST_RVR (*(volatile uint32_t *)0xE000E014u)
 #define SYST_CVR (*(volatile uint32_t *)0xE000E018u)
+#ifndef PQLF_COST_NOPS
 #define PQLF_COST_NOPS 1000
+#endif
+#define PQLF_STR(x) #x
+#define PQLF_XSTR(x) PQLF_STR(x)
 
 static pqlf_state controller;
 static char line[96];
@@ -41,7 +47,7 @@ static void report(const char *what, const int32_t *values, int n)
 static void calibrate(void)
 {
     uint32_t t0 = SYST_CVR, t1 = SYST_CVR, t2;
-    __asm__ volatile(".rept 1000\n\tnop\n\t.endr" ::: "memory");
+    __asm__ volatile(".rept " PQLF_XSTR(PQLF_COST_NOPS) "\n\tnop\n\t.endr" ::: "memory");
     t2 = SYST_CVR;
     const int32_t values[3] = {(int32_t)elapsed(t0, t1), (int32_t)elapsed(t1, t2), PQLF_COST_NOPS};
     report("cal", values, 3);
