@@ -24,24 +24,28 @@ pytestmark = pytest.mark.skipif(
 )
 
 
-def test_a_pil_trial_commands_what_the_model_commands_tick_by_tick() -> None:
+@pytest.mark.parametrize("firmware", ["qemu-m4", "qemu-m0"])
+def test_a_pil_trial_commands_what_the_model_commands_tick_by_tick(firmware: str) -> None:
+    """The step on QEMU's Cortex-M4 (mps2-an386) and Cortex-M0 (microbit) ≡ the Python controller."""
     spec = TrialSpec("free", 50, 1, "serial", step_limit=150, stop_at_goal=False)
     model = run_lockstep(spec, TablePolicy())
-    target = run_lockstep(replace(spec, firmware="qemu-m4"), TablePolicy())
+    target = run_lockstep(replace(spec, firmware=firmware), TablePolicy())
     assert target["_commands"] == model["_commands"] and len(model["_commands"]) == 150
     assert {mode for mode, *_ in model["_commands"]} >= {1, 2}  # it drove: goal seeking and avoiding
 
 
+@pytest.mark.parametrize("firmware", ["qemu-m4", "qemu-m0"])
 @pytest.mark.parametrize("export_fixture", ["kernel_export", "pqlf_kernel_export"])
 def test_a_pil_trial_with_a_kernel_commands_what_the_model_commands(
-    export_fixture: str, request: pytest.FixtureRequest
+    export_fixture: str, firmware: str, request: pytest.FixtureRequest
 ) -> None:
-    """The perceptron's or the PQLF Q-network's kernel inside the image, on the Cortex-M4, ≡ the fixed policy."""
+    """The perceptron's or the PQLF Q-network's kernel inside the image ≡ the fixed policy, on the M4 and on the
+    M0 (no hardware divide, no DSP: the same fixed-point arithmetic in other instructions)."""
     artifacts: Path = request.getfixturevalue(export_fixture)
     policy = make_policy("fixed", artifacts)
     spec = TrialSpec("random", 100, 1, "serial", step_limit=200, stop_at_goal=False, model_dir=artifacts)
     model = run_lockstep(spec, policy)
-    target = run_lockstep(replace(spec, firmware="qemu-m4"), policy)
+    target = run_lockstep(replace(spec, firmware=firmware), policy)
     assert target["_commands"] == model["_commands"] and len(model["_commands"]) == 200
     # The perceptron answers as the table on every input (the export checks it); this Q-network does not.
     table = run_lockstep(spec, TablePolicy())["_commands"]
@@ -65,27 +69,6 @@ def test_a_pil_trial_with_the_hrlv_floor_commands_what_the_model_commands() -> N
 
 
 # --- the Cortex-M0: QEMU microbit (nRF51822) -------------------------------------------------------
-
-
-def test_a_pil_trial_on_the_cortex_m0_commands_what_the_model_commands_tick_by_tick() -> None:
-    spec = TrialSpec("free", 50, 1, "serial", step_limit=150, stop_at_goal=False)
-    model = run_lockstep(spec, TablePolicy())
-    target = run_lockstep(replace(spec, firmware="qemu-m0"), TablePolicy())
-    assert target["_commands"] == model["_commands"] and len(model["_commands"]) == 150
-    assert {mode for mode, *_ in model["_commands"]} >= {1, 2}
-
-
-@pytest.mark.parametrize("export_fixture", ["kernel_export", "pqlf_kernel_export"])
-def test_a_pil_trial_on_the_cortex_m0_with_a_kernel_commands_what_the_model_commands(
-    export_fixture: str, request: pytest.FixtureRequest
-) -> None:
-    """The kernel's fixed-point arithmetic on the M0 (no hardware divide, no DSP) ≡ the fixed policy."""
-    artifacts: Path = request.getfixturevalue(export_fixture)
-    policy = make_policy("fixed", artifacts)
-    spec = TrialSpec("random", 100, 1, "serial", step_limit=200, stop_at_goal=False, model_dir=artifacts)
-    model = run_lockstep(spec, policy)
-    target = run_lockstep(replace(spec, firmware="qemu-m0"), policy)
-    assert target["_commands"] == model["_commands"] and len(model["_commands"]) == 200
 
 
 def test_the_m0_image_is_an_armv6m_image_for_the_microbit_memory_map() -> None:
