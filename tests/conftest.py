@@ -1,6 +1,7 @@
 """Suite-wide rules: tests write only under their temporary folders (a session that adds or changes a file
 in the working tree's build/ fails, naming the files), and a test that needs a trained and exported model
-is ``slow`` (``make test-fast`` leaves it to ``make test``)."""
+is ``slow`` (``make test-fast`` leaves it to ``make test``). The trained PQLF export is shared here by the
+firmware and evaluation tests."""
 
 from __future__ import annotations
 
@@ -21,7 +22,6 @@ HEAVY_FIXTURES = {
     "evidence_export": "trains and exports a PQLF evidence policy",
     "export_fixture": "one of the kernel exports, chosen by parameter",
     "perceptron": "trains a perceptron for the Q-learners' prior",
-    "floors_models": "trains a PQLF Q-network for python -m evaluation.floors",
 }
 """Fixtures that cost tens of seconds: every test that uses one is marked ``slow``."""
 
@@ -44,3 +44,22 @@ def _nothing_written_into_the_tree() -> Iterator[None]:
     yield
     written = sorted(str(p.relative_to(BUILD.parent)) for p, t in _snapshot().items() if before.get(p) != t)
     assert not written, f"tests wrote into the working tree (use tmp_path): {written[:10]}"
+
+
+@pytest.fixture(scope="session")
+def pqlf_kernel_export(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A briefly trained PQLF Q-network (5 inputs: ranges, goal bearing and distance), exported: its folder."""
+    from dataclasses import replace
+
+    from export.pipeline import export_model
+    from training import pqlf
+    from training.perceptron import PerceptronConfig
+    from training.perceptron import train as train_perceptron
+
+    perceptron = train_perceptron(replace(PerceptronConfig(), max_epochs=40), seed=0).network
+    config = replace(pqlf.PqlfConfig(), episodes=3, max_steps=200, warmup_steps=20, buffer_size=5000)
+    state = pqlf.train(config, 0, perceptron)
+    artifacts = tmp_path_factory.mktemp("pqlf-kernel") / "artifacts"
+    pqlf.to_network(state.params, state.prior, config, 0, config.episodes).save(artifacts / "pqlf" / "model.json")
+    export_model(artifacts / "pqlf", artifacts)
+    return artifacts

@@ -7,27 +7,10 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-import pytest
-
 from evaluation.floors import ALL, FLOOR_SONARS, floor_trials, main
 from evaluation.report.tables import CONFIG_NAMES
 from evaluation.training_jobs import FULL
 from evaluation.trials import Trial, build_trials, run_trial
-
-
-@pytest.fixture(scope="module")
-def floors_models(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A models folder with a briefly trained PQLF Q-network (pqlf/model.json), as python -m evaluation writes it."""
-    from training import pqlf
-    from training.perceptron import PerceptronConfig
-    from training.perceptron import train as train_perceptron
-
-    perceptron = train_perceptron(replace(PerceptronConfig(), max_epochs=40), seed=0).network
-    config = replace(pqlf.PqlfConfig(), episodes=2, max_steps=150, warmup_steps=20, buffer_size=5000)
-    state = pqlf.train(config, 0, perceptron)
-    folder = tmp_path_factory.mktemp("floors") / "models"
-    pqlf.to_network(state.params, state.prior, config, 0, config.episodes).save(folder / "pqlf" / "model.json")
-    return folder
 
 
 def test_the_ideal_trials_are_the_evaluations_main_trials_and_each_floor_repeats_them(tmp_path: Path) -> None:
@@ -54,9 +37,21 @@ def test_a_floor_changes_what_the_robot_reads_and_the_ideal_changes_nothing(tmp_
     assert any((a.ticks, a.travelled_m) != (b.ticks, b.travelled_m) for a, b in zip(ideal, floored, strict=True))
 
 
-def test_a_tiny_run_writes_the_table_and_the_json(floors_models: Path, tmp_path: Path, capsys) -> None:
+def test_a_tiny_run_writes_the_table_and_the_json(pqlf_kernel_export: Path, tmp_path: Path, capsys) -> None:
+    """``pqlf_kernel_export`` holds ``pqlf/model.json`` as ``python -m evaluation`` writes its models folder."""
     out = tmp_path / "out"
-    argv = ["--models", str(floors_models), "--out", str(out), "--trials", "1", "--max-ticks", "400", "--workers", "1"]
+    argv = [
+        "--models",
+        str(pqlf_kernel_export),
+        "--out",
+        str(out),
+        "--trials",
+        "1",
+        "--max-ticks",
+        "400",
+        "--workers",
+        "1",
+    ]
     assert main(argv) == 0
     text = (out / "floors.md").read_text()
     assert "## pqlf" in text and "## table" in text and "hrlv (30 cm) success" in text and "xl (20 cm)" in text

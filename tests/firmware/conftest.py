@@ -42,22 +42,3 @@ def kernel_export(tmp_path_factory: pytest.TempPathFactory) -> Path:
     train_into(model_dir, seed=0, max_epochs=40)
     export_model(model_dir, artifacts)
     return artifacts
-
-
-@pytest.fixture(scope="session")
-def pqlf_kernel_export(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A briefly trained PQLF Q-network (5 inputs: ranges, goal bearing and distance), exported: its folder."""
-    from dataclasses import replace
-
-    from export.pipeline import export_model
-    from training import pqlf
-    from training.perceptron import PerceptronConfig
-    from training.perceptron import train as train_perceptron
-
-    perceptron = train_perceptron(replace(PerceptronConfig(), max_epochs=40), seed=0).network
-    config = replace(pqlf.PqlfConfig(), episodes=3, max_steps=200, warmup_steps=20, buffer_size=5000)
-    state = pqlf.train(config, 0, perceptron)
-    artifacts = tmp_path_factory.mktemp("pqlf-kernel") / "artifacts"
-    pqlf.to_network(state.params, state.prior, config, 0, config.episodes).save(artifacts / "pqlf" / "model.json")
-    export_model(artifacts / "pqlf", artifacts)
-    return artifacts
