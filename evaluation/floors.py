@@ -17,6 +17,7 @@ import math
 import os
 import sys
 import time
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -60,10 +61,7 @@ def _cell(rows: Sequence[TrialResult]) -> dict[str, Any]:
     """Successes, the Wilson interval, the mean time to goal of the successes (s) and the failures by cause."""
     won = [r for r in rows if r.success]
     share = proportion(len(won), len(rows))
-    causes: dict[str, int] = {}
-    for r in rows:
-        if not r.success:
-            causes[stats.cause(r)] = causes.get(stats.cause(r), 0) + 1
+    causes = Counter(stats.cause(r) for r in rows if not r.success)
     return {"n": len(rows), "successes": len(won), "success_pct": 100 * share["rate"],
             "wilson_pct": [100 * v for v in share["wilson"]],
             "mean_time_s": sum(r.ticks for r in won) * TICK_S / len(won) if won else math.nan,
