@@ -43,9 +43,14 @@ PIL_CPU: Final = "cortex-m4"
 _PIL_UNITS: Final = ("startup.c", "pqlf_mem.c", "pqlf_dbc.c", "pqlf_controller.c", "pqlf_controller_serial.c", PIL_MAIN)
 
 
-def build_pil_image(out: Path, kernel_artifacts: Path | None = None, cpu: str = PIL_CPU) -> Path:
-    """The bare-metal image that runs the step in lockstep over UART0 of ``cpu``'s QEMU board
-    (``export.arm.PIL_MACHINES``: Cortex-M4 on mps2-an386, Cortex-M0 on microbit).
+PIL_LINKS: Final = ("uart", "semihosting")
+"""The PIL image's byte link: the board's UART0 (lockstep with the bench) or semihosting files (batches)."""
+
+
+def build_pil_image(out: Path, kernel_artifacts: Path | None = None, cpu: str = PIL_CPU, link: str = "uart") -> Path:
+    """The bare-metal image that runs the step over UART0 of ``cpu``'s QEMU board
+    (``export.arm.PIL_MACHINES``: Cortex-M4 on mps2-an386, Cortex-M0 on microbit), or with ``link =
+    "semihosting"`` on batches of recorded ticks in files (``pil_link_semihost.c``).
 
     With ``kernel_artifacts`` (an export folder) the exported fixed-point kernel is linked in, as for
     :func:`build_library`. Raises :class:`~controller.errors.ExportError` when the ARM toolchain is
@@ -53,8 +58,11 @@ def build_pil_image(out: Path, kernel_artifacts: Path | None = None, cpu: str = 
     """
     if cpu not in PIL_MACHINES:
         raise ExportError(f"no PIL board for {cpu}: one of {', '.join(PIL_MACHINES)}")
+    if link not in PIL_LINKS:
+        raise ExportError(f"no PIL link {link!r}: one of {', '.join(PIL_LINKS)}")
     write_controller_sources(out)
-    script, driver = PIL_LINKER_SCRIPTS[cpu], PIL_UART_DRIVERS[cpu]
+    script = PIL_LINKER_SCRIPTS[cpu]
+    driver = PIL_UART_DRIVERS[cpu] if link == "uart" else "pil_link_semihost.c"
     # No C library: pqlf_mem.c has memcpy/memset.
     for name in ("startup.c", "semihost.h", "pqlf_mem.c", "pil_uart.h", script, driver):
         write_text_atomic(out / name, static_source(name))
@@ -63,7 +71,7 @@ def build_pil_image(out: Path, kernel_artifacts: Path | None = None, cpu: str = 
         kernel_units = [path.name for path in copy_kernel(kernel_artifacts, out)]
         units = [*(name for name in units if name != "pqlf_controller.c"), *kernel_units]
     objects = [arm_compile(out, out, cpu, name) for name in units]
-    return arm_link(out, objects, out / "pqlf_controller_pil.elf", cpu, script)
+    return arm_link(out, objects, out / f"pqlf_controller_pil_{link}.elf", cpu, script)
 
 
 def main(argv: list[str] | None = None) -> int:

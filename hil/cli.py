@@ -76,7 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
     add("--firmware", choices=BENCH_FIRMWARE, default="python",
         help="the controller step: python (the model), host (the C step through ctypes; CAN or serial) or "
         "qemu-m4 / qemu-m0 (the C step on QEMU's Cortex-M4 mps2-an386 / Cortex-M0 microbit over its UART; "
-        "serial; table or fixed); lockstep "
+        "CAN or serial; table or fixed); lockstep "
         "(default python)")  # fmt: skip
     add("--min-success", type=finite_float(0.0, 1.0), default=0.0, metavar="FRACTION",
         help="exit 1 when fewer than this share of trials succeed, e.g. 1.0: all (default 0: any outcome)")  # fmt: skip
@@ -95,8 +95,8 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
         raise ValueError("--trials and --steps must be positive, --obstacles and --seed non-negative")
     if args.firmware != "python" and (args.realtime or args.link not in ("can", "serial")):
         raise ValueError("--firmware host runs the C step in lockstep over --link can or serial")
-    if args.firmware in ("qemu-m4", "qemu-m0") and (args.link != "serial" or args.policy not in ("table", "fixed")):
-        raise ValueError(f"--firmware {args.firmware} runs the table or the fixed policy over --link serial")
+    if args.firmware in ("qemu-m4", "qemu-m0") and args.policy not in ("table", "fixed"):
+        raise ValueError(f"--firmware {args.firmware} runs the table or the fixed policy over --link can or serial")
     if args.record is not None:
         check_record_path(args.record)
         if args.link != "can":

@@ -49,6 +49,22 @@ def pil_image(kernel_dir: Path | None = None, cpu: str = "cortex-m4") -> Path:
         raise LinkError(f"cannot build the {_NAMES[cpu]} image: {error}") from error
 
 
+def serial_tick_message(data: bytes) -> bytes:
+    """A serial tick for the image: ``'T'``, the length (u16 LE), the bytes read."""
+    return b"T" + len(data).to_bytes(2, "little") + data
+
+
+def can_tick_message(frames: Sequence[Frame]) -> bytes:
+    """A CAN tick for the image: ``'F'``, the count (u16 LE), then each frame's id (u32 LE), flags, length
+    and data, byte for byte as received (the length carried: a CAN FD frame's 64 bytes fit)."""
+    parts = [b"F", len(frames).to_bytes(2, "little")]
+    for frame in frames:
+        if len(frame.data) > 255:
+            raise LinkError(f"a CAN frame of {len(frame.data)} bytes: the PIL framing carries at most 255")
+        parts += [frame.arbitration_id.to_bytes(4, "little"), bytes((frame.flags, len(frame.data))), frame.data]
+    return b"".join(parts)
+
+
 def _stop(process: subprocess.Popen[bytes]) -> None:
     if process.poll() is None:
         process.kill()
@@ -59,7 +75,7 @@ def _stop(process: subprocess.Popen[bytes]) -> None:
 
 
 class QemuStep:
-    """The step inside QEMU: one emulated controller, fed one tick per call (serial protocol only)."""
+    """The step inside QEMU: one emulated controller, fed one tick per call over its UART (CAN or serial)."""
 
     def __init__(
         self,
@@ -106,13 +122,7 @@ class QemuStep:
             data += piece
         return data
 
-    def step_serial(self, data: bytes, tick: int) -> bytes:
-        """One tick (``tick`` is the image's own count of ticks); its frames out."""
-        self._send(b"T" + len(data).to_bytes(2, "little") + data)
-        head = self._read(2)
-        if head[:1] != b"R":
-            raise LinkError(f"the QEMU image answered {head!r}")
-        out = self._read(head[1])
+    def _decision(self) -> None:
         raw = self._read(_DECISION_BYTES)
         d = self.decision
         d.steering_cdeg, d.speed_mmps, d.distance_mm, d.bearing = (
@@ -120,10 +130,32 @@ class QemuStep:
         )
         d.mode, d.class_id, d.faults = raw[16], raw[17], raw[19]
         d.policy_class = int.from_bytes(raw[18:19], "little", signed=True)
+
+    def _answer(self, kind: bytes) -> int:
+        """The answer's count field, after its kind; :class:`LinkError` for an error or a stray byte."""
+        head = self._read(2)
+        if head[:1] == b"E":
+            raise LinkError(f"the QEMU image's buffer cannot hold this tick ({head!r})")
+        if head[:1] != kind:
+            raise LinkError(f"the QEMU image answered {head!r}")
+        return head[1]
+
+    def step_serial(self, data: bytes, tick: int) -> bytes:
+        """One tick (``tick`` is the image's own count of ticks); its frames out."""
+        self._send(serial_tick_message(data))
+        out = self._read(self._answer(b"R"))
+        self._decision()
         return out
 
     def step(self, frames: Sequence[Frame], tick: int) -> list[tuple[int, bytes]]:
-        raise LinkError("the PIL image speaks the serial protocol: use --link serial")
+        """One CAN tick: ``frames`` in; the STEERING_CMD (and the status when due) out as (id, data)."""
+        self._send(can_tick_message(frames))
+        out = []
+        for _ in range(self._answer(b"S")):
+            head = self._read(5)
+            out.append((int.from_bytes(head[:4], "little"), self._read(head[4])))
+        self._decision()
+        return out
 
     @property
     def rejected(self) -> dict[str, int]:

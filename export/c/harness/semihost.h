@@ -5,11 +5,16 @@
 
 #include <stdint.h>
 
+#define SEMIHOST_SYS_OPEN 0x01u
 #define SEMIHOST_SYS_WRITE0 0x04u
+#define SEMIHOST_SYS_WRITE 0x05u
+#define SEMIHOST_SYS_READ 0x06u
 #define SEMIHOST_SYS_EXIT 0x18u
 #define SEMIHOST_ADP_STOPPED_APPLICATION_EXIT 0x20026u /* QEMU exits with status 0 */
 #define SEMIHOST_ADP_STOPPED_RUNTIME_ERROR 0x20023u    /* QEMU exits with status 1 */
 
+/* One call: op in r0, arg (a pointer to the call's argument words, or a value) in r1; returns r0. */
+uint32_t semihost_call(uint32_t op, const void *arg);
 void semihost_write0(const char *text);
 void semihost_exit(uint32_t reason);
 

@@ -35,7 +35,7 @@ __attribute__((section(".vectors"), used)) static const vector_t vectors[16] = {
     fault_handler,                 /* SysTick */
 };
 
-static uint32_t semihost_call(uint32_t op, const void *arg)
+uint32_t semihost_call(uint32_t op, const void *arg)
 {
     register uint32_t r0 __asm__("r0") = op;
     register const void *r1 __asm__("r1") = arg;
