@@ -141,13 +141,15 @@ paper: setup debs-required ## the paper's evaluation: train QL/PQLF, every metho
 	$(PY) -m export --model $(PAPER)/models/pqlf --out $(PAPER)/pqlf_artefacts
 	$(PY) -m export.build --artifacts $(PAPER)/pqlf_artefacts --out $(PAPER)/pqlf_firmware
 
-# after make paper: the shipped PQLF network on the bench, 30 Random100 trials, each run by the Python
-# controller and the C step (SIL, CAN) and the first 5 on QEMU's Cortex-M4 (PIL, serial) -- identical commands
-# tick for tick -- and the bench's successes against the evaluation's (within 1 trial) -> firmware_check.json
+# after make paper: the shipped PQLF network in every main trial (nine configurations x evaluation seeds 0-29)
+# over virtual CAN, by the Python controller and the C step (SIL, every tick recorded), the recorded ticks replayed
+# on QEMU's Cortex-M4 and Cortex-M0 (PIL, one boot per batch); per configuration the successes beside the
+# evaluation's and the ticks whose command differs from the model's (none) -> firmware_check.json + .md.
+# QUICK=1: the sample instead (30 Random100 trials in SIL, the first 5 in PIL lockstep on the M4 over serial).
 .PHONY: paper-firmware
-paper-firmware: setup debs-required ## after make paper: the shipped PQLF in the C step and on the M4, trial for trial
+paper-firmware: setup debs-required ## after make paper: the shipped PQLF in every main trial, SIL and PIL on M4 and M0 (QUICK=1: a sample)
 	$(PY) -m hil.firmware.check --model $(PAPER)/pqlf_artefacts --evaluation $(PAPER)/trials.csv \
-	  --json $(PAPER)/firmware_check.json
+	  --json $(PAPER)/firmware_check.json $(if $(QUICK),--quick)
 
 # after make paper: what the sonar floor rule costs. The shipped PQLF and the table-only controller on the main
 # trials (nine configurations x evaluation seeds 0-29) with the ideal sensor, the XL floor (20 cm) and the HRLV
