@@ -5,7 +5,13 @@ It runs whole lockstep trials (scenario generation excluded, traces kept in memo
 in every run) until ``--ticks`` simulated ticks have passed, and also times the plant
 alone, so the cost of the link and the controller can be read off.
 
+With ``--pil`` it measures processor in the loop instead, per QEMU instance, on the Cortex-M4 and M0:
+lockstep (one UART round trip per tick, the image built beforehand) and batches (``hil.firmware.pil_batch``:
+ticks recorded on the host step, then replayed in one QEMU boot, the boot included; median of
+``--repeats``).
+
     python -m hil.speed --ticks 5000 --json build/hil/speed.json
+    python -m hil.speed --pil --ticks 5000 --json build/hil/pil_speed.json
 """
 
 from __future__ import annotations
@@ -13,9 +19,11 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import statistics
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Final
 
@@ -23,6 +31,9 @@ from controller.cli_args import HelpFormatter, output_file
 from controller.errors import ModelError
 from controller.files import write_json_atomic
 from controller.policies import DEFAULT_MODEL_DIR, POLICY_NAMES, Policy, make_policy
+from hil.firmware.pil import PIL_TARGETS, pil_image
+from hil.firmware.pil_batch import RecordedTrial, batch_image, run_batch
+from hil.firmware.step import recording
 from hil.lockstep import run_lockstep
 from hil.trial import TrialSpec
 from hil.wire.ends import LINK_KINDS
@@ -68,8 +79,61 @@ def bench(policy: Policy, link: str, world: str, obstacles: int, ticks: int, see
         "target_ticks_per_s": TARGET_TICKS_PER_S,
         "meets_target": rate >= TARGET_TICKS_PER_S,
         "plant_only_ticks_per_s": plant_only(TrialSpec(world, obstacles, seed, link), min(ticks, 2000)),
-        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()},
+        "machine": _machine(),
     }
+
+
+def _machine() -> dict[str, Any]:
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (0.0, 0.0, 0.0)
+    return {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform(),
+            "load_average": [round(v, 2) for v in load]}  # fmt: skip
+
+
+def record_host_ticks(
+    policy: Policy, link: str, world: str, obstacles: int, ticks: int, seed: int
+) -> list[RecordedTrial]:
+    """Lockstep trials of the host step (seeds ``seed``, …) until ``ticks`` ticks, every tick recorded."""
+    trials: list[RecordedTrial] = []
+    while sum(len(t.ticks) for t in trials) < ticks:
+        left = ticks - sum(len(t.ticks) for t in trials)
+        spec = TrialSpec(world, obstacles, seed + len(trials), link, step_limit=min(1500, left), firmware="host")
+        with recording() as recorded:
+            run_lockstep(spec, policy)
+        trials += recorded
+    return trials
+
+
+def pil_bench(policy: Policy, link: str, world: str, obstacles: int, ticks: int, seed: int, repeats: int,
+              lockstep_ticks: int, model_dir: Path | None) -> dict[str, Any]:  # fmt: skip
+    """PIL ticks per second per QEMU instance on each MCU: lockstep and batches (module docstring)."""
+    kernel = None if policy.name == "table" else model_dir
+    trials = record_host_ticks(policy, link, world, obstacles, ticks, seed)
+    total = sum(len(t.ticks) for t in trials)
+    out: dict[str, Any] = {"link": link, "world": world, "obstacles": obstacles, "policy": policy.name}
+    for firmware, cpu in PIL_TARGETS.items():
+        batch_image(kernel, cpu)
+        pil_image(kernel, cpu)  # both built outside the timing
+        times = []
+        for _ in range(repeats):
+            started = time.perf_counter()
+            run_batch(trials, firmware, kernel)
+            times.append(time.perf_counter() - started)
+        spec = TrialSpec(world, obstacles, seed, link, step_limit=lockstep_ticks, stop_at_goal=False,
+                         firmware=firmware, model_dir=model_dir)  # fmt: skip
+        started = time.perf_counter()
+        done = run_lockstep(spec, policy)["loop"]["ticks"]
+        lockstep_s = time.perf_counter() - started
+        out[firmware] = {
+            "batch_ticks": total,
+            "batch_seconds": [round(t, 3) for t in times],
+            "batch_ticks_per_s": total / statistics.median(times),
+            "lockstep_ticks": done,
+            "lockstep_ticks_per_s": done / lockstep_s,
+        }
+        out[firmware]["meets_target"] = out[firmware]["batch_ticks_per_s"] >= TARGET_TICKS_PER_S
+    out["target_ticks_per_s"] = TARGET_TICKS_PER_S
+    out["machine"] = _machine()
+    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -83,6 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--world", default="free", help="map type (default free)")
     parser.add_argument("--obstacles", type=int, default=50, help="obstacle elements (default 50)")
     parser.add_argument("--seed", type=int, default=0, help="first scenario seed (default 0)")
+    parser.add_argument("--pil", action="store_true", help="PIL on QEMU's Cortex-M4 and M0 instead (module docstring)")
+    parser.add_argument("--repeats", type=int, default=3, help="--pil: batch runs, the median kept (default 3)")
+    parser.add_argument("--lockstep-ticks", type=int, default=300, help="--pil: lockstep ticks per MCU (default 300)")
     parser.add_argument("--json", type=output_file, help="write the figures as JSON")
     return parser
 
@@ -97,6 +164,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ModelError as error:
         print(f"error: {error} (build the artefacts first: make run)", file=sys.stderr)
         return 1
+    if args.pil:
+        return main_pil(args, policy)
     result = bench(policy, args.link, args.world, args.obstacles, args.ticks, args.seed)
     print(
         f"lockstep {result['link']} + {result['policy']} controller + plant: "
@@ -105,6 +174,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"{'met' if result['meets_target'] else 'NOT met'}); plant alone {result['plant_only_ticks_per_s']:.0f}/s",
         flush=True,
     )
+    if args.json is not None:
+        write_json_atomic(args.json, result)
+    return 0
+
+
+def main_pil(args: argparse.Namespace, policy: Policy) -> int:
+    if args.link not in ("can", "serial") or args.repeats < 1 or args.lockstep_ticks < 1:
+        print(
+            "error: --pil runs over --link can or serial, with positive --repeats and --lockstep-ticks", file=sys.stderr
+        )
+        return 2
+    result = pil_bench(policy, args.link, args.world, args.obstacles, args.ticks, args.seed, args.repeats,
+                       args.lockstep_ticks, args.model)  # fmt: skip
+    for firmware in PIL_TARGETS:
+        r = result[firmware]
+        print(f"PIL {firmware} over {args.link}, {policy.name}: batches {r['batch_ticks_per_s']:.0f} simulated ticks/s "
+              f"per QEMU instance ({r['batch_ticks']} ticks, median of {args.repeats}; target "
+              f"{TARGET_TICKS_PER_S:.0f}: {'met' if r['meets_target'] else 'NOT met'}); lockstep over the UART "
+              f"{r['lockstep_ticks_per_s']:.0f} ticks/s ({r['lockstep_ticks']} ticks)", flush=True)  # fmt: skip
+    print(f"load average {result['machine']['load_average']} on {result['machine']['cpus']} CPUs")
     if args.json is not None:
         write_json_atomic(args.json, result)
     return 0
