@@ -69,12 +69,17 @@ _STATIC: Final = (
     "pqlf_mem.c",
     "pqlf_controller_size.c",
     "pqlf_controller_cost.c",
+    "pqlf_stage_marks.h",
 )
 _UNITS: Final = ("startup.c", "pqlf_dbc.c", KERNEL_UNIT, "pqlf_infer.c", "pqlf_mem.c")
 _CONTROLLER_UNITS: Final = ("pqlf_dbc", Path(KERNEL_UNIT).stem, "pqlf_infer")
 ENTRY_POINTS: Final = ("pqlf_step", "pqlf_init", "pqlf_config_defaults", "pqlf_set_goal")
 """The controller's calls: the worst stack of any of them is what the caller's stack must leave free."""
 COST_FRAMES_HEADER: Final = "pqlf_cost_frames.h"
+STAGES: Final = ("frame_checks", "geometry", "policy", "executor", "output_frames")
+"""Where a tick's instructions go, in the step's order (``PQLF_STAGE_MARK`` in ``pqlf_controller.c``):
+the frames' checks with the sensors' freshness and the failsafe, the goal geometry and arrival, the policy
+(table and kernel, arbitration), the executor, the STEERING_CMD and CONTROLLER_STATUS frames."""
 
 
 def prepare(artifacts: Path, src: Path) -> Path:
@@ -87,10 +92,17 @@ def prepare(artifacts: Path, src: Path) -> Path:
 
 
 def _link(
-    src: Path, work: Path, cpu: str, main: str, main_flags: Sequence[str] = (), script: str | None = None
+    src: Path,
+    work: Path,
+    cpu: str,
+    main: str,
+    main_flags: Sequence[str] = (),
+    script: str | None = None,
+    step_flags: Sequence[str] = (),
 ) -> tuple[Path, list[Path]]:
     work.mkdir(parents=True, exist_ok=True)
-    objects = [arm_compile(src, work, cpu, name) for name in _UNITS] + [arm_compile(src, work, cpu, main, main_flags)]
+    objects = [arm_compile(src, work, cpu, name, step_flags if name == KERNEL_UNIT else ()) for name in _UNITS]
+    objects.append(arm_compile(src, work, cpu, main, main_flags))
     elf = work / f"{Path(main).stem}.elf"
     return (arm_link(src, objects, elf, cpu) if script is None else arm_link(src, objects, elf, cpu, script)), objects
 
@@ -252,19 +264,60 @@ def instructions(
     }
 
 
+def stage_instructions(output: str, measured: dict[str, tuple[int, Mode]]) -> dict[str, dict[str, dict[str, int]]]:
+    """Per policy (``kernel``, ``table``) and measured tick, the instructions of each of :data:`STAGES` from a
+    staged image's report (a stage the tick skips: 0), scaled as :func:`instructions` scales the whole step.
+
+    Raises :class:`ExportError` when the report lacks a measured tick's stages."""
+    calibration = [int(v) for line in output.splitlines() if line.startswith("cal ") for v in line.split()[1:]]
+    rows = {}
+    for line in output.splitlines():
+        if line.startswith("stage "):
+            kernel, k, *counts = (int(v) for v in line.split()[1:])
+            rows[kernel, k] = counts
+    if len(calibration) != 3:
+        raise ExportError(f"the staged cost image's report is incomplete: {output[-300:]}")
+    empty, nops, n_nops = calibration
+    scale = n_nops / (nops - empty)
+    out: dict[str, dict[str, dict[str, int]]] = {}
+    for policy, kernel in (("kernel", 1), ("table", 0)):
+        for name, (index, _) in measured.items():
+            if (kernel, index) not in rows:
+                raise ExportError(f"the staged cost image reported no stages of the {name} tick (#{index})")
+            counts = rows[kernel, index]
+            out.setdefault(policy, {})[name] = {
+                stage: max(0, round((count - empty) * scale)) if count >= 0 else 0
+                for stage, count in zip(STAGES, counts, strict=True)
+            }
+    return out
+
+
 def step_instructions(src: Path, work: Path, cpu: str = "cortex-m4") -> dict[str, Any]:
     """Instructions per step on the emulated Cortex-M4 (mps2-an386) or Cortex-M0 (microbit, its own memory
-    map and a finer ``-icount``) for a clear, a blocked and a STOP tick."""
+    map and a finer ``-icount``) for a clear, a blocked and a STOP tick; each tick's split into
+    :data:`STAGES` from a second build with the stage marks (``stages``; they cost a few instructions each,
+    so the stages add up to a little more than the unmarked step's ``instructions``)."""
     ticks, measured = cost_ticks()
     write_text_atomic(src / COST_FRAMES_HEADER, cost_frames_header(ticks))
-    if cpu == "cortex-m4":
-        elf, _ = _link(src, work, cpu, "pqlf_controller_cost.c")
-        return instructions(run_cost_image(elf), measured)
-    machine = PIL_MACHINES[cpu]
-    flags = (f"-DPQLF_COST_NOPS={M0_COST_NOPS}",)
-    elf, _ = _link(src, work, cpu, "pqlf_controller_cost.c", flags, PIL_LINKER_SCRIPTS[cpu])
-    output = run_cost_image(elf, machine=machine, icount=M0_COST_QEMU_ICOUNT)
-    return instructions(output, measured, machine, M0_COST_QEMU_ICOUNT)
+    machine, icount, script = QEMU_MACHINE, COST_QEMU_ICOUNT, None
+    flags: tuple[str, ...] = ()
+    if cpu != "cortex-m4":
+        machine, icount, script = PIL_MACHINES[cpu], M0_COST_QEMU_ICOUNT, PIL_LINKER_SCRIPTS[cpu]
+        flags = (f"-DPQLF_COST_NOPS={M0_COST_NOPS}",)
+    elf, _ = _link(src, work, cpu, "pqlf_controller_cost.c", flags, script)
+    result = instructions(run_cost_image(elf, machine=machine, icount=icount), measured, machine, icount)
+    marks = ("-include", str(src / "pqlf_stage_marks.h"))
+    staged, _ = _link(
+        src, work / "staged", cpu, "pqlf_controller_cost.c", (*flags, "-DPQLF_COST_STAGES"), script, marks
+    )
+    stages = stage_instructions(run_cost_image(staged, machine=machine, icount=icount), measured)
+    for policy, key in (("kernel", "ticks"), ("table", "ticks_table_policy")):
+        for name, entry in result[key].items():
+            entry["stages"] = stages[policy][name]
+    result["stages"] = (
+        "instructions per stage, from a build with PQLF_STAGE_MARK (SysTick at each stage's end): " + ", ".join(STAGES)
+    )
+    return result
 
 
 # --- what make firmware also compiles ----------------------------------------------------------------
@@ -319,6 +372,7 @@ def controller_figures(artifacts: Path, work: Path) -> dict[str, Any]:
     src = prepare(artifacts, work / "src")
     figures: dict[str, Any] = {"cortex": {cpu: image_sizes(src, work / cpu, cpu) for cpu in CPUS}}
     figures["instructions"] = step_instructions(src, work / "cost")
+    figures["instructions_cortex_m0"] = step_instructions(src, work / "cost-m0", "cortex-m0")
     figures["targets"] = targets(figures)
     return figures
 

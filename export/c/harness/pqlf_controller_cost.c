@@ -8,6 +8,10 @@
  *   "cal <empty> <nops>"            SysTick counts of an empty span and of PQLF_COST_NOPS nops
  *   "tick <kernel> <k> <count> <mode> <class>"  per tick, with the fixed-point kernel (1) and the
  *                                   table (0); the Python side scales counts to instructions.
+ * Built with -DPQLF_COST_STAGES (and the step with -include pqlf_stage_marks.h) it also reports
+ *   "stage <kernel> <k> <c1> <c2> <c3> <c4> <c5>"  SysTick counts of the frame and sensor checks, the
+ *                                   geometry, the policy, the executor and the output frames (a stage a
+ *                                   tick skips, e.g. the geometry of a STOP tick, is -1).
  */
 #include <stdbool.h>
 #include <stdint.h>
@@ -26,6 +30,10 @@
 #define PQLF_XSTR(x) PQLF_STR(x)
 
 static pqlf_state controller;
+#ifdef PQLF_COST_STAGES
+#define NOT_HIT 0xFFFFFFFFu
+volatile uint32_t pqlf_stage_at[5];
+#endif
 static char line[96];
 
 static uint32_t elapsed(uint32_t before, uint32_t after)
@@ -53,6 +61,22 @@ static void calibrate(void)
     report("cal", values, 3);
 }
 
+#ifdef PQLF_COST_STAGES
+static void report_stages(bool use_kernel, uint32_t k, uint32_t before, uint32_t after)
+{
+    int32_t values[7] = {use_kernel ? 1 : 0, (int32_t)k, -1, -1, -1, -1, -1};
+    uint32_t previous = before, i;
+    for (i = 1u; i < 5u; ++i) {
+        if (pqlf_stage_at[i] != NOT_HIT) {
+            values[1u + i] = (int32_t)elapsed(previous, pqlf_stage_at[i]);
+            previous = pqlf_stage_at[i];
+        }
+    }
+    values[6] = (int32_t)elapsed(previous, after);
+    report("stage", values, 7);
+}
+#endif
+
 static void replay(bool use_kernel)
 {
     pqlf_config config;
@@ -66,9 +90,19 @@ static void replay(bool use_kernel)
     pqlf_init(&controller, &config);
     for (k = 0; k < PQLF_COST_TICKS; ++k) {
         const uint32_t first = pqlf_cost_start[k], n = pqlf_cost_start[k + 1u] - first;
-        uint32_t before = SYST_CVR, after;
+        uint32_t before, after;
+#ifdef PQLF_COST_STAGES
+        uint32_t i;
+        for (i = 1u; i < 5u; ++i) {
+            pqlf_stage_at[i] = NOT_HIT;
+        }
+#endif
+        before = SYST_CVR;
         (void)pqlf_step(&controller, &pqlf_cost_frames[first], n, (int64_t)k, out, &decision);
         after = SYST_CVR;
+#ifdef PQLF_COST_STAGES
+        report_stages(use_kernel, k, before, after);
+#endif
         {
             const int32_t values[5] = {use_kernel ? 1 : 0, (int32_t)k, (int32_t)elapsed(before, after), decision.mode,
                                        decision.class_id};

@@ -18,6 +18,13 @@
 #include "pqlf_infer.h"
 #endif
 
+/* A measuring harness may define PQLF_STAGE_MARK(n) to time where a tick's instructions go (n = 1 ends the
+ * frame and sensor checks, 2 the goal geometry, 3 the policy, 4 the executor; the output frames follow).
+ * It expands to nothing otherwise. */
+#ifndef PQLF_STAGE_MARK
+#define PQLF_STAGE_MARK(n) ((void)0)
+#endif
+
 #define NEVER (-((int64_t)1 << 62)) /* tick of a sensor never heard from */
 #define TAU_UNITS (2 * PQLF_PI_UNITS)
 #define MODULUS 256 /* the alive counter's (and serial sequence number's) range */
@@ -472,6 +479,7 @@ static void decide(pqlf_state *s, int64_t tick, pqlf_decision *d)
     uint8_t table;
     uint8_t chosen;
     d->faults = evaluate(s, tick);
+    PQLF_STAGE_MARK(1);
     if (d->faults) {
         s->stop_ticks += 1;
         return;
@@ -482,6 +490,7 @@ static void decide(pqlf_state *s, int64_t tick, pqlf_decision *d)
     if (known && distance < s->config.arrival_mm) {
         s->arrived = true;
     }
+    PQLF_STAGE_MARK(2);
     if (s->arrived) {
         d->mode = PQLF_MODE_ARRIVED;
         return;
@@ -497,6 +506,7 @@ static void decide(pqlf_state *s, int64_t tick, pqlf_decision *d)
     }
     d->class_id = chosen;
     d->mode = chosen ? PQLF_MODE_AVOID : PQLF_MODE_GOAL;
+    PQLF_STAGE_MARK(3);
     execute(s, chosen, d->bearing, d);
 }
 
@@ -652,6 +662,7 @@ uint8_t pqlf_step(pqlf_state *s, const pqlf_can_frame *frames_in, uint32_t n, in
         }
     }
     pqlf_i_decide(s, now_tick, d);
+    PQLF_STAGE_MARK(4);
     command_frame(d, now_tick, &out[0]);
     if (pqlf_i_status_due(s, now_tick)) {
         status_frame(s, d, now_tick, &out[1]);
