@@ -53,3 +53,20 @@ def test_the_m0_counts_agree_with_qemus_trace_and_exceed_the_m4s(kernel_export: 
             # SysTick spans the call's argument set-up too: a few instructions and well under 1 % more.
             assert exact <= row["instructions"] <= exact * 1.01 + 25, (key, name, exact, row)
             assert row["instructions"] > m4[key][name]["instructions"]  # Thumb-1: no 32x32->64 multiply, no divide
+
+
+def test_the_stage_split_adds_up_to_the_step_on_both_cpus(kernel_export: Path, tmp_path: Path) -> None:
+    """Frame checks, geometry, policy, executor and output frames account for the whole tick (the marks cost a
+    few instructions each); a STOP tick has no geometry nor policy; the kernel's cost is the policy's stage."""
+    src = prepare(kernel_export, tmp_path / "src")
+    for cpu in ("cortex-m4", "cortex-m0"):
+        figures = step_instructions(src, tmp_path / cpu, cpu)
+        for key in ("ticks", "ticks_table_policy"):
+            for name, row in figures[key].items():
+                total = sum(row["stages"].values())
+                assert row["instructions"] - 10 <= total <= row["instructions"] * 1.01 + 40, (cpu, key, name, row)
+                assert row["stages"]["frame_checks"] > 0 and row["stages"]["output_frames"] > 0
+            stop = figures[key]["stop"]["stages"]
+            assert stop["geometry"] == stop["policy"] == 0
+        kernel, table = figures["ticks"]["blocked"]["stages"], figures["ticks_table_policy"]["blocked"]["stages"]
+        assert kernel["policy"] > 5 * table["policy"] and kernel["frame_checks"] == table["frame_checks"]

@@ -10,11 +10,16 @@ from pathlib import Path
 
 import pytest
 
+from controller.codecs.can_codec import CanSensorEncoder
+from controller.codecs.common import SensorBatch
 from controller.errors import LinkError
+from controller.firmware import FirmwareStep, Frame
 from controller.loop import ControllerConfig
+from controller.messages import HeadingReading, PositionFix
 from controller.policies import TablePolicy, make_policy
 from export.arm import defined_symbols, float_symbols
 from hil.firmware.pil import QemuStep, pil_image
+from hil.firmware.step import host_library
 from hil.lockstep import run_lockstep
 from hil.trial import TrialSpec
 
@@ -101,3 +106,45 @@ def test_a_missing_qemu_or_toolchain_is_a_clear_error(tmp_path: Path, monkeypatc
         QemuStep(ControllerConfig(goal_ne=(1.0, 1.0)), firmware="qemu-m0")
     with pytest.raises(LinkError, match=r"cannot build the Cortex-M0 image: arm-none-eabi-gcc not found"):
         pil_image.__wrapped__(None, "cortex-m0")
+
+
+# --- the CAN step on the emulated MCU --------------------------------------------------------------
+
+
+@pytest.mark.parametrize("firmware", ["qemu-m4", "qemu-m0"])
+def test_a_can_pil_trial_commands_what_the_model_commands(firmware: str) -> None:
+    """``--link can --firmware qemu-m4|qemu-m0``: pqlf_step on the target, fed the CAN link's frames over the UART."""
+    spec = TrialSpec("free", 50, 1, "can", step_limit=150, stop_at_goal=False)
+    model = run_lockstep(spec, TablePolicy())
+    target = run_lockstep(replace(spec, firmware=firmware), TablePolicy())
+    assert target["_commands"] == model["_commands"] and len(model["_commands"]) == 150
+    assert {mode for mode, *_ in model["_commands"]} >= {1, 2}
+
+
+def test_can_frames_of_any_length_reach_the_target_step_as_the_host_step() -> None:
+    """The framing carries each frame's length: short, classic, CAN FD sized and empty frames are judged by the
+    target's step exactly as by the host's (the same rejections in the status frame, the same decisions)."""
+    config = ControllerConfig(goal_ne=(2.0, 1.0))
+    host = FirmwareStep(host_library(None), config)
+    target = QemuStep(config, firmware="qemu-m0")
+    encoder = CanSensorEncoder()
+    for k in range(40):
+        frames = [Frame(i, d) for i, d in encoder.encode(SensorBatch((300, 40 + k, 300), PositionFix(0.1 * k, 0.0),
+                                                                      HeadingReading(0.0)))]  # fmt: skip
+        if k % 4 == 1:
+            frames[0] = Frame(frames[0].arbitration_id, frames[0].data[:3])
+        if k % 4 == 2:
+            frames[1] = Frame(frames[1].arbitration_id, frames[1].data + bytes(56))  # 64 bytes: an FD frame
+        if k % 4 == 3:
+            frames.append(Frame(0x7FF, b""))
+        assert target.step(frames, k) == host.step(frames, k), k
+        assert bytes(target.decision) == bytes(host.decision), k
+    assert host.rejected["dlc"] >= 20
+
+
+def test_a_tick_larger_than_the_image_buffer_is_refused_not_truncated() -> None:
+    target = QemuStep(ControllerConfig(goal_ne=(1.0, 1.0)), firmware="qemu-m4")
+    with pytest.raises(LinkError, match="cannot hold this tick"):
+        target.step_serial(bytes(5000), 0)
+    with pytest.raises(LinkError, match="cannot hold this tick"):
+        target.step([Frame(0x100, bytes(8))] * 300, 1)
