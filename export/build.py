@@ -371,8 +371,9 @@ def _print_controller(figures: dict[str, Any]) -> None:
             f"whole controller, {cpu}: flash {sizes['flash_bytes']} B, RAM {sizes['ram_bytes']} B "
             f"(state {sizes['state_bytes']} B + stack {sizes['worst_stack_bytes']} B)"
         )
-    ticks = figures["instructions"]["ticks"]
-    print("cortex-m4 instructions per step: " + ", ".join(f"{k} {v['instructions']}" for k, v in ticks.items()))
+    for cpu, key in (("cortex-m4", "instructions"), ("cortex-m0", "instructions_cortex_m0")):
+        ticks = figures[key]["ticks"]
+        print(f"{cpu} instructions per step: " + ", ".join(f"{k} {v['instructions']}" for k, v in ticks.items()))
     missed = [name for name, target in figures["targets"].items() if not target["met"]]
     print(f"size and cost targets: {'all met' if not missed else 'missed: ' + ', '.join(missed)}")
 

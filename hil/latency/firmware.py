@@ -97,6 +97,20 @@ def firmware_figures(artifacts: Path, cpu: str = "cortex-m4") -> dict[str, Any]:
         for name, figures in (firmware.get("cortex") or {}).items()
     }
     out["model_sha256"] = manifest.model.sha256 or None
+    out["step_instructions"] = step_instructions(firmware.get("controller") or {})
+    return out
+
+
+def step_instructions(controller: dict[str, Any]) -> dict[str, Any]:
+    """Per CPU, the whole step's instructions per measured tick (kernel policy) with its split into stages,
+    from the manifest's ``firmware.controller`` (``export.controller_cost``); CPUs it lacks are left out."""
+    out: dict[str, Any] = {}
+    for cpu, key in (("cortex-m4", "instructions"), ("cortex-m0", "instructions_cortex_m0")):
+        ticks = (controller.get(key) or {}).get("ticks")
+        if ticks:
+            out[cpu] = {
+                name: {"instructions": t["instructions"], "stages": t.get("stages", {})} for name, t in ticks.items()
+            }
     return out
 
 

@@ -298,7 +298,23 @@ def _md_firmware(fw: dict[str, Any], ck: dict[str, Any]) -> list[str]:
         f"{_fmt(ck.get('instructions_per_inference'))} instructions per inference "
         f"(callgrind, K = {ck.get('k')}, difference method; inclusive count of "
         f"{ck.get('function')} per call {_fmt(ck.get('inclusive_per_call'))}).",
+        *_md_stages(fw.get("step_instructions") or {}),
     ]
+
+
+def _md_stages(per_cpu: dict[str, Any]) -> list[str]:
+    """The whole step's instructions per tick on each emulated CPU, split into its stages (the manifest's)."""
+    if not per_cpu:
+        return []
+    stages = ("frame_checks", "geometry", "policy", "executor", "output_frames")
+    lines = ["", "Instructions per `pqlf_step` on the emulated MCU (kernel policy; QEMU, SysTick under -icount):", "",
+             "| CPU | tick | total | " + " | ".join(s.replace("_", " ") for s in stages) + " |",
+             "|---|---|---:|" + "---:|" * len(stages)]  # fmt: skip
+    for cpu, ticks in per_cpu.items():
+        for name, tick in ticks.items():
+            cells = [str(tick["stages"].get(s, "–")) for s in stages]
+            lines.append(f"| {cpu} | {name} | {tick['instructions']} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _md_targets(result: dict[str, Any]) -> list[str]:

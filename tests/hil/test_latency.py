@@ -162,3 +162,20 @@ def test_the_c_step_rows_have_the_promised_shape(report: tuple[dict, str]) -> No
     ):
         assert isinstance(targets[name]["met"], bool) and name in markdown
     assert "C step in a C harness (no Python)" in markdown and "| c_step | can |" in markdown
+
+
+def test_the_markdown_splits_each_cpus_step_into_its_stages() -> None:
+    """The manifest's per-stage instructions (``firmware.controller``) reach the benchmark's Markdown, per CPU."""
+    from hil.latency.firmware import step_instructions
+    from hil.latency.report import _md_firmware
+
+    stages = {"frame_checks": 850, "geometry": 560, "policy": 2100, "executor": 15, "output_frames": 344}
+    m0_stop = {"instructions": 1024, "stages": {"policy": 0}}
+    controller = {"instructions": {"ticks": {"blocked": {"instructions": 3885, "stages": stages}}},
+                  "instructions_cortex_m0": {"ticks": {"stop": m0_stop}}}  # fmt: skip
+    per_cpu = step_instructions(controller)
+    assert list(per_cpu) == ["cortex-m4", "cortex-m0"]
+    text = "\n".join(_md_firmware({"step_instructions": per_cpu}, {}))
+    assert "| cortex-m4 | blocked | 3885 | 850 | 560 | 2100 | 15 | 344 |" in text
+    assert "| cortex-m0 | stop | 1024 | – | – | 0 | – | – |" in text
+    assert step_instructions({}) == {} and "pqlf_step" not in "\n".join(_md_firmware({}, {}))
