@@ -69,4 +69,5 @@ def test_the_stage_split_adds_up_to_the_step_on_both_cpus(kernel_export: Path, t
             stop = figures[key]["stop"]["stages"]
             assert stop["geometry"] == stop["policy"] == 0
         kernel, table = figures["ticks"]["blocked"]["stages"], figures["ticks_table_policy"]["blocked"]["stages"]
-        assert kernel["policy"] > 5 * table["policy"] and kernel["frame_checks"] == table["frame_checks"]
+        assert kernel["policy"] > 5 * table["policy"]
+        assert abs(kernel["frame_checks"] - table["frame_checks"]) <= 5  # the same code: SysTick's resolution
