@@ -154,3 +154,18 @@ def test_make_firmware_builds_the_example_for_m0_and_m4_and_cantools_c(default_e
     for cpu in CPUS:
         assert (work / f"example-{cpu}" / "pqlf_controller_example.o").is_file()
     assert (work / "cantools" / "libpqlf_dbc.so").is_file()
+
+
+def test_the_m0s_instructions_and_both_cpus_stages_are_in_the_manifest(default_export):
+    """Done when: clear, blocked and STOP on the M0 beside the M4's, each split into the step's stages."""
+    controller = default_export.manifest["firmware"]["controller"]
+    m4, m0 = controller["instructions"]["ticks"], controller["instructions_cortex_m0"]["ticks"]
+    assert set(m4) == set(m0) == {"clear", "blocked", "stop"}
+    assert "microbit" in controller["instructions_cortex_m0"]["method"]
+    for name in m4:
+        assert m0[name]["instructions"] > m4[name]["instructions"]  # Thumb-1, no divide
+        for ticks in (m4, m0):
+            stages = ticks[name]["stages"]
+            assert list(stages) == ["frame_checks", "geometry", "policy", "executor", "output_frames"]
+            assert ticks[name]["instructions"] - 10 <= sum(stages.values()) <= ticks[name]["instructions"] * 1.01 + 40
+    assert m0["stop"]["stages"]["policy"] == 0 < m0["blocked"]["stages"]["policy"]
