@@ -1,13 +1,14 @@
 """Processor in the loop: the C step on an emulated Cortex-M4 (QEMU mps2-an386) or Cortex-M0 (QEMU
 microbit, the nRF51822), in lockstep over its UART.
 
-``python -m hil --firmware qemu-m4 --link serial`` (``qemu-m0``: the M0) builds the bare-metal image
+``python -m hil --firmware qemu-m4 --link serial|can`` (``qemu-m0``: the M0) builds the bare-metal image
 (``export.controller_sil.build_pil_image``: the step, the serial protocol,
 ``export/c/harness/pqlf_controller_pil.c`` and the board's UART driver; for ``--policy fixed`` also the
 kernel exported to ``--model``), starts ``qemu-system-arm -M mps2-an386 -icount shift=0 -serial stdio``
-(``-M microbit``) and, each tick, sends the
-bytes the controller's serial link read and waits for the image's COMMAND/STATUS frames and
-decision (the message format is in the image's source). Instruction counting (``-icount``) makes
+(``-M microbit``) and, each tick, sends the bytes the controller's serial link read
+(:func:`serial_tick_message`) or the frames its CAN link received (:func:`can_tick_message`, each frame's
+length carried) and waits for the image's frames and decision (the message format is in the image's
+source). One tick is one UART round trip; ``hil.firmware.pil_batch`` replays recorded trials without. Instruction counting (``-icount``) makes
 the emulation deterministic. QEMU missing, an image that does not build
 or does not answer within :data:`ANSWER_TIMEOUT_S`: :class:`~controller.errors.LinkError`, with the
 reason. The image keeps no rejection counts for the bench (the frames it sends do).
