@@ -8,8 +8,8 @@ kernel exported to ``--model``), starts ``qemu-system-arm -M mps2-an386 -icount 
 (``-M microbit``) and, each tick, sends the bytes the controller's serial link read
 (:func:`serial_tick_message`) or the frames its CAN link received (:func:`can_tick_message`, each frame's
 length carried) and waits for the image's frames and decision (the message format is in the image's
-source). One tick is one UART round trip; ``hil.firmware.pil_batch`` replays recorded trials without. Instruction counting (``-icount``) makes
-the emulation deterministic. QEMU missing, an image that does not build
+source). One tick is one UART round trip; ``hil.firmware.pil_batch`` replays recorded trials without.
+Instruction counting (``-icount``) makes the emulation deterministic. QEMU missing, an image that does not build
 or does not answer within :data:`ANSWER_TIMEOUT_S`: :class:`~controller.errors.LinkError`, with the
 reason. The image keeps no rejection counts for the bench (the frames it sends do).
 """
