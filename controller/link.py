@@ -149,7 +149,11 @@ class Link(abc.ABC, Generic[RawT]):
             for item in decoded:
                 self.accepted[type(item).__name__] += 1
             items.extend(decoded)
+        self._after_drain()
         return items
+
+    def _after_drain(self) -> None:
+        """After every poll: a secured link notes its receiver's freshness values (override)."""
 
     def _transmit(self, raws: Callable[[], list[RawT]]) -> bool:
         """Encode and send; False when nothing (or not everything) went out. Never raises.

@@ -28,7 +28,6 @@ import cantools
 from controller.codecs.common import (
     CRC8_INIT,
     CounterCheck,
-    CounterSource,
     SensorBatch,
     crc8_sae_j1850,
     crc8_sae_j1850_update,
@@ -38,6 +37,7 @@ from controller.codecs.common import (
 from controller.errors import FrameError
 from controller.link import ControllerStatus, FaultFlag
 from controller.messages import RANGE_MAX_CM, HeadingReading, Mode, PositionFix, Reading, SteeringCommand
+from controller.security import Key
 
 DBC_PATH: Final = Path(__file__).resolve().parent.parent / "pqlf.dbc"
 
@@ -63,6 +63,20 @@ SENSOR_FRAMES: Final = (SONAR_RANGES, POSITION, HEADING)
 CONTROLLER_FRAMES: Final = (STEERING_CMD, CONTROLLER_STATUS)
 ALIVE: Final = "AliveCounter"
 CHECKSUM: Final = "Checksum"
+
+# Secured frames (docs/SECURITY.md): CAN FD, 16 bytes, id = plain id + 0x400, named <plain>_SEC in the DBC.
+# Bytes 0..7 are the plain frame (AliveCounter = freshness value bits 0..7, Checksum over this id and bytes
+# 0..6), bytes 8..10 FreshnessHigh (FV bits 8..31), bytes 11..15 Mac = CMAC_5(id 2 bytes LE + bytes 0..10).
+SECURED_ID_OFFSET: Final = 0x400
+SECURED_SUFFIX: Final = "_SEC"
+FRESHNESS_HIGH: Final = "FreshnessHigh"
+MAC: Final = "Mac"
+MAC_BYTES: Final = 5
+"""A secured frame's truncated MAC: 40 bits."""
+_MAC_START: Final = 11
+FV_MODULUS: Final = 1 << 32
+"""The freshness value is a 32-bit counter, carried whole."""
+_FRAME_SIGNALS: Final = frozenset({ALIVE, CHECKSUM, FRESHNESS_HIGH, MAC})
 _MODES: Final = frozenset(int(mode) for mode in Mode)
 _ALL_FAULTS: Final = sum(int(flag) for flag in FaultFlag)
 
@@ -152,6 +166,8 @@ class FrameLayout:
     length: int
     checksum_byte: int
     signals: Mapping[str, SignalLayout]
+    secured: bool
+    """A ``*_SEC`` frame: CAN FD, freshness value and MAC (docs/SECURITY.md)."""
     _fields: tuple[tuple[str, int, int, int], ...] = field(repr=False, compare=False)
     """Per signal: name, start bit, mask, and the sign bit (0 when unsigned)."""
     _id_crc: int = field(repr=False, compare=False)
@@ -166,7 +182,15 @@ class FrameLayout:
         )
         id_crc = crc8_sae_j1850_update(CRC8_INIT, int(message.frame_id).to_bytes(2, "little"))
         checksum_byte = signals[CHECKSUM].start // 8
-        return cls(message.name, int(message.frame_id), int(message.length), checksum_byte, signals, fields, id_crc)
+        secured = str(message.name).endswith(SECURED_SUFFIX)
+        return cls(
+            message.name, int(message.frame_id), int(message.length), checksum_byte, signals, secured, fields, id_crc
+        )
+
+    @property
+    def plain_name(self) -> str:
+        """The name of the plain frame this one carries (its own name when plain)."""
+        return self.name.removesuffix(SECURED_SUFFIX)
 
     def unpack(self, data: bytes | bytearray) -> dict[str, int]:
         """Every signal's raw value (sign-extended) from a payload of :attr:`length` bytes."""
@@ -185,12 +209,19 @@ class FrameLayout:
         return bytearray(word.to_bytes(self.length, "little"))
 
     def checksum(self, data: bytes | bytearray) -> int:
-        """CRC-8/SAE-J1850 over the id (2 bytes LE) and every data byte but the checksum byte."""
+        """CRC-8/SAE-J1850 over the id (2 bytes LE) and data bytes 0..7 but the checksum byte.
+
+        A secured frame's bytes 8..15 (freshness and MAC) are the MAC's to protect, not the CRC's.
+        """
         cut = self.checksum_byte
         crc = crc8_sae_j1850_update(self._id_crc, data[:cut])
-        if cut + 1 < len(data):  # a checksum byte that is not the last one
-            crc = crc8_sae_j1850_update(crc, data[cut + 1 :])
+        if cut + 1 < min(len(data), 8):  # a checksum byte that is not byte 7
+            crc = crc8_sae_j1850_update(crc, data[cut + 1 : 8])
         return crc ^ 0xFF
+
+    def mac_input(self, data: bytes | bytearray) -> bytes:
+        """What a secured frame's MAC covers: the id (2 bytes LE) and bytes 0..10."""
+        return self.frame_id.to_bytes(2, "little") + bytes(data[:_MAC_START])
 
 
 @functools.cache
@@ -218,27 +249,35 @@ def checksum(frame_id: int, data: bytes | bytearray, checksum_byte: int = 7) -> 
 # --- encoding -----------------------------------------------------------------------------------
 
 
-def encode(name: str, physical: Mapping[str, float], alive: int) -> tuple[int, bytes]:
+def encode(name: str, physical: Mapping[str, float], alive: int, key: Key | None = None) -> tuple[int, bytes]:
     """Frame ``name`` with ``physical`` signal values, the alive counter, and its checksum.
 
-    Raises ``ValueError`` for a value outside its DBC limits or a missing or unknown signal.
+    With ``key``, the secured frame ``<name>_SEC`` instead: ``alive`` is then the full 32-bit freshness
+    value, and the MAC is computed under ``key``. Raises ``ValueError`` for a value outside its DBC
+    limits or a missing or unknown signal.
     """
-    spec = frame(name)
-    if len(physical) != len(spec.signals) - 2 or ALIVE in physical or CHECKSUM in physical:
-        raise ValueError(f"{name} carries {sorted(set(spec.signals) - {ALIVE, CHECKSUM})}, got {sorted(physical)}")
-    try:
-        raw = {signal: spec.signals[signal].to_raw(value, name) for signal, value in physical.items()}
-    except KeyError as error:
-        raise ValueError(f"{name} has no signal {error}") from None
+    spec = frame(name + SECURED_SUFFIX if key is not None else name)
+    carried = set(spec.signals) - _FRAME_SIGNALS
+    if set(physical) != carried:
+        raise ValueError(f"{name} carries {sorted(carried)}, got {sorted(physical)}")
+    raw = {signal: spec.signals[signal].to_raw(value, name) for signal, value in physical.items()}
     raw[ALIVE] = alive & 0xFF
     raw[CHECKSUM] = 0
+    if spec.secured:
+        raw[FRESHNESS_HIGH] = (alive % FV_MODULUS) >> 8
+        raw[MAC] = 0
     data = spec.pack(raw)
     data[spec.checksum_byte] = spec.checksum(data)
+    if key is not None:
+        data[_MAC_START:] = key.tag(spec.mac_input(data), MAC_BYTES)
     return spec.frame_id, bytes(data)
 
 
-def encode_command(command: SteeringCommand) -> tuple[int, bytes]:
-    """The STEERING_CMD frame (alive = tick mod 256); raises ``ValueError`` when it cannot be carried."""
+def encode_command(command: SteeringCommand, key: Key | None = None, fv: int = 0) -> tuple[int, bytes]:
+    """The STEERING_CMD frame (alive = tick mod 256); raises ``ValueError`` when it cannot be carried.
+
+    With ``key``: STEERING_CMD_SEC with freshness value ``fv`` (the controller's cycle counter).
+    """
     if int(command.mode) not in _MODES or command.tick < 0:
         raise ValueError(f"bad mode or tick in {command!r}")
     values = {
@@ -247,11 +286,14 @@ def encode_command(command: SteeringCommand) -> tuple[int, bytes]:
         "Steering": command.steering_deg,
         "Speed": command.speed_mps,
     }
-    return encode(STEERING_CMD, values, command.tick)
+    return encode(STEERING_CMD, values, command.tick if key is None else fv, key)
 
 
-def encode_status(status: ControllerStatus) -> tuple[int, bytes]:
-    """The CONTROLLER_STATUS frame (counters saturate at 65535); raises ``ValueError`` for a bad mode."""
+def encode_status(status: ControllerStatus, key: Key | None = None, fv: int = 0) -> tuple[int, bytes]:
+    """The CONTROLLER_STATUS frame (counters saturate at 65535); raises ``ValueError`` for a bad mode.
+
+    With ``key``: CONTROLLER_STATUS_SEC with freshness value ``fv``.
+    """
     if int(status.mode) not in _MODES or status.tick < 0:
         raise ValueError(f"bad mode or tick in {status!r}")
     values = {
@@ -260,36 +302,43 @@ def encode_status(status: ControllerStatus) -> tuple[int, bytes]:
         "RejectedFrames": min(max(status.rejected_frames, 0), 0xFFFF),
         "LongLoops": min(max(status.long_loops, 0), 0xFFFF),
     }
-    return encode(CONTROLLER_STATUS, values, status.tick)
+    return encode(CONTROLLER_STATUS, values, status.tick if key is None else fv, key)
 
 
 class CanSensorEncoder:
-    """Robot side: sensor frames with an alive counter per frame id that counts the sender's cycles."""
+    """Robot side: sensor frames with a counter that counts the sender's cycles (one for every id).
 
-    def __init__(self) -> None:
-        self._alive: CounterSource[str] = CounterSource(256)
+    Plain frames carry it mod 256 as the alive counter; with ``key`` it is the secured frames' 32-bit
+    freshness value, starting at ``first_fv`` (what the sender's freshness store restored).
+    """
+
+    def __init__(self, key: Key | None = None, first_fv: int = 0) -> None:
+        self.key = key
+        self.cycle = first_fv % FV_MODULUS
+        """The counter of the next cycle."""
 
     def encode(self, batch: SensorBatch) -> list[tuple[int, bytes]]:
         """SONAR_RANGES (a missing sonar goes as 0xFFFF), POSITION and HEADING for what ``batch`` has.
 
-        One call is one cycle: every id's counter advances, also for a frame not sent, so the
-        receiver can tell a silent sensor (a gap in the count) from a delayed frame (behind its
-        schedule). Raises ``ValueError`` for a value outside the DBC's limits or not finite.
+        One call is one cycle: the counter advances, also for a frame not sent, so the receiver can
+        tell a silent sensor (a gap in the count) from a delayed frame (behind its schedule). Raises
+        ``ValueError`` for a value outside the DBC's limits or not finite.
         """
-        alive = {name: self._alive.next(name) for name in SENSOR_FRAMES}
+        count, key = self.cycle, self.key
+        self.cycle = (self.cycle + 1) % FV_MODULUS
         frames = []
         if batch.has_ranges:
             left, front, right = batch.ranges_or_invalid()
             values = {"Left": left, "Front": front, "Right": right}
-            frames.append(encode(SONAR_RANGES, values, alive[SONAR_RANGES]))
+            frames.append(encode(SONAR_RANGES, values, count, key))
         if batch.position is not None:
             position: dict[str, float] = {"North": batch.position.north_m, "East": batch.position.east_m}
-            frames.append(encode(POSITION, position, alive[POSITION]))
+            frames.append(encode(POSITION, position, count, key))
         if batch.heading is not None:
             heading = batch.heading.heading_rad
             if not math.isfinite(heading):
                 raise ValueError(f"heading must be finite, got {heading!r}")
-            frames.append(encode(HEADING, {"Heading": wrap_pi(heading)}, alive[HEADING]))
+            frames.append(encode(HEADING, {"Heading": wrap_pi(heading)}, count, key))
         return frames
 
 
@@ -308,7 +357,9 @@ class CanSensorEncoder:
 # Rejection reasons (``FrameError.reason``): ``"unknown_id"`` (not in the DBC, or a 29-bit id),
 # ``"remote"``, ``"error_frame"``, ``"dlc"``, ``"checksum"``, ``"unexpected_type"`` (a frame meant for
 # the other end), ``"field"`` (Mode or ClassId outside its value table, unknown fault bits), ``"range"``
-# (heading or steering outside its limits), ``"alive_repeat"``, ``"alive_backwards"``, ``"alive_late"``.
+# (heading or steering outside its limits), ``"alive_repeat"``, ``"alive_backwards"``, ``"alive_late"``;
+# on a secured link (a key) also ``"unauthenticated"`` (a plain frame) and ``"mac"``, checked right after
+# the checksum, and the alive rules apply to the full 32-bit freshness value without the resync.
 
 
 def check_frame(
@@ -318,9 +369,11 @@ def check_frame(
     is_extended: bool = False,
     is_remote: bool = False,
     is_error: bool = False,
+    keyed: bool = False,
 ) -> tuple[FrameLayout, dict[str, int]]:
     """The frame layout and raw signal values of a frame that passes id, DLC and checksum checks.
 
+    A secured id is known only to a ``keyed`` receiver (without a key its frames mean nothing).
     Raises :class:`FrameError`: ``"error_frame"``, ``"remote"``, ``"unknown_id"``, ``"dlc"``,
     ``"checksum"``.
     """
@@ -329,13 +382,36 @@ def check_frame(
     if is_remote:
         raise FrameError("remote", f"remote frame 0x{arbitration_id:x}")
     spec = None if is_extended else _frames_by_id().get(arbitration_id)
-    if spec is None:
+    if spec is None or (spec.secured and not keyed):
         raise FrameError("unknown_id", f"id 0x{arbitration_id:x}{' (29-bit)' if is_extended else ''}")
     if len(data) != spec.length:
         raise FrameError("dlc", f"{spec.name}: DLC {len(data)}, expected {spec.length}")
     if data[spec.checksum_byte] != spec.checksum(data):
         raise FrameError("checksum", f"{spec.name}: CRC-8 mismatch")
     return spec, spec.unpack(data)
+
+
+def authenticate(spec: FrameLayout, data: bytes | bytearray, raw: Mapping[str, int], key: Key | None) -> int:
+    """The frame's counter once it is authentic: the alive counter (no ``key``) or the full freshness value.
+
+    With ``key``, raises :class:`FrameError` ``"unauthenticated"`` for a plain frame (no silent
+    fallback) and ``"mac"`` for a MAC that does not verify (nothing of the frame is used).
+    """
+    if key is None:
+        return raw[ALIVE]
+    if not spec.secured:
+        raise FrameError("unauthenticated", f"{spec.name}: a plain frame on a secured link")
+    if not key.verify(spec.mac_input(data), bytes(data[_MAC_START : _MAC_START + MAC_BYTES])):
+        raise FrameError("mac", f"{spec.name}: the MAC does not verify")
+    return raw[ALIVE] | raw[FRESHNESS_HIGH] << 8
+
+
+def freshness_check(events: Counter[str], clock: Callable[[], int] | None, key: Key | None) -> CounterCheck[int]:
+    """The counter rule of a receiver: the 8-bit alive counter, or (with ``key``) the 32-bit freshness
+    value, which never adopts a new base: only a value newer than the last accepted one passes."""
+    if key is None:
+        return CounterCheck(256, "alive", events, clock=clock)
+    return CounterCheck(FV_MODULUS, "alive", events, clock=clock, confirm=False)
 
 
 def _checked(spec: FrameLayout, raw: Mapping[str, int], name: str) -> int:
@@ -352,11 +428,15 @@ class CanSensorDecoder:
 
     ``clock`` gives the receiver's tick (the link's poll count); without it frames are only
     ordered by their counters, not dated (see :class:`~controller.codecs.common.CounterCheck`).
+    With ``key`` only the secured frames are taken (:func:`authenticate`).
     """
 
-    def __init__(self, events: Counter[str] | None = None, clock: Callable[[], int] | None = None) -> None:
+    def __init__(
+        self, events: Counter[str] | None = None, clock: Callable[[], int] | None = None, key: Key | None = None
+    ) -> None:
         self.events: Counter[str] = events if events is not None else Counter()
-        self._alive: CounterCheck[int] = CounterCheck(256, "alive", self.events, clock=clock)
+        self.key = key
+        self.counters: CounterCheck[int] = freshness_check(self.events, clock, key)
 
     def decode(
         self,
@@ -368,8 +448,16 @@ class CanSensorDecoder:
         is_error: bool = False,
     ) -> list[Reading]:
         """The readings of one frame; raises :class:`FrameError` (reasons: above :func:`check_frame`)."""
-        spec, raw = check_frame(arbitration_id, data, is_extended=is_extended, is_remote=is_remote, is_error=is_error)
-        name = spec.name
+        spec, raw = check_frame(
+            arbitration_id,
+            data,
+            is_extended=is_extended,
+            is_remote=is_remote,
+            is_error=is_error,
+            keyed=self.key is not None,
+        )
+        counter = authenticate(spec, data, raw, self.key)
+        name = spec.plain_name
         readings: list[Reading]
         if name == SONAR_RANGES:
             ranges = (raw["Left"], raw["Front"], raw["Right"])
@@ -381,18 +469,22 @@ class CanSensorDecoder:
             readings = [HeadingReading(spec.signals["Heading"].to_physical(_checked(spec, raw, "Heading")))]
         else:
             raise FrameError("unexpected_type", f"{name} sent to the controller")
-        self._alive.check(spec.frame_id, raw[ALIVE])
+        self.counters.check(spec.frame_id, counter)
         if name == SONAR_RANGES and RANGE_MAX_CM in ranges:  # counted only once the frame is accepted
             self.events["range_invalid"] += ranges.count(RANGE_MAX_CM)
         return readings
 
 
 class CanCommandDecoder:
-    """Robot side: STEERING_CMD and CONTROLLER_STATUS frames (tick = the alive counter, mod 256)."""
+    """Robot side: STEERING_CMD and CONTROLLER_STATUS frames (tick = the alive counter, mod 256, or with
+    ``key`` the secured frame's freshness value: the controller's cycle counter)."""
 
-    def __init__(self, events: Counter[str] | None = None, clock: Callable[[], int] | None = None) -> None:
+    def __init__(
+        self, events: Counter[str] | None = None, clock: Callable[[], int] | None = None, key: Key | None = None
+    ) -> None:
         self.events: Counter[str] = events if events is not None else Counter()
-        self._alive: CounterCheck[int] = CounterCheck(256, "alive", self.events, clock=clock)
+        self.key = key
+        self.counters: CounterCheck[int] = freshness_check(self.events, clock, key)
 
     def decode(
         self,
@@ -404,27 +496,35 @@ class CanCommandDecoder:
         is_error: bool = False,
     ) -> SteeringCommand | ControllerStatus:
         """The command or status of one frame; raises :class:`FrameError` (reasons: above :func:`check_frame`)."""
-        spec, raw = check_frame(arbitration_id, data, is_extended=is_extended, is_remote=is_remote, is_error=is_error)
-        name = spec.name
+        spec, raw = check_frame(
+            arbitration_id,
+            data,
+            is_extended=is_extended,
+            is_remote=is_remote,
+            is_error=is_error,
+            keyed=self.key is not None,
+        )
+        counter = authenticate(spec, data, raw, self.key)
+        name = spec.plain_name
         if name not in CONTROLLER_FRAMES:
             raise FrameError("unexpected_type", f"{name} sent to the robot")
         if raw["Mode"] not in _MODES:
             raise FrameError("field", f"mode {raw['Mode']}")
         result: SteeringCommand | ControllerStatus
         if name == STEERING_CMD:
-            result = self._command(spec, raw)
+            result = self._command(spec, raw, counter)
         else:
             if raw["Faults"] & ~_ALL_FAULTS:
                 raise FrameError("field", f"fault bits 0x{raw['Faults']:02x}")
             faults = FaultFlag(raw["Faults"])
-            result = ControllerStatus(raw[ALIVE], Mode(raw["Mode"]), faults, raw["RejectedFrames"], raw["LongLoops"])
-        self._alive.check(spec.frame_id, raw[ALIVE])
+            result = ControllerStatus(counter, Mode(raw["Mode"]), faults, raw["RejectedFrames"], raw["LongLoops"])
+        self.counters.check(spec.frame_id, counter)
         return result
 
     @staticmethod
-    def _command(spec: FrameLayout, raw: Mapping[str, int]) -> SteeringCommand:
+    def _command(spec: FrameLayout, raw: Mapping[str, int], tick: int) -> SteeringCommand:
         if raw["ClassId"] not in (spec.signals["ClassId"].choices or ()):
             raise FrameError("field", f"class id {raw['ClassId']}")
         steering = spec.signals["Steering"].to_physical(_checked(spec, raw, "Steering"))
         speed = spec.signals["Speed"].to_physical(raw["Speed"])
-        return SteeringCommand(raw[ALIVE], Mode(raw["Mode"]), raw["ClassId"], steering, speed)
+        return SteeringCommand(tick, Mode(raw["Mode"]), raw["ClassId"], steering, speed)

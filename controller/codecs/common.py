@@ -113,7 +113,9 @@ class CounterCheck(Generic[KeyT]):
     (frames lost; the frame itself is good; not counted for timestamps). A rejected frame is a
     candidate new base: :data:`CONFIRM_FRAMES` in-sequence frames from it (each ahead of the
     previous one and, with a clock, on its run's schedule) replace the reference and are
-    counted: ``"reboot"`` when the base was backwards, ``"resync"`` when it was late.
+    counted: ``"reboot"`` when the base was backwards, ``"resync"`` when it was late. With
+    ``confirm=False`` (an authenticated freshness value) there is no such path: a rejected value
+    stays rejected, whatever follows it.
 
     Call :meth:`check` only after every other check passed, so that a bad frame never moves the
     reference. Integer arithmetic only: the firmware's C step implements the same rule.
@@ -128,6 +130,7 @@ class CounterCheck(Generic[KeyT]):
         clock: Callable[[], int] | None = None,
         units_per_tick: int = 1,
         count_jumps: bool = True,
+        confirm: bool = True,
     ) -> None:
         if modulus < 4 or units_per_tick < 1:
             raise ValueError(
@@ -141,7 +144,18 @@ class CounterCheck(Generic[KeyT]):
         self.units = units_per_tick
         self.tolerance = LATE_TICKS * units_per_tick
         self.count_jumps = count_jumps
+        self.confirm = confirm
+        """False: never adopt a new base (a secured link's freshness value: only newer values pass, ever)."""
         self._tracks: dict[KeyT, _Track] = {}
+
+    def last_accepted(self) -> dict[KeyT, int]:
+        """The newest accepted counter of every key heard so far (what a receiver persists)."""
+        return {key: track.last for key, track in self._tracks.items()}
+
+    def restore(self, key: KeyT, value: int) -> None:
+        """Take ``value`` as ``key``'s newest accepted counter, due now (a receiver restarting from its store)."""
+        now = 0 if self.clock is None else self.clock() * self.units
+        self._tracks[key] = _Track(value % self.modulus, now)
 
     def check(self, key: KeyT, value: int) -> None:
         """Accept ``value`` as the next counter of ``key``; raises :class:`FrameError` (see the class)."""
@@ -158,7 +172,7 @@ class CounterCheck(Generic[KeyT]):
             if self.count_jumps and step != 1:
                 self.events[f"{self.prefix}_jump"] += 1
             track.last, track.due, track.run = value, min(now, track.due + step), 0
-        elif not self._confirms(track, value, now, reason):
+        elif not self.confirm or not self._confirms(track, value, now, reason):
             raise FrameError(reason, f"counter {value} after {track.last}")
 
     def _fault(self, track: _Track, step: int, now: int) -> str | None:

@@ -34,6 +34,7 @@ from controller.codecs.common import (
 from controller.errors import FrameError
 from controller.link import ControllerStatus, FaultFlag
 from controller.messages import RANGE_MAX_CM, SONAR_MAX_CM, HeadingReading, Mode, PositionFix, Reading, SteeringCommand
+from controller.security import Key
 from controller.steering import NUM_CLASSES
 
 # --- the binary frame ---------------------------------------------------------------------------
@@ -56,11 +57,24 @@ from controller.steering import NUM_CLASSES
 #                               speed int16 (mm/s), tick uint32; SEQ = tick mod 256
 #     0x82  STATUS   C→R   10   mode uint8, faults uint8, rejected uint16, long loops uint16,
 #                               tick uint32; SEQ = tick mod 256
+#
+# Secured frames (a key; docs/SECURITY.md): TYPE | 0x40 (0x41, 0x42, 0xC1, 0xC2), payload = the plain
+# payload, FV bits 8..31 (uint24), then CMAC_8(LEN, TYPE, SEQ, plain payload, FV high); SEQ = FV bits
+# 0..7 for every type (COMMAND and STATUS still carry the tick in their payload). LEN up to 22.
 
 SYNC: Final = b"\xa5\x5a"
 HEADER_LEN: Final = 5
 CRC_LEN: Final = 2
 MAX_PAYLOAD: Final = 16
+SECURED_FLAG: Final = 0x40
+"""TYPE bit of a secured frame."""
+FV_HIGH_BYTES: Final = 3
+MAC_BYTES: Final = 8
+"""A secured frame's truncated MAC: 64 bits."""
+SECURED_EXTRA: Final = FV_HIGH_BYTES + MAC_BYTES
+MAX_SECURED_PAYLOAD: Final = 11 + SECURED_EXTRA
+"""The largest payload a secured link takes (POSE_SEC)."""
+FV_MODULUS: Final = 1 << 32
 
 HEADING_SCALE: Final = 1e-4
 """Radians per count of the heading fields."""
@@ -104,30 +118,58 @@ class BinaryFrame:
     payload: bytes
 
 
-def build_frame(frame_type: int, seq: int, payload: bytes) -> bytes:
+def build_frame(frame_type: int, seq: int, payload: bytes, max_payload: int = MAX_PAYLOAD) -> bytes:
     """The bytes of one frame; raises ``ValueError`` for a bad type, seq or payload length."""
     if not 0 <= frame_type <= 0xFF or not 0 <= seq <= 0xFF:
         raise ValueError(f"type and seq must be bytes, got {frame_type}, {seq}")
-    if len(payload) > MAX_PAYLOAD:
-        raise ValueError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
+    if len(payload) > max_payload:
+        raise ValueError(f"payload of {len(payload)} bytes exceeds {max_payload}")
     body = bytes((len(payload), frame_type, seq)) + payload
     return SYNC + body + crc16_ccitt_false(body).to_bytes(2, "little")
 
 
-def parse_frame(data: bytes) -> BinaryFrame:
+def build_secured_frame(key: Key, frame_type: int, fv: int, payload: bytes) -> bytes:
+    """The secured frame (TYPE | 0x40) carrying plain ``payload`` with freshness value ``fv`` under ``key``."""
+    fv %= FV_MODULUS
+    secured_type, seq = frame_type | SECURED_FLAG, fv & 0xFF
+    body = payload + (fv >> 8).to_bytes(FV_HIGH_BYTES, "little")
+    header = bytes((len(body) + MAC_BYTES, secured_type, seq))
+    return build_frame(secured_type, seq, body + key.tag(header + body, MAC_BYTES), MAX_SECURED_PAYLOAD)
+
+
+def authenticate_frame(frame: BinaryFrame, key: Key) -> tuple[BinaryFrame, int]:
+    """The plain frame a secured one carries, and its freshness value, once its MAC verifies.
+
+    Raises :class:`FrameError`: ``"unknown_type"``, ``"unauthenticated"`` (a plain frame: no silent
+    fallback), ``"length"`` (not the type's secured length), ``"mac"`` (nothing of the frame is used).
+    """
+    plain_type = frame.type & ~SECURED_FLAG
+    kind = _frame_type(BinaryFrame(plain_type, frame.seq, b""))
+    if not frame.type & SECURED_FLAG:
+        raise FrameError("unauthenticated", f"{kind.name}: a plain frame on a secured link")
+    if len(frame.payload) != PAYLOAD_LEN[kind] + SECURED_EXTRA:
+        raise FrameError("length", f"{kind.name} secured payload of {len(frame.payload)} bytes")
+    body, tag = frame.payload[:-MAC_BYTES], frame.payload[-MAC_BYTES:]
+    if not key.verify(bytes((len(frame.payload), frame.type, frame.seq)) + body, tag):
+        raise FrameError("mac", f"{kind.name}: the MAC does not verify")
+    fv = frame.seq | int.from_bytes(body[-FV_HIGH_BYTES:], "little") << 8
+    return BinaryFrame(plain_type, frame.seq, body[:-FV_HIGH_BYTES]), fv
+
+
+def parse_frame(data: bytes, max_payload: int = MAX_PAYLOAD) -> BinaryFrame:
     """Check sync, length and CRC of exactly one frame.
 
     Raises :class:`FrameError`: ``"garbage"`` (no sync at the start), ``"truncated"``
-    (shorter than its LEN says), ``"length"`` (LEN above 16, or bytes after the CRC),
-    ``"checksum"``.
+    (shorter than its LEN says), ``"length"`` (LEN above ``max_payload``: 16, 22 on a secured
+    link; or bytes after the CRC), ``"checksum"``.
     """
     if not data or not SYNC.startswith(data[:2]):
         raise FrameError("garbage", "no sync at the start of the frame")
     if len(data) < 3:
         raise FrameError("truncated", f"{len(data)} bytes, no length")
     length = data[2]
-    if length > MAX_PAYLOAD:
-        raise FrameError("length", f"LEN {length} exceeds {MAX_PAYLOAD}")
+    if length > max_payload:
+        raise FrameError("length", f"LEN {length} exceeds {max_payload}")
     total = HEADER_LEN + length + CRC_LEN
     if len(data) < total:
         raise FrameError("truncated", f"{len(data)} of {total} bytes")
@@ -155,14 +197,23 @@ def _frame_type(frame: BinaryFrame) -> FrameType:
 # --- robot → controller: sonar ranges and pose ------------------------------------------------------
 
 
-def encode_sonar_frame(ranges_cm: tuple[int, int, int], seq: int) -> bytes:
-    """A SONAR frame; raises ``ValueError`` for a range outside 0..65535."""
+def _frame(frame_type: FrameType, seq: int, payload: bytes, key: Key | None) -> bytes:
+    """A plain frame, or with ``key`` the secured one, where ``seq`` is the full freshness value."""
+    if key is None:
+        return build_frame(frame_type, seq, payload)
+    return build_secured_frame(key, frame_type, seq, payload)
+
+
+def encode_sonar_frame(ranges_cm: tuple[int, int, int], seq: int, key: Key | None = None) -> bytes:
+    """A SONAR frame (SONAR_SEC with ``key``, ``seq`` the FV); raises ``ValueError`` for a range outside 0..65535."""
     left, front, right = (check_range_cm(r) for r in ranges_cm)
-    return build_frame(FrameType.SONAR, seq, _SONAR.pack(left, front, right))
+    return _frame(FrameType.SONAR, seq, _SONAR.pack(left, front, right), key)
 
 
-def encode_pose_frame(position: PositionFix | None, heading: HeadingReading | None, seq: int) -> bytes:
-    """A POSE frame with whichever of position and heading is given.
+def encode_pose_frame(
+    position: PositionFix | None, heading: HeadingReading | None, seq: int, key: Key | None = None
+) -> bytes:
+    """A POSE frame with whichever of position and heading is given (POSE_SEC with ``key``, ``seq`` the FV).
 
     Raises ``ValueError`` when both are missing or a value is not finite or does not fit
     (positions beyond ±2147 km). The heading is wrapped to (-π, π] first.
@@ -179,16 +230,16 @@ def encode_pose_frame(position: PositionFix | None, heading: HeadingReading | No
         if not math.isfinite(heading.heading_rad):
             raise ValueError(f"heading must be finite, got {heading.heading_rad!r}")
         yaw = to_fixed(wrap_pi(heading.heading_rad), HEADING_SCALE, -HEADING_LIMIT, HEADING_LIMIT, "heading")
-    return build_frame(FrameType.POSE, seq, _POSE.pack(flags, north, east, yaw))
+    return _frame(FrameType.POSE, seq, _POSE.pack(flags, north, east, yaw), key)
 
 
-def encode_sensor_frames(batch: SensorBatch, seq_sonar: int, seq_pose: int) -> list[bytes]:
+def encode_sensor_frames(batch: SensorBatch, seq_sonar: int, seq_pose: int, key: Key | None = None) -> list[bytes]:
     """The SONAR and POSE frames for ``batch`` (a missing sonar goes as 0xFFFF); may be empty."""
     frames = []
     if batch.has_ranges:
-        frames.append(encode_sonar_frame(batch.ranges_or_invalid(), seq_sonar))
+        frames.append(encode_sonar_frame(batch.ranges_or_invalid(), seq_sonar, key))
     if batch.position is not None or batch.heading is not None:
-        frames.append(encode_pose_frame(batch.position, batch.heading, seq_pose))
+        frames.append(encode_pose_frame(batch.position, batch.heading, seq_pose, key))
     return frames
 
 
@@ -223,21 +274,28 @@ def _decode_pose(payload: bytes) -> list[Reading]:
 # --- controller → robot: command and status ---------------------------------------------------------
 
 
-def encode_command_frame(command: SteeringCommand) -> bytes:
-    """The COMMAND frame of ``command``; raises ``ValueError`` for a value the frame cannot carry."""
+def encode_command_frame(command: SteeringCommand, key: Key | None = None, fv: int = 0) -> bytes:
+    """The COMMAND frame of ``command`` (COMMAND_SEC with ``key`` and freshness value ``fv``).
+
+    Raises ``ValueError`` for a value the frame cannot carry.
+    """
     mode, class_id, tick = _check_header_fields(command.mode, command.class_id, command.tick)
     steering = to_fixed(command.steering_deg, 0.01, -STEERING_LIMIT, STEERING_LIMIT, "steering")
     speed = to_fixed(command.speed_mps, 1e-3, -(2**15), 2**15 - 1, "speed")
-    return build_frame(FrameType.COMMAND, tick & 0xFF, _COMMAND.pack(mode, class_id, steering, speed, tick))
+    payload = _COMMAND.pack(mode, class_id, steering, speed, tick)
+    return _frame(FrameType.COMMAND, tick & 0xFF if key is None else fv, payload, key)
 
 
-def encode_status_frame(status: ControllerStatus) -> bytes:
-    """The STATUS frame; counters saturate at 65535; raises ``ValueError`` for a bad mode or tick."""
+def encode_status_frame(status: ControllerStatus, key: Key | None = None, fv: int = 0) -> bytes:
+    """The STATUS frame (STATUS_SEC with ``key`` and ``fv``); counters saturate at 65535.
+
+    Raises ``ValueError`` for a bad mode or tick.
+    """
     mode, _, tick = _check_header_fields(status.mode, 0, status.tick)
     rejected = min(max(status.rejected_frames, 0), 0xFFFF)
     long_loops = min(max(status.long_loops, 0), 0xFFFF)
     payload = _STATUS.pack(mode, int(status.faults) & 0xFF, rejected, long_loops, tick)
-    return build_frame(FrameType.STATUS, tick & 0xFF, payload)
+    return _frame(FrameType.STATUS, tick & 0xFF if key is None else fv, payload, key)
 
 
 def _check_header_fields(mode: int, class_id: int, tick: int) -> tuple[int, int, int]:
@@ -250,35 +308,35 @@ def _check_header_fields(mode: int, class_id: int, tick: int) -> tuple[int, int,
     return int(mode), class_id, tick
 
 
-def decode_controller_frame(frame: BinaryFrame) -> SteeringCommand | ControllerStatus:
+def decode_controller_frame(frame: BinaryFrame, secured: bool = False) -> SteeringCommand | ControllerStatus:
     """The command or status in a frame sent by the controller (robot side).
 
     Raises :class:`FrameError`: ``"unknown_type"``, ``"unexpected_type"`` (SONAR, POSE),
-    ``"length"``, ``"field"`` (mode, class, fault bits, SEQ not the tick's low byte),
-    ``"range"`` (steering beyond ±180°).
+    ``"length"``, ``"field"`` (mode, class, fault bits, SEQ not the tick's low byte unless
+    ``secured``: there SEQ is the freshness value's), ``"range"`` (steering beyond ±180°).
     """
     kind = _frame_type(frame)
     if kind is FrameType.COMMAND:
         mode, class_id, steering, speed, tick = _COMMAND.unpack(_payload(frame, kind))
-        _check_wire_header(frame, mode, class_id, tick)
+        _check_wire_header(frame, mode, class_id, tick, secured)
         if not -STEERING_LIMIT <= steering <= STEERING_LIMIT:
             raise FrameError("range", f"steering count {steering} beyond ±180°")
         return SteeringCommand(tick, Mode(mode), class_id, steering / 100, speed / 1000)
     if kind is FrameType.STATUS:
         mode, faults, rejected, long_loops, tick = _STATUS.unpack(_payload(frame, kind))
-        _check_wire_header(frame, mode, 0, tick)
+        _check_wire_header(frame, mode, 0, tick, secured)
         if faults & ~_ALL_FAULTS:
             raise FrameError("field", f"fault bits 0x{faults:02x}")
         return ControllerStatus(tick, Mode(mode), FaultFlag(faults), rejected, long_loops)
     raise FrameError("unexpected_type", f"{kind.name} frame sent to the robot")
 
 
-def _check_wire_header(frame: BinaryFrame, mode: int, class_id: int, tick: int) -> None:
+def _check_wire_header(frame: BinaryFrame, mode: int, class_id: int, tick: int, secured: bool = False) -> None:
     if mode not in _MODES:
         raise FrameError("field", f"mode {mode}")
     if not 0 <= class_id < NUM_CLASSES:
         raise FrameError("field", f"class {class_id}")
-    if frame.seq != tick & 0xFF:
+    if not secured and frame.seq != tick & 0xFF:
         raise FrameError("field", f"SEQ {frame.seq} is not the low byte of tick {tick}")
 
 
@@ -290,7 +348,7 @@ class BinaryDeframer:
 
     :meth:`feed` returns, in stream order, good frames (as :class:`BinaryFrame`) and the
     :class:`FrameError` of everything else: ``"garbage"`` for bytes outside any frame (one
-    error per run), ``"length"`` for a LEN above 16 (the sync is dropped and the search goes
+    error per run), ``"length"`` for a LEN above the largest (16; 22 secured: the sync is dropped and the search goes
     on), ``"checksum"`` for a complete frame with a bad CRC, ``"truncated"`` for a frame cut
     short — detected either because a CRC failed and a new sync starts inside it (the
     search resumes there, so the frame after a truncated one is not lost), or because a
@@ -298,8 +356,10 @@ class BinaryDeframer:
     period with nothing new). Never raises.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, max_payload: int = MAX_PAYLOAD) -> None:
         self._buf = bytearray()
+        self.max_payload = max_payload
+        """The largest LEN taken: 16, or 22 on a secured link (:data:`MAX_SECURED_PAYLOAD`)."""
 
     @property
     def pending(self) -> int:
@@ -329,11 +389,11 @@ class BinaryDeframer:
         buf = self._buf
         resync = buf.find(SYNC, 2)
         while resync > 0:
-            if len(buf) - resync >= HEADER_LEN + CRC_LEN and buf[resync + 2] <= MAX_PAYLOAD:
+            if len(buf) - resync >= HEADER_LEN + CRC_LEN and buf[resync + 2] <= self.max_payload:
                 end = resync + HEADER_LEN + buf[resync + 2] + CRC_LEN
                 if end <= len(buf):
                     try:
-                        parse_frame(bytes(buf[resync:end]))
+                        parse_frame(bytes(buf[resync:end]), self.max_payload)
                     except FrameError:
                         pass
                     else:
@@ -358,20 +418,20 @@ class BinaryDeframer:
             del buf[:start]
         if len(buf) < 3:
             return False
-        if buf[2] > MAX_PAYLOAD:
+        if buf[2] > self.max_payload:
             if buf[2] == SYNC[0] and len(buf) < 4:
                 return False  # maybe a new sync: wait for its second byte
             if buf[2:4] == SYNC:
                 out.append(FrameError("truncated", "a new sync right after the sync"))
             else:
-                out.append(FrameError("length", f"LEN {buf[2]} exceeds {MAX_PAYLOAD}"))
+                out.append(FrameError("length", f"LEN {buf[2]} exceeds {self.max_payload}"))
             del buf[:2]
             return True
         total = HEADER_LEN + buf[2] + CRC_LEN
         if len(buf) < total:
             return self._resync_on_complete_frame(out)
         try:
-            out.append(parse_frame(bytes(buf[:total])))
+            out.append(parse_frame(bytes(buf[:total]), self.max_payload))
         except FrameError as error:
             resync = buf.find(SYNC, 2, total + 1)  # a sync starting inside this frame
             if resync > 0:

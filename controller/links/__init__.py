@@ -13,10 +13,13 @@ from urllib.parse import parse_qsl
 
 from controller.codecs.mavlink_codec import GeoOrigin
 from controller.codecs.serial_codec import DEFAULT_MAXBOTIX_MODEL, MAXBOTIX_MAX_CM, maxbotix_model
+from controller.freshness import Freshness
+from controller.keys import load_key
 from controller.link import ROLES, Link, Role
 from controller.links.can_link import CanLink
 from controller.links.mavlink_link import MavlinkLink
 from controller.links.serial_link import SONAR_PORTS, SerialFormat, SerialLink, pty_pair
+from controller.security import Key
 
 LINK_URLS_HELP: Final = """\
 Link URLs (``--link``)::
@@ -76,10 +79,17 @@ Ranges (``ValueError`` outside them): ``sysid``, ``compid``, ``peer`` 1..255; ``
 __all__ = ["CanLink", "MavlinkLink", "SerialLink", "open_link", "parse_link_url", "pty_pair"]
 
 SCHEMES: Final = ("serial", "can", "mavlink")
-_SERIAL_KEYS: Final = frozenset({"format", "baud", "cmd_baud"})
-_MAXBOTIX_KEYS: Final = frozenset({"baud", "cmd_baud", *SONAR_PORTS, "cmd", "model", "floor"})
-_CAN_KEYS: Final = frozenset({"bitrate"})
-_MAVLINK_KEYS: Final = frozenset({"sysid", "compid", "peer", "baud", "position", "origin", "heartbeat_every"})
+_SECURITY_KEYS: Final = frozenset({"key", "fv"})
+"""Every scheme's: ``key=FILE`` secures the link, ``fv=FILE|memory`` keeps its freshness values."""
+_SERIAL_KEYS: Final = frozenset({"format", "baud", "cmd_baud", *_SECURITY_KEYS})
+_MAXBOTIX_KEYS: Final = frozenset(
+    {"baud", "cmd_baud", *SONAR_PORTS, "cmd", "model", "floor", "unauthenticated_sonars", *_SECURITY_KEYS}
+)
+_CAN_KEYS: Final = frozenset({"bitrate", *_SECURITY_KEYS})
+_MAVLINK_KEYS: Final = frozenset(
+    {"sysid", "compid", "peer", "baud", "position", "origin", "heartbeat_every", *_SECURITY_KEYS}
+)
+FV_MEMORY: Final = "memory"
 _INT_KEYS: Final = frozenset({"baud", "cmd_baud", "bitrate", "sysid", "compid", "peer", "heartbeat_every", "floor"})
 _INT_RANGES: Final = {
     "baud": (1, 100_000_000),
@@ -183,6 +193,7 @@ def _origin(value: Any) -> GeoOrigin | None:
 
 def _open_serial(target: str, role: Role, options: dict[str, Any]) -> SerialLink:
     baud, cmd_baud = options.pop("baud", None), options.pop("cmd_baud", 115200)
+    security, allowed = _security(options, role), _allowed_sonars(options)
     if target == "maxbotix":
         ports = {name: options.pop(name, None) for name in (*SONAR_PORTS, "cmd")}
         missing = [name for name, port in ports.items() if not port]
@@ -200,16 +211,51 @@ def _open_serial(target: str, role: Role, options: dict[str, Any]) -> SerialLink
         urls = {"main": target}
     if options:
         raise ValueError(f"unknown serial option(s) {sorted(options)}")
-    return SerialLink.open(urls, fmt, role, baud=baud, cmd_baud=cmd_baud, model=model, floor_cm=floor)
+    return SerialLink.open(
+        urls, fmt, role, baud=baud, cmd_baud=cmd_baud, model=model, floor_cm=floor, **security, **allowed
+    )
+
+
+def _allowed_sonars(options: dict[str, Any]) -> dict[str, Any]:
+    value = options.pop("unauthenticated_sonars", None)
+    if value is None:
+        return {}
+    if value is True or value == "allow":
+        return {"unauthenticated_sonars": True}
+    raise ValueError(f"unauthenticated_sonars takes the one value 'allow', got {value!r}")
+
+
+def _security(options: dict[str, Any], role: Role) -> dict[str, Any]:
+    """The ``key`` and ``freshness`` keywords a link takes, from the ``key`` and ``fv`` options.
+
+    ``key`` is a key file (read by :func:`~controller.keys.load_key`) or a :class:`Key`; ``fv`` a file, or
+    ``memory`` (the default for a key not read from a file); a key file's default is ``KEYFILE.fv-ROLE``.
+    Raises ``ValueError`` for ``fv`` without a key, :class:`~controller.errors.KeyFileError` or
+    ``OSError`` for a key file that cannot be used.
+    """
+    key, fv = options.pop("key", None), options.pop("fv", None)
+    if key is None:
+        if fv is not None:
+            raise ValueError("fv= keeps a secured link's freshness values: it needs key=FILE")
+        return {}
+    if not isinstance(key, Key):
+        key = load_key(str(key))
+    if fv is None:
+        fv = FV_MEMORY if key.source == "memory" else f"{key.source}.fv-{role}"
+    freshness = Freshness(None if fv == FV_MEMORY else str(fv))
+    return {"key": key, "freshness": freshness}
 
 
 def _open_can(target: str, role: Role, options: dict[str, Any]) -> CanLink:
     interface, _, channel = target.partition(":")
     bitrate = options.pop("bitrate", 500_000)
-    return CanLink.open(interface, channel, bitrate, role, **options)
+    security = _security(options, role)
+    return CanLink.open(interface, channel, bitrate, role, **security, **options)
 
 
 def _open_mavlink(target: str, role: Role, options: dict[str, Any]) -> MavlinkLink:
+    if options.pop("key", None) is not None or options.pop("fv", None) is not None:
+        raise ValueError("key=: MAVLink 2 signing is not built into this link yet")
     if "origin" in options:
         options["origin"] = _origin(options["origin"])
     return MavlinkLink.open(target, role, **options)

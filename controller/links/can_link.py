@@ -9,6 +9,10 @@ another node sends, which the filters drop, are counted as the event ``"foreign_
 never end the drain early (see :meth:`CanLink._read_one`). Sends never block — on
 ``virtual`` a receiver whose queue is full makes the send fail, which is counted as
 ``"send_error"``. Frames: :mod:`controller.codecs.can_codec`.
+
+With a ``key`` the link is secured (docs/SECURITY.md): it sends and takes only the CAN FD ``*_SEC`` frames,
+rejects every plain frame as ``"unauthenticated"`` (its filters let them in to count them), and keeps its
+freshness values in a :class:`~controller.freshness.Freshness` (a file when given one).
 """
 
 from __future__ import annotations
@@ -21,8 +25,10 @@ import can
 from controller.codecs import can_codec as codec
 from controller.codecs.common import group_readings
 from controller.errors import LinkError
+from controller.freshness import Freshness
 from controller.link import ControllerStatus, Link, Role
 from controller.messages import Reading, SteeringCommand
+from controller.security import Key
 
 DEFAULT_INTERFACE: Final = "virtual"
 DEFAULT_BITRATE: Final = 500_000
@@ -31,8 +37,11 @@ VIRTUAL_QUEUE: Final = 1024
 MAX_FRAMES_PER_POLL: Final = 4096
 
 
-def _filters(role: Role) -> list[dict[str, Any]]:
-    names = codec.SENSOR_FRAMES if role == "controller" else codec.CONTROLLER_FRAMES
+def _filters(role: Role, secured: bool = False) -> list[dict[str, Any]]:
+    """The role's frame ids; a secured link also lets in their plain ids, to reject and count them."""
+    names = list(codec.SENSOR_FRAMES if role == "controller" else codec.CONTROLLER_FRAMES)
+    if secured:
+        names += [name + codec.SECURED_SUFFIX for name in names]
     return [{"can_id": codec.frame_id(name), "can_mask": 0x7FF, "extended": False} for name in names]
 
 
@@ -41,13 +50,24 @@ class CanLink(Link[can.Message]):
 
     name = "can"
 
-    def __init__(self, bus: can.BusABC, role: Role = "controller") -> None:
-        """Use an open ``bus`` (the link owns it and shuts it down on close)."""
+    def __init__(
+        self, bus: can.BusABC, role: Role = "controller", key: Key | None = None, freshness: Freshness | None = None
+    ) -> None:
+        """Use an open ``bus`` (the link owns it and shuts it down on close); secured with ``key``.
+
+        ``freshness`` (secured only) restores and keeps this end's freshness values; None: in memory.
+        """
         super().__init__(role)
         self.bus = bus
-        self._sensors = codec.CanSensorDecoder(self.events, clock=self.poll_count)
-        self._commands = codec.CanCommandDecoder(self.events, clock=self.poll_count)
-        self._encoder = codec.CanSensorEncoder()
+        self.key = key
+        self.freshness = (freshness or Freshness()) if key is not None else None
+        self._sensors = codec.CanSensorDecoder(self.events, clock=self.poll_count, key=key)
+        self._commands = codec.CanCommandDecoder(self.events, clock=self.poll_count, key=key)
+        self._encoder = codec.CanSensorEncoder(key)
+        if self.freshness is not None:
+            receiver = self._sensors if role == "controller" else self._commands
+            for frame_id, value in self.freshness.restored_rx.items():
+                receiver.counters.restore(frame_id, value)
         self.last_status: ControllerStatus | None = None
         """Robot role: the latest controller status received."""
 
@@ -59,12 +79,15 @@ class CanLink(Link[can.Message]):
         bitrate: int | None = DEFAULT_BITRATE,
         role: Role = "controller",
         filtered: bool = True,
+        key: Key | None = None,
+        freshness: Freshness | None = None,
         **bus_options: Any,
     ) -> CanLink:
         """Open ``can.Bus(interface=..., channel=..., bitrate=...)``; raises :class:`LinkError`.
 
         ``filtered`` installs the role's receive filters (turn off to see every frame on a
-        shared bus counted as ``"unknown_id"``); ``bus_options`` go to ``can.Bus`` as they are.
+        shared bus counted as ``"unknown_id"``); ``bus_options`` go to ``can.Bus`` as they are. With
+        ``key`` the bus is opened for CAN FD (``fd=True``) and the link is secured.
         """
         if role not in ("controller", "robot"):
             raise ValueError(f"role must be 'controller' or 'robot', got {role!r}")
@@ -74,12 +97,14 @@ class CanLink(Link[can.Message]):
         if bitrate is not None:
             options["bitrate"] = bitrate
         if filtered:
-            options.setdefault("can_filters", _filters(role))
+            options.setdefault("can_filters", _filters(role, secured=key is not None))
+        if key is not None:
+            options.setdefault("fd", True)
         try:
             bus = can.Bus(interface=interface, channel=channel, **options)
         except (can.CanError, OSError, ValueError, ImportError) as error:
             raise LinkError(f"cannot open CAN {interface}:{channel}: {error}") from error
-        return cls(bus, role)
+        return cls(bus, role, key, freshness)
 
     # --- transport ----------------------------------------------------------------------------
 
@@ -118,12 +143,19 @@ class CanLink(Link[can.Message]):
             raise LinkError(f"CAN send failed: {error}") from error
 
     def _close(self) -> None:
+        if self.freshness is not None:
+            self.freshness.close()
         self.bus.shutdown()
 
     @staticmethod
     def _message(frame: tuple[int, bytes]) -> can.Message:
         frame_id, data = frame
-        return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
+        return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_fd=len(data) > 8)
+
+    def _after_drain(self) -> None:
+        if self.freshness is not None:
+            receiver = self._sensors if self.role == "controller" else self._commands
+            self.freshness.note_rx(receiver.counters.last_accepted())
 
     # --- controller role ----------------------------------------------------------------------
 
@@ -139,10 +171,14 @@ class CanLink(Link[can.Message]):
         )
 
     def _encode_command(self, command: SteeringCommand) -> list[can.Message]:
-        return [self._message(codec.encode_command(command))]
+        if self.freshness is None:
+            return [self._message(codec.encode_command(command))]
+        return [self._message(codec.encode_command(command, self.key, self.freshness.take_tx()))]
 
     def _encode_status(self, status: ControllerStatus) -> list[can.Message]:
-        return [self._message(codec.encode_status(status))]
+        if self.freshness is None:
+            return [self._message(codec.encode_status(status))]
+        return [self._message(codec.encode_status(status, self.key, self.freshness.current_tx()))]
 
     # --- robot role ---------------------------------------------------------------------------
 
@@ -161,4 +197,6 @@ class CanLink(Link[can.Message]):
         return [decoded]
 
     def _encode_readings(self, readings: Sequence[Reading]) -> list[can.Message]:
+        if self.freshness is not None:
+            self._encoder.cycle = self.freshness.take_tx()
         return [self._message(frame) for frame in self._encoder.encode(group_readings(readings))]

@@ -13,6 +13,10 @@ Ports never block (:func:`open_port`): a write that cannot go out at once is a
 the robot side of a bench). Bytes may arrive split or merged: the deframers keep a partial frame for the
 next poll, and report it as ``"truncated"`` when that poll brings no byte at all. Garbage is counted once
 per run; a MaxBotix stream resynchronises on the next ``R``, a binary one on the next sync.
+
+With a ``key`` the binary frames are secured (docs/SECURITY.md): only TYPE | 0x40 frames are sent and
+taken, a plain frame is rejected as ``"unauthenticated"``. MaxBotix sonars cannot carry a MAC: a secured
+``maxbotix`` link opens only with ``unauthenticated_sonars=True``, and their ranges are then not authenticated.
 """
 
 from __future__ import annotations
@@ -27,8 +31,10 @@ import serial
 from controller.codecs import serial_codec as codec
 from controller.codecs.common import CounterCheck, CounterSource, group_readings
 from controller.errors import FrameError, LinkError
+from controller.freshness import Freshness
 from controller.link import ControllerStatus, Link, Role
 from controller.messages import RANGE_MAX_CM, Reading, Sonar, SonarReading, SteeringCommand
+from controller.security import Key
 
 SerialFormat = Literal["binary", "maxbotix"]
 MAIN: Final = "main"
@@ -126,9 +132,12 @@ class SerialLink(Link[Chunk]):
         model: str = codec.DEFAULT_MAXBOTIX_MODEL,
         floor_cm: int | None = None,
         simulate_floor: bool = False,
+        key: Key | None = None,
+        freshness: Freshness | None = None,
+        unauthenticated_sonars: bool = False,
     ) -> None:
-        """Use already open ``ports``; raises ``ValueError`` when they do not fit ``fmt``, ``model`` is unknown
-        or ``floor_cm`` is outside 0..765.
+        """Use already open ``ports``; raises ``ValueError`` when they do not fit ``fmt``, ``model`` is unknown,
+        ``floor_cm`` is outside 0..765, or a secured MaxBotix link was not allowed its unauthenticated sonars.
 
         MaxBotix only: ``floor_cm`` overrides the model's floor as :attr:`sonar_floor_cm` (None: the model's);
         ``simulate_floor`` (robot role) sends readings as the model does, anything nearer than its floor as
@@ -151,11 +160,27 @@ class SerialLink(Link[Chunk]):
         elif floor_cm is not None:
             raise ValueError("floor is a MaxBotix option: the binary frames carry whole cm of any sensor")
         self.simulate_floor = simulate_floor
+        if key is not None and fmt == "maxbotix" and not unauthenticated_sonars:
+            raise ValueError(
+                "MaxBotix sonars send plain ASCII and cannot be authenticated: a secured maxbotix link needs "
+                "unauthenticated_sonars=allow (its ranges are then unauthenticated; docs/SECURITY.md)"
+            )
+        self.key = key
+        self.freshness = (freshness or Freshness()) if key is not None else None
+        self.unauthenticated_sonars = key is not None and fmt == "maxbotix"
+        """Secured, but the sonar ranges are not authenticated (allowed explicitly)."""
         """Robot role, MaxBotix: readings as the model sends them, floor included (False: the ideal sensor)."""
         self._frame_port = MAIN if fmt == "binary" else CMD
-        self._binary = codec.BinaryDeframer()
+        self._binary = codec.BinaryDeframer(codec.MAX_PAYLOAD if key is None else codec.MAX_SECURED_PAYLOAD)
         self._ascii = {name: codec.MaxbotixDeframer() for name in SONAR_PORTS if fmt == "maxbotix"}
-        self._seq_in: CounterCheck[int] = CounterCheck(256, "seq", self.events, clock=self.poll_count)
+        self._seq_in: CounterCheck[int]
+        if key is None:
+            self._seq_in = CounterCheck(256, "seq", self.events, clock=self.poll_count)
+        else:  # the secured frames' 32-bit freshness value: only newer values pass, never a resync
+            self._seq_in = CounterCheck(codec.FV_MODULUS, "seq", self.events, clock=self.poll_count, confirm=False)
+        if self.freshness is not None:
+            for frame_type, value in self.freshness.restored_rx.items():
+                self._seq_in.restore(frame_type, value)
         self._seq_out: CounterSource[int] = CounterSource(256)
         self.last_status: ControllerStatus | None = None
         """Robot role: the latest controller status received."""
@@ -170,6 +195,9 @@ class SerialLink(Link[Chunk]):
         cmd_baud: int = BINARY_BAUD,
         model: str = codec.DEFAULT_MAXBOTIX_MODEL,
         floor_cm: int | None = None,
+        key: Key | None = None,
+        freshness: Freshness | None = None,
+        unauthenticated_sonars: bool = False,
     ) -> SerialLink:
         """Open every port of ``urls`` (names as in :meth:`__init__`); raises :class:`LinkError`.
 
@@ -182,7 +210,16 @@ class SerialLink(Link[Chunk]):
                 default = BINARY_BAUD if name == MAIN else MAXBOTIX_BAUD
                 rate = cmd_baud if name == CMD else (baud or default)
                 opened[name] = open_port(url, rate)
-            return cls(opened, fmt, role, model=model, floor_cm=floor_cm)
+            return cls(
+                opened,
+                fmt,
+                role,
+                model=model,
+                floor_cm=floor_cm,
+                key=key,
+                freshness=freshness,
+                unauthenticated_sonars=unauthenticated_sonars,
+            )
         except (LinkError, ValueError):
             for port in opened.values():
                 port.close()
@@ -223,8 +260,20 @@ class SerialLink(Link[Chunk]):
             raise LinkError(f"port {raw.port} took {written} of {len(raw.data)} bytes")
 
     def _close(self) -> None:
+        if self.freshness is not None:
+            self.freshness.close()
         for port in self.ports.values():
             port.close()
+
+    def _after_drain(self) -> None:
+        if self.freshness is not None:
+            self.freshness.note_rx(self._seq_in.last_accepted())
+
+    def _authentic(self, frame: codec.BinaryFrame) -> tuple[codec.BinaryFrame, int]:
+        """The plain frame and its counter (SEQ, or the freshness value of a secured frame)."""
+        if self.key is None:
+            return frame, frame.seq
+        return codec.authenticate_frame(frame, self.key)
 
     # --- controller role ----------------------------------------------------------------------
 
@@ -236,8 +285,9 @@ class SerialLink(Link[Chunk]):
             range_cm = codec.parse_maxbotix(item, self.model)
             self.events["range_invalid"] += range_cm == RANGE_MAX_CM  # above what the model can send
             return [SonarReading(SONAR_PORTS[raw.port], range_cm)]
+        item, counter = self._authentic(item)
         readings = codec.decode_sensor_frame(item, None)
-        self._seq_in.check(item.type, item.seq)
+        self._seq_in.check(item.type, counter)
         if item.type == codec.FrameType.SONAR:
             self.events["range_invalid"] += sum(
                 1 for r in readings if isinstance(r, SonarReading) and r.range_cm == RANGE_MAX_CM
@@ -245,10 +295,16 @@ class SerialLink(Link[Chunk]):
         return readings
 
     def _encode_command(self, command: SteeringCommand) -> list[Chunk]:
-        return [Chunk(self._frame_port, codec.encode_command_frame(command))]
+        if self.freshness is None:
+            return [Chunk(self._frame_port, codec.encode_command_frame(command))]
+        fv = self.freshness.take_tx()
+        return [Chunk(self._frame_port, codec.encode_command_frame(command, self.key, fv))]
 
     def _encode_status(self, status: ControllerStatus) -> list[Chunk]:
-        return [Chunk(self._frame_port, codec.encode_status_frame(status))]
+        if self.freshness is None:
+            return [Chunk(self._frame_port, codec.encode_status_frame(status))]
+        fv = self.freshness.current_tx()
+        return [Chunk(self._frame_port, codec.encode_status_frame(status, self.key, fv))]
 
     # --- robot role ---------------------------------------------------------------------------
 
@@ -258,8 +314,9 @@ class SerialLink(Link[Chunk]):
             raise item
         if isinstance(item, bytes):
             raise FrameError("unexpected_type", "MaxBotix reading sent to the robot")
-        decoded = codec.decode_controller_frame(item)
-        self._seq_in.check(item.type, item.seq)
+        item, counter = self._authentic(item)
+        decoded = codec.decode_controller_frame(item, secured=self.key is not None)
+        self._seq_in.check(item.type, counter)
         if isinstance(decoded, ControllerStatus):
             self.last_status = decoded
             self.events["status"] += 1
@@ -274,10 +331,18 @@ class SerialLink(Link[Chunk]):
                 for name, sonar in SONAR_PORTS.items()
                 if (value := batch.ranges_cm[int(sonar)]) is not None
             ]
-            seq = self._seq_out.next(codec.FrameType.POSE)  # every cycle, sent or not (as below)
+            _, seq = self._cycle_seqs()  # every cycle, sent or not (as below)
             if batch.position is not None or batch.heading is not None:
-                chunks.append(Chunk(CMD, codec.encode_pose_frame(batch.position, batch.heading, seq)))
+                chunks.append(Chunk(CMD, codec.encode_pose_frame(batch.position, batch.heading, seq, self.key)))
             return chunks
         # SEQ counts cycles, also for a frame not sent: a gap, not a pause, for a silent sensor
-        seq_sonar, seq_pose = self._seq_out.next(codec.FrameType.SONAR), self._seq_out.next(codec.FrameType.POSE)
-        return [Chunk(MAIN, frame) for frame in codec.encode_sensor_frames(batch, seq_sonar, seq_pose)]
+        seq_sonar, seq_pose = self._cycle_seqs()
+        frames = codec.encode_sensor_frames(batch, seq_sonar, seq_pose, self.key)
+        return [Chunk(MAIN, frame) for frame in frames]
+
+    def _cycle_seqs(self) -> tuple[int, int]:
+        """This cycle's SONAR and POSE counters: SEQ each (plain), or the sender's one freshness value."""
+        if self.freshness is None:
+            return self._seq_out.next(codec.FrameType.SONAR), self._seq_out.next(codec.FrameType.POSE)
+        fv = self.freshness.take_tx()
+        return fv, fv

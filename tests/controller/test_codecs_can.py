@@ -52,15 +52,25 @@ def test_mode_value_tables_are_the_mode_enum():
         assert {int(k): str(v) for k, v in mode.choices.items()} == {int(m): m.name for m in Mode}
 
 
-def test_every_frame_is_11_bit_dlc_8_with_alive_counter_and_checksum():
+def test_every_frame_is_11_bit_with_alive_counter_and_checksum_plain_dlc_8_secured_fd_16():
     db = _fresh_db()
-    assert {m.name for m in db.messages} == {*can_codec.SENSOR_FRAMES, *can_codec.CONTROLLER_FRAMES}
+    plain = {*can_codec.SENSOR_FRAMES, *can_codec.CONTROLLER_FRAMES}
+    assert {m.name for m in db.messages} == plain | {name + "_SEC" for name in plain}
     for message in db.messages:
         assert not message.is_extended_frame and message.frame_id <= 0x7FF
-        assert message.length == 8
+        secured = message.name.endswith("_SEC")
+        assert (message.length, message.is_fd) == ((16, True) if secured else (8, False))
         names = {s.name: s for s in message.signals}
         assert names["AliveCounter"].start == 48 and names["AliveCounter"].length == 8
         assert names["Checksum"].start == 56 and names["Checksum"].length == 8
+        if secured:
+            twin = db.get_message_by_name(message.name.removesuffix("_SEC"))
+            assert message.frame_id == twin.frame_id + 0x400
+            assert (names["FreshnessHigh"].start, names["FreshnessHigh"].length) == (64, 24)
+            assert (names["Mac"].start, names["Mac"].length) == (88, 40)
+            assert {s.name: (s.start, s.length, s.scale) for s in twin.signals} == {
+                n: (s.start, s.length, s.scale) for n, s in names.items() if n not in ("FreshnessHigh", "Mac")
+            }
 
 
 def test_steering_angles_of_the_table_fit_the_steering_signal():
