@@ -92,6 +92,13 @@ def build_parser() -> argparse.ArgumentParser:
     add = parser.add_argument
     add("--link", required=True, metavar="URL", help="the link to the robot (URL scheme below)")
     add(
+        "--key",
+        type=Path,
+        metavar="FILE",
+        help="authenticate the link with this key file (pqlf keygen FILE; the same as key=FILE in the URL): "
+        "only authentic, fresh frames are acted on (docs/SECURITY.md)",
+    )
+    add(
         "--goal",
         required=True,
         type=_pair,
@@ -221,17 +228,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def open_link(url: str) -> Link[Any]:
-    """``replay:`` here; everything else through ``controller.links.open_link``. Raises :class:`LinkError`."""
+def open_link(url: str, key: Path | None = None) -> Link[Any]:
+    """``replay:`` here; everything else through ``controller.links.open_link`` (secured with the key file
+    ``key``). Raises :class:`LinkError`; warns in one line when the link is not authenticated."""
     if url.startswith(REPLAY_SCHEME):
         try:
             return open_replay(url)
         except (OSError, ValueError) as error:
             raise LinkError(f"cannot open {url}: {error}") from error
     try:
-        link: Link[Any] = links.open_link(url, role="controller")
+        link: Link[Any] = links.open_link(url, role="controller", **({} if key is None else {"key": key}))
     except ValueError as error:
         raise LinkError(f"bad link URL {url!r}: {error}") from error
+    except OSError as error:
+        raise LinkError(f"cannot read the key file: {error}") from error
+    if link.key is None:
+        log.warning(
+            "the %s link is not authenticated: any node on it can steer the robot (--key FILE secures it; "
+            "docs/SECURITY.md)",
+            link.name,
+        )
     return link
 
 
@@ -272,7 +288,8 @@ def status_line(controller: Controller, command: SteeringCommand) -> str:
         f"tick {command.tick} {command.mode.name:<7} class {command.class_id} "
         f"steer {command.steering_deg:+.0f}° "
         f"ranges {ranges} cm pos N,E {position} m, goal {'-' if distance != distance else f'{distance:.2f}'} m away "
-        f"| stopped {stopped} ticks, rejected {rejected} | {reasons}".rstrip(" |")
+        f"| stopped {stopped} ticks, rejected {rejected}{'' if controller.link.key else ' (UNAUTHENTICATED link)'}"
+        f" | {reasons}".rstrip(" |")
     )
 
 
@@ -297,6 +314,7 @@ def _report(controller: Controller, stats: LoopStats, stopped_by: str, stop_sent
         "failsafe": dict(sorted(controller.failsafe_counts.items())),
         "decisions": dict(sorted(controller.decision_counts.items())),
         "link_rejected": dict(sorted(controller.link.rejected.items())),
+        "link_authenticated": controller.link.key is not None,
         "last_error": controller.last_error,
     }
 
@@ -310,14 +328,19 @@ def run(args: argparse.Namespace) -> int:
         log.error("%s", error)
         return 1 if isinstance(error, ModelError) else 2
     try:
-        link = open_link(args.link)
+        link = open_link(args.link, args.key)
     except LinkError as error:
         log.error("%s", error)
         return 2 if isinstance(error.__cause__, ValueError) else 1  # a bad URL is a usage error
     try:
         trace = None
         if args.trace is not None:
-            trace = Trace(args.trace, fmt=args.trace_format, deterministic=args.deterministic_trace)
+            trace = Trace(
+                args.trace,
+                fmt=args.trace_format,
+                deterministic=args.deterministic_trace,
+                link_authenticated=link.key is not None,
+            )
     except OSError as error:
         link.close()
         log.error("cannot write the trace %s: %s", args.trace, error.strerror or error)

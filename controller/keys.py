@@ -57,6 +57,12 @@ def generate_key(path: str | os.PathLike[str]) -> Path:
     return target
 
 
+def random_key(source: str = "memory") -> Key:
+    """A new key from the operating system's CSPRNG that exists in memory only: for the HIL bench and the
+    tests, whose two link ends run in one process (``source`` names it in messages)."""
+    return Key(secrets.token_bytes(KEY_BYTES), source=source)
+
+
 def load_key(path: str | os.PathLike[str]) -> Key:
     """The key in file ``path``.
 

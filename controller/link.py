@@ -26,6 +26,7 @@ from typing import Final, Generic, Literal, TypeVar
 
 from controller.errors import FrameError, LinkError
 from controller.messages import Mode, Reading, SteeringCommand
+from controller.security import Key
 
 RawT = TypeVar("RawT")
 ItemT = TypeVar("ItemT")
@@ -70,6 +71,8 @@ class Link(abc.ABC, Generic[RawT]):
     """Base of every link. ``RawT`` is the backend's unit of transport (bytes, ``can.Message``, ...)."""
 
     name: str = "link"
+    key: Key | None = None
+    """The link key of a secured link (every frame authenticated, docs/SECURITY.md); None: plain frames."""
     sonar_floor_cm: int = 0
     """The floor of the sonars behind this link (cm): what they report for anything nearer, so a reading at
     it means "this near or nearer". 0 (an ideal sensor) unless the link knows its sensors: MaxBotix ASCII

@@ -91,14 +91,18 @@ def _clean(value: Any) -> Any:
 #      "timing": {"compute_ns": 41000}}
 
 
-def header_json(deterministic: bool) -> str:
-    """The JSONL header line (with newline)."""
-    return json.dumps({"schema": SCHEMA, "version": SCHEMA_VERSION, "deterministic": deterministic}) + "\n"
+def header_json(deterministic: bool, link_authenticated: bool | None = None) -> str:
+    """The JSONL header line (with newline); ``link_authenticated`` when the writer knows the link."""
+    header: dict[str, Any] = {"schema": SCHEMA, "version": SCHEMA_VERSION, "deterministic": deterministic}
+    if link_authenticated is not None:
+        header["link_authenticated"] = link_authenticated
+    return json.dumps(header) + "\n"
 
 
-def header_csv() -> str:
+def header_csv(link_authenticated: bool | None = None) -> str:
     """The CSV header's first line (a comment; the column names follow)."""
-    return f"# {SCHEMA} version {SCHEMA_VERSION}\n"
+    note = "" if link_authenticated is None else f" link {'authenticated' if link_authenticated else 'UNAUTHENTICATED'}"
+    return f"# {SCHEMA} version {SCHEMA_VERSION}{note}\n"
 
 
 def record_to_json(r: TraceRecord, deterministic: bool) -> str:
@@ -154,6 +158,7 @@ class Trace:
         deterministic: bool = False,
         flush_every: int = 100,
         max_buffered: int = 1000,
+        link_authenticated: bool | None = None,
     ) -> None:
         if not 1 <= flush_every <= max_buffered:
             raise ValueError(f"need 1 <= flush_every <= max_buffered, got {flush_every}, {max_buffered}")
@@ -171,6 +176,8 @@ class Trace:
             raise ValueError(f"trace format must be 'jsonl' or 'csv', got {fmt!r}")
         self.fmt = fmt
         self.deterministic = deterministic
+        self.link_authenticated = link_authenticated
+        """Whether the traced controller's link was authenticated (in the header; None: not known)."""
         self.flush_every = flush_every
         self.max_buffered = max_buffered
         self._buffer: list[TraceRecord] = []
@@ -234,9 +241,9 @@ class Trace:
 
     def _header(self) -> str:
         if self.fmt == "jsonl":
-            return header_json(self.deterministic)
+            return header_json(self.deterministic, self.link_authenticated)
         columns = FIELDS[:-1] if self.deterministic else FIELDS
-        return header_csv() + ",".join(columns) + "\n"
+        return header_csv(self.link_authenticated) + ",".join(columns) + "\n"
 
     def close(self) -> None:
         """Flush and close (idempotent)."""
@@ -278,7 +285,7 @@ _FLOATS: Final = frozenset(
     ("north_m", "east_m", "heading_rad", "distance_m", "bearing_rad", "steering_deg", "speed_mps")
 )
 _INTS: Final = frozenset(FIELDS) - _FLOATS - {"mode", "reason", "sent"}
-_CSV_HEADER: Final = re.compile(r"#\s*(\S+)\s+version\s+(\d+)\s*$")
+_CSV_HEADER: Final = re.compile(r"#\s*(\S+)\s+version\s+(\d+)(?:\s+link\s+\S+)?\s*$")
 
 
 def read_trace(path: str | os.PathLike[str]) -> TraceFile:

@@ -52,6 +52,9 @@ class BenchOptions:
     model_dir: Path | None = None
     sonar: str = IDEAL_SONAR
     """The sonar simulated (``hil.trial.SONAR_MODELS``): the ideal sensor, or a MaxBotix model's floor."""
+    secured: bool = False
+    """Authenticated links (``python -m hil`` sets it unless ``--insecure``); see ``TrialSpec.secured``."""
+    key_file: Path | None = None
 
     def spec(self, index: int) -> TrialSpec:
         seed = self.seed + index
@@ -65,8 +68,24 @@ class BenchOptions:
         return TrialSpec(
             self.world, self.obstacles, seed, self.link, self.step_limit, faults, self.plant,
             trace, record, log_movers=self.plot_dir is not None, firmware=self.firmware, model_dir=self.model_dir,
-            sonar=self.sonar,
+            sonar=self.sonar, secured=self.secured, key_file=self.key_file,
         )  # fmt: skip
+
+
+def unsupported_reason(link: str, firmware: str, realtime: bool) -> str:
+    """Why the bench cannot authenticate this combination yet ("" when it can)."""
+    if link == "mavlink":
+        return "MAVLink signing is not built into the bench yet"
+    if firmware != "python":
+        return "the C step on the bench does not take a key yet"
+    if realtime and link != "can":
+        return "the real-time robot process does not take a key yet"
+    return ""
+
+
+def secured_bench_supported(link: str, firmware: str, realtime: bool) -> bool:
+    """Whether the bench can run this combination authenticated."""
+    return not unsupported_reason(link, firmware, realtime)
 
 
 def default_trace_dir(json_path: Path | None) -> Path:

@@ -27,7 +27,7 @@ from controller.cli_args import HelpFormatter, add_verbosity, finite_float, outp
 from controller.errors import LinkError, ModelError
 from controller.policies import DEFAULT_MODEL_DIR, POLICY_NAMES, make_policy
 from hil import fault_matrix
-from hil.bench import BenchOptions, run_bench, table
+from hil.bench import BenchOptions, run_bench, secured_bench_supported, table, unsupported_reason
 from hil.firmware.step import BENCH_FIRMWARE
 from hil.recording import check_record_path
 from hil.trial import DEFAULT_STEP_LIMIT, IDEAL_SONAR, SONAR_MODELS
@@ -78,6 +78,11 @@ def build_parser() -> argparse.ArgumentParser:
         "qemu-m4 / qemu-m0 (the C step on QEMU's Cortex-M4 mps2-an386 / Cortex-M0 microbit over its UART; "
         "serial; table or fixed); lockstep "
         "(default python)")  # fmt: skip
+    add("--insecure", action="store_true",
+        help="plain frames: no authentication (default: every link authenticated under a key made for the "
+        "run, where the controller step supports it)")  # fmt: skip
+    add("--key", type=Path, metavar="FILE",
+        help="authenticate the links with this key file (pqlf keygen FILE) instead of a new key per trial")  # fmt: skip
     add("--min-success", type=finite_float(0.0, 1.0), default=0.0, metavar="FRACTION",
         help="exit 1 when fewer than this share of trials succeed, e.g. 1.0: all (default 0: any outcome)")  # fmt: skip
     add("--no-progress", action="store_true", help="no progress bar (there is one only on a terminal anyway)")
@@ -101,7 +106,19 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
         check_record_path(args.record)
         if args.link != "can":
             raise ValueError("--record records CAN traffic: use it with --link can")
+    if args.insecure and args.key is not None:
+        raise ValueError("--key authenticates the links, --insecure does not: choose one")
+    secured = not args.insecure and secured_bench_supported(args.link, args.firmware, args.realtime)
+    if not args.insecure and not secured:
+        if args.key is not None:
+            raise ValueError(f"--key: {unsupported_reason(args.link, args.firmware, args.realtime)}")
+        log.warning(
+            "the %s link runs unauthenticated (%s): any node on it could steer the robot",
+            args.link,
+            unsupported_reason(args.link, args.firmware, args.realtime),
+        )
     return BenchOptions(
+        secured=secured, key_file=args.key,
         world=args.world, obstacles=args.obstacles, trials=args.trials, link=args.link, seed=args.seed,
         policy=args.policy, realtime=args.realtime, step_limit=args.steps,
         faults=FaultConfig.parse(args.faults, args.seed), json_path=args.json, record_path=args.record,

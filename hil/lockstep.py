@@ -84,7 +84,7 @@ def run_lockstep(spec: TrialSpec, policy: Policy) -> dict[str, Any]:
     command_stamp_s = period_s / 2
     injector = FaultInjector(spec.faults)
     trace, trace_buffer = new_trace(deterministic=True)
-    with open_pair(spec.link) as pair:
+    with open_pair(spec.link, spec.link_key()) as pair:
         tap = None
         if spec.record_path is not None:
             if spec.link != "can":

@@ -131,7 +131,7 @@ def _run_can(spec: TrialSpec, policy: Policy) -> dict[str, Any]:
     config = controller_config(plant.scenario, spec.sonar)
     injector = FaultInjector(spec.faults)
     trace, buffer = new_trace(deterministic=False)
-    with open_can_pair() as pair:
+    with open_can_pair(key=spec.link_key()) as pair:
         channel = pair.controller_url.split(":", 2)[2]
         tap = CanTap(channel, spec.record_path, realtime=True) if spec.record_path is not None else None
         robot = RobotSide(plant, FaultyLink(pair.robot, injector))

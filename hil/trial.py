@@ -16,8 +16,10 @@ import numpy as np
 
 from controller.codecs.serial_codec import MAXBOTIX_MODELS
 from controller.files import write_text_atomic
+from controller.keys import load_key, random_key
 from controller.loop import Controller, ControllerConfig, LoopStats
 from controller.messages import Mode
+from controller.security import Key
 from controller.trace import Trace
 from hil.metrics import percentiles_us, ratio
 from hil.wire.faults import FaultConfig, FaultWindow
@@ -73,6 +75,16 @@ class TrialSpec:
     """The artefacts folder whose kernel the C step links in for the fixed policy."""
     sonar: str = IDEAL_SONAR
     """The sonar simulated (:data:`SONAR_MODELS`): its floor in the plant and in the controller."""
+    secured: bool = False
+    """Authenticated frames (docs/SECURITY.md) under a key made for the trial, or read from ``key_file``."""
+    key_file: Path | None = None
+    """The link key to use when ``secured`` (None: a new random key, in memory, for this trial)."""
+
+    def link_key(self) -> Key | None:
+        """The trial's link key: None unless ``secured``."""
+        if not self.secured:
+            return None
+        return random_key("bench") if self.key_file is None else load_key(self.key_file)
 
     def scenario(self) -> Scenario:
         return Scenario.generate(self.world, self.obstacles, self.seed)
@@ -203,6 +215,7 @@ def plant_record(spec: TrialSpec, plant: Plant) -> dict[str, Any]:
         "obstacles": scenario.n_obstacles,
         "seed": scenario.seed,
         "link": spec.link,
+        "authenticated": spec.secured,
         "reached_goal": reached,
         "success": reached and plant.collisions == 0,
         "collisions": {

@@ -31,8 +31,9 @@ from typing import Any, Final
 import can
 
 from controller.link import Link
-from controller.links import SerialLink, open_link
+from controller.links import FV_MEMORY, SerialLink, open_link
 from controller.links.serial_link import PtyMaster
+from controller.security import Key
 from hil.wire.faults import ForeignNode
 from hil.wire.units import RawDatagram
 
@@ -44,6 +45,8 @@ UDP_SETTLE_S: Final = 200e-6
 """After the first datagram is readable, time for the rest of the same tick's (in order, same batch)."""
 COMMAND_FRAME_BYTES: Final = 17
 """A binary COMMAND frame: sync 2, header 3, payload 10, CRC 2."""
+SECURED_COMMAND_FRAME_BYTES: Final = COMMAND_FRAME_BYTES + 11
+"""A COMMAND_SEC frame: 3 more bytes of freshness value and an 8-byte MAC."""
 
 _channels = itertools.count()
 
@@ -173,7 +176,8 @@ class LinkPair:
             return _wait_readable(self._udp_fds[1])
         if self._master_fd is None:
             return True
-        return _wait_pending(self._master_fd, COMMAND_FRAME_BYTES)
+        secured = self.controller.key is not None
+        return _wait_pending(self._master_fd, SECURED_COMMAND_FRAME_BYTES if secured else COMMAND_FRAME_BYTES)
 
     def close(self) -> None:
         if self._closed:
@@ -193,37 +197,42 @@ class LinkPair:
         self.close()
 
 
-def _open_ends(controller_url: str, robot_url: str) -> tuple[Link[Any], Link[Any]]:
+def _security(key: Key | None) -> dict[str, Any]:
+    """``open_link`` options that secure both ends with ``key`` (freshness in memory: both start fresh)."""
+    return {} if key is None else {"key": key, "fv": FV_MEMORY}
+
+
+def _open_ends(controller_url: str, robot_url: str, key: Key | None = None) -> tuple[Link[Any], Link[Any]]:
     """The controller end, then the robot end (the first closed again if the second fails)."""
-    controller = open_link(controller_url, role="controller")
+    controller = open_link(controller_url, role="controller", **_security(key))
     try:
-        return controller, open_link(robot_url, role="robot")
+        return controller, open_link(robot_url, role="robot", **_security(key))
     except BaseException:
         controller.close()
         raise
 
 
-def open_can_pair(channel: str | None = None) -> LinkPair:
-    """Both ends on a fresh ``virtual`` channel (or ``channel``)."""
+def open_can_pair(channel: str | None = None, key: Key | None = None) -> LinkPair:
+    """Both ends on a fresh ``virtual`` channel (or ``channel``); secured with ``key``."""
     name = channel or f"pqlf-hil-{os.getpid()}-{next(_channels)}"
     url = f"can:virtual:{name}"
-    controller, robot = _open_ends(url, url)
+    controller, robot = _open_ends(url, url, key)
     return LinkPair("can", controller, robot, url, url)
 
 
-def open_serial_pair() -> LinkPair:
-    """A pty: the controller on ``serial:<slave path>``, the robot on the master."""
+def open_serial_pair(key: Key | None = None) -> LinkPair:
+    """A pty: the controller on ``serial:<slave path>``, the robot on the master; secured with ``key``."""
     master, slave = os.openpty()
     tty.setraw(slave)  # no echo, no CR/LF translation even before the controller opens it
     path = os.ttyname(slave)
     url = f"serial:{path}"
     try:
-        controller = open_link(url, role="controller")
+        controller = open_link(url, role="controller", **_security(key))
     except BaseException:
         os.close(master)
         os.close(slave)
         raise
-    robot = SerialLink({"main": PtyMaster(master)}, "binary", "robot")
+    robot = SerialLink({"main": PtyMaster(master)}, "binary", "robot", key=key)
     return LinkPair("serial", controller, robot, url, f"pty-master:{path}", slave, master)
 
 
@@ -238,12 +247,15 @@ def open_mavlink_pair(port: int | None = None) -> LinkPair:
     return LinkPair("mavlink", controller, robot, controller_url, robot_url, _udp_fds=udp)
 
 
-def open_pair(kind: str) -> LinkPair:
-    """Both ends of a ``kind`` link (one of :data:`LINK_KINDS`); raises ``ValueError`` otherwise."""
+def open_pair(kind: str, key: Key | None = None) -> LinkPair:
+    """Both ends of a ``kind`` link (one of :data:`LINK_KINDS`), secured with ``key``; raises ``ValueError``
+    for an unknown kind."""
     if kind == "can":
-        return open_can_pair()
+        return open_can_pair(key=key)
     if kind == "serial":
-        return open_serial_pair()
+        return open_serial_pair(key)
     if kind == "mavlink":
+        if key is not None:
+            raise ValueError("MAVLink signing is not built into the bench yet: use --insecure")
         return open_mavlink_pair()
     raise ValueError(f"unknown link {kind!r}; choose one of {', '.join(LINK_KINDS)}")

@@ -80,11 +80,32 @@ def test_short_run_exits_cleanly_with_stats_and_a_final_stop(tmp_path, recording
     assert "ticks 5, long loops" in out and "compute:" in out
     assert "tick 0 GOAL" in out  # a status line
     header, *records = [json.loads(line) for line in trace.read_text().splitlines()]
-    assert header == {"schema": "pqlf-trace", "version": 2, "deterministic": True}
+    assert header == {"schema": "pqlf-trace", "version": 2, "deterministic": True, "link_authenticated": False}
     assert [r["decision"]["mode"] for r in records] == ["GOAL", "GOAL", "GOAL", "AVOID", "GOAL", "STOP"]
     assert records[-1]["decision"]["reason"] == "shutdown" and records[-1]["command"]["sent"] is True
     report = json.loads(stats.read_text())
     assert report["loop"]["ticks"] == 5 and report["final_stop_sent"] is True
+
+
+@pytest.mark.parametrize("keyed", [False, True], ids=["plain", "keyed"])
+def test_a_plain_link_is_announced_as_unauthenticated_and_a_keyed_one_is_not(tmp_path, keyed):
+    from controller.keys import generate_key
+
+    trace, stats = tmp_path / "trace.jsonl", tmp_path / "stats.json"
+    key = ["--key", generate_key(tmp_path / "link.key")] if keyed else []
+    result = subprocess.run(
+        controller_cmd(
+            "--link", f"can:virtual:cli-{os.getpid()}", *key, "--goal", "5,0", "--policy", "table",
+            "--ticks", 3, "--period-ms", 20, "--trace", trace, "--stats-json", stats, "--status-s", 0,
+        ),
+        capture_output=True, text=True, timeout=60, cwd=ROOT, env=env(),
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    warnings = [line for line in result.stderr.splitlines() if "not authenticated" in line]
+    assert len(warnings) == (0 if keyed else 1)
+    assert json.loads(trace.read_text().splitlines()[0])["link_authenticated"] is keyed
+    assert json.loads(stats.read_text())["link_authenticated"] is keyed
+    assert not keyed or b"".join(p.read_bytes() for p in tmp_path.glob("link.key")) not in result.stderr.encode()
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=lambda s: s.name)
