@@ -15,7 +15,7 @@ export OPENBLAS_NUM_THREADS := 1
 export OMP_NUM_THREADS := 1
 export MKL_NUM_THREADS := 1
 
-.PHONY: setup debs run test test-fast lint format train clean help
+.PHONY: setup debs run test test-fast lint format train clean help attack-matrix
 
 help: ## this list: every target, what it does
 	@grep -E '^[a-z][a-z-]*:.*## ' $(MAKEFILE_LIST) | sed -E 's/^([a-z-]+):.*## (.*)/  make \1\t\2/' | expand -t 18
@@ -169,6 +169,9 @@ fuzz: setup ## fuzz every decoder and link receive path, 10^6 inputs each, 0 esc
 # every fault kind x link in lockstep: ticks to STOP, to resume, escapes -> $(HIL)/fault_matrix.json + .md
 fault-matrix: setup ## every fault kind x link in lockstep: ticks to STOP/resume, escapes -> build/hil/
 	$(PY) -m hil.fault_matrix --json $(BUILD)/hil/fault_matrix.json
+
+attack-matrix: setup ## every attack x secured link: frames accepted, ticks of motion, STOP/resume -> build/hil/
+	$(PY) -m hil.attacks --out $(BUILD)/hil/attack_matrix.json
 
 # --- the controller step in C (SIL) ---------------------------------------------------------------
 

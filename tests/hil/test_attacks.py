@@ -1,0 +1,35 @@
+"""The attack matrix: an attacker without the key moves nothing, and a jam only stops the robot."""
+
+from __future__ import annotations
+
+import pytest
+
+from controller.keys import random_key
+from hil import attacks
+
+ROWS = ("follower", "replay after", "downgrade", "jam")
+
+
+@pytest.mark.parametrize("kind", ["can", "serial"])
+def test_no_attack_is_accepted_or_moves_the_robot_and_a_jam_stops_and_resumes(kind: str) -> None:
+    key, foreign = random_key(), random_key()
+    chosen = [a for a in attacks.attacks(foreign) if a.name.startswith(ROWS)]
+    assert len(chosen) == len(ROWS)
+    for attack in chosen:
+        row = attacks.run_row(kind, attack, key)
+        assert row.injected >= attacks.ATTACK_TICKS and row.accepted == 0 and row.motion_ticks == 0, row
+        if attack.jam:
+            assert row.ticks_to_stop is not None and row.ticks_to_stop <= 3 and row.ticks_to_resume == 1, row
+        else:
+            assert row.ticks_to_stop is None, row
+        assert attacks.verdict(row)
+
+
+def test_commands_forged_to_the_robot_are_refused() -> None:
+    for row in attacks.robot_rows("can", random_key()):
+        assert row.injected == attacks.ATTACK_TICKS and row.accepted == 0 and row.motion_ticks == 0, row
+
+
+def test_a_row_with_an_accepted_frame_fails() -> None:
+    row = attacks.Row("can", "x", injected=40, accepted=1)
+    assert not attacks.verdict(row)
