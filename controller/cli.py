@@ -33,7 +33,7 @@ from controller.policies import DEFAULT_MODEL_DIR, DEFAULT_POLICY, POLICY_NAMES,
 from controller.replay import REPLAY_SCHEME, open_replay
 from controller.sensor_state import DEFAULT_MAX_RANGE_CM
 from controller.steering import DEFAULT_THRESHOLD_CM
-from controller.trace import Trace
+from controller.trace import FORMATS, Trace
 
 log = logging.getLogger("controller")  # the package's logger: -q/-v set its level
 
@@ -125,8 +125,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help=f"artefacts folder or model file for mlp/fixed/onnx (default {DEFAULT_MODEL_DIR})",
     )
-    add("--trace", type=output_file, metavar="FILE", help="write a per-tick trace (.jsonl, or .csv)")
-    add("--trace-format", choices=("jsonl", "csv"), help="trace format (default: by the file suffix)")
+    add(
+        "--trace",
+        type=output_file,
+        metavar="FILE",
+        help="write a per-tick trace (.jsonl, .csv, or .mcap for Foxglove: with the raw frames and the pose)",
+    )
+    add("--trace-format", choices=FORMATS, help="trace format (default: by the file suffix)")
     add(
         "--deterministic-trace",
         action="store_true",

@@ -379,10 +379,12 @@ class FirmwareController(Controller):
         link = self.wire
         assert isinstance(link, CanLink)
         try:
-            frames = [frame_of(message) for message in link._receive_raw()]
+            messages = list(link._receive_raw())
         except LinkError:
             link.rejected["link_error"] += 1
-            frames = []
+            messages = []
+        link._tap("rx", messages)
+        frames = [frame_of(message) for message in messages]
         return [link._message(frame) for frame in self.firmware.step(frames, k)]
 
     def _exchange_serial(self, k: int) -> list[Any]:
@@ -394,6 +396,7 @@ class FirmwareController(Controller):
         except LinkError:
             link.rejected["link_error"] += 1
             data = b""
+        link._tap("rx", (data,) if data else ())
         out = self.firmware.step_serial(data, k)
         return [Chunk(MAIN, out[i : i + _SERIAL_OUT // 2]) for i in range(0, len(out), _SERIAL_OUT // 2)]
 

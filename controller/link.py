@@ -22,7 +22,7 @@ import enum
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Final, Generic, Literal, TypeVar
+from typing import Any, Final, Generic, Literal, TypeVar
 
 from controller.errors import FrameError, LinkError
 from controller.messages import Mode, Reading, SteeringCommand
@@ -89,6 +89,9 @@ class Link(abc.ABC, Generic[RawT]):
         """Commands (controller role) or reading batches (robot role) sent successfully."""
         self.rx_ticks = 0
         """Calls of :meth:`poll` / :meth:`poll_commands`: the receiver's tick that dates frames (counter checks)."""
+        self.raw_tap: Callable[[str, Any], None] | None = None
+        """Called with ("rx", unit) for every raw unit received, before its checks, and ("tx", unit) for every unit
+        sent (an MCAP trace keeps them); None: nothing is tapped."""
         self._closed = False
 
     # --- what a backend implements -------------------------------------------------------
@@ -140,6 +143,7 @@ class Link(abc.ABC, Generic[RawT]):
         except LinkError:
             self.rejected["link_error"] += 1
             return items
+        self._tap("rx", raws)
         for raw in raws:
             try:
                 decoded = decode(raw)
@@ -166,10 +170,17 @@ class Link(abc.ABC, Generic[RawT]):
         try:
             for raw in encoded:
                 self._send_raw(raw)
+                self._tap("tx", (raw,))
         except LinkError:
             self.rejected["send_error"] += 1
             return False
         return True
+
+    def _tap(self, direction: str, raws: Iterable[Any]) -> None:
+        tap = self.raw_tap
+        if tap is not None:
+            for raw in raws:
+                tap(direction, raw)
 
     def poll_count(self) -> int:
         """:attr:`rx_ticks`, as the clock of the codecs' counter checks."""

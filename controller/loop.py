@@ -168,6 +168,8 @@ class Controller:
         self.config = config = config.for_link(link)
         """The config, its sonar floor decided (:meth:`ControllerConfig.for_link`)."""
         self.trace = trace
+        if trace is not None and trace.wants_frames:  # an MCAP trace keeps the raw frames of each tick
+            link.raw_tap = trace.record_frame
         self.state = SensorState(config.sensor_limits())
         self.failsafe = Failsafe()
         self.seeker = GoalSeeker(config.goal_ne, config.arrival_radius_m)

@@ -10,7 +10,8 @@
 * :class:`RecordingLink` — wraps any link and records what each poll delivered,
   in the format :class:`ReplayLink` reads (set out under "the recording format" below).
 
-``replay:FILE`` (:func:`open_replay`) takes such a recording or a controller's own ``--trace``.
+``replay:FILE`` (:func:`open_replay`) takes such a recording or a controller's own ``--trace`` (JSONL, CSV or
+MCAP).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from controller.messages import (
 )
 from controller.trace import SCHEMA as TRACE_SCHEMA
 from controller.trace import TraceRecord, read_trace
+from controller.trace import format_of as trace_format_of
 
 FrameDecoder = Callable[[bytes], list[Reading]]
 """Raw frame → readings; raises :class:`FrameError` when the frame fails a check."""
@@ -364,8 +366,9 @@ def ticks_from_trace(records: Iterable[TraceRecord]) -> list[ReplayTick]:
 
 
 def _is_trace(path: str | os.PathLike[str]) -> bool:
-    """Whether ``path`` is a controller trace (a CSV, or JSONL with the schema header or trace records)."""
-    if Path(path).suffix.lower() == ".csv":
+    """Whether ``path`` is a controller trace (a CSV or MCAP trace, or JSONL with the schema header or trace
+    records)."""
+    if trace_format_of(path) in ("csv", "mcap"):
         return True
     with open(path, encoding="utf-8") as handle:
         first = next((line for line in handle if line.strip()), "")
@@ -378,7 +381,7 @@ def _is_trace(path: str | os.PathLike[str]) -> bool:
 
 def open_replay(url: str) -> ReplayLink:
     """``replay:PATH`` → a :class:`ReplayLink` on that recording, or on a controller's own ``--trace``
-    (JSONL or CSV, see :func:`ticks_from_trace`). Raises ``ValueError`` or ``OSError``."""
+    (JSONL, CSV or MCAP, see :func:`ticks_from_trace`). Raises ``ValueError`` or ``OSError``."""
     if not url.startswith(REPLAY_SCHEME):
         raise ValueError(f"not a replay URL: {url!r} (expected {REPLAY_SCHEME}PATH)")
     path = url[len(REPLAY_SCHEME) :]

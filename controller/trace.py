@@ -1,4 +1,4 @@
-"""The per-tick trace: what the controller saw, decided and sent, as JSONL or CSV.
+"""The per-tick trace: what the controller saw, decided and sent, as JSONL, CSV or MCAP.
 
 Cheap on the hot path: :meth:`Trace.record` appends one :class:`TraceRecord` (a named tuple) to a buffer;
 formatting and writing happen in :meth:`Trace.flush`, which the loop calls between ticks once
@@ -10,6 +10,8 @@ Deterministic: the content depends only on the inputs and the injected clock, ex
 byte-identical traces. Floats are written by ``repr`` (exact round trip); non-finite floats as the
 strings ``"nan"``, ``"inf"``, ``"-inf"`` (the JSON stays strict). Every file starts with a header naming
 the schema and its version (:data:`SCHEMA_VERSION`; the file format is set out above :func:`header_json`).
+MCAP (``controller.trace_mcap``) carries the same tick records, plus the link's raw frames and the pose for
+Foxglove.
 """
 
 from __future__ import annotations
@@ -22,9 +24,10 @@ import math
 import os
 import re
 from pathlib import Path
-from typing import Any, Final, NamedTuple, TextIO
+from typing import IO, Any, Final, NamedTuple, TextIO
 
 from controller.messages import Mode
+from controller.trace_mcap import McapTraceWriter, read_mcap_trace
 
 SCHEMA: Final = "pqlf-trace"
 SCHEMA_VERSION: Final = 2
@@ -62,6 +65,16 @@ class TraceRecord(NamedTuple):
     """``perf_counter_ns`` of the tick; None in a deterministic trace."""
 
 
+FORMATS: Final = ("jsonl", "csv", "mcap")
+"""Trace formats; a path's suffix picks one (``.csv``, ``.mcap``; anything else JSONL)."""
+
+
+def format_of(path: str | os.PathLike[str]) -> str:
+    """The trace format a file name asks for, by its suffix."""
+    suffix = Path(path).suffix.lower().lstrip(".")
+    return suffix if suffix in FORMATS else "jsonl"
+
+
 FIELDS: Final = TraceRecord._fields
 """The CSV columns, in record order."""
 
@@ -91,9 +104,14 @@ def _clean(value: Any) -> Any:
 #      "timing": {"compute_ns": 41000}}
 
 
+def header(deterministic: bool) -> dict[str, Any]:
+    """The header every trace starts with (JSONL: its first line; MCAP: a metadata record)."""
+    return {"schema": SCHEMA, "version": SCHEMA_VERSION, "deterministic": deterministic}
+
+
 def header_json(deterministic: bool) -> str:
     """The JSONL header line (with newline)."""
-    return json.dumps({"schema": SCHEMA, "version": SCHEMA_VERSION, "deterministic": deterministic}) + "\n"
+    return json.dumps(header(deterministic)) + "\n"
 
 
 def header_csv() -> str:
@@ -135,10 +153,10 @@ def record_to_json(r: TraceRecord, deterministic: bool) -> str:
 
 
 class Trace:
-    """A bounded-buffer trace writer; ``fmt`` is "jsonl" or "csv" (default: by the file suffix).
+    """A bounded-buffer trace writer; ``fmt`` is "jsonl", "csv" or "mcap" (default: by the file suffix).
 
-    ``target`` is a path (opened for writing, truncated) or an open text stream
-    (not closed by :meth:`close`). The header is written and flushed at once, so an
+    ``target`` is a path (opened for writing, truncated) or an open stream, text for JSONL and
+    CSV, binary for MCAP (not closed by :meth:`close`). The header is written and flushed at once, so an
     unwritable target fails here, before any tick. Raises ``ValueError`` for bad sizes
     or format and ``OSError`` when the file cannot be opened or the header not written.
     Write errors later are counted in :attr:`errors` (the last one kept in
@@ -148,7 +166,7 @@ class Trace:
 
     def __init__(
         self,
-        target: str | os.PathLike[str] | TextIO,
+        target: str | os.PathLike[str] | TextIO | IO[bytes],
         *,
         fmt: str | None = None,
         deterministic: bool = False,
@@ -157,18 +175,19 @@ class Trace:
     ) -> None:
         if not 1 <= flush_every <= max_buffered:
             raise ValueError(f"need 1 <= flush_every <= max_buffered, got {flush_every}, {max_buffered}")
+        fmt = fmt or (format_of(target) if isinstance(target, str | os.PathLike) else "jsonl")
+        if fmt not in FORMATS:
+            raise ValueError(f"trace format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+        self._stream: Any
         if isinstance(target, str | os.PathLike):
             path = Path(target)
-            fmt = fmt or ("csv" if path.suffix.lower() == ".csv" else "jsonl")
             path.parent.mkdir(parents=True, exist_ok=True)
-            self._stream: TextIO = open(path, "w", encoding="utf-8", newline="")  # noqa: SIM115 - closed in close()
+            mode = {"mode": "wb"} if fmt == "mcap" else {"mode": "w", "encoding": "utf-8", "newline": ""}
+            self._stream = open(path, **mode)  # type: ignore[call-overload]  # noqa: SIM115 - closed in close()
             self._owns_stream = True
             self.path: Path | None = path
         else:
             self._stream, self._owns_stream, self.path = target, False, None
-        fmt = fmt or "jsonl"
-        if fmt not in ("jsonl", "csv"):
-            raise ValueError(f"trace format must be 'jsonl' or 'csv', got {fmt!r}")
         self.fmt = fmt
         self.deterministic = deterministic
         self.flush_every = flush_every
@@ -179,21 +198,42 @@ class Trace:
         self.dropped = 0
         self.last_error: str | None = None
         self.closed = False
+        self.mcap: McapTraceWriter | None = None
+        """The MCAP writer (``fmt == "mcap"``): the bench adds its own channels through it."""
+        self._frames: list[tuple[str, object]] | None = [] if fmt == "mcap" else None
+        """Raw units seen since the last record (MCAP only): they belong to the next tick."""
+        self._row_frames: list[tuple[tuple[str, object], ...]] = []
         self._write_header()
 
     def _write_header(self) -> None:
         try:
-            self._stream.write(self._header())
-            self._stream.flush()
+            if self.fmt == "mcap":
+                self.mcap = McapTraceWriter(self._stream, header(self.deterministic))
+            else:
+                self._stream.write(self._header())
+                self._stream.flush()
         except OSError:
             if self._owns_stream:
                 _close_quietly(self._stream)
             raise
 
+    @property
+    def wants_frames(self) -> bool:
+        """Whether the trace keeps the link's raw frames (MCAP): then give it :meth:`record_frame`."""
+        return self._frames is not None
+
+    def record_frame(self, direction: str, raw: object) -> None:
+        """A raw unit the link received ("rx") or sent ("tx"); it goes with the next :meth:`record`."""
+        if self._frames is not None:
+            self._frames.append((direction, raw))
+
     def record(self, row: TraceRecord) -> None:
         """Buffer one record; flushes only when the buffer is full."""
         buffer = self._buffer
         buffer.append(row)
+        if self._frames is not None:
+            self._row_frames.append(tuple(self._frames))
+            self._frames.clear()
         if len(buffer) >= self.max_buffered:
             self.flush()
 
@@ -205,19 +245,30 @@ class Trace:
     def flush(self) -> None:
         """Format and write what is buffered; a write error is counted and the records dropped."""
         rows, self._buffer = self._buffer, []
+        frames, self._row_frames = self._row_frames, []
         if self.closed or not rows:
             self.dropped += len(rows) if self.closed else 0
             return
         try:
-            text = self._format(rows)
-            self._stream.write(text)
-            self._stream.flush()
+            if self.mcap is not None:
+                self._write_mcap(self.mcap, rows, frames)
+            else:
+                self._stream.write(self._format(rows))
+                self._stream.flush()
         except (OSError, ValueError, TypeError) as error:  # ValueError: stream closed under us; TypeError: a value
             self.errors += 1
             self.dropped += len(rows)
             self.last_error = str(error)
             return
         self.records_written += len(rows)
+
+    def _write_mcap(self, mcap: McapTraceWriter, rows: list[TraceRecord], frames: list[tuple[Any, ...]]) -> None:
+        deterministic = self.deterministic
+        for row, row_frames in zip(rows, frames, strict=True):
+            pose = None if row.north_m is None or row.east_m is None or row.heading_rad is None else (
+                row.north_m, row.east_m, row.heading_rad)  # fmt: skip
+            mcap.write_tick(record_to_json(row, deterministic), row.tick, row.t_ns, pose, row_frames)
+        mcap.flush()
 
     def _format(self, rows: list[TraceRecord]) -> str:
         if self.fmt == "jsonl":
@@ -244,6 +295,12 @@ class Trace:
             return
         self.flush()
         self.closed = True
+        try:
+            if self.mcap is not None:
+                self.mcap.finish()
+        except (OSError, ValueError) as error:
+            self.errors += 1
+            self.last_error = str(error)
         if self._owns_stream:
             try:
                 self._stream.close()
@@ -258,7 +315,7 @@ class Trace:
         self.close()
 
 
-def _close_quietly(stream: TextIO) -> None:
+def _close_quietly(stream: IO[Any]) -> None:
     with contextlib.suppress(OSError):  # the error being raised already says the file is unusable
         stream.close()
 
@@ -272,6 +329,8 @@ class TraceFile(NamedTuple):
     version: int
     deterministic: bool
     records: list[TraceRecord]
+    complete: bool = True
+    """False for an MCAP trace a crash cut short (its records up to the last flush)."""
 
 
 _FLOATS: Final = frozenset(
@@ -282,15 +341,17 @@ _CSV_HEADER: Final = re.compile(r"#\s*(\S+)\s+version\s+(\d+)\s*$")
 
 
 def read_trace(path: str | os.PathLike[str]) -> TraceFile:
-    """Read a JSONL or CSV trace (by suffix) of schema version 1 (no header) or 2.
+    """Read a JSONL, CSV or MCAP trace (by suffix) of schema version 1 (no header) or 2.
 
     Raises ``ValueError`` naming the file for another schema, a newer version or a bad
     record, ``OSError`` when it cannot be read.
     """
     source = Path(path)
     try:
+        if format_of(source) == "mcap":
+            return _read_mcap(source)
         lines = source.read_text(encoding="utf-8").splitlines()
-        if source.suffix.lower() == ".csv":
+        if format_of(source) == "csv":
             return _read_csv(lines)
         return _read_jsonl(lines)
     except (ValueError, KeyError, TypeError) as error:
@@ -312,6 +373,16 @@ def _read_jsonl(lines: list[str]) -> TraceFile:
         version = _check_version(header["schema"], header.get("version"))
         deterministic = bool(header.get("deterministic"))
     return TraceFile(version, deterministic, [_from_json(row) for row in rows])
+
+
+def _read_mcap(source: Path) -> TraceFile:
+    with open(source, "rb") as stream:
+        trace = read_mcap_trace(stream)
+    if trace.header is None:
+        raise ValueError(f"no {SCHEMA} header (an MCAP file of another program?)")
+    version = _check_version(trace.header.get("schema"), trace.header.get("version"))
+    records = [_from_json(row) for row in trace.ticks]
+    return TraceFile(version, bool(trace.header.get("deterministic")), records, trace.complete)
 
 
 def _from_json(row: dict[str, Any]) -> TraceRecord:

@@ -12,7 +12,9 @@ ROOT = Path(__file__).resolve().parents[1]
 EXTRAS_ONLY = ("scipy", "matplotlib", "gymnasium", "dask", "distributed", "onnx", "onnxruntime", "tqdm")
 """Modules that only the extras install: the controller must run without them."""
 DISTRIBUTION_OF = {"numpy": "numpy", "serial": "pyserial", "can": "python-can", "cantools": "cantools",
-                   "pymavlink": "pymavlink", "cryptography": "cryptography"}  # fmt: skip
+                   "pymavlink": "pymavlink", "cryptography": "cryptography", "mcap": "mcap",
+                   "zstandard": "mcap"}  # fmt: skip
+"""zstandard comes with mcap (its chunk compression); the trace catches its errors when reading a damaged file."""
 
 BLOCK_AND_RUN = """
 import importlib, importlib.abc, pkgutil, sys
