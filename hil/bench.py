@@ -2,7 +2,7 @@
 
 Trial i of a run uses scenario seed ``seed + i`` (so every trial is reproducible on
 its own from (world, obstacles, seed)); fault injection draws from the same seed.
-Every trial writes the controller trace (``<trace dir>/<scenario>.jsonl``); with a
+Every trial writes the controller trace (``<trace dir>/<scenario>.jsonl``, or ``.csv``, ``.mcap``); with a
 recording path, each trial's CAN log goes to ``FILE`` (one trial) or
 ``FILE-<scenario>.blf`` (several).
 """
@@ -45,6 +45,8 @@ class BenchOptions:
     json_path: Path | None = None
     record_path: Path | None = None
     trace_dir: Path | None = None
+    trace_format: str = "jsonl"
+    """Each trial's trace: ``jsonl``, ``csv`` or ``mcap`` (``controller.trace.FORMATS``)."""
     plot_dir: Path | None = None
     progress: bool | None = None
     """None = a progress bar only when stderr is a terminal."""
@@ -56,7 +58,7 @@ class BenchOptions:
     def spec(self, index: int) -> TrialSpec:
         seed = self.seed + index
         name = f"{self.world}{self.obstacles}-s{seed}"
-        trace = None if self.trace_dir is None else self.trace_dir / f"{name}.jsonl"
+        trace = None if self.trace_dir is None else self.trace_dir / f"{name}.{self.trace_format}"
         record = None
         if self.record_path is not None:
             path = self.record_path

@@ -26,6 +26,7 @@ from typing import Any
 from controller.cli_args import HelpFormatter, add_verbosity, finite_float, output_dir, output_file, setup_logging
 from controller.errors import LinkError, ModelError
 from controller.policies import DEFAULT_MODEL_DIR, POLICY_NAMES, make_policy
+from controller.trace import FORMATS as TRACE_FORMATS
 from hil import fault_matrix
 from hil.bench import BenchOptions, run_bench, table
 from hil.firmware.step import BENCH_FIRMWARE
@@ -71,7 +72,10 @@ def build_parser() -> argparse.ArgumentParser:
     add("--json", type=output_file, metavar="FILE", help="write the report (one record per trial + aggregates)")
     add("--record", type=output_file, metavar="FILE", help="record the CAN traffic (.blf or .asc; --link can only)")
     add("--trace-dir", type=output_dir, metavar="DIR",
-        help="controller traces, one JSONL per trial (default: <json stem>.traces/ or build/hil/traces/)")  # fmt: skip
+        help="controller traces, one per trial (default: <json stem>.traces/ or build/hil/traces/)")  # fmt: skip
+    add("--trace-format", choices=TRACE_FORMATS, default="jsonl",
+        help="the traces' format; mcap (for Foxglove) adds the raw frames, the pose and, in lockstep, the plant's "
+        "pose and obstacles (default jsonl)")  # fmt: skip
     add("--plot", type=output_dir, metavar="DIR", help="draw each trial's map, obstacles and path as PNG")
     add("--firmware", choices=BENCH_FIRMWARE, default="python",
         help="the controller step: python (the model), host (the C step through ctypes; CAN or serial) or "
@@ -105,8 +109,8 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
         world=args.world, obstacles=args.obstacles, trials=args.trials, link=args.link, seed=args.seed,
         policy=args.policy, realtime=args.realtime, step_limit=args.steps,
         faults=FaultConfig.parse(args.faults, args.seed), json_path=args.json, record_path=args.record,
-        trace_dir=args.trace_dir, plot_dir=args.plot, progress=False if args.no_progress else None,
-        firmware=args.firmware, model_dir=args.model, sonar=args.sonar,
+        trace_dir=args.trace_dir, trace_format=args.trace_format, plot_dir=args.plot,
+        progress=False if args.no_progress else None, firmware=args.firmware, model_dir=args.model, sonar=args.sonar,
     )  # fmt: skip
 
 

@@ -37,6 +37,7 @@ from controller.policies import Policy
 from controller.replay import MemoryLink
 from controller.steering import NUM_CLASSES
 from hil.firmware.step import make_controller
+from hil.plant_trace import PlantTrace
 from hil.recording import CanTap
 from hil.trial import (
     TrialSpec,
@@ -83,7 +84,8 @@ def run_lockstep(spec: TrialSpec, policy: Policy) -> dict[str, Any]:
     period_s = config.period_ns / 1e9
     command_stamp_s = period_s / 2
     injector = FaultInjector(spec.faults)
-    trace, trace_buffer = new_trace(deterministic=True)
+    trace, trace_buffer = new_trace(deterministic=True, path=spec.trace_path)
+    plant_trace = None if trace.mcap is None else PlantTrace(trace.mcap, plant)
     with open_pair(spec.link) as pair:
         tap = None
         if spec.record_path is not None:
@@ -100,16 +102,22 @@ def run_lockstep(spec: TrialSpec, policy: Policy) -> dict[str, Any]:
                 tap.drain(t_s - period_s + command_stamp_s)
             robot.actuate()
             robot.sense()
+            if plant_trace is not None:
+                plant_trace.record(now_ns)
             if tap is not None:
                 tap.drain(t_s + _SENSOR_STAMP_S)
 
         clock = SimulatedClock(0, advance)
         try:
             robot.sense()
+            if plant_trace is not None:
+                plant_trace.record(0)
             if tap is not None:
                 tap.drain(_SENSOR_STAMP_S)
             stop = plant.at_goal if spec.stop_at_goal else _never
             stats = run_loop(controller, clock, spec.step_limit, should_stop=stop, after_tick=observer)
+            if plant_trace is not None:
+                plant_trace.write_path(clock.now_ns())
             controller.shutdown(clock.now_ns())
             if tap is not None:
                 tap.drain(clock.now_ns() / 1e9 + command_stamp_s)

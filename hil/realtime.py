@@ -130,7 +130,7 @@ def _run_can(spec: TrialSpec, policy: Policy) -> dict[str, Any]:
     plant = spec.make_plant()
     config = controller_config(plant.scenario, spec.sonar)
     injector = FaultInjector(spec.faults)
-    trace, buffer = new_trace(deterministic=False)
+    trace, buffer = new_trace(deterministic=False, path=spec.trace_path)
     with open_can_pair() as pair:
         channel = pair.controller_url.split(":", 2)[2]
         tap = CanTap(channel, spec.record_path, realtime=True) if spec.record_path is not None else None
@@ -230,7 +230,7 @@ def _run_process(spec: TrialSpec, policy: Policy) -> dict[str, Any]:
             controller_link = open_link(f"mavlink:udpin:{LOOPBACK}:{port}", role="controller")
             parent.send(port)
             parent.recv()
-        trace, buffer = new_trace(deterministic=False)
+        trace, buffer = new_trace(deterministic=False, path=spec.trace_path)
         controller = Controller(controller_link, policy, config, trace)
         t0 = time.monotonic_ns() + START_DELAY_NS
         parent.send(t0)

@@ -15,10 +15,11 @@ from typing import Any, Final
 import numpy as np
 
 from controller.codecs.serial_codec import MAXBOTIX_MODELS
-from controller.files import write_text_atomic
+from controller.files import write_bytes_atomic, write_text_atomic
 from controller.loop import Controller, ControllerConfig, LoopStats
 from controller.messages import Mode
 from controller.trace import Trace
+from controller.trace import format_of as trace_format_of
 from hil.metrics import percentiles_us, ratio
 from hil.wire.faults import FaultConfig, FaultWindow
 from sim_stub.geometry import FloatArray
@@ -91,16 +92,21 @@ def controller_config(scenario: Scenario, sonar: str = IDEAL_SONAR) -> Controlle
     return ControllerConfig(goal_ne=goal, workspace_ne_m=(-1.0, north + 1.0, -1.0, east + 1.0), sonar_floor_cm=floor)
 
 
-def new_trace(deterministic: bool) -> tuple[Trace, io.StringIO]:
-    """A trace into memory (written atomically at the end of the trial)."""
-    buffer = io.StringIO()
-    return Trace(buffer, fmt="jsonl", deterministic=deterministic, flush_every=1000, max_buffered=100_000), buffer
+def new_trace(deterministic: bool, path: Path | None = None) -> tuple[Trace, io.StringIO | io.BytesIO]:
+    """A trace into memory in the format ``path`` names (JSONL without one), written atomically at the end of
+    the trial (:func:`save_trace`): a trial's trace is there whole or not at all."""
+    fmt = "jsonl" if path is None else trace_format_of(path)
+    buffer = io.BytesIO() if fmt == "mcap" else io.StringIO()
+    return Trace(buffer, fmt=fmt, deterministic=deterministic, flush_every=1000, max_buffered=100_000), buffer
 
 
-def save_trace(buffer: io.StringIO, path: Path | None) -> str | None:
+def save_trace(buffer: io.StringIO | io.BytesIO, path: Path | None) -> str | None:
     if path is None:
         return None
-    write_text_atomic(path, buffer.getvalue())
+    if isinstance(buffer, io.BytesIO):
+        write_bytes_atomic(path, buffer.getvalue())
+    else:
+        write_text_atomic(path, buffer.getvalue())
     return str(path)
 
 

@@ -49,7 +49,7 @@ def decisions(path: Path) -> list[tuple[object, ...]]:
     ]
 
 
-@pytest.mark.parametrize("suffix", [".jsonl", ".csv"])
+@pytest.mark.parametrize("suffix", [".jsonl", ".csv", ".mcap"])
 def test_a_trace_replays_to_the_same_decisions(tmp_path: Path, recording: Path, suffix: str) -> None:
     first, second = tmp_path / f"first{suffix}", tmp_path / f"second{suffix}"
     live = run_controller(tmp_path, f"replay:{recording}", first)
