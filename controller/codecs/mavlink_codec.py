@@ -119,6 +119,10 @@ def check_bad_data(msg: Message) -> None:
         ("crc", "checksum"),
         ("prefix", "garbage"),
         ("length", "length"),
+        ("unsigned", "unsigned"),
+        ("reflected", "reflected"),
+        ("replayed", "replay"),
+        ("old timestamp", "old_timestamp"),
         ("signature", "signature"),
     ):
         if needle in lowered:
@@ -133,7 +137,9 @@ class _PeerFilter:
     system other than the peer: ignored and counted), ``"bad_msgid"`` (a message id the ``common``
     dialect does not have: a corrupted id, whose checksum cannot be checked without the id's CRC
     extra), ``"non_finite"`` (a NaN or infinite float field), ``"checksum"``, ``"garbage"``,
-    ``"length"``, ``"truncated"`` (a frame cut off by the end of its datagram), ``"signature"``,
+    ``"length"``, ``"truncated"`` (a frame cut off by the end of its datagram), ``"signature"``, and on a
+    signed link ``"unsigned"``, ``"reflected"``, ``"replay"``, ``"old_timestamp"``
+    (:mod:`controller.links.mavlink_signing`),
     ``"bad_data"`` (pymavlink's BAD_DATA, by its reason: :func:`check_bad_data`), ``"time_repeat"``,
     ``"time_backwards"``, ``"time_late"`` (a sensor message whose ``time_boot_ms`` equals the newest
     accepted one of its sensor and sender: a frozen node or a duplicate; is behind it: reordered or

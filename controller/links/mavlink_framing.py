@@ -9,6 +9,11 @@ that fails (or has a message id the dialect does not know, so its checksum canno
 checked) is reported once, as a ``BAD_DATA`` (or ``UNKNOWN_<id>``) message, and the search
 resumes one byte after its start marker, so a good frame behind or inside garbage is
 still found. Work per call is bounded (:data:`MAX_FAILED_FRAMES`).
+
+On a signed link (a :class:`~controller.links.mavlink_signing.MavlinkSigning` given) every candidate frame
+is checked by it before pymavlink sees it, and a frame that fails is a ``BAD_DATA`` with the check's reason
+(``unsigned``, ``signature``, ``reflected``, ``replay``, ``old_timestamp``); a stream's timestamp moves only
+when its frame verified and decoded.
 """
 
 from __future__ import annotations
@@ -16,6 +21,8 @@ from __future__ import annotations
 from typing import Any, Final
 
 from pymavlink.dialects.v20 import common as mavlink2
+
+from controller.links.mavlink_signing import MavlinkSigning
 
 Message = Any
 """A pymavlink message object (``BAD_DATA`` included)."""
@@ -74,12 +81,14 @@ class MavlinkFramer:
 
     After :data:`MAX_FAILED_FRAMES` failed candidates the rest of the input is dropped as one
     ``BAD_DATA``. BAD_DATA reasons are those :func:`controller.codecs.mavlink_codec.check_bad_data`
-    classifies (``garbage``, ``checksum``, ``length``, ``truncated``, ``signature``, ``bad_data``).
+    classifies (``garbage``, ``checksum``, ``length``, ``truncated``, ``signature``, ``bad_data``, and on a
+    signed link ``unsigned``, ``reflected``, ``replay``, ``old_timestamp``).
     """
 
-    def __init__(self, mav: Any) -> None:
-        """``mav``: the connection's ``MAVLink`` object (its dialect and signing keys decode)."""
+    def __init__(self, mav: Any, signing: MavlinkSigning | None = None) -> None:
+        """``mav``: a ``MAVLink`` object whose dialect decodes (without a secret key when ``signing`` checks)."""
         self._mav = mav
+        self._signing = signing
         self._pending = b""
 
     def datagram(self, data: bytes) -> list[Message]:
@@ -131,6 +140,18 @@ class MavlinkFramer:
         """The message in one candidate frame, or its ``BAD_DATA``."""
         if frame[0] == _V2 and frame[2] & ~_SIGNED:
             return _bad(frame, f"invalid incompat_flags 0x{frame[2]:x}")
+        signing = self._signing
+        if signing is None:
+            return self._parse(frame)
+        reason, stream, stamp = signing.check(frame)
+        if reason is not None:
+            return _bad(frame, reason)
+        message = self._parse(frame)
+        if not isinstance(message, _NOT_A_FRAME):
+            signing.commit(stream, stamp)
+        return message
+
+    def _parse(self, frame: bytes) -> Message:
         try:
             return self._mav.decode(bytearray(frame))
         except mavlink2.MAVError as error:

@@ -11,12 +11,18 @@ Messages: :mod:`controller.codecs.mavlink_codec`.
 HEARTBEAT both ways: each end sends one with its first output and then every ``heartbeat_every`` outputs
 (commands or reading batches; 10 = 1 Hz at 100 ms). The controller's heartbeat carries ``custom_mode`` =
 mode | class << 8 of its latest command and ``MAV_STATE_CRITICAL`` while the latest status has faults.
+
+With a key (``MavlinkLink.open(..., key=Key)``) the link is signed, both ways and without fallback:
+pymavlink signs every frame out, and every frame in is verified before pymavlink's parser (which then
+holds no key) decodes it; unsigned and badly signed frames are rejected and counted, never acted on, and
+never make a UDP address the peer (:mod:`controller.links.mavlink_signing`).
 """
 
 from __future__ import annotations
 
 import socket
 from collections.abc import Iterable, Sequence
+from pathlib import Path
 from typing import Any, Final
 
 from pymavlink import mavutil
@@ -27,8 +33,10 @@ from controller.codecs.common import group_readings
 from controller.errors import LinkError
 from controller.link import ControllerStatus, FaultFlag, Link, Role
 from controller.links.mavlink_framing import MavlinkFramer
+from controller.links.mavlink_signing import MavlinkSigning
 from controller.links.udp_peer import UdpPeer
 from controller.messages import Reading, SteeringCommand
+from controller.security import Key
 
 CONTROLLER_COMPONENT: Final = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
 ROBOT_COMPONENT: Final = mavlink2.MAV_COMP_ID_AUTOPILOT1
@@ -54,6 +62,13 @@ def connect(url: str, sysid: int, compid: int, baud: int = 115200) -> Any:
     return connection
 
 
+def _keyless_parser(connection: Any) -> Any:
+    """A MAVLink 2 parser beside ``connection``'s: no secret key, so pymavlink checks no signature (ours does)."""
+    parser = mavlink2.MAVLink(None, srcSystem=connection.mav.srcSystem, srcComponent=connection.mav.srcComponent)
+    parser.robust_parsing = True
+    return parser
+
+
 def _udp_peer(connection: Any) -> UdpPeer | None:
     """For a UDP connection, the peer that replaces pymavlink's client list (and writes to it only)."""
     if not isinstance(connection, mavutil.mavudp):
@@ -73,7 +88,7 @@ class MavlinkLink(Link[Any]):
     Defaults: the controller is system 1, component 191 (onboard computer), the robot (autopilot)
     system 1, component 1; each accepts only the peer's system id (default 1) and counts everything
     else as ``"foreign_sysid"``. For UDP, the listening end (``udpin:``) can answer only after it heard
-    from the other end (``udpout:``).
+    from the other end (``udpout:``). ``signing``: sign and verify every frame (see :meth:`open`).
     """
 
     name = "mavlink"
@@ -88,8 +103,12 @@ class MavlinkLink(Link[Any]):
         origin: codec.GeoOrigin | None = None,
         period_ms: int = codec.DEFAULT_PERIOD_MS,
         heartbeat_every: int = HEARTBEAT_EVERY,
+        signing: MavlinkSigning | None = None,
     ) -> None:
-        """Use an open pymavlink ``connection`` (see :func:`connect`); the link closes it."""
+        """Use an open pymavlink ``connection`` (see :func:`connect`); the link closes it.
+
+        ``signing`` must already sign ``connection``'s output (:meth:`MavlinkSigning.setup`).
+        """
         super().__init__(role)
         if heartbeat_every < 1:
             raise ValueError(f"heartbeat_every must be at least 1, got {heartbeat_every}")
@@ -108,7 +127,9 @@ class MavlinkLink(Link[Any]):
         self._commands = codec.MavlinkCommandDecoder(peer_sysid, own, period_ms, self.events)
         self._outputs = 0
         self._status: ControllerStatus | None = None
-        self._framer = MavlinkFramer(connection.mav)
+        self.signing = signing
+        parser = connection.mav if signing is None else _keyless_parser(connection)
+        self._framer = MavlinkFramer(parser, signing)
         self._udp = _udp_peer(connection)
 
     @property
@@ -130,17 +151,33 @@ class MavlinkLink(Link[Any]):
         compid: int | None = None,
         peer: int | None = DEFAULT_SYSID,
         baud: int = 115200,
+        key: Key | None = None,
+        freshness: Path | None = None,
         **options: Any,
     ) -> MavlinkLink:
-        """Connect to ``url`` as (``sysid``, ``compid``); raises :class:`LinkError` or ``ValueError``."""
+        """Connect to ``url`` as (``sysid``, ``compid``); raises :class:`LinkError` or ``ValueError``.
+
+        ``key``: MAVLink 2 signing with that link key (secret, link id and timestamps:
+        :mod:`controller.links.mavlink_signing`); every unsigned or badly signed frame is then rejected.
+        ``freshness``: a file that keeps the signing timestamps across restarts (with ``key`` only; None
+        starts from the wall clock).
+        """
         if role not in ("controller", "robot"):
             raise ValueError(f"role must be 'controller' or 'robot', got {role!r}")
         component = (
             compid if compid is not None else (CONTROLLER_COMPONENT if role == "controller" else ROBOT_COMPONENT)
         )
+        if freshness is not None and key is None:
+            raise ValueError("a MAVLink freshness file needs a key (signing)")
         connection = connect(url, sysid, component, baud)
         try:
-            return cls(connection, role, peer, **options)
+            signing = None if key is None else MavlinkSigning(key, (sysid, component), freshness)
+            if signing is not None:
+                signing.setup(connection, role)
+            return cls(connection, role, peer, signing=signing, **options)
+        except OSError as error:  # an unreadable freshness file
+            connection.close()
+            raise LinkError(f"cannot open MAVLink freshness file {freshness}: {error}") from error
         except ValueError:
             connection.close()
             raise
@@ -158,6 +195,11 @@ class MavlinkLink(Link[Any]):
         for message in messages:
             if isinstance(message, mavlink2.MAVLink_bad_data):
                 self.events["dropped_bytes"] += len(message.data)
+        if self.signing is not None:
+            errors = self.signing.save_errors
+            self.signing.end_poll()
+            if self.signing.save_errors > errors:
+                self.events["freshness_save_error"] += self.signing.save_errors - errors
         return messages
 
     def _receive_datagrams(self, peer: UdpPeer) -> list[Any]:
@@ -199,12 +241,20 @@ class MavlinkLink(Link[Any]):
 
     def _send_raw(self, raw: Any) -> None:
         try:
+            if self.signing is not None:  # the timestamp follows the clock and is reserved on disk first
+                self.signing.before_send(self.connection.mav)
             self.connection.mav.send(raw)
-        except OSError as error:
+        except (OSError, ValueError) as error:
             raise LinkError(f"MAVLink send failed: {error}") from error
 
     def _close(self) -> None:
-        self.connection.close()
+        try:
+            if self.signing is not None:
+                self.signing.close()
+        except OSError:
+            self.events["freshness_save_error"] += 1
+        finally:
+            self.connection.close()
 
     def _heartbeat_due(self) -> bool:
         due = self._outputs % self.heartbeat_every == 0
