@@ -27,9 +27,10 @@ moves until the signature verifies. In order, a frame is rejected as
 **Freshness file** (optional, one per end; JSON, written atomically): ``tx_reserved``, a timestamp above
 every one this end has used (it starts at ``max(wall clock, tx_reserved)`` and reserves
 :data:`TX_RESERVE` ahead before it sends beyond), and ``streams``, the last accepted timestamp per
-stream, saved every :data:`SAVE_EVERY_POLLS` polls and at close, and taken :data:`RESUME_MARGIN` higher
-when loaded (anything the receiver may have accepted after its last save, before an unclean stop, is
-not accepted again). Without a file the timestamp starts from the wall clock and the streams from
+stream, saved every :data:`SAVE_EVERY_POLLS` polls and at close, and ``clean``, whether the link was
+closed after its last save. After an unclean stop the streams are taken :data:`RESUME_MARGIN` higher
+(anything the receiver may have accepted after its last save is not accepted again: up to 2 s of STOP);
+after a clean close they are exact. An opened link marks its file unclean at once. Without a file the timestamp starts from the wall clock and the streams from
 nothing: a frame recorded in the last minute before a restart can then be replayed once after it.
 """
 
@@ -99,13 +100,16 @@ class FreshnessFileError(ValueError):
     """A freshness file that is not one (names the file, never a key byte)."""
 
 
-def _read_freshness(path: Path) -> tuple[int, dict[Stream, int]]:
-    """(tx_reserved, streams) of a freshness file; raises :class:`FreshnessFileError`, ``OSError``."""
+def _read_freshness(path: Path) -> tuple[int, dict[Stream, int], bool]:
+    """(tx_reserved, streams, clean) of a freshness file; raises :class:`FreshnessFileError`, ``OSError``."""
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
         if data.get("schema") != FRESHNESS_SCHEMA or data.get("version") != FRESHNESS_VERSION:
             raise ValueError(f"not a {FRESHNESS_SCHEMA} version {FRESHNESS_VERSION} file")
         reserved = _timestamp(data["tx_reserved"])
+        clean = data["clean"]
+        if not isinstance(clean, bool):
+            raise ValueError(f"clean is {clean!r}, not true or false")
         streams = {}
         for link_id, system, component, stamp in data["streams"]:
             if not all(isinstance(v, int) and 0 <= v <= 255 for v in (link_id, system, component)):
@@ -115,7 +119,7 @@ def _read_freshness(path: Path) -> tuple[int, dict[Stream, int]]:
         raise FreshnessFileError(
             f"{path}: unreadable MAVLink freshness file ({error}); remove it to start from the wall clock"
         ) from None
-    return reserved, streams
+    return reserved, streams, clean
 
 
 def _timestamp(value: Any) -> int:
@@ -148,13 +152,15 @@ class MavlinkSigning:
         self._clock = clock
         self._reserved = 0
         self._streams: dict[Stream, int] = {}
-        if freshness is not None and freshness.exists():
-            self._reserved, loaded = _read_freshness(freshness)
-            self._streams = {s: min(t + RESUME_MARGIN, TIMESTAMP_LIMIT - 1) for s, t in loaded.items()}
         self._dirty = False
         self._polls = 0
         self.save_errors = 0
         """Stream saves that failed (the file then lags; the streams in memory still hold)."""
+        if freshness is not None and freshness.exists():
+            self._reserved, loaded, clean = _read_freshness(freshness)
+            margin = 0 if clean else RESUME_MARGIN
+            self._streams = {s: min(t + margin, TIMESTAMP_LIMIT - 1) for s, t in loaded.items()}
+            self._save()  # unclean from now on, until close() says otherwise
 
     def __repr__(self) -> str:
         return f"MavlinkSigning(own={self._own}, freshness={self._path}, secret not shown)"
@@ -226,16 +232,15 @@ class MavlinkSigning:
                 self.save_errors += 1
 
     def close(self) -> None:
-        """Save the streams (at a clean close); raises ``OSError`` when the file cannot be written."""
-        if self._dirty:
-            self._save()
+        """Save the streams, marked clean; raises ``OSError`` when the file cannot be written."""
+        self._save(clean=True)
 
     @property
     def streams(self) -> dict[Stream, int]:
         """The last accepted timestamp per stream (a copy)."""
         return dict(self._streams)
 
-    def _save(self) -> None:
+    def _save(self, clean: bool = False) -> None:
         if self._path is None:
             return
         streams = [[*stream, stamp] for stream, stamp in sorted(self._streams.items())]
@@ -244,6 +249,7 @@ class MavlinkSigning:
             "version": FRESHNESS_VERSION,
             "tx_reserved": self._reserved,
             "streams": streams,
+            "clean": clean,
         }
         write_json_atomic(self._path, record)
         self._dirty = False
