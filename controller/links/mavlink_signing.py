@@ -30,8 +30,9 @@ every one this end has used (it starts at ``max(wall clock, tx_reserved)`` and r
 stream, saved every :data:`SAVE_EVERY_POLLS` polls and at close, and ``clean``, whether the link was
 closed after its last save. After an unclean stop the streams are taken :data:`RESUME_MARGIN` higher
 (anything the receiver may have accepted after its last save is not accepted again: up to 2 s of STOP);
-after a clean close they are exact. An opened link marks its file unclean at once. Without a file the timestamp starts from the wall clock and the streams from
-nothing: a frame recorded in the last minute before a restart can then be replayed once after it.
+after a clean close they are exact. An opened link marks its file unclean at once. Without a file the
+timestamp starts from the wall clock and the streams from nothing: a frame recorded in the last minute
+before a restart can then be replayed once after it.
 """
 
 from __future__ import annotations

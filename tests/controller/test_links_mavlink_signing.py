@@ -448,7 +448,7 @@ def test_loaded_streams_are_exact_after_a_clean_close_and_a_margin_higher_after_
 def test_a_broken_freshness_file_is_refused_by_name(key: Key, tmp_path: Path) -> None:
     path = tmp_path / "controller.fv"
     path.write_text('{"schema": "pqlf-mavlink-freshness", "version": 1, "tx_reserved": -5, "streams": []}')
-    with pytest.raises(ValueError, match="controller.fv"):
+    with pytest.raises(ValueError, match=r"controller\.fv"):
         open_link(f"mavlink:udpin:{LOCALHOST}:0", key=key, freshness=path)
     with pytest.raises(ValueError, match="needs a key"):
         open_link(f"mavlink:udpin:{LOCALHOST}:0", freshness=tmp_path / "x.fv")
