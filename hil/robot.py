@@ -7,6 +7,7 @@ Examples::
     python -m controller --link serial:/dev/pts/7 --goal 8.50,7.25
     python -m hil.robot --link mavlink --port 14551   # then, in another terminal:
     python -m controller --link "mavlink:udpin:127.0.0.1:14551?peer=1" --goal 8.50,7.25
+    python -m hil.robot --link mavlink --key robot.key   # MAVLink 2 signing: the controller needs the key too
 
 Every 100 ms (absolute deadlines) it sends the sonars, the position fix and the heading; the latest command
 drives it. Until the first command arrives the world stands still and unread pty bytes are thrown away, so
@@ -33,10 +34,12 @@ from controller.artifacts import FIXED_POINT_FILENAME
 from controller.cli_args import HelpFormatter, add_verbosity, bounded_int, output_file, setup_logging
 from controller.errors import LinkError
 from controller.files import write_json_atomic
+from controller.keys import load_key
 from controller.link import Link
 from controller.links import SerialLink, open_link
 from controller.links.serial_link import PtyMaster
 from controller.policies import DEFAULT_MODEL_DIR
+from controller.security import Key
 from hil.wire.ends import LOOPBACK
 from hil.wire.faults import FaultConfig, FaultInjector, FaultyLink
 from hil.wire.plant_end import RobotSide
@@ -68,28 +71,34 @@ class Served:
             os.close(self.slave_fd)
 
 
-def serve(kind: str, port: int) -> Served:
+def serve(kind: str, port: int, key: Key | None = None, freshness: Path | None = None) -> Served:
     """Open the robot end: a pty pair (serial, binary frames) or MAVLink to ``127.0.0.1:port``.
 
-    Raises :class:`LinkError` when it cannot be opened.
+    ``key`` (MAVLink only): sign every frame and accept only signed ones; ``freshness`` keeps the signing
+    timestamps across restarts. Raises :class:`LinkError` when it cannot be opened.
     """
+    if kind == "serial" and key is not None:
+        raise LinkError("a key signs the MAVLink link only; the serial robot is not secured yet")
     if kind == "serial":
         master, slave = os.openpty()
         tty.setraw(slave)  # the controller opens the slave as a raw serial port
         link = SerialLink({"main": PtyMaster(master)}, "binary", "robot")
         return Served(link, f"serial:{os.ttyname(slave)}", slave)
+    signing: dict[str, Any] = {} if key is None else {"key": key, "freshness": freshness}
     try:
-        mavlink = open_link(f"mavlink:udpout:{LOOPBACK}:{port}", role="robot")
+        mavlink = open_link(f"mavlink:udpout:{LOOPBACK}:{port}", role="robot", **signing)
     except ValueError as error:
         raise LinkError(str(error)) from error
     return Served(mavlink, f'"mavlink:udpin:{LOOPBACK}:{port}?peer=1"')
 
 
-def controller_command(url: str, scenario: Scenario) -> str:
+def controller_command(url: str, scenario: Scenario, key_file: Path | None = None) -> str:
     """The controller's command line for this robot; ``--policy table`` when no artefacts are built yet."""
     goal_n, goal_e = (float(v) for v in scenario.goal)
     built = (DEFAULT_MODEL_DIR / FIXED_POINT_FILENAME).is_file()
-    return f"python -m controller --link {url} --goal {goal_n:.2f},{goal_e:.2f}" + ("" if built else " --policy table")
+    key = "" if key_file is None else f" --key {key_file}"
+    policy = "" if built else " --policy table"
+    return f"python -m controller --link {url}{key} --goal {goal_n:.2f},{goal_e:.2f}{policy}"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -106,6 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
     add("--ticks", type=bounded_int(1), default=6000, metavar="N", help="stop after N ticks of 100 ms once driving")
     add("--faults", default="", metavar="SPEC", help="fault injection, as python -m hil --faults")
     add("--json", type=output_file, metavar="FILE", help="also write the outcome as JSON")
+    add("--key", type=Path, metavar="FILE", help="mavlink: sign with this link key (pqlf keygen FILE)")
+    add("--freshness", type=Path, metavar="FILE", help="mavlink with --key: keep the signing timestamps here")
     add_verbosity(parser)
     return parser
 
@@ -171,17 +182,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as error:
         log.error("--faults: %s", error)
         return 2
+    if args.freshness is not None and args.key is None:
+        log.error("--freshness needs --key")
+        return 2
     scenario = Scenario.generate(args.world, args.obstacles, args.seed)
     try:
-        served = serve(args.link, args.port)
-    except LinkError as error:
+        key = None if args.key is None else load_key(args.key)
+        served = serve(args.link, args.port, key, args.freshness)
+    except (OSError, ValueError) as error:  # LinkError, an unusable key or freshness file
         log.error("%s", error)
         return 1
     stop = _Stop()
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
     print(f"robot {scenario.name} waiting; in another terminal run:", flush=True)
-    print(f"  {controller_command(served.controller_url, scenario)}", flush=True)
+    print(f"  {controller_command(served.controller_url, scenario, args.key)}", flush=True)
     robot = RobotSide(Plant(scenario), FaultyLink(served.link, FaultInjector(faults)))
     try:
         reached = run(robot, served, args.ticks, stop)

@@ -33,6 +33,7 @@ import can
 from controller.link import Link
 from controller.links import SerialLink, open_link
 from controller.links.serial_link import PtyMaster
+from controller.security import Key
 from hil.wire.faults import ForeignNode
 from hil.wire.units import RawDatagram
 
@@ -193,11 +194,11 @@ class LinkPair:
         self.close()
 
 
-def _open_ends(controller_url: str, robot_url: str) -> tuple[Link[Any], Link[Any]]:
+def _open_ends(controller_url: str, robot_url: str, **options: Any) -> tuple[Link[Any], Link[Any]]:
     """The controller end, then the robot end (the first closed again if the second fails)."""
-    controller = open_link(controller_url, role="controller")
+    controller = open_link(controller_url, role="controller", **options)
     try:
-        return controller, open_link(robot_url, role="robot")
+        return controller, open_link(robot_url, role="robot", **options)
     except BaseException:
         controller.close()
         raise
@@ -227,12 +228,12 @@ def open_serial_pair() -> LinkPair:
     return LinkPair("serial", controller, robot, url, f"pty-master:{path}", slave, master)
 
 
-def open_mavlink_pair(port: int | None = None) -> LinkPair:
-    """UDP on 127.0.0.1: the controller listens on ``port``, the robot sends to it."""
+def open_mavlink_pair(port: int | None = None, key: Key | None = None) -> LinkPair:
+    """UDP on 127.0.0.1: the controller listens on ``port``, the robot sends to it; both sign with ``key``."""
     port = port or free_udp_port()
     controller_url = f"mavlink:udpin:{LOOPBACK}:{port}"
     robot_url = f"mavlink:udpout:{LOOPBACK}:{port}"
-    controller, robot = _open_ends(controller_url, robot_url)
+    controller, robot = _open_ends(controller_url, robot_url, **({} if key is None else {"key": key}))
     fds = _socket_fd(controller), _socket_fd(robot)
     udp = (fds[0], fds[1]) if fds[0] is not None and fds[1] is not None else None
     return LinkPair("mavlink", controller, robot, controller_url, robot_url, _udp_fds=udp)
