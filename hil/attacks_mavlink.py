@@ -74,10 +74,9 @@ class _CountingLink(MavlinkLink):
     def _decode(self, raw: Any) -> list[Reading]:
         readings = super()._decode(raw)
         obstacle = self.rx_ticks > OBSTACLE_TICK  # rx_ticks is this tick's index + 1
-        for reading in readings:
-            if isinstance(reading, SonarReading) and reading.sonar == Sonar.FRONT:
-                if reading.range_cm == FORGED_CM or (obstacle and reading.range_cm == CLEAR_CM):
-                    self.attacker_readings += 1
+        attacker_ranges = (FORGED_CM, CLEAR_CM) if obstacle else (FORGED_CM,)
+        fronts = (r for r in readings if isinstance(r, SonarReading) and r.sonar == Sonar.FRONT)
+        self.attacker_readings += sum(1 for r in fronts if r.range_cm in attacker_ranges)
         return readings
 
 

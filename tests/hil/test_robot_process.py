@@ -54,3 +54,45 @@ def test_the_controller_drives_the_robot_from_another_process(tmp_path: Path, li
 def test_the_robot_help_names_its_defaults() -> None:
     text = build_parser().format_help()
     assert re.search(r"--port .*\(default: 14551\)", " ".join(text.split()))
+
+
+def test_the_robot_process_signs_and_drives_only_for_the_key(tmp_path: Path) -> None:
+    """``python -m hil.robot --link mavlink --key FILE``, driven by a signed controller loop in this process
+    (the controller CLI's ``--key`` is the URL plumbing's). A controller without the key reads the robot's
+    signed frames (MAVLink lets an unkeyed receiver) but its unsigned commands never move the robot."""
+    from controller.keys import generate_key, load_key
+    from controller.links import open_link
+    from controller.loop import Controller, ControllerConfig, MonotonicClock, run_loop
+    from controller.policies import TablePolicy
+
+    key_file, outcome, fresh = generate_key(tmp_path / "robot.key"), tmp_path / "robot.json", tmp_path / "robot.fv"
+    robot_argv = [sys.executable, "-m", "hil.robot", "--link", "mavlink", "--port", "14589", "--ticks", "30",
+                  "--key", str(key_file), "--freshness", str(fresh), "--json", str(outcome)]  # fmt: skip
+    robot = subprocess.Popen(robot_argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        command = _command_line(robot)
+        assert command[command.index("--key") + 1] == str(key_file)
+        goal = (float(v) for v in command[command.index("--goal") + 1].split(","))
+        config = ControllerConfig(goal_ne=(next(goal), next(goal)))
+        unkeyed = open_link("mavlink:udpin:127.0.0.1:14589?peer=1")
+        try:
+            run_loop(Controller(unkeyed, TablePolicy(), config), MonotonicClock(), max_ticks=10)
+        finally:
+            unkeyed.close()
+        link = open_link("mavlink:udpin:127.0.0.1:14589?peer=1", key=load_key(key_file))
+        try:
+            controller = Controller(link, TablePolicy(), config)
+            run_loop(controller, MonotonicClock(), max_ticks=45)
+        finally:
+            link.close()
+        assert robot.wait(timeout=30) == 0, robot.stderr.read() if robot.stderr else ""
+    finally:
+        robot.kill()
+        robot.wait()
+    report = json.loads(outcome.read_text())
+    assert report["commands_received"] >= 20 and report["distance_m"] > 0.3
+    assert report["link_rejected"]["unsigned"] >= 8  # the unkeyed controller's commands and heartbeats
+    assert set(report["link_rejected"]) == {"unsigned"}
+    decisions = controller.decision_counts  # STOP once the robot has ended its 30 ticks
+    assert link.rejected == {} and decisions["GOAL"] + decisions["AVOID"] >= 25
+    assert json.loads(fresh.read_text())["clean"] is True
