@@ -23,10 +23,10 @@ from controller.keys import generate_key, load_key
 from controller.links import open_link
 from controller.links.mavlink_link import MavlinkLink
 from controller.loop import Percentiles
-from controller.messages import HeadingReading, Mode, PositionFix, Sonar, SonarReading, SteeringCommand
+from controller.messages import HeadingReading, Mode, PositionFix, Reading, Sonar, SonarReading, SteeringCommand
 from hil.wire.ends import LOOPBACK
 
-READINGS = [
+READINGS: list[Reading] = [
     SonarReading(Sonar.LEFT, 120),
     SonarReading(Sonar.FRONT, 300),
     SonarReading(Sonar.RIGHT, 80),
