@@ -76,8 +76,6 @@ class BenchOptions:
 
 def unsupported_reason(link: str, firmware: str, realtime: bool) -> str:
     """Why the bench cannot authenticate this combination yet ("" when it can)."""
-    if link == "mavlink":
-        return "MAVLink signing is not built into the bench yet"
     if firmware != "python":
         return "the C step on the bench does not take a key yet"
     if realtime and link != "can":

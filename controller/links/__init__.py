@@ -8,6 +8,7 @@ formats behind them. ``role="robot"`` opens the other end of the same wire (the 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any, Final
 from urllib.parse import parse_qsl
 
@@ -225,8 +226,8 @@ def _allowed_sonars(options: dict[str, Any]) -> dict[str, Any]:
     raise ValueError(f"unauthenticated_sonars takes the one value 'allow', got {value!r}")
 
 
-def _security(options: dict[str, Any], role: Role) -> dict[str, Any]:
-    """The ``key`` and ``freshness`` keywords a link takes, from the ``key`` and ``fv`` options.
+def _key_and_fv(options: dict[str, Any], role: Role) -> tuple[Key | None, str | None]:
+    """The link key and the freshness file (None: in memory) from the ``key`` and ``fv`` options.
 
     ``key`` is a key file (read by :func:`~controller.keys.load_key`) or a :class:`Key`; ``fv`` a file, or
     ``memory`` (the default for a key not read from a file); a key file's default is ``KEYFILE.fv-ROLE``.
@@ -237,13 +238,18 @@ def _security(options: dict[str, Any], role: Role) -> dict[str, Any]:
     if key is None:
         if fv is not None:
             raise ValueError("fv= keeps a secured link's freshness values: it needs key=FILE")
-        return {}
+        return None, None
     if not isinstance(key, Key):
         key = load_key(str(key))
     if fv is None:
         fv = FV_MEMORY if key.source == "memory" else f"{key.source}.fv-{role}"
-    freshness = Freshness(None if fv == FV_MEMORY else str(fv))
-    return {"key": key, "freshness": freshness}
+    return key, None if fv == FV_MEMORY else str(fv)
+
+
+def _security(options: dict[str, Any], role: Role) -> dict[str, Any]:
+    """The ``key`` and ``freshness`` keywords of a CAN or serial link (see :func:`_key_and_fv`)."""
+    key, fv = _key_and_fv(options, role)
+    return {} if key is None else {"key": key, "freshness": Freshness(fv)}
 
 
 def _open_can(target: str, role: Role, options: dict[str, Any]) -> CanLink:
@@ -254,8 +260,10 @@ def _open_can(target: str, role: Role, options: dict[str, Any]) -> CanLink:
 
 
 def _open_mavlink(target: str, role: Role, options: dict[str, Any]) -> MavlinkLink:
-    if options.pop("key", None) is not None or options.pop("fv", None) is not None:
-        raise ValueError("key=: MAVLink 2 signing is not built into this link yet")
+    key, fv = _key_and_fv(options, role)
+    if key is not None:
+        options["key"] = key
+        options.setdefault("freshness", None if fv is None else Path(fv))  # a keyword given wins over fv=
     if "origin" in options:
         options["origin"] = _origin(options["origin"])
     return MavlinkLink.open(target, role, **options)

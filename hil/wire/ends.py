@@ -236,12 +236,12 @@ def open_serial_pair(key: Key | None = None) -> LinkPair:
     return LinkPair("serial", controller, robot, url, f"pty-master:{path}", slave, master)
 
 
-def open_mavlink_pair(port: int | None = None) -> LinkPair:
-    """UDP on 127.0.0.1: the controller listens on ``port``, the robot sends to it."""
+def open_mavlink_pair(port: int | None = None, key: Key | None = None) -> LinkPair:
+    """UDP on 127.0.0.1: the controller listens on ``port``, the robot sends to it; both sign with ``key``."""
     port = port or free_udp_port()
     controller_url = f"mavlink:udpin:{LOOPBACK}:{port}"
     robot_url = f"mavlink:udpout:{LOOPBACK}:{port}"
-    controller, robot = _open_ends(controller_url, robot_url)
+    controller, robot = _open_ends(controller_url, robot_url, key)
     fds = _socket_fd(controller), _socket_fd(robot)
     udp = (fds[0], fds[1]) if fds[0] is not None and fds[1] is not None else None
     return LinkPair("mavlink", controller, robot, controller_url, robot_url, _udp_fds=udp)
@@ -255,7 +255,5 @@ def open_pair(kind: str, key: Key | None = None) -> LinkPair:
     if kind == "serial":
         return open_serial_pair(key)
     if kind == "mavlink":
-        if key is not None:
-            raise ValueError("MAVLink signing is not built into the bench yet: use --insecure")
-        return open_mavlink_pair()
+        return open_mavlink_pair(key=key)
     raise ValueError(f"unknown link {kind!r}; choose one of {', '.join(LINK_KINDS)}")
