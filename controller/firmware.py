@@ -32,6 +32,7 @@ from controller.links.serial_link import MAIN, Chunk, SerialLink
 from controller.loop import Controller, ControllerConfig
 from controller.messages import Mode, SteeringCommand
 from controller.policies import FixedPointPolicy, Policy, TablePolicy
+from controller.security import KEY_BYTES, Key
 from controller.trace import Trace
 
 FIRMWARE_CHOICES: Final = ("python", "host")
@@ -59,12 +60,30 @@ REJECT_REASONS: Final = (
     "seq_repeat",
     "seq_backwards",
     "seq_late",
+    "unauthenticated",
+    "mac",
 )
 """``enum pqlf_reject`` in order: the names ``Link.rejected`` counts them under."""
-FLAG_EXTENDED, FLAG_REMOTE, FLAG_ERROR = 0x01, 0x02, 0x04
-SERIAL_MAX_FRAME: Final = serial_codec.HEADER_LEN + serial_codec.MAX_PAYLOAD + serial_codec.CRC_LEN + 1
-"""``PQLF_SERIAL_MAX_FRAME``: the held partial frame's buffer."""
-_SERIAL_OUT: Final = 2 * (serial_codec.HEADER_LEN + serial_codec.PAYLOAD_LEN[serial_codec.FrameType.COMMAND] + 2)
+FLAG_EXTENDED, FLAG_REMOTE, FLAG_ERROR, FLAG_FD = 0x01, 0x02, 0x04, 0x08
+CAN_FD_BYTES: Final = 16
+"""``PQLF_CAN_FD_BYTES``: a frame's data buffer (a secured frame is CAN FD, 16 bytes; a plain one 8)."""
+SECURED_SERIAL_EXTRA: Final = 3 + 8
+"""A secured serial payload is the plain one, FV bits 8..31 (3 bytes) and CMAC_8 (docs/SECURITY.md)."""
+SERIAL_MAX_FRAME: Final = (
+    serial_codec.HEADER_LEN
+    + max(serial_codec.PAYLOAD_LEN[serial_codec.FrameType.SONAR], serial_codec.PAYLOAD_LEN[serial_codec.FrameType.POSE])
+    + SECURED_SERIAL_EXTRA
+    + serial_codec.CRC_LEN
+    + 1
+)
+"""``PQLF_SERIAL_SEC_MAX_FRAME``: the held partial frame's buffer (a secured link's frames are the longest)."""
+_SERIAL_OUT: Final = 2 * (
+    serial_codec.HEADER_LEN
+    + serial_codec.PAYLOAD_LEN[serial_codec.FrameType.COMMAND]
+    + SECURED_SERIAL_EXTRA
+    + serial_codec.CRC_LEN
+)
+"""``PQLF_SERIAL_SEC_OUT_BYTES``: a step's frames out, secured or not."""
 
 _I32, _I64, _U8, _U16, _U32, _I8 = (
     ctypes.c_int32,
@@ -85,7 +104,7 @@ class Frame(NamedTuple):
 
 
 class CanFrame(ctypes.Structure):
-    _fields_ = [("id", _U32), ("flags", _U8), ("dlc", _U8), ("data", _U8 * 8)]
+    _fields_ = [("id", _U32), ("flags", _U8), ("dlc", _U8), ("data", _U8 * CAN_FD_BYTES)]
 
 
 class Config(ctypes.Structure):
@@ -119,12 +138,18 @@ class _Counter(ctypes.Structure):
     _fields_ = [
         ("due", _I64),
         ("base_at", _I64),
-        ("last", _I32),
+        ("last", _U32),
         ("base", _I32),
         ("run", _I32),
         ("base_backwards", _U8),
         ("present", _U8),
     ]
+
+
+class CmacContext(ctypes.Structure):
+    """``pqlf_cmac_ctx``: the expanded key (it holds the key: never printed, never stored)."""
+
+    _fields_ = [("round_keys", _U32 * 44), ("k1", _U8 * 16), ("k2", _U8 * 16)]
 
 
 class State(ctypes.Structure):
@@ -153,9 +178,24 @@ class State(ctypes.Structure):
         ("has_good", _U8),
         ("heading_ok", _U8),
         ("arrived", _U8),
+        ("keyed", _U8),
         ("seq", _Counter * 2),
         ("held", _U8 * SERIAL_MAX_FRAME),
         ("n_held", _U8),
+        ("tx_fv", _U32),
+        ("mac", CmacContext),
+    ]
+
+
+class Freshness(ctypes.Structure):
+    """``pqlf_freshness``: the next FV the step sends and, per received frame, the last FV accepted."""
+
+    _fields_ = [
+        ("tx_next", _U32),
+        ("can_rx", _U32 * 3),
+        ("can_rx_accepted", _U8 * 3),
+        ("serial_rx", _U32 * 2),
+        ("serial_rx_accepted", _U8 * 2),
     ]
 
 
@@ -288,6 +328,7 @@ class FirmwareStep:
         self.decision = Decision()
         self._config = integer_config(config, use_kernel)
         lib.pqlf_kernel_model.restype = ctypes.c_char_p
+        lib.pqlf_set_goal.restype = ctypes.c_bool
         lib.pqlf_init(ctypes.byref(self.state), ctypes.byref(self._config))
         self._out = (CanFrame * 2)()
         self._serial_out = (_U8 * _SERIAL_OUT)()
@@ -308,13 +349,13 @@ class FirmwareStep:
         if len(frames) > len(self._in):
             self._in = (CanFrame * len(frames))()
         for slot, frame in zip(self._in, frames, strict=False):
-            data = frame.data[:8]
+            data = frame.data[:CAN_FD_BYTES]
             slot.id, slot.flags, slot.dlc = frame.arbitration_id, frame.flags, min(len(frame.data), 255)
             ctypes.memmove(slot.data, data, len(data))
         count = self._lib.pqlf_step(
             ctypes.byref(self.state), self._in, len(frames), tick, self._out, ctypes.byref(self.decision)
         )
-        return [(self._out[i].id, bytes(self._out[i].data)) for i in range(count)]
+        return [(self._out[i].id, bytes(self._out[i].data[: self._out[i].dlc])) for i in range(count)]
 
     def step_serial(self, data: bytes, tick: int) -> bytes:
         """One tick over the binary serial protocol: ``data`` read since the last tick in, frames out."""
@@ -326,6 +367,30 @@ class FirmwareStep:
     def set_long_loops(self, count: int) -> None:
         """The loop's long-loop count, reported in the step's next status frame."""
         self.state.long_loops = min(count, 0xFFFFFFFF)
+
+    def set_key(self, key: Key) -> None:
+        """Secure the step (``pqlf_set_key``): only authenticated frames in and out from the next tick."""
+        material = (_U8 * KEY_BYTES).from_buffer_copy(key.material())
+        self._lib.pqlf_set_key(ctypes.byref(self.state), material)
+        ctypes.memset(material, 0, KEY_BYTES)
+
+    def clear_key(self) -> None:
+        """Back to the plain frames (``pqlf_clear_key``): the expanded key wiped."""
+        self._lib.pqlf_clear_key(ctypes.byref(self.state))
+
+    def get_freshness(self) -> Freshness:
+        """``pqlf_get_freshness``: what to store to survive a reboot."""
+        out = Freshness()
+        self._lib.pqlf_get_freshness(ctypes.byref(self.state), ctypes.byref(out))
+        return out
+
+    def set_freshness(self, freshness: Freshness) -> None:
+        """``pqlf_set_freshness``: restore stored values (after :meth:`set_key`, before the first tick)."""
+        self._lib.pqlf_set_freshness(ctypes.byref(self.state), ctypes.byref(freshness))
+
+    def set_goal(self, north_mm: int, east_mm: int) -> bool:
+        """``pqlf_set_goal``: False when a coordinate was clamped to the position limit."""
+        return bool(self._lib.pqlf_set_goal(ctypes.byref(self.state), _I32(north_mm), _I32(east_mm)))
 
     @property
     def has_kernel(self) -> bool:
@@ -394,8 +459,7 @@ class FirmwareController(Controller):
         except LinkError:
             link.rejected["link_error"] += 1
             data = b""
-        out = self.firmware.step_serial(data, k)
-        return [Chunk(MAIN, out[i : i + _SERIAL_OUT // 2]) for i in range(0, len(out), _SERIAL_OUT // 2)]
+        return [Chunk(MAIN, frame) for frame in split_frames(self.firmware.step_serial(data, k))]
 
     def _send(self, unit: Any) -> bool:
         return self.wire._transmit(lambda: [unit])
@@ -416,11 +480,22 @@ class FirmwareController(Controller):
         return self._command(k, mode, decision.class_id, decision.steering_cdeg, decision.speed_mmps)
 
 
+def split_frames(data: bytes) -> list[bytes]:
+    """The step's serial output (whole frames back to back, plain or secured) as one bytes per frame."""
+    frames, at = [], 0
+    while at < len(data):
+        end = at + serial_codec.HEADER_LEN + data[at + 2] + serial_codec.CRC_LEN
+        frames.append(data[at:end])
+        at = end
+    return frames
+
+
 def frame_of(message: can.Message) -> Frame:
     """A python-can message as the step's frame."""
     flags = (
         (FLAG_EXTENDED if message.is_extended_id else 0)
         | (FLAG_REMOTE if message.is_remote_frame else 0)
         | (FLAG_ERROR if message.is_error_frame else 0)
+        | (FLAG_FD if message.is_fd else 0)
     )
     return Frame(message.arbitration_id, bytes(message.data), flags)

@@ -40,6 +40,8 @@ PIL_MAIN: Final = "pqlf_controller_pil.c"
 """The QEMU image's main (the step in lockstep over UART0); not part of a host build."""
 CONFIG_HEADER: Final = "pqlf_controller_config.h"
 STATIC_FILES: Final = (
+    "pqlf_cmac.h",
+    "pqlf_cmac.c",
     "pqlf_controller.h",
     "pqlf_controller_internal.h",
     "pqlf_controller.c",
@@ -147,6 +149,43 @@ def _serial() -> list[str]:
     ]
 
 
+# The secured frames' wire format (docs/SECURITY.md, "The secured frames (wire format)").
+SECURED_ID_OFFSET: Final = 0x400
+"""CAN: a secured frame's id is its plain frame's + this."""
+CAN_FD_BYTES: Final = 16
+CAN_MAC_BYTES: Final = 5
+SERIAL_SECURED_BIT: Final = 0x40
+"""Serial: a secured frame's TYPE is its plain frame's with this bit set."""
+SERIAL_MAC_BYTES: Final = 8
+FV_HIGH_BYTES: Final = 3
+"""FV bits 8..31, after the plain payload; bits 0..7 are the frame's counter byte."""
+
+
+def _secured() -> list[str]:
+    """The secured frames' constants (docs/SECURITY.md) and the serial sizes they imply."""
+    extra = FV_HIGH_BYTES + SERIAL_MAC_BYTES
+    lengths = serial_codec.PAYLOAD_LEN
+    kinds = serial_codec.FrameType
+    sensor_max = max(lengths[kinds.SONAR], lengths[kinds.POSE]) + extra
+    out_frame = serial_codec.HEADER_LEN + lengths[kinds.COMMAND] + extra + serial_codec.CRC_LEN
+    return [
+        _define("PQLF_SECOC_ID_OFFSET", SECURED_ID_OFFSET, "CAN: secured id = plain id + this"),
+        _define("PQLF_SECOC_CAN_FD_BYTES", CAN_FD_BYTES, "CAN: a secured frame's DLC"),
+        _define("PQLF_SECOC_CAN_MAC_BYTES", CAN_MAC_BYTES, "CAN: CMAC_5, bytes 11..15"),
+        _define("PQLF_SECOC_FV_HIGH_BYTES", FV_HIGH_BYTES, "FV bits 8..31, uint24 LE"),
+        _define("PQLF_SECOC_SERIAL_BIT", SERIAL_SECURED_BIT, "serial: secured TYPE = plain TYPE | this"),
+        _define("PQLF_SECOC_SERIAL_MAC_BYTES", SERIAL_MAC_BYTES, "serial: CMAC_8 after the FV"),
+        _define("PQLF_SECOC_SERIAL_EXTRA", extra, "serial: a secured payload is the plain one + this"),
+        _define("PQLF_SERIAL_SEC_MAX_PAYLOAD", sensor_max, "the largest payload a secured link accepts"),
+        _define(
+            "PQLF_SERIAL_SEC_MAX_FRAME",
+            serial_codec.HEADER_LEN + sensor_max + serial_codec.CRC_LEN + 1,
+            "a held partial frame is always shorter",
+        ),
+        _define("PQLF_SERIAL_SEC_OUT_BYTES", 2 * out_frame, "a COMMAND_SEC and a STATUS_SEC frame"),
+    ]
+
+
 def config_header() -> str:
     """``pqlf_controller_config.h``: the step's constants, generated from ``controller/``."""
     crc_table = [crc8_sae_j1850_update(0, bytes([b])) for b in range(256)]
@@ -180,6 +219,7 @@ def config_header() -> str:
         ),
         *_frame_limits(),
         *_serial(),
+        *_secured(),
         *_defaults(),
         "",
         "#ifdef PQLF_CONTROLLER_IMPLEMENTATION",

@@ -40,7 +40,15 @@ def build_library(out: Path, *, sanitize: bool = False, kernel_artifacts: Path |
 
 
 PIL_CPU: Final = "cortex-m4"
-_PIL_UNITS: Final = ("startup.c", "pqlf_mem.c", "pqlf_dbc.c", "pqlf_controller.c", "pqlf_controller_serial.c", PIL_MAIN)
+_PIL_UNITS: Final = (
+    "startup.c",
+    "pqlf_mem.c",
+    "pqlf_dbc.c",
+    "pqlf_cmac.c",
+    "pqlf_controller.c",
+    "pqlf_controller_serial.c",
+    PIL_MAIN,
+)
 
 
 def build_pil_image(out: Path, kernel_artifacts: Path | None = None, cpu: str = PIL_CPU) -> Path:

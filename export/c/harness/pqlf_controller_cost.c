@@ -6,8 +6,12 @@
  * The M0 is built with a shorter nop block (-DPQLF_COST_NOPS=256): Thumb-1 literal loads reach 1 KiB.
  * Reports over semihosting:
  *   "cal <empty> <nops>"            SysTick counts of an empty span and of PQLF_COST_NOPS nops
- *   "tick <kernel> <k> <count> <mode> <class>"  per tick, with the fixed-point kernel (1) and the
- *                                   table (0); the Python side scales counts to instructions.
+ *   "tick <kernel> <secured> <k> <count> <mode> <class>"  per tick, with the fixed-point kernel (1)
+ *                                   and the table (0), plain (0) and secured (1); the Python side
+ *                                   scales counts to instructions.
+ * The secured replay is the same ticks as secured frames (id + PQLF_SECOC_ID_OFFSET, DLC 16, the FV =
+ * the recorded alive counter, CRC, CMAC_5) under a key made here at run time from SysTick readings:
+ * no key is in a file, and AES's cost does not depend on the key.
  */
 #include <stdbool.h>
 #include <stdint.h>
@@ -26,6 +30,8 @@
 #define PQLF_XSTR(x) PQLF_STR(x)
 
 static pqlf_state controller;
+static pqlf_can_frame secured[PQLF_COST_FRAMES];
+static uint8_t key[PQLF_AES128_KEY_BYTES];
 static char line[96];
 
 static uint32_t elapsed(uint32_t before, uint32_t after)
@@ -53,8 +59,56 @@ static void calibrate(void)
     report("cal", values, 3);
 }
 
-static void replay(bool use_kernel)
+/* CRC-8/SAE-J1850 (poly 0x1D, init and xor-out 0xFF), bit by bit: the sensor's side, not the step's table. */
+static uint8_t crc8_bits(const uint8_t *bytes, uint32_t n)
 {
+    uint32_t crc = 0xFFu, i, bit;
+    for (i = 0; i < n; ++i) {
+        crc ^= bytes[i];
+        for (bit = 0; bit < 8u; ++bit) {
+            crc = (crc & 0x80u) ? ((crc << 1) ^ 0x1Du) & 0xFFu : (crc << 1) & 0xFFu;
+        }
+    }
+    return (uint8_t)(crc ^ 0xFFu);
+}
+
+/* The recorded frames as their sensors' secured frames (docs/SECURITY.md), under a run-time key. */
+static void secure_frames(void)
+{
+    pqlf_cmac_ctx mac;
+    uint8_t message[2 + 11], tag[PQLF_CMAC_TAG_BYTES];
+    uint32_t i, j;
+    for (i = 0; i < PQLF_AES128_KEY_BYTES; ++i) {
+        key[i] = (uint8_t)(SYST_CVR * 2654435761u >> 24);
+    }
+    pqlf_cmac_init(&mac, key);
+    for (i = 0; i < PQLF_COST_FRAMES; ++i) {
+        pqlf_can_frame *f = &secured[i];
+        *f = pqlf_cost_frames[i];
+        f->id += PQLF_SECOC_ID_OFFSET;
+        f->dlc = PQLF_SECOC_CAN_FD_BYTES;
+        f->flags = PQLF_FRAME_FD;
+        f->data[8] = f->data[9] = f->data[10] = 0u; /* FV = the alive counter */
+        message[0] = (uint8_t)(f->id & 0xFFu);
+        message[1] = (uint8_t)(f->id >> 8);
+        for (j = 0; j < 7u; ++j) {
+            message[2u + j] = f->data[j];
+        }
+        f->data[7] = crc8_bits(message, 9u);
+        for (j = 7; j < 11u; ++j) {
+            message[2u + j] = f->data[j];
+        }
+        pqlf_cmac(&mac, message, sizeof message, tag);
+        for (j = 0; j < PQLF_SECOC_CAN_MAC_BYTES; ++j) {
+            f->data[11u + j] = tag[j];
+        }
+    }
+    pqlf_cmac_clear(&mac);
+}
+
+static void replay(bool use_kernel, bool secure)
+{
+    const pqlf_can_frame *frames = secure ? secured : pqlf_cost_frames;
     pqlf_config config;
     pqlf_can_frame out[2];
     pqlf_decision decision;
@@ -64,15 +118,19 @@ static void replay(bool use_kernel)
     config.goal_mm[1] = PQLF_COST_GOAL_EAST_MM;
     config.use_kernel = use_kernel;
     pqlf_init(&controller, &config);
+    if (secure) {
+        pqlf_set_key(&controller, key);
+    }
     for (k = 0; k < PQLF_COST_TICKS; ++k) {
         const uint32_t first = pqlf_cost_start[k], n = pqlf_cost_start[k + 1u] - first;
         uint32_t before = SYST_CVR, after;
-        (void)pqlf_step(&controller, &pqlf_cost_frames[first], n, (int64_t)k, out, &decision);
+        (void)pqlf_step(&controller, &frames[first], n, (int64_t)k, out, &decision);
         after = SYST_CVR;
         {
-            const int32_t values[5] = {use_kernel ? 1 : 0, (int32_t)k, (int32_t)elapsed(before, after), decision.mode,
-                                       decision.class_id};
-            report("tick", values, 5);
+            const int32_t values[6] = {use_kernel ? 1 : 0, secure ? 1 : 0,
+                                       (int32_t)k,         (int32_t)elapsed(before, after),
+                                       decision.mode,      decision.class_id};
+            report("tick", values, 6);
         }
     }
 }
@@ -83,7 +141,10 @@ int main(void)
     SYST_CVR = 0u;
     SYST_CSR = 5u; /* enabled, processor clock, no interrupt */
     calibrate();
-    replay(true);
-    replay(false);
+    secure_frames();
+    replay(true, false);
+    replay(false, false);
+    replay(true, true);
+    replay(false, true);
     return 0;
 }

@@ -23,10 +23,14 @@
 #define MODULUS 256 /* the alive counter's (and serial sequence number's) range */
 #define HALF (MODULUS / 2)
 #define COUNTER_MASK (MODULUS - 1)
-#define ALIVE_BYTE 6  /* controller/pqlf.dbc: every frame's AliveCounter ... */
-#define CRC_BYTE 7    /* ... and Checksum (over the id and bytes 0..6) */
-#define RATIO_BITS 16 /* atan_ratio: num/den in 16-bit fixed point ... */
-#define FRAC_BITS 8   /* ... of which the low 8 interpolate between table steps */
+#define ALIVE_BYTE 6               /* controller/pqlf.dbc: every frame's AliveCounter ... */
+#define CRC_BYTE 7                 /* ... and Checksum (over the id and bytes 0..6) */
+#define FV_HIGH_BYTE 8             /* a secured CAN frame's FreshnessHigh (bytes 8..10) ... */
+#define MAC_BYTE 11                /* ... and Mac (bytes 11..15) over the id and bytes 0..10 */
+#define ID_BYTES 2                 /* the id in the MAC's message: 2 bytes LE */
+#define FV_HALF ((int64_t)1 << 31) /* a secured FV's half window (modulus 2^32) */
+#define RATIO_BITS 16              /* atan_ratio: num/den in 16-bit fixed point ... */
+#define FRAC_BITS 8                /* ... of which the low 8 interpolate between table steps */
 #define FRAC_MASK ((1u << FRAC_BITS) - 1u)
 #define MRAD_PER_RAD 1000
 #define CM_PER_M 100
@@ -49,27 +53,35 @@ typedef enum {
 
 static int64_t abs64(int64_t v) { return v < 0 ? -v : v; }
 
-/* div_round: numerator / denominator (> 0), rounded half away from zero. */
-static int64_t div_round(int64_t numerator, int64_t denominator)
+/* div_round: numerator / denominator (> 0), rounded half away from zero, for |numerator| +
+ * denominator / 2 < 2^32 (every caller's: a bearing in cdeg or mrad, a distance within the position
+ * limits in cm). floor((2|n| + d) / 2d) = floor((|n| + floor(d / 2)) / d) for any d > 0, in 32-bit
+ * division: no 64-bit division (libgcc's, 0.9 KiB on a Cortex-M) in the image. */
+static int32_t div_round(int64_t numerator, uint32_t denominator)
 {
-    int64_t q = (2 * abs64(numerator) + denominator) / (2 * denominator);
+    uint32_t magnitude = (uint32_t)abs64(numerator);
+    int32_t q = (int32_t)((magnitude + denominator / 2u) / denominator);
     return numerator < 0 ? -q : q;
 }
 
 /* wrap_units: to (-PI_UNITS, PI_UNITS]. */
-static int32_t wrap_units(int64_t angle)
+static int32_t wrap_units(int32_t angle)
 {
-    int64_t r = angle % TAU_UNITS;
+    int32_t r = angle % TAU_UNITS;
     if (r < 0) {
         r += TAU_UNITS;
     }
-    return (int32_t)(r > PQLF_PI_UNITS ? r - TAU_UNITS : r);
+    return r > PQLF_PI_UNITS ? r - TAU_UNITS : r;
 }
 
-/* _atan_ratio: atan(num/den) for 0 <= num <= den, den > 0. */
-static int32_t atan_ratio(uint64_t num, uint64_t den)
+/* _atan_ratio: atan(num/den) for 0 <= num <= den, 0 < den < 2^24 (positions and the goal within
+ * +/-PQLF_POSITION_LIMIT_MM: differences below 2^24). floor(num * 2^16 / den) in two 32-bit
+ * divisions of 8 bits each: q1 = floor(num * 2^8 / den), then the remainder's next 8 bits. */
+static int32_t atan_ratio(uint32_t num, uint32_t den)
 {
-    uint32_t ratio = (uint32_t)((num << RATIO_BITS) / den);
+    uint32_t scaled = num << (RATIO_BITS / 2);
+    uint32_t high = scaled / den;
+    uint32_t ratio = (high << (RATIO_BITS / 2)) | (((scaled % den) << (RATIO_BITS / 2)) / den);
     uint32_t index = ratio >> FRAC_BITS;
     uint32_t frac = ratio & FRAC_MASK;
     int32_t low;
@@ -84,8 +96,8 @@ static int32_t atan_ratio(uint64_t num, uint64_t den)
 /* atan2_units. */
 static int32_t atan2_units(int64_t y, int64_t x)
 {
-    uint64_t ay = (uint64_t)abs64(y);
-    uint64_t ax = (uint64_t)abs64(x);
+    uint32_t ay = (uint32_t)abs64(y);
+    uint32_t ax = (uint32_t)abs64(x);
     int32_t angle;
     if (ay == 0 && ax == 0) {
         return 0;
@@ -117,6 +129,7 @@ static uint32_t isqrt64(uint64_t v)
     return (uint32_t)root;
 }
 
+#ifndef PQLF_CONTROLLER_NO_CAN
 /* --- frames --------------------------------------------------------------------------------- */
 
 static uint8_t crc8(uint32_t frame_id, const uint8_t *data)
@@ -131,22 +144,44 @@ static uint8_t crc8(uint32_t frame_id, const uint8_t *data)
     return (uint8_t)(crc ^ 0xFFu);
 }
 
-static void finish_frame(pqlf_can_frame *frame, uint32_t frame_id)
+/* The secured frame's MAC message: its id (2 bytes LE), then bytes 0..10 (signals, counter, CRC, FV high). */
+static void mac_message(uint32_t frame_id, const uint8_t *data, uint8_t message[ID_BYTES + MAC_BYTE])
 {
-    frame->id = frame_id;
-    frame->flags = 0;
-    frame->dlc = PQLF_CAN_MAX_DLC;
-    frame->data[CRC_BYTE] = crc8(frame_id, frame->data);
+    message[0] = (uint8_t)(frame_id & 0xFFu);
+    message[1] = (uint8_t)((frame_id >> 8) & 0xFFu);
+    memcpy(message + ID_BYTES, data, MAC_BYTE);
 }
+
+/* A frame out: the id, DLC and CRC; with a key the secured id, FD, the FV's upper bytes and the MAC. */
+static void finish_frame(const pqlf_state *s, pqlf_can_frame *frame, uint32_t plain_id)
+{
+    uint32_t frame_id = s->keyed ? plain_id + PQLF_SECOC_ID_OFFSET : plain_id;
+    frame->id = frame_id;
+    frame->flags = s->keyed ? PQLF_FRAME_FD : 0;
+    frame->dlc = s->keyed ? PQLF_SECOC_CAN_FD_BYTES : PQLF_CAN_MAX_DLC;
+    if (s->keyed) {
+        pqlf_i_put_fv_high(frame->data + FV_HIGH_BYTE, s->tx_fv);
+    }
+    frame->data[CRC_BYTE] = crc8(frame_id, frame->data);
+    if (s->keyed) {
+        uint8_t message[ID_BYTES + MAC_BYTE];
+        uint8_t tag[PQLF_CMAC_TAG_BYTES];
+        mac_message(frame_id, frame->data, message);
+        pqlf_cmac(&s->mac, message, sizeof message, tag);
+        memcpy(frame->data + MAC_BYTE, tag, PQLF_SECOC_CAN_MAC_BYTES);
+    }
+}
+#endif /* PQLF_CONTROLLER_NO_CAN */
 
 /* --- the alive counter (CounterCheck.check, _fault, _confirms) ----------------------------------- */
 
-static pqlf_reject counter_fault(const pqlf_counter *t, int32_t step, int64_t now)
+/* CounterCheck._fault for a counter of half window `half` (HALF; FV_HALF for a secured FV). */
+static pqlf_reject counter_fault(const pqlf_counter *t, int64_t step, int64_t now, int64_t half)
 {
-    if (now - t->due >= HALF) {
+    if (now - t->due >= half) {
         return PQLF_REJECT_ALIVE_LATE;
     }
-    if (step >= HALF) {
+    if (step >= half) {
         return PQLF_REJECT_ALIVE_BACKWARDS;
     }
     if (now - (t->due + step) > PQLF_LATE_TICKS) {
@@ -172,35 +207,92 @@ static bool counter_confirms(pqlf_counter *t, int32_t value, int64_t now, pqlf_r
     if (t->run < PQLF_CONFIRM_FRAMES) {
         return false;
     }
-    t->last = value;
+    t->last = (uint32_t)value;
     t->due = now;
     t->run = 0;
     return true;
+}
+
+/* The first value of a track is taken as it comes (true); false when the track has one already. */
+static bool counter_first(pqlf_counter *t, uint32_t value, int64_t now)
+{
+    if (t->present) {
+        return false;
+    }
+    memset(t, 0, sizeof *t);
+    t->present = true;
+    t->last = value;
+    t->due = now;
+    return true;
+}
+
+/* An accepted value `step` counts after the last: it moves the reference, on the old schedule. */
+static void counter_accept(pqlf_counter *t, uint32_t value, int64_t step, int64_t now)
+{
+    t->last = value;
+    t->due = now < t->due + step ? now : t->due + step;
+    t->run = 0;
 }
 
 pqlf_reject pqlf_i_counter_check(pqlf_counter *t, int32_t value, int64_t now)
 {
     int32_t step;
     pqlf_reject reason;
-    if (!t->present) {
-        memset(t, 0, sizeof *t);
-        t->present = true;
-        t->last = value;
-        t->due = now;
+    if (counter_first(t, (uint32_t)value, now)) {
         return PQLF_REJECT_NONE;
     }
-    step = (value - t->last) & COUNTER_MASK;
+    step = (int32_t)(((uint32_t)value - t->last) & COUNTER_MASK);
     if (step == 0) {
         return PQLF_REJECT_ALIVE_REPEAT;
     }
-    reason = counter_fault(t, step, now);
+    reason = counter_fault(t, step, now, HALF);
     if (reason == PQLF_REJECT_NONE) {
-        t->last = value;
-        t->due = now < t->due + step ? now : t->due + step;
-        t->run = 0;
+        counter_accept(t, (uint32_t)value, step, now);
         return PQLF_REJECT_NONE;
     }
     return counter_confirms(t, value, now, reason) ? PQLF_REJECT_NONE : reason;
+}
+
+pqlf_reject pqlf_i_fv_check(pqlf_counter *t, uint32_t fv, int64_t now)
+{
+    uint32_t step;
+    pqlf_reject reason;
+    if (counter_first(t, fv, now)) {
+        return PQLF_REJECT_NONE;
+    }
+    step = fv - t->last; /* modulo 2^32 */
+    if (step == 0u) {
+        return PQLF_REJECT_ALIVE_REPEAT;
+    }
+    reason = counter_fault(t, (int64_t)step, now, FV_HALF);
+    if (reason == PQLF_REJECT_NONE) {
+        counter_accept(t, fv, (int64_t)step, now);
+    }
+    return reason; /* no confirming run: a secured receiver never adopts a new base */
+}
+
+uint32_t pqlf_i_fv_of(uint8_t low, const uint8_t high[PQLF_SECOC_FV_HIGH_BYTES])
+{
+    return (uint32_t)low | ((uint32_t)high[0] << 8) | ((uint32_t)high[1] << 16) | ((uint32_t)high[2] << 24);
+}
+
+void pqlf_i_put_fv_high(uint8_t high[PQLF_SECOC_FV_HIGH_BYTES], uint32_t fv)
+{
+    high[0] = (uint8_t)((fv >> 8) & 0xFFu);
+    high[1] = (uint8_t)((fv >> 16) & 0xFFu);
+    high[2] = (uint8_t)((fv >> 24) & 0xFFu);
+}
+
+uint8_t pqlf_i_counter_byte(const pqlf_state *s, int64_t tick)
+{
+    return s->keyed ? (uint8_t)(s->tx_fv & COUNTER_MASK) : (uint8_t)(tick & COUNTER_MASK);
+}
+
+void pqlf_i_advance_fv(pqlf_state *s)
+{
+    if (s->keyed) {
+        s->tx_fv += 1u; /* wraps after 2^32 steps (13.6 years at 10 Hz): rotate the key long before */
+    }
 }
 
 /* --- the sensor state (SensorState._take_*) --------------------------------------------------- */
@@ -257,6 +349,7 @@ void pqlf_i_take_heading(pqlf_state *s, int32_t raw, int64_t tick)
     s->heading_ok = true;
 }
 
+#ifndef PQLF_CONTROLLER_NO_CAN
 /* --- one frame (CanSensorDecoder.decode, then SensorState.update) --------------------------------- */
 
 static frame_kind kind_of(uint32_t frame_id)
@@ -276,7 +369,33 @@ static frame_kind kind_of(uint32_t frame_id)
     }
 }
 
-/* PQLF_REJECT_NONE when the frame passes its checks (the reading then taken), else why it was rejected. */
+/* The frame's kind; with a key the secured ids (plain + PQLF_SECOC_ID_OFFSET) too, *secured then set. */
+static frame_kind classify(const pqlf_state *s, const pqlf_can_frame *f, bool *secured)
+{
+    frame_kind kind;
+    *secured = false;
+    if (f->flags & PQLF_FRAME_EXTENDED) {
+        return FRAME_UNKNOWN;
+    }
+    kind = kind_of(f->id);
+    if (kind == FRAME_UNKNOWN && s->keyed && f->id >= PQLF_SECOC_ID_OFFSET) {
+        kind = kind_of(f->id - PQLF_SECOC_ID_OFFSET);
+        *secured = kind != FRAME_UNKNOWN;
+    }
+    return kind;
+}
+
+/* Whether a secured frame's MAC verifies under the state's key. */
+static bool mac_ok(const pqlf_state *s, const pqlf_can_frame *f)
+{
+    uint8_t message[ID_BYTES + MAC_BYTE];
+    mac_message(f->id, f->data, message);
+    return pqlf_cmac_verify(&s->mac, message, sizeof message, f->data + MAC_BYTE, PQLF_SECOC_CAN_MAC_BYTES);
+}
+
+/* PQLF_REJECT_NONE when the frame passes its checks (the reading then taken), else why it was rejected.
+ * In order: flags, id, DLC, CRC, our own frame; with a key: a plain frame, the MAC; then the fields and
+ * the freshness (the alive counter, or a secured frame's whole FV). */
 static pqlf_reject take_frame(pqlf_state *s, const pqlf_can_frame *f, int64_t tick)
 {
     struct pqlf_dbc_sonar_ranges_t sonar;
@@ -284,18 +403,18 @@ static pqlf_reject take_frame(pqlf_state *s, const pqlf_can_frame *f, int64_t ti
     struct pqlf_dbc_heading_t heading;
     frame_kind kind;
     pqlf_reject reason;
-    uint8_t alive;
+    bool secured;
     if (f->flags & PQLF_FRAME_ERROR) {
         return PQLF_REJECT_ERROR_FRAME;
     }
     if (f->flags & PQLF_FRAME_REMOTE) {
         return PQLF_REJECT_REMOTE;
     }
-    kind = (f->flags & PQLF_FRAME_EXTENDED) ? FRAME_UNKNOWN : kind_of(f->id);
+    kind = classify(s, f, &secured);
     if (kind == FRAME_UNKNOWN) {
         return PQLF_REJECT_UNKNOWN_ID;
     }
-    if (f->dlc != PQLF_CAN_MAX_DLC) {
+    if (f->dlc != (secured ? PQLF_SECOC_CAN_FD_BYTES : PQLF_CAN_MAX_DLC)) {
         return PQLF_REJECT_DLC;
     }
     if (f->data[CRC_BYTE] != crc8(f->id, f->data)) {
@@ -304,14 +423,21 @@ static pqlf_reject take_frame(pqlf_state *s, const pqlf_can_frame *f, int64_t ti
     if (kind == FRAME_OUR_OWN) {
         return PQLF_REJECT_UNEXPECTED_TYPE;
     }
-    alive = f->data[ALIVE_BYTE];
+    if (s->keyed && !secured) {
+        return PQLF_REJECT_UNAUTHENTICATED;
+    }
+    if (secured && !mac_ok(s, f)) {
+        return PQLF_REJECT_MAC;
+    }
     if (kind == SENSOR_HEADING) {
         pqlf_dbc_heading_unpack(&heading, f->data, PQLF_CAN_MAX_DLC);
         if (heading.heading < PQLF_HEADING_RAW_MIN || heading.heading > PQLF_HEADING_RAW_MAX) {
             return PQLF_REJECT_RANGE;
         }
     }
-    reason = pqlf_i_counter_check(&s->alive[kind], alive, s->rx_ticks);
+    reason = secured ? pqlf_i_fv_check(&s->alive[kind], pqlf_i_fv_of(f->data[ALIVE_BYTE], f->data + FV_HIGH_BYTE),
+                                       s->rx_ticks)
+                     : pqlf_i_counter_check(&s->alive[kind], f->data[ALIVE_BYTE], s->rx_ticks);
     if (reason != PQLF_REJECT_NONE) {
         return reason;
     }
@@ -330,6 +456,7 @@ static pqlf_reject take_frame(pqlf_state *s, const pqlf_can_frame *f, int64_t ti
     }
     return PQLF_REJECT_NONE;
 }
+#endif /* PQLF_CONTROLLER_NO_CAN */
 
 /* --- the verdict (SensorState.evaluate, loop._faults) ----------------------------------------- */
 
@@ -377,7 +504,7 @@ static bool goal_geometry(const pqlf_state *s, int64_t tick, int32_t *distance, 
     dn = (int64_t)s->config.goal_mm[0] - s->position_mm[0];
     de = (int64_t)s->config.goal_mm[1] - s->position_mm[1];
     *distance = (int32_t)isqrt64((uint64_t)(dn * dn + de * de));
-    *bearing = wrap_units((int64_t)atan2_units(de, dn) - s->heading);
+    *bearing = wrap_units(atan2_units(de, dn) - s->heading);
     return true;
 }
 
@@ -396,8 +523,8 @@ static uint8_t table_class(const pqlf_state *s)
 
 void pqlf_i_goal_inputs(bool known, int32_t bearing, int32_t distance, int32_t *bearing_mrad, int32_t *distance_cm)
 {
-    *bearing_mrad = known ? (int32_t)div_round((int64_t)bearing * MRAD_PER_RAD, PQLF_ANGLE_PER_RAD) : 0;
-    *distance_cm = known ? (int32_t)div_round((int64_t)distance * CM_PER_M, PQLF_MM_PER_M) : 0;
+    *bearing_mrad = known ? div_round((int64_t)bearing * MRAD_PER_RAD, PQLF_ANGLE_PER_RAD) : 0;
+    *distance_cm = known ? div_round((int64_t)distance * CM_PER_M, PQLF_MM_PER_M) : 0;
 }
 
 /* FixedPointPolicy.decide: the kernel's class, or the table's. A Q-network of the goal too gets
@@ -444,7 +571,7 @@ static void execute(const pqlf_state *s, uint8_t class_id, int32_t bearing, pqlf
 {
     const pqlf_config *c = &s->config;
     if (class_id == 0) {
-        int32_t target = (int32_t)div_round((int64_t)bearing * PQLF_CDEG_PER_PI, PQLF_PI_UNITS);
+        int32_t target = div_round((int64_t)bearing * PQLF_CDEG_PER_PI, PQLF_PI_UNITS);
         int32_t prev = s->previous_cdeg;
         if (c->step_cdeg >= 0 && target > prev + c->step_cdeg) {
             target = prev + c->step_cdeg;
@@ -502,18 +629,20 @@ static void decide(pqlf_state *s, int64_t tick, pqlf_decision *d)
 
 /* --- the frames out (encode_command, Controller._send_status) -------------------------------------- */
 
-static void command_frame(const pqlf_decision *d, int64_t tick, pqlf_can_frame *out)
+#ifndef PQLF_CONTROLLER_NO_CAN
+static void command_frame(const pqlf_state *s, const pqlf_decision *d, int64_t tick, pqlf_can_frame *out)
 {
     struct pqlf_dbc_steering_cmd_t m;
     m.mode = d->mode;
     m.class_id = d->class_id;
     m.steering = (int16_t)d->steering_cdeg;
     m.speed = (int16_t)d->speed_mmps;
-    m.alive_counter = (uint8_t)(tick & COUNTER_MASK);
+    m.alive_counter = pqlf_i_counter_byte(s, tick);
     m.checksum = 0;
     pqlf_dbc_steering_cmd_pack(out->data, &m, PQLF_CAN_MAX_DLC);
-    finish_frame(out, PQLF_DBC_STEERING_CMD_FRAME_ID);
+    finish_frame(s, out, PQLF_DBC_STEERING_CMD_FRAME_ID);
 }
+#endif /* PQLF_CONTROLLER_NO_CAN */
 
 uint8_t pqlf_i_status_faults(pqlf_state *s, const pqlf_decision *d)
 {
@@ -531,6 +660,7 @@ uint8_t pqlf_i_status_faults(pqlf_state *s, const pqlf_decision *d)
 
 uint16_t pqlf_i_saturate16(uint32_t v) { return (uint16_t)(v > 0xFFFFu ? 0xFFFFu : v); }
 
+#ifndef PQLF_CONTROLLER_NO_CAN
 static void status_frame(pqlf_state *s, const pqlf_decision *d, int64_t tick, pqlf_can_frame *out)
 {
     struct pqlf_dbc_controller_status_t m;
@@ -538,11 +668,12 @@ static void status_frame(pqlf_state *s, const pqlf_decision *d, int64_t tick, pq
     m.faults = pqlf_i_status_faults(s, d);
     m.rejected_frames = pqlf_i_saturate16(s->rejected_total);
     m.long_loops = pqlf_i_saturate16(s->long_loops);
-    m.alive_counter = (uint8_t)(tick & COUNTER_MASK);
+    m.alive_counter = pqlf_i_counter_byte(s, tick);
     m.checksum = 0;
     pqlf_dbc_controller_status_pack(out->data, &m, PQLF_CAN_MAX_DLC);
-    finish_frame(out, PQLF_DBC_CONTROLLER_STATUS_FRAME_ID);
+    finish_frame(s, out, PQLF_DBC_CONTROLLER_STATUS_FRAME_ID);
 }
+#endif /* PQLF_CONTROLLER_NO_CAN */
 
 /* --- shared by both protocols (pqlf_controller_internal.h) ------------------------------------------ */
 
@@ -566,9 +697,27 @@ void pqlf_i_decide(pqlf_state *s, int64_t tick, pqlf_decision *d)
     s->previous_cdeg = d->steering_cdeg;
 }
 
+/* Whether n (> 0) divides tick, without a 64-bit division: a tick below 2^32 (every tick in 13 years
+ * at 10 Hz) in one 32-bit division, else bit by bit (the remainder stays below n < 2^31). */
+static bool divides(int32_t n, int64_t tick)
+{
+    uint64_t v = tick < 0 ? 0u - (uint64_t)tick : (uint64_t)tick;
+    uint32_t d = (uint32_t)n;
+    uint32_t r = 0;
+    int32_t bit;
+    if (v >> 32 == 0u) {
+        return (uint32_t)v % d == 0u;
+    }
+    for (bit = 63; bit >= 0; --bit) {
+        r = (r << 1) | (uint32_t)((v >> bit) & 1u);
+        r = r >= d ? r - d : r;
+    }
+    return r == 0u;
+}
+
 bool pqlf_i_status_due(const pqlf_state *s, int64_t tick)
 {
-    return s->config.status_every > 0 && tick % s->config.status_every == 0;
+    return s->config.status_every > 0 && divides(s->config.status_every, tick);
 }
 
 /* --- the public functions -------------------------------------------------------------------- */
@@ -618,11 +767,21 @@ void pqlf_config_defaults(pqlf_config *c)
     c->arbitrate = true;
 }
 
+/* A goal coordinate within the wire's +/-PQLF_POSITION_LIMIT_MM (the Python model refuses one beyond). */
+static int32_t clamp_position(int32_t v, bool *clamped)
+{
+    int32_t limited = v > PQLF_POSITION_LIMIT_MM ? PQLF_POSITION_LIMIT_MM : v;
+    limited = limited < -PQLF_POSITION_LIMIT_MM ? -PQLF_POSITION_LIMIT_MM : limited;
+    *clamped = *clamped || limited != v;
+    return limited;
+}
+
 void pqlf_init(pqlf_state *s, const pqlf_config *config)
 {
     uint32_t i;
     memset(s, 0, sizeof *s);
     s->config = *config;
+    (void)pqlf_set_goal(s, config->goal_mm[0], config->goal_mm[1]);
     for (i = 0; i < PQLF_N_RANGES; ++i) {
         s->range_tick[i] = NEVER;
     }
@@ -631,13 +790,90 @@ void pqlf_init(pqlf_state *s, const pqlf_config *config)
     s->good_tick = NEVER;
 }
 
-void pqlf_set_goal(pqlf_state *s, int32_t north_mm, int32_t east_mm)
+bool pqlf_set_goal(pqlf_state *s, int32_t north_mm, int32_t east_mm)
 {
-    s->config.goal_mm[0] = north_mm;
-    s->config.goal_mm[1] = east_mm;
+    bool clamped = false;
+    s->config.goal_mm[0] = clamp_position(north_mm, &clamped);
+    s->config.goal_mm[1] = clamp_position(east_mm, &clamped);
     s->arrived = false;
+    return !clamped;
 }
 
+/* Every received frame's freshness forgotten (plain counters and FVs do not mix). */
+static void forget_counters(pqlf_state *s)
+{
+#ifndef PQLF_CONTROLLER_NO_CAN
+    memset(s->alive, 0, sizeof s->alive);
+#endif
+#ifndef PQLF_CONTROLLER_NO_SERIAL
+    memset(s->seq, 0, sizeof s->seq);
+#endif
+    (void)s;
+}
+
+void pqlf_set_key(pqlf_state *s, const uint8_t key[PQLF_AES128_KEY_BYTES])
+{
+    if (!s->keyed) {
+        forget_counters(s);
+    }
+    pqlf_cmac_init(&s->mac, key);
+    s->keyed = true;
+}
+
+void pqlf_clear_key(pqlf_state *s)
+{
+    pqlf_cmac_clear(&s->mac);
+    if (s->keyed) {
+        forget_counters(s);
+    }
+    s->keyed = false;
+}
+
+static void get_tracks(const pqlf_counter *tracks, uint32_t n, uint32_t *last, bool *accepted)
+{
+    uint32_t i;
+    for (i = 0; i < n; ++i) {
+        last[i] = tracks[i].present ? tracks[i].last : 0u;
+        accepted[i] = tracks[i].present;
+    }
+}
+
+/* A restored track: its last FV, due now (the receive clock), so the next newer FV is on time. */
+static void set_tracks(pqlf_counter *tracks, uint32_t n, const uint32_t *last, const bool *accepted, int64_t now)
+{
+    uint32_t i;
+    for (i = 0; i < n; ++i) {
+        memset(&tracks[i], 0, sizeof tracks[i]);
+        if (accepted[i]) {
+            (void)counter_first(&tracks[i], last[i], now);
+        }
+    }
+}
+
+void pqlf_get_freshness(const pqlf_state *s, pqlf_freshness *out)
+{
+    memset(out, 0, sizeof *out);
+    out->tx_next = s->tx_fv;
+#ifndef PQLF_CONTROLLER_NO_CAN
+    get_tracks(s->alive, PQLF_N_SENSOR_FRAMES, out->can_rx, out->can_rx_accepted);
+#endif
+#ifndef PQLF_CONTROLLER_NO_SERIAL
+    get_tracks(s->seq, PQLF_N_SERIAL_STREAMS, out->serial_rx, out->serial_rx_accepted);
+#endif
+}
+
+void pqlf_set_freshness(pqlf_state *s, const pqlf_freshness *in)
+{
+    s->tx_fv = in->tx_next;
+#ifndef PQLF_CONTROLLER_NO_CAN
+    set_tracks(s->alive, PQLF_N_SENSOR_FRAMES, in->can_rx, in->can_rx_accepted, s->rx_ticks);
+#endif
+#ifndef PQLF_CONTROLLER_NO_SERIAL
+    set_tracks(s->seq, PQLF_N_SERIAL_STREAMS, in->serial_rx, in->serial_rx_accepted, s->rx_ticks);
+#endif
+}
+
+#ifndef PQLF_CONTROLLER_NO_CAN
 uint8_t pqlf_step(pqlf_state *s, const pqlf_can_frame *frames_in, uint32_t n, int64_t now_tick, pqlf_can_frame out[2],
                   pqlf_decision *decision)
 {
@@ -652,10 +888,13 @@ uint8_t pqlf_step(pqlf_state *s, const pqlf_can_frame *frames_in, uint32_t n, in
         }
     }
     pqlf_i_decide(s, now_tick, d);
-    command_frame(d, now_tick, &out[0]);
+    command_frame(s, d, now_tick, &out[0]);
     if (pqlf_i_status_due(s, now_tick)) {
         status_frame(s, d, now_tick, &out[1]);
+        pqlf_i_advance_fv(s);
         return 2;
     }
+    pqlf_i_advance_fv(s);
     return 1;
 }
+#endif /* PQLF_CONTROLLER_NO_CAN */

@@ -13,6 +13,15 @@
 /* CounterCheck.check: PQLF_REJECT_NONE when accepted, else PQLF_REJECT_ALIVE_* (the serial caller maps
  * them to PQLF_REJECT_SEQ_*). */
 pqlf_reject pqlf_i_counter_check(pqlf_counter *t, int32_t value, int64_t now);
+/* A secured frame's freshness: the same rule on the whole 32-bit FV (modulus 2^32), never resynchronised. */
+pqlf_reject pqlf_i_fv_check(pqlf_counter *t, uint32_t fv, int64_t now);
+/* The FV's upper 24 bits from 3 bytes (uint24 LE) after its low byte, and their encoding. */
+uint32_t pqlf_i_fv_of(uint8_t low, const uint8_t high[PQLF_SECOC_FV_HIGH_BYTES]);
+void pqlf_i_put_fv_high(uint8_t high[PQLF_SECOC_FV_HIGH_BYTES], uint32_t fv);
+/* The counter byte the step's frames carry: the FV's low byte with a key, else the tick's. */
+uint8_t pqlf_i_counter_byte(const pqlf_state *s, int64_t tick);
+/* After a step's frames are out: the next step's FV (with a key). */
+void pqlf_i_advance_fv(pqlf_state *s);
 /* SensorState._take_range x3, _take_position (whole mm), _take_heading (1e-4 rad, in the wire's range). */
 void pqlf_i_take_ranges(pqlf_state *s, const uint16_t values[PQLF_N_RANGES], int64_t tick);
 void pqlf_i_take_position(pqlf_state *s, int32_t north, int32_t east, int64_t tick);

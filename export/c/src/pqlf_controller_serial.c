@@ -14,6 +14,8 @@
 #include "pqlf_controller.h"
 #include "pqlf_controller_internal.h"
 
+#ifndef PQLF_CONTROLLER_NO_SERIAL
+
 /* A frame: SYNC0 SYNC1 LEN TYPE SEQ, LEN bytes of payload, CRC-16 (little endian) over LEN..payload. */
 #define HEADER_LEN 5u
 #define CRC_LEN 2u
@@ -34,7 +36,7 @@
 #define OUT_STEERING_OR_REJECTED 2u
 #define OUT_SPEED_OR_LONG_LOOPS 4u
 #define OUT_TICK 6u
-#define SEQ_MASK 0xFFu
+#define SIGNED_HEADER 3u /* LEN TYPE SEQ: the header bytes a secured frame's MAC covers */
 
 /* The bytes not consumed yet: state->held[0..n_held-1], then in[0..n_in-1], from pos on. */
 typedef struct {
@@ -95,27 +97,70 @@ static int32_t le32s(const stream *b, uint32_t i)
     return (int32_t)v;
 }
 
+/* The largest payload the link accepts: a secured link's frames are longer. */
+static uint32_t max_payload(const pqlf_state *s)
+{
+    return s->keyed ? PQLF_SERIAL_SEC_MAX_PAYLOAD : PQLF_SERIAL_MAX_PAYLOAD;
+}
+
+/* Whether a secured frame's CMAC_8 (after the plain payload and the FV's upper bytes) verifies over
+ * LEN, TYPE, SEQ, the plain payload and the FV's upper bytes. */
+static bool mac_ok(const pqlf_state *s, const stream *b, uint32_t length)
+{
+    uint8_t message[SIGNED_HEADER + PQLF_SERIAL_SEC_MAX_PAYLOAD];
+    uint32_t n = SIGNED_HEADER + length - PQLF_SECOC_SERIAL_MAC_BYTES;
+    uint32_t i;
+    for (i = 0; i < SIGNED_HEADER + length; ++i) {
+        message[i] = at(b, AT_LEN + i);
+    }
+    return pqlf_cmac_verify(&s->mac, message, n, message + n, PQLF_SECOC_SERIAL_MAC_BYTES);
+}
+
+/* A secured frame's whole FV: SEQ, then the 3 bytes after the plain payload of `plain_length`. */
+static uint32_t frame_fv(const stream *b, uint32_t plain_length)
+{
+    uint8_t high[PQLF_SECOC_FV_HIGH_BYTES];
+    uint32_t i;
+    for (i = 0; i < PQLF_SECOC_FV_HIGH_BYTES; ++i) {
+        high[i] = at(b, HEADER_LEN + plain_length + i);
+    }
+    return pqlf_i_fv_of(at(b, AT_SEQ), high);
+}
+
 /* The serial stream's name of a counter's rejection: PQLF_REJECT_ALIVE_* -> PQLF_REJECT_SEQ_*. */
 static pqlf_reject seq_reason(pqlf_reject alive)
 {
     return (pqlf_reject)(alive - PQLF_REJECT_ALIVE_REPEAT + PQLF_REJECT_SEQ_REPEAT);
 }
 
-/* decode_sensor_frame + the SEQ check of SerialLink._decode: PQLF_REJECT_NONE when taken, else the rejection. */
+/* decode_sensor_frame + the SEQ check of SerialLink._decode: PQLF_REJECT_NONE when taken, else the rejection.
+ * In order: our own type, an unknown type, the type's length; with a key: a plain frame, the MAC; then
+ * the fields and the freshness (SEQ, or a secured frame's whole FV). With a key a type with
+ * PQLF_SECOC_SERIAL_BIT set is the secured frame of the plain type without it. */
 static pqlf_reject take_serial_frame(pqlf_state *s, const stream *b, uint32_t length, int64_t tick)
 {
-    uint8_t type = at(b, AT_TYPE);
+    uint8_t raw = at(b, AT_TYPE);
+    bool secured = s->keyed && (raw & PQLF_SECOC_SERIAL_BIT);
+    uint8_t type = secured ? (uint8_t)(raw & ~PQLF_SECOC_SERIAL_BIT) : raw;
+    uint32_t plain_length = type == PQLF_SERIAL_SONAR ? PQLF_SERIAL_SONAR_LEN : PQLF_SERIAL_POSE_LEN;
     uint8_t flags;
     int32_t heading;
     pqlf_reject reason;
+    pqlf_counter *track;
     if (type == PQLF_SERIAL_COMMAND || type == PQLF_SERIAL_STATUS) {
         return PQLF_REJECT_UNEXPECTED_TYPE;
     }
     if (type != PQLF_SERIAL_SONAR && type != PQLF_SERIAL_POSE) {
         return PQLF_REJECT_UNKNOWN_TYPE;
     }
-    if (length != (type == PQLF_SERIAL_SONAR ? PQLF_SERIAL_SONAR_LEN : PQLF_SERIAL_POSE_LEN)) {
+    if (length != plain_length + (secured ? PQLF_SECOC_SERIAL_EXTRA : 0u)) {
         return PQLF_REJECT_LENGTH;
+    }
+    if (s->keyed && !secured) {
+        return PQLF_REJECT_UNAUTHENTICATED;
+    }
+    if (secured && !mac_ok(s, b, length)) {
+        return PQLF_REJECT_MAC;
     }
     flags = at(b, HEADER_LEN + POSE_FLAGS);
     heading = type == PQLF_SERIAL_POSE ? le16s(b, HEADER_LEN + POSE_HEADING) : 0;
@@ -125,7 +170,9 @@ static pqlf_reject take_serial_frame(pqlf_state *s, const stream *b, uint32_t le
     if (heading < -PQLF_SERIAL_HEADING_LIMIT || heading > PQLF_SERIAL_HEADING_LIMIT) {
         return PQLF_REJECT_RANGE;
     }
-    reason = pqlf_i_counter_check(&s->seq[type == PQLF_SERIAL_POSE ? 1 : 0], at(b, AT_SEQ), s->rx_ticks);
+    track = &s->seq[type == PQLF_SERIAL_POSE ? 1 : 0];
+    reason = secured ? pqlf_i_fv_check(track, frame_fv(b, plain_length), s->rx_ticks)
+                     : pqlf_i_counter_check(track, at(b, AT_SEQ), s->rx_ticks);
     if (reason != PQLF_REJECT_NONE) {
         return seq_reason(reason);
     }
@@ -160,7 +207,7 @@ static bool resync_on_complete(pqlf_state *s, stream *b)
     int64_t r = find_sync(b, 2, n);
     while (r > 0) {
         uint32_t at_r = (uint32_t)r;
-        if (n - at_r >= HEADER_LEN + CRC_LEN && at(b, at_r + AT_LEN) <= PQLF_SERIAL_MAX_PAYLOAD) {
+        if (n - at_r >= HEADER_LEN + CRC_LEN && at(b, at_r + AT_LEN) <= max_payload(s)) {
             uint32_t total = HEADER_LEN + at(b, at_r + AT_LEN) + CRC_LEN;
             if (at_r + total <= n && crc_ok(b, at_r, total)) {
                 count(s, PQLF_REJECT_TRUNCATED);
@@ -198,7 +245,7 @@ static bool deframe_step(pqlf_state *s, stream *b, int64_t tick)
         return false;
     }
     length = at(b, AT_LEN);
-    if (length > PQLF_SERIAL_MAX_PAYLOAD) {
+    if (length > max_payload(s)) {
         if (length == PQLF_SERIAL_SYNC0 && n < AT_LEN + 2) {
             return false; /* maybe a new sync: wait for its second byte */
         }
@@ -231,7 +278,7 @@ static bool deframe_step(pqlf_state *s, stream *b, int64_t tick)
 static void feed(pqlf_state *s, const uint8_t *bytes_in, uint32_t n, int64_t tick)
 {
     stream b;
-    uint8_t rest[PQLF_SERIAL_MAX_FRAME];
+    uint8_t rest[PQLF_SERIAL_SEC_MAX_FRAME];
     uint32_t keep;
     uint32_t i;
     if (n == 0) {
@@ -248,8 +295,8 @@ static void feed(pqlf_state *s, const uint8_t *bytes_in, uint32_t n, int64_t tic
     b.pos = 0;
     while (deframe_step(s, &b, tick)) {
     }
-    keep = remaining(&b); /* the start of one frame: always below PQLF_SERIAL_MAX_FRAME */
-    keep = keep > PQLF_SERIAL_MAX_FRAME ? PQLF_SERIAL_MAX_FRAME : keep;
+    keep = remaining(&b); /* the start of one frame: always below PQLF_SERIAL_SEC_MAX_FRAME */
+    keep = keep > PQLF_SERIAL_SEC_MAX_FRAME ? PQLF_SERIAL_SEC_MAX_FRAME : keep;
     for (i = 0; i < keep; ++i) {
         rest[i] = at(&b, remaining(&b) - keep + i);
     }
@@ -265,17 +312,27 @@ static void put16(uint8_t *p, uint32_t v)
     p[1] = (uint8_t)((v >> 8) & 0xFFu);
 }
 
-static uint32_t put_frame(uint8_t *out, uint8_t type, const uint8_t *payload, int64_t tick)
+/* A frame out; with a key the secured one: TYPE | PQLF_SECOC_SERIAL_BIT, SEQ the FV's low byte, the
+ * payload followed by the FV's upper bytes and CMAC_8 over LEN .. FV high. */
+static uint32_t put_frame(const pqlf_state *s, uint8_t *out, uint8_t type, const uint8_t *payload, int64_t tick)
 {
     uint16_t crc = 0xFFFFu;
     uint32_t i;
-    uint32_t len = PQLF_SERIAL_COMMAND_LEN; /* = PQLF_SERIAL_STATUS_LEN (the generator checks) */
+    uint32_t plain = PQLF_SERIAL_COMMAND_LEN; /* = PQLF_SERIAL_STATUS_LEN (the generator checks) */
+    uint32_t len = plain + (s->keyed ? PQLF_SECOC_SERIAL_EXTRA : 0u);
     out[0] = PQLF_SERIAL_SYNC0;
     out[1] = PQLF_SERIAL_SYNC1;
     out[AT_LEN] = (uint8_t)len;
-    out[AT_TYPE] = type;
-    out[AT_SEQ] = (uint8_t)(tick & SEQ_MASK);
-    memcpy(out + HEADER_LEN, payload, len);
+    out[AT_TYPE] = s->keyed ? (uint8_t)(type | PQLF_SECOC_SERIAL_BIT) : type;
+    out[AT_SEQ] = pqlf_i_counter_byte(s, tick);
+    memcpy(out + HEADER_LEN, payload, plain);
+    if (s->keyed) {
+        uint8_t tag[PQLF_CMAC_TAG_BYTES];
+        uint32_t signed_n = SIGNED_HEADER + plain + PQLF_SECOC_FV_HIGH_BYTES;
+        pqlf_i_put_fv_high(out + HEADER_LEN + plain, s->tx_fv);
+        pqlf_cmac(&s->mac, out + AT_LEN, signed_n, tag);
+        memcpy(out + AT_LEN + signed_n, tag, PQLF_SECOC_SERIAL_MAC_BYTES);
+    }
     for (i = AT_LEN; i < HEADER_LEN + len; ++i) {
         crc = crc16_update(crc, out[i]);
     }
@@ -297,10 +354,12 @@ uint32_t pqlf_step_serial(pqlf_state *s, const uint8_t *bytes_in, uint32_t n, in
     pqlf_decision *d = decision ? decision : &local;
     uint8_t payload[PQLF_SERIAL_COMMAND_LEN];
     uint32_t written = 0;
+    uint32_t frame = s->keyed ? PQLF_SERIAL_SEC_OUT_BYTES / 2 : PQLF_SERIAL_OUT_BYTES / 2;
     pqlf_i_begin(s, d);
     feed(s, bytes_in, n, now_tick);
     pqlf_i_decide(s, now_tick, d);
-    if (cap < PQLF_SERIAL_OUT_BYTES / 2) {
+    if (cap < frame) {
+        pqlf_i_advance_fv(s);
         return 0;
     }
     payload[OUT_MODE] = d->mode;
@@ -308,14 +367,16 @@ uint32_t pqlf_step_serial(pqlf_state *s, const uint8_t *bytes_in, uint32_t n, in
     put16(payload + OUT_STEERING_OR_REJECTED, (uint32_t)d->steering_cdeg);
     put16(payload + OUT_SPEED_OR_LONG_LOOPS, (uint32_t)d->speed_mmps);
     put_tick(payload + OUT_TICK, now_tick);
-    written = put_frame(out, PQLF_SERIAL_COMMAND, payload, now_tick);
-    if (pqlf_i_status_due(s, now_tick) && cap >= PQLF_SERIAL_OUT_BYTES) {
+    written = put_frame(s, out, PQLF_SERIAL_COMMAND, payload, now_tick);
+    if (pqlf_i_status_due(s, now_tick) && cap >= 2 * frame) {
         payload[OUT_MODE] = d->mode;
         payload[OUT_CLASS_OR_FAULTS] = pqlf_i_status_faults(s, d);
         put16(payload + OUT_STEERING_OR_REJECTED, pqlf_i_saturate16(s->rejected_total));
         put16(payload + OUT_SPEED_OR_LONG_LOOPS, pqlf_i_saturate16(s->long_loops));
         /* the tick at OUT_TICK is the command's */
-        written += put_frame(out + written, PQLF_SERIAL_STATUS, payload, now_tick);
+        written += put_frame(s, out + written, PQLF_SERIAL_STATUS, payload, now_tick);
     }
+    pqlf_i_advance_fv(s);
     return written;
 }
+#endif /* PQLF_CONTROLLER_NO_SERIAL */
