@@ -402,3 +402,19 @@ def test_the_ctypes_state_is_the_c_layout(library: Path, tmp_path: Path) -> None
         assert int(got[c_name]) == ctypes.sizeof(py), c_name
         for name, *_ in py._fields_:
             assert int(got[f"{c_name}.{name}"]) == getattr(py, name).offset, f"{c_name}.{name}"
+
+
+def test_the_python_models_secured_frames_are_taken_and_the_ones_crafted_here_are_its(library: Path, key: Key) -> None:
+    """The lead's encoders (controller/codecs) and this file's spec reading give the same bytes; the C takes them."""
+    rng, encoder = random.Random(8), can_codec.CanSensorEncoder(key=key, first_fv=40)
+    plain_encoder = can_codec.CanSensorEncoder()
+    step = keyed(library, key)
+    for tick in range(30):
+        readings = batch(rng)
+        secured, plain = encoder.encode(readings), plain_encoder.encode(readings)
+        assert [Frame(*f) for f in secured] == [secure_can(i, d, 40 + tick, key) for i, d in plain]
+        step.step([Frame(*f) for f in secured], tick)
+        sonar, _pose = serial_codec.encode_sensor_frames(readings, tick, tick)
+        fv = 900 + tick
+        assert serial_codec.build_secured_frame(key, sonar[3], fv, sonar[5:-2]) == secure_serial(sonar, fv, key)
+    assert step.rejected == {} and step.decision.mode != Mode.STOP

@@ -394,8 +394,8 @@ static bool mac_ok(const pqlf_state *s, const pqlf_can_frame *f)
 }
 
 /* PQLF_REJECT_NONE when the frame passes its checks (the reading then taken), else why it was rejected.
- * In order: flags, id, DLC, CRC, our own frame; with a key: a plain frame, the MAC; then the fields and
- * the freshness (the alive counter, or a secured frame's whole FV). */
+ * In order: flags, id, DLC, CRC; with a key: a plain frame, the MAC; then our own frame, the fields and
+ * the freshness (the alive counter, or a secured frame's whole FV), as controller/codecs/can_codec.py. */
 static pqlf_reject take_frame(pqlf_state *s, const pqlf_can_frame *f, int64_t tick)
 {
     struct pqlf_dbc_sonar_ranges_t sonar;
@@ -420,14 +420,14 @@ static pqlf_reject take_frame(pqlf_state *s, const pqlf_can_frame *f, int64_t ti
     if (f->data[CRC_BYTE] != crc8(f->id, f->data)) {
         return PQLF_REJECT_CHECKSUM;
     }
-    if (kind == FRAME_OUR_OWN) {
-        return PQLF_REJECT_UNEXPECTED_TYPE;
-    }
     if (s->keyed && !secured) {
         return PQLF_REJECT_UNAUTHENTICATED;
     }
     if (secured && !mac_ok(s, f)) {
         return PQLF_REJECT_MAC;
+    }
+    if (kind == FRAME_OUR_OWN) {
+        return PQLF_REJECT_UNEXPECTED_TYPE;
     }
     if (kind == SENSOR_HEADING) {
         pqlf_dbc_heading_unpack(&heading, f->data, PQLF_CAN_MAX_DLC);

@@ -133,34 +133,66 @@ static pqlf_reject seq_reason(pqlf_reject alive)
     return (pqlf_reject)(alive - PQLF_REJECT_ALIVE_REPEAT + PQLF_REJECT_SEQ_REPEAT);
 }
 
+/* The type's plain payload length (COMMAND and STATUS: theirs; any other type: 0). */
+static uint32_t plain_length_of(uint8_t type)
+{
+    switch (type) {
+    case PQLF_SERIAL_SONAR:
+        return PQLF_SERIAL_SONAR_LEN;
+    case PQLF_SERIAL_POSE:
+        return PQLF_SERIAL_POSE_LEN;
+    case PQLF_SERIAL_COMMAND:
+    case PQLF_SERIAL_STATUS:
+        return PQLF_SERIAL_COMMAND_LEN;
+    default:
+        return 0u;
+    }
+}
+
+/* authenticate_frame (controller/codecs/serial_codec.py): PQLF_REJECT_NONE when a keyed link's frame is
+ * a secured frame of a known type, of its secured length, whose MAC verifies. */
+static pqlf_reject authenticate(const pqlf_state *s, const stream *b, uint8_t raw, uint32_t length)
+{
+    uint32_t plain_length = plain_length_of((uint8_t)(raw & ~PQLF_SECOC_SERIAL_BIT));
+    if (plain_length == 0u) {
+        return PQLF_REJECT_UNKNOWN_TYPE;
+    }
+    if (!(raw & PQLF_SECOC_SERIAL_BIT)) {
+        return PQLF_REJECT_UNAUTHENTICATED;
+    }
+    if (length != plain_length + PQLF_SECOC_SERIAL_EXTRA) {
+        return PQLF_REJECT_LENGTH;
+    }
+    return mac_ok(s, b, length) ? PQLF_REJECT_NONE : PQLF_REJECT_MAC;
+}
+
 /* decode_sensor_frame + the SEQ check of SerialLink._decode: PQLF_REJECT_NONE when taken, else the rejection.
- * In order: our own type, an unknown type, the type's length; with a key: a plain frame, the MAC; then
- * the fields and the freshness (SEQ, or a secured frame's whole FV). With a key a type with
- * PQLF_SECOC_SERIAL_BIT set is the secured frame of the plain type without it. */
+ * With a key the frame is authenticated first (authenticate); then, as on a plain link: our own type,
+ * an unknown type, the type's length, the fields and the freshness (SEQ, or a secured frame's whole FV). */
 static pqlf_reject take_serial_frame(pqlf_state *s, const stream *b, uint32_t length, int64_t tick)
 {
     uint8_t raw = at(b, AT_TYPE);
-    bool secured = s->keyed && (raw & PQLF_SECOC_SERIAL_BIT);
-    uint8_t type = secured ? (uint8_t)(raw & ~PQLF_SECOC_SERIAL_BIT) : raw;
+    uint8_t type = s->keyed ? (uint8_t)(raw & ~PQLF_SECOC_SERIAL_BIT) : raw;
     uint32_t plain_length = type == PQLF_SERIAL_SONAR ? PQLF_SERIAL_SONAR_LEN : PQLF_SERIAL_POSE_LEN;
     uint8_t flags;
     int32_t heading;
     pqlf_reject reason;
     pqlf_counter *track;
+    if (s->keyed) {
+        reason = authenticate(s, b, raw, length);
+        if (reason != PQLF_REJECT_NONE) {
+            return reason;
+        }
+        length -= PQLF_SECOC_SERIAL_EXTRA;
+    }
     if (type == PQLF_SERIAL_COMMAND || type == PQLF_SERIAL_STATUS) {
         return PQLF_REJECT_UNEXPECTED_TYPE;
     }
     if (type != PQLF_SERIAL_SONAR && type != PQLF_SERIAL_POSE) {
         return PQLF_REJECT_UNKNOWN_TYPE;
     }
-    if (length != plain_length + (secured ? PQLF_SECOC_SERIAL_EXTRA : 0u)) {
+    if (length != plain_length) {
         return PQLF_REJECT_LENGTH;
-    }
-    if (s->keyed && !secured) {
-        return PQLF_REJECT_UNAUTHENTICATED;
-    }
-    if (secured && !mac_ok(s, b, length)) {
-        return PQLF_REJECT_MAC;
     }
     flags = at(b, HEADER_LEN + POSE_FLAGS);
     heading = type == PQLF_SERIAL_POSE ? le16s(b, HEADER_LEN + POSE_HEADING) : 0;
@@ -171,8 +203,8 @@ static pqlf_reject take_serial_frame(pqlf_state *s, const stream *b, uint32_t le
         return PQLF_REJECT_RANGE;
     }
     track = &s->seq[type == PQLF_SERIAL_POSE ? 1 : 0];
-    reason = secured ? pqlf_i_fv_check(track, frame_fv(b, plain_length), s->rx_ticks)
-                     : pqlf_i_counter_check(track, at(b, AT_SEQ), s->rx_ticks);
+    reason = s->keyed ? pqlf_i_fv_check(track, frame_fv(b, plain_length), s->rx_ticks)
+                      : pqlf_i_counter_check(track, at(b, AT_SEQ), s->rx_ticks);
     if (reason != PQLF_REJECT_NONE) {
         return seq_reason(reason);
     }
