@@ -76,8 +76,8 @@ class BenchOptions:
 
 def unsupported_reason(link: str, firmware: str, realtime: bool) -> str:
     """Why the bench cannot authenticate this combination yet ("" when it can)."""
-    if firmware != "python":
-        return "the C step on the bench does not take a key yet"
+    if firmware not in ("python", "host"):
+        return "the C step on QEMU does not take a key yet"
     if realtime and link != "can":
         return "the real-time robot process does not take a key yet"
     return ""

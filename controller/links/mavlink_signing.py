@@ -135,7 +135,18 @@ class MavlinkSigning:
     Holds the secret; shows no byte of it (``repr``), and refuses to be pickled.
     """
 
-    __slots__ = ("_clock", "_dirty", "_own", "_path", "_polls", "_reserved", "_secret", "_streams", "key", "save_errors")
+    __slots__ = (
+        "_clock",
+        "_dirty",
+        "_own",
+        "_path",
+        "_polls",
+        "_reserved",
+        "_secret",
+        "_streams",
+        "key",
+        "save_errors",
+    )
 
     def __init__(
         self,
