@@ -16,8 +16,9 @@ def test_cantools_generate_c_source_compiles_with_wall_werror(tmp_path: Path) ->
 
 def test_cycle_times_and_the_no_measurement_value_name() -> None:
     database = can_codec.database()
+    plain = (*can_codec.SENSOR_FRAMES, *can_codec.CONTROLLER_FRAMES)
     assert {m.name: m.cycle_time for m in database.messages} == dict.fromkeys(
-        (*can_codec.SENSOR_FRAMES, *can_codec.CONTROLLER_FRAMES), 100
+        (*plain, *(name + can_codec.SECURED_SUFFIX for name in plain)), 100
     )
     sonar = database.get_message_by_name("SONAR_RANGES")
     assert all(sonar.get_signal_by_name(s).choices == {0xFFFF: "NO_MEASUREMENT"} for s in ("Left", "Front", "Right"))
