@@ -22,10 +22,11 @@ import enum
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Final, Generic, Literal, TypeVar
+from typing import Any, Final, Generic, Literal, TypeVar
 
 from controller.errors import FrameError, LinkError
 from controller.messages import Mode, Reading, SteeringCommand
+from controller.security import Key
 
 RawT = TypeVar("RawT")
 ItemT = TypeVar("ItemT")
@@ -70,6 +71,8 @@ class Link(abc.ABC, Generic[RawT]):
     """Base of every link. ``RawT`` is the backend's unit of transport (bytes, ``can.Message``, ...)."""
 
     name: str = "link"
+    key: Key | None = None
+    """The link key of a secured link (every frame authenticated, docs/SECURITY.md); None: plain frames."""
     sonar_floor_cm: int = 0
     """The floor of the sonars behind this link (cm): what they report for anything nearer, so a reading at
     it means "this near or nearer". 0 (an ideal sensor) unless the link knows its sensors: MaxBotix ASCII
@@ -89,6 +92,9 @@ class Link(abc.ABC, Generic[RawT]):
         """Commands (controller role) or reading batches (robot role) sent successfully."""
         self.rx_ticks = 0
         """Calls of :meth:`poll` / :meth:`poll_commands`: the receiver's tick that dates frames (counter checks)."""
+        self.raw_tap: Callable[[str, Any], None] | None = None
+        """Called with ("rx", unit) for every raw unit received, before its checks, and ("tx", unit) for every unit
+        sent (an MCAP trace keeps them); None: nothing is tapped."""
         self._closed = False
 
     # --- what a backend implements -------------------------------------------------------
@@ -140,6 +146,7 @@ class Link(abc.ABC, Generic[RawT]):
         except LinkError:
             self.rejected["link_error"] += 1
             return items
+        self._tap("rx", raws)
         for raw in raws:
             try:
                 decoded = decode(raw)
@@ -149,7 +156,11 @@ class Link(abc.ABC, Generic[RawT]):
             for item in decoded:
                 self.accepted[type(item).__name__] += 1
             items.extend(decoded)
+        self._after_drain()
         return items
+
+    def _after_drain(self) -> None:
+        """After every poll: a secured link notes its receiver's freshness values (override)."""
 
     def _transmit(self, raws: Callable[[], list[RawT]]) -> bool:
         """Encode and send; False when nothing (or not everything) went out. Never raises.
@@ -166,10 +177,17 @@ class Link(abc.ABC, Generic[RawT]):
         try:
             for raw in encoded:
                 self._send_raw(raw)
+                self._tap("tx", (raw,))
         except LinkError:
             self.rejected["send_error"] += 1
             return False
         return True
+
+    def _tap(self, direction: str, raws: Iterable[Any]) -> None:
+        tap = self.raw_tap
+        if tap is not None:
+            for raw in raws:
+                tap(direction, raw)
 
     def poll_count(self) -> int:
         """:attr:`rx_ticks`, as the clock of the codecs' counter checks."""

@@ -2,7 +2,7 @@
 
 Trial i of a run uses scenario seed ``seed + i`` (so every trial is reproducible on
 its own from (world, obstacles, seed)); fault injection draws from the same seed.
-Every trial writes the controller trace (``<trace dir>/<scenario>.jsonl``); with a
+Every trial writes the controller trace (``<trace dir>/<scenario>.jsonl``, or ``.csv``, ``.mcap``); with a
 recording path, each trial's CAN log goes to ``FILE`` (one trial) or
 ``FILE-<scenario>.blf`` (several).
 """
@@ -45,6 +45,8 @@ class BenchOptions:
     json_path: Path | None = None
     record_path: Path | None = None
     trace_dir: Path | None = None
+    trace_format: str = "jsonl"
+    """Each trial's trace: ``jsonl``, ``csv`` or ``mcap`` (``controller.trace.FORMATS``)."""
     plot_dir: Path | None = None
     progress: bool | None = None
     """None = a progress bar only when stderr is a terminal."""
@@ -52,11 +54,14 @@ class BenchOptions:
     model_dir: Path | None = None
     sonar: str = IDEAL_SONAR
     """The sonar simulated (``hil.trial.SONAR_MODELS``): the ideal sensor, or a MaxBotix model's floor."""
+    secured: bool = False
+    """Authenticated links (``python -m hil`` sets it unless ``--insecure``); see ``TrialSpec.secured``."""
+    key_file: Path | None = None
 
     def spec(self, index: int) -> TrialSpec:
         seed = self.seed + index
         name = f"{self.world}{self.obstacles}-s{seed}"
-        trace = None if self.trace_dir is None else self.trace_dir / f"{name}.jsonl"
+        trace = None if self.trace_dir is None else self.trace_dir / f"{name}.{self.trace_format}"
         record = None
         if self.record_path is not None:
             path = self.record_path
@@ -65,8 +70,22 @@ class BenchOptions:
         return TrialSpec(
             self.world, self.obstacles, seed, self.link, self.step_limit, faults, self.plant,
             trace, record, log_movers=self.plot_dir is not None, firmware=self.firmware, model_dir=self.model_dir,
-            sonar=self.sonar,
+            sonar=self.sonar, secured=self.secured, key_file=self.key_file,
         )  # fmt: skip
+
+
+def unsupported_reason(link: str, firmware: str, realtime: bool) -> str:
+    """Why the bench cannot authenticate this combination yet ("" when it can)."""
+    if firmware not in ("python", "host"):
+        return "the C step on QEMU does not take a key yet"
+    if realtime and link != "can":
+        return "the real-time robot process does not take a key yet"
+    return ""
+
+
+def secured_bench_supported(link: str, firmware: str, realtime: bool) -> bool:
+    """Whether the bench can run this combination authenticated."""
+    return not unsupported_reason(link, firmware, realtime)
 
 
 def default_trace_dir(json_path: Path | None) -> Path:

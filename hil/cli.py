@@ -26,8 +26,9 @@ from typing import Any
 from controller.cli_args import HelpFormatter, add_verbosity, finite_float, output_dir, output_file, setup_logging
 from controller.errors import LinkError, ModelError
 from controller.policies import DEFAULT_MODEL_DIR, POLICY_NAMES, make_policy
+from controller.trace import FORMATS as TRACE_FORMATS
 from hil import fault_matrix
-from hil.bench import BenchOptions, run_bench, table
+from hil.bench import BenchOptions, run_bench, secured_bench_supported, table, unsupported_reason
 from hil.firmware.step import BENCH_FIRMWARE
 from hil.recording import check_record_path
 from hil.trial import DEFAULT_STEP_LIMIT, IDEAL_SONAR, SONAR_MODELS
@@ -71,13 +72,21 @@ def build_parser() -> argparse.ArgumentParser:
     add("--json", type=output_file, metavar="FILE", help="write the report (one record per trial + aggregates)")
     add("--record", type=output_file, metavar="FILE", help="record the CAN traffic (.blf or .asc; --link can only)")
     add("--trace-dir", type=output_dir, metavar="DIR",
-        help="controller traces, one JSONL per trial (default: <json stem>.traces/ or build/hil/traces/)")  # fmt: skip
+        help="controller traces, one per trial (default: <json stem>.traces/ or build/hil/traces/)")  # fmt: skip
+    add("--trace-format", choices=TRACE_FORMATS, default="jsonl",
+        help="the traces' format; mcap (for Foxglove) adds the raw frames, the pose and, in lockstep, the plant's "
+        "pose and obstacles (default jsonl)")  # fmt: skip
     add("--plot", type=output_dir, metavar="DIR", help="draw each trial's map, obstacles and path as PNG")
     add("--firmware", choices=BENCH_FIRMWARE, default="python",
         help="the controller step: python (the model), host (the C step through ctypes; CAN or serial) or "
         "qemu-m4 / qemu-m0 (the C step on QEMU's Cortex-M4 mps2-an386 / Cortex-M0 microbit over its UART; "
         "CAN or serial; table or fixed); lockstep "
         "(default python)")  # fmt: skip
+    add("--insecure", action="store_true",
+        help="plain frames: no authentication (default: every link authenticated under a key made for the "
+        "run, where the controller step supports it)")  # fmt: skip
+    add("--key", type=Path, metavar="FILE",
+        help="authenticate the links with this key file (pqlf keygen FILE) instead of a new key per trial")  # fmt: skip
     add("--min-success", type=finite_float(0.0, 1.0), default=0.0, metavar="FRACTION",
         help="exit 1 when fewer than this share of trials succeed, e.g. 1.0: all (default 0: any outcome)")  # fmt: skip
     add("--no-progress", action="store_true", help="no progress bar (there is one only on a terminal anyway)")
@@ -101,12 +110,24 @@ def options_from_args(args: argparse.Namespace) -> BenchOptions:
         check_record_path(args.record)
         if args.link != "can":
             raise ValueError("--record records CAN traffic: use it with --link can")
+    if args.insecure and args.key is not None:
+        raise ValueError("--key authenticates the links, --insecure does not: choose one")
+    secured = not args.insecure and secured_bench_supported(args.link, args.firmware, args.realtime)
+    if not args.insecure and not secured:
+        if args.key is not None:
+            raise ValueError(f"--key: {unsupported_reason(args.link, args.firmware, args.realtime)}")
+        log.warning(
+            "the %s link runs unauthenticated (%s): any node on it could steer the robot",
+            args.link,
+            unsupported_reason(args.link, args.firmware, args.realtime),
+        )
     return BenchOptions(
+        secured=secured, key_file=args.key,
         world=args.world, obstacles=args.obstacles, trials=args.trials, link=args.link, seed=args.seed,
         policy=args.policy, realtime=args.realtime, step_limit=args.steps,
         faults=FaultConfig.parse(args.faults, args.seed), json_path=args.json, record_path=args.record,
-        trace_dir=args.trace_dir, plot_dir=args.plot, progress=False if args.no_progress else None,
-        firmware=args.firmware, model_dir=args.model, sonar=args.sonar,
+        trace_dir=args.trace_dir, trace_format=args.trace_format, plot_dir=args.plot,
+        progress=False if args.no_progress else None, firmware=args.firmware, model_dir=args.model, sonar=args.sonar,
     )  # fmt: skip
 
 
