@@ -114,9 +114,8 @@ def _link(
     step_flags: Sequence[str] = (),
 ) -> tuple[Path, list[Path]]:
     work.mkdir(parents=True, exist_ok=True)
-    objects = [
-        arm_compile(src, work, cpu, name, (*SIZE_FLAGS, *(step_flags if name == KERNEL_UNIT else ()))) for name in _UNITS
-    ]
+    objects = [arm_compile(src, work, cpu, name, (*SIZE_FLAGS, *(step_flags if name == KERNEL_UNIT else ())))
+               for name in _UNITS]  # fmt: skip
     objects.append(arm_compile(src, work, cpu, main, (*SIZE_FLAGS, *main_flags)))
     elf = work / f"{Path(main).stem}.elf"
     return (arm_link(src, objects, elf, cpu) if script is None else arm_link(src, objects, elf, cpu, script)), objects

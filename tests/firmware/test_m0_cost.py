@@ -46,7 +46,7 @@ def test_the_m0_counts_agree_with_qemus_trace_and_exceed_the_m4s(kernel_export: 
     assert "microbit" in m0["method"] and M0_COST_QEMU_ICOUNT in m0["method"]
     traced = traced_steps(tmp_path / "m0" / "pqlf_controller_cost.elf", tmp_path / "exec.log")
     ticks, _ = cost_ticks()
-    assert len(traced) == 2 * len(ticks)  # the kernel's replay, then the table's
+    assert len(traced) == 4 * len(ticks)  # the kernel's replay, the table's, then both on secured frames
     for key, offset in (("ticks", 0), ("ticks_table_policy", len(ticks))):
         for name, row in m0[key].items():
             exact = traced[offset + row["tick"]]
