@@ -139,7 +139,8 @@ def test_a_tick_in_the_wrong_mode_is_refused():
     from export.controller_cost import instructions
 
     measured = {"blocked": (1, Mode.AVOID)}
-    rows = "".join(f"tick {kernel} {k} 100 {int(Mode.GOAL)} 0\n" for kernel in (0, 1) for k in (0, 1))
+    rows = "".join(f"tick {kernel} {secured} {k} 100 {int(Mode.GOAL)} 0\n"
+                   for kernel in (0, 1) for secured in (0, 1) for k in (0, 1))  # fmt: skip
     with pytest.raises(ExportError, match="mode"):
         instructions("cal 0 800 1000\n" + rows, measured)
     assert instructions("cal 0 800 1000\n" + rows.replace(" 2 0\n", " 1 3\n"), measured)["ticks"]["blocked"] == {
