@@ -241,8 +241,8 @@ def _key_and_fv(options: dict[str, Any], role: Role) -> tuple[Key | None, str | 
         return None, None
     if not isinstance(key, Key):
         key = load_key(str(key))
-    if fv is None:
-        fv = FV_MEMORY if key.source == "memory" else f"{key.source}.fv-{role}"
+    if fv is None:  # beside the key file; a key made in memory (whatever its name) keeps them in memory
+        fv = f"{key.source}.fv-{role}" if Path(key.source).is_file() else FV_MEMORY
     return key, None if fv == FV_MEMORY else str(fv)
 
 

@@ -275,3 +275,12 @@ def test_link_urls_take_a_key_file_and_refuse_a_key_others_can_read(tmp_path: Pa
     key_file.chmod(0o644)
     with pytest.raises(KeyFileError, match="0644"):
         open_link(f"can:virtual:url-{os.getpid()}?key={key_file}")
+
+
+def test_a_key_made_in_memory_keeps_its_freshness_in_memory_whatever_its_name(tmp_path, monkeypatch) -> None:
+    from controller.keys import random_key
+
+    monkeypatch.chdir(tmp_path)
+    link = open_link(f"can:virtual:mem-{os.getpid()}", key=random_key("bench"))
+    link.close()
+    assert list(tmp_path.iterdir()) == []
