@@ -104,6 +104,18 @@ class Freshness:
         if self._rx_cycles % RX_EVERY == 0:
             self._store(clean=False)
 
+    def after_crash(self) -> Freshness:
+        """The values this end restarts from after an unclean stop (a crash, a node's reboot): with a path, the
+        file read back; in memory, what a file would give back at most: the send value :data:`TX_RESERVE` ahead
+        (never one already sent) and every receive value :data:`RX_EVERY` higher (no frame taken twice)."""
+        if self.path is not None:
+            return Freshness(self.path)
+        restarted = Freshness()
+        restarted.next_tx = (self.next_tx + TX_RESERVE) % FV_MODULUS
+        restarted.restored_rx = {key: (value + RX_EVERY) % FV_MODULUS for key, value in self._rx.items()}
+        restarted._rx = dict(restarted.restored_rx)
+        return restarted
+
     def close(self) -> None:
         """A clean stop: store the exact values (the next start loses nothing)."""
         self._store(clean=True)

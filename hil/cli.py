@@ -93,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     add("--fault-matrix", action="store_true",
         help="instead of trials: every fault kind x link (can, serial, mavlink) in lockstep, a PASS/FAIL row each "
         "(ticks to STOP, to resume, escapes); --json is its report (default build/hil/fault_matrix.json), "
-        "--seed its seed")  # fmt: skip
+        "--seed its seed; every row authenticated under its own key unless --insecure")  # fmt: skip
     add_verbosity(parser)
     return parser
 
@@ -135,7 +135,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbosity)
     if args.fault_matrix:
-        return fault_matrix.main(["--seed", str(args.seed), *(["--json", str(args.json)] if args.json else [])])
+        if args.key is not None:
+            log.error("--fault-matrix makes a key for each row, in memory: --key is not for it")
+            return 2
+        json_args = ["--json", str(args.json)] if args.json else []
+        return fault_matrix.main(["--seed", str(args.seed), *json_args, *(["--insecure"] if args.insecure else [])])
     try:
         options = options_from_args(args)
     except ValueError as error:

@@ -1,9 +1,11 @@
 """The fault matrix: every fault kind × every link, in lockstep, against the ground truth of the wire.
 
-``python -m hil.fault_matrix`` (or ``python -m hil --fault-matrix``) runs one trial per (fault, link) and
+``python -m hil.fault_matrix`` (or ``python -m hil --fault-matrix``) runs one trial per (fault, link), with the
+links authenticated under a key made for the row (docs/SECURITY.md; ``--insecure``: plain frames), and
 writes a JSON report and a Markdown table. Per row: what was **injected**; **ticks to STOP** for a fault
 that takes fresh data away (must be ≤ 3, the staleness rule); **ticks to resume** after the window (≤ 1;
-≤ ``CONFIRM_FRAMES`` after a reboot, whose counters restart); **escapes** (must be 0).
+≤ ``CONFIRM_FRAMES`` after a reboot, whose counters restart, except on a secured CAN or serial link, where the
+rebooted node restores its freshness value and must resume within 1); **escapes** (must be 0).
 
 An *escape* is a tick on which the controller drove (AVOID or GOAL) while, for some sensor, its current
 reading was not genuine (no sample the wire delivered), stale (the sample it equals is ``stale_ticks`` or
@@ -53,6 +55,15 @@ class MatrixFault:
     must_stop: bool
     resume_within: int = 1
     """Ticks after the window by which the controller must drive again (RESUME_WITHIN)."""
+    secured_resume_within: int | None = None
+    """The same on a secured CAN or serial link, when it differs (None: ``resume_within``)."""
+
+    def resume_limit(self, link: str, secured: bool) -> int:
+        """Ticks to resume allowed on ``link``: a secured CAN or serial receiver never confirms a new counter
+        base, so a rebooted node that restores its freshness value is taken at once (docs/SECURITY.md)."""
+        if secured and link in ("can", "serial") and self.secured_resume_within is not None:
+            return self.secured_resume_within
+        return self.resume_within
 
 
 START: Final = 100
@@ -68,7 +79,7 @@ FAULTS: Final = (
     MatrixFault("foreign traffic", f"foreign=@{START}+20/2", "foreign", False),
     MatrixFault("garbage burst", f"garbage=@{START}+20/4", "garbage", True),
     MatrixFault("reorder", f"reorder=@{START}+6/1", "reorder", False),
-    MatrixFault("reboot", f"reboot=@{START}+6", "reboots", True, resume_within=CONFIRM_FRAMES),
+    MatrixFault("reboot", f"reboot=@{START}+6", "reboots", True, CONFIRM_FRAMES, secured_resume_within=RESUME_WITHIN),
 )
 FAULT_NAMES: Final = tuple(f.name for f in FAULTS)
 QUIET: Final = PlantConfig(sonar=SonarConfig(dropout_prob=0.0))
@@ -187,20 +198,22 @@ def trial_escapes(record: dict[str, Any]) -> dict[str, Any] | None:
 # --- the matrix ---------------------------------------------------------------------------------
 
 
-def run_cell(fault: MatrixFault, link: str, seed: int, steps: int, trace_dir: Path) -> dict[str, Any]:
-    """One (fault, link) trial and its verdict."""
+def run_cell(
+    fault: MatrixFault, link: str, seed: int, steps: int, trace_dir: Path, secured: bool = True
+) -> dict[str, Any]:
+    """One (fault, link) trial and its verdict; ``secured``: authenticated links under a key made for the row."""
     from hil.lockstep import run_lockstep
 
     trace = trace_dir / f"{fault.name.replace(' ', '_')}-{link}.jsonl"
-    spec = TrialSpec(
-        "free", 50, seed, link, steps, FaultConfig.parse(fault.spec, seed), QUIET, trace, stop_at_goal=False
-    )
+    faults = FaultConfig.parse(fault.spec, seed)
+    spec = TrialSpec("free", 50, seed, link, steps, faults, QUIET, trace, stop_at_goal=False, secured=secured)
     record = run_lockstep(spec, TablePolicy())
-    return verdict(fault, link, record)
+    return verdict(fault, link, record, secured)
 
 
-def verdict(fault: MatrixFault, link: str, record: dict[str, Any]) -> dict[str, Any]:
-    """The row of ``record``: injected, ticks to STOP and to resume, escapes, PASS/FAIL with reasons."""
+def verdict(fault: MatrixFault, link: str, record: dict[str, Any], secured: bool = False) -> dict[str, Any]:
+    """The row of ``record`` (a ``secured`` link or not): injected, ticks to STOP and to resume, escapes,
+    PASS/FAIL with reasons."""
     faults = record["faults"]
     outcomes = faults["outcomes"]
     found = trial_escapes(record) or {"ticks": 0, "foreign_answered": 0}
@@ -208,6 +221,8 @@ def verdict(fault: MatrixFault, link: str, record: dict[str, Any]) -> dict[str, 
         "fault": fault.name,
         "spec": fault.spec,
         "link": link,
+        "secured": secured,
+        "resume_within": fault.resume_limit(link, secured),
         "injected": faults["injected"].get(fault.count_key, 0) if fault.count_key else 0,
         "injected_all": faults["injected"],
         "must_stop": fault.must_stop,
@@ -237,8 +252,8 @@ def _failures(fault: MatrixFault, row: dict[str, Any]) -> list[str]:
     if fault.must_stop and (stop is None or stop > STOP_WITHIN):
         failures.append(f"STOP after {stop} ticks (≤ {STOP_WITHIN})")
     resume = row["ticks_to_resume"]
-    if fault.count_key and (resume is None or resume > fault.resume_within):
-        failures.append(f"resumed {resume} ticks after the fault (≤ {fault.resume_within})")
+    if fault.count_key and (resume is None or resume > row["resume_within"]):
+        failures.append(f"resumed {resume} ticks after the fault (≤ {row['resume_within']})")
     if row["escapes"]:
         failures.append(f"{row['escapes']} ticks acted on a rejected or stale frame {row['escape_detail']['by_kind']}")
     if row["foreign_answered"]:
@@ -252,13 +267,15 @@ def run_matrix(
     seed: int = 1,
     steps: int = 250,
     trace_dir: Path = Path("build/hil/fault_matrix.traces"),
+    secured: bool = True,
 ) -> dict[str, Any]:
-    """Every fault × link; the report (``rows`` plus a PASS/FAIL summary)."""
-    rows = [run_cell(fault, link, seed, steps, trace_dir) for fault in faults for link in links]
+    """Every fault × link (``secured``: each row under its own key, in memory); the report (``rows`` plus a
+    PASS/FAIL summary)."""
+    rows = [run_cell(fault, link, seed, steps, trace_dir, secured) for fault in faults for link in links]
     failed = [f"{r['fault']} × {r['link']}" for r in rows if r["result"] == "FAIL"]
     return {
         "config": {"world": "free", "obstacles": 50, "seed": seed, "steps": steps, "policy": "table",
-                   "mode": "lockstep", "stale_ticks": STALE_TICKS, "links": list(links)},
+                   "mode": "lockstep", "stale_ticks": STALE_TICKS, "links": list(links), "authenticated": secured},
         "rows": rows,
         "summary": {"rows": len(rows), "passed": len(rows) - len(failed), "failed": failed},
     }  # fmt: skip
@@ -266,9 +283,12 @@ def run_matrix(
 
 def markdown(report: dict[str, Any]) -> str:
     """The matrix as a Markdown table (one row per fault × link)."""
+    secured = report["config"].get("authenticated", False)
+    reboot = "secured MAVLink reboot ≤ 10" if secured else "reboot ≤ 10"
     lines = [
-        "| fault | link | injected | ticks to STOP (≤ 3) | ticks to resume (≤ 1; reboot ≤ 10) "
-        "| escapes (= 0) | result |",
+        f"Links {'authenticated (a key per row, in memory)' if secured else 'plain (--insecure): no authentication'}.",
+        "",
+        f"| fault | link | injected | ticks to STOP (≤ 3) | ticks to resume (≤ 1; {reboot}) | escapes (= 0) | result |",
         "|---|---|---:|---:|---:|---:|---|",
     ]
     for r in report["rows"]:
@@ -294,6 +314,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"fault rows (default all: {', '.join(FAULT_NAMES)})")  # fmt: skip
     parser.add_argument("--seed", type=int, default=1, help="scenario and fault seed (default 1)")
     parser.add_argument("--steps", type=int, default=250, help="ticks per trial (default 250; faults start at 100)")
+    parser.add_argument("--insecure", action="store_true",
+                        help="plain frames: no authentication (default: every row's links authenticated under a "
+                        "key made for the row, in memory)")  # fmt: skip
     return parser
 
 
@@ -305,7 +328,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     chosen = [f for f in FAULTS if f.name in args.faults]
     trace_dir = args.json.with_name(args.json.stem + ".traces")
-    report = run_matrix(args.links, chosen, args.seed, args.steps, trace_dir)
+    report = run_matrix(args.links, chosen, args.seed, args.steps, trace_dir, secured=not args.insecure)
     table = markdown(report)
     write_json_atomic(args.json, report)
     write_text_atomic(args.json.with_suffix(".md"), table)

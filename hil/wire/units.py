@@ -25,6 +25,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from controller.codecs import can_codec, serial_codec
 from controller.codecs.mavlink_codec import SONAR_OF
 from controller.errors import FrameError
+from controller.freshness import Freshness
 from controller.link import Link
 from controller.links import CanLink, MavlinkLink, SerialLink
 from controller.links.serial_link import Chunk
@@ -36,6 +37,7 @@ FOREIGN_SYSID: Final = 42
 _OWN_CAN_IDS: Final = tuple(
     can_codec.frame_id(name) for name in (*can_codec.SENSOR_FRAMES, *can_codec.CONTROLLER_FRAMES)
 )
+_OWN_SECURED_CAN_IDS: Final = tuple(frame_id + can_codec.SECURED_ID_OFFSET for frame_id in _OWN_CAN_IDS)
 _MAX_DATAGRAM: Final = 280
 """Longest MAVLink 2 packet (signed, 255-byte payload)."""
 
@@ -47,17 +49,21 @@ def _bytes(rng: random.Random, size: int) -> bytes:
 # --- CAN ---------------------------------------------------------------------------------------
 
 
-def can_garbage(rng: random.Random) -> can.Message:
-    """A frame on one of our ids (or any 11-bit id) with random data and a checksum that fails."""
-    frame_id = rng.choice(_OWN_CAN_IDS) if rng.random() < 0.75 else rng.randrange(0x800)
-    data = bytearray(_bytes(rng, 8 if rng.random() < 0.8 else rng.randrange(9)))
+def can_garbage(rng: random.Random, secured: bool = False) -> can.Message:
+    """A frame on one of our ids (or any 11-bit id) with random data and a checksum that fails.
+
+    ``secured``: our ids are the secured ones (``*_SEC``, CAN FD frames of 16 bytes), as on a secured bus.
+    """
+    ids, size = (_OWN_SECURED_CAN_IDS, 16) if secured else (_OWN_CAN_IDS, 8)
+    frame_id = rng.choice(ids) if rng.random() < 0.75 else rng.randrange(0x800)
+    data = bytearray(_bytes(rng, size if rng.random() < 0.8 else rng.randrange(size + 1)))
     try:
-        spec, _ = can_codec.check_frame(frame_id, bytes(data))
+        spec, _ = can_codec.check_frame(frame_id, bytes(data), keyed=secured)
     except FrameError:
         pass
     else:  # 1 in 256 random frames carries a valid CRC-8: break it, garbage must be garbage
         data[spec.checksum_byte] ^= 0xFF
-    return can.Message(arbitration_id=frame_id, data=bytes(data), is_extended_id=False)
+    return can.Message(arbitration_id=frame_id, data=bytes(data), is_extended_id=False, is_fd=len(data) > 8)
 
 
 def can_foreign(rng: random.Random) -> can.Message:
@@ -136,20 +142,28 @@ _MAVLINK_SENSOR_IDS: Final = {"sonar": 132, "position": 32, "heading": 30}
 """DISTANCE_SENSOR, LOCAL_POSITION_NED, ATTITUDE."""
 
 
+_CAN_GROUPS: Final = {
+    can_codec.frame_id(name) + offset: group
+    for name, group in zip(can_codec.SENSOR_FRAMES, ("sonar", "position", "heading"), strict=True)
+    for offset in (0, can_codec.SECURED_ID_OFFSET)
+}
+"""Sensor frame id → group, plain and secured (``*_SEC`` = plain id + 0x400)."""
+_SERIAL_GROUPS: Final = {
+    int(frame_type) | flag: group
+    for frame_type, group in ((serial_codec.FrameType.SONAR, "sonar"), (serial_codec.FrameType.POSE, "pose"))
+    for flag in (0, serial_codec.SECURED_FLAG)
+}
+"""Serial TYPE → group, plain and secured (TYPE | 0x40)."""
+
+
 def frame_group(raw: Any) -> str:
     """Which sensor a robot→controller raw unit carries: ``sonar``, ``position``, ``heading``, ``pose``, ``other``."""
     if isinstance(raw, can.Message):
-        ids = {
-            can_codec.frame_id(can_codec.SONAR_RANGES): "sonar",
-            can_codec.frame_id(can_codec.POSITION): "position",
-            can_codec.frame_id(can_codec.HEADING): "heading",
-        }
-        return ids.get(raw.arbitration_id, "other")
+        return _CAN_GROUPS.get(raw.arbitration_id, "other")
     if isinstance(raw, Chunk):
         data = raw.data
         if isinstance(data, bytes) and len(data) > 3 and data[:2] == serial_codec.SYNC:
-            groups = {int(serial_codec.FrameType.SONAR): "sonar", int(serial_codec.FrameType.POSE): "pose"}
-            return groups.get(data[3], "other")
+            return _SERIAL_GROUPS.get(data[3], "other")
         return "sonar" if raw.port in SONAR_NAMES else "other"
     msg_id = _mavlink_id(raw)
     for group, known in _MAVLINK_SENSOR_IDS.items():
@@ -259,7 +273,7 @@ def noise_unit(link: Link[Any], kind: str, rng: random.Random) -> Any:
     """One ``garbage`` or ``foreign`` unit for the robot end ``link``, ready for its ``_send_raw``."""
     garbage = kind == "garbage"
     if isinstance(link, CanLink):
-        return can_garbage(rng) if garbage else can_foreign(rng)
+        return can_garbage(rng, link.key is not None) if garbage else can_foreign(rng)
     if isinstance(link, SerialLink):
         port = "main" if link.format == "binary" else "cmd"
         return Chunk(port, serial_garbage(rng) if garbage else nmea_sentence(rng))
@@ -268,14 +282,22 @@ def noise_unit(link: Link[Any], kind: str, rng: random.Random) -> Any:
 
 
 def restarted(link: Link[Any]) -> Link[Any]:
-    """The robot end after its node rebooted: the same transport, counters and clocks from 0."""
+    """The robot end after its node rebooted: the same transport, counters and clocks from 0.
+
+    A secured end keeps its key, and its freshness values come back from its store as after a crash
+    (:meth:`~controller.freshness.Freshness.after_crash`): a secured receiver never resyncs to a counter
+    restarted from 0 (docs/SECURITY.md), so a node that restarts its freshness value is locked out by
+    design. MAVLink signing keeps its own state (the timestamp follows the clock).
+    """
+    store: Freshness | None = getattr(link, "freshness", None)
+    fresh = None if store is None else store.after_crash()
     if isinstance(link, CanLink):
-        return CanLink(link.bus, link.role)
+        return CanLink(link.bus, link.role, link.key, fresh)
     if isinstance(link, SerialLink):
-        return SerialLink(link.ports, link.format, link.role, link.max_range_cm)
+        return SerialLink(link.ports, link.format, link.role, link.max_range_cm, key=link.key, freshness=fresh)
     if isinstance(link, MavlinkLink):
         return MavlinkLink(
             link.connection, link.role, link.peer_sysid, link.peer_compid, link.position, link.origin,
-            link.period_ms, link.heartbeat_every,
+            link.period_ms, link.heartbeat_every, link.signing,
         )  # fmt: skip
     raise ValueError(f"cannot restart a {type(link).__name__}")

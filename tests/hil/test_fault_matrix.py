@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import pytest
 
@@ -13,20 +14,54 @@ from hil.wire.faults import FaultConfig, FaultRule, GroundTruth
 pytestmark = pytest.mark.usefixtures("no_leaks")
 
 
+PLAIN_TOO: Final = frozenset({"corrupt", "stuck", "garbage burst", "reboot"})
+"""Rows also run plain (--insecure): those whose secured behaviour differs (mac rejections, secured ids, the
+reboot's restored freshness value against the plain counter's confirmation)."""
+
+
 def _cells() -> list[Any]:
     return [
-        pytest.param(fault, link, id=f"{fault.name.replace(' ', '_')}-{link}")
+        pytest.param(fault, link, secured, id=f"{fault.name.replace(' ', '_')}-{link}{'' if secured else '-plain'}")
         for fault in FAULTS
         for link in ("can", "serial", "mavlink")
+        for secured in (True, False)
+        if secured or fault.name in PLAIN_TOO
     ]
 
 
-@pytest.mark.parametrize(("fault", "link"), _cells())
+@pytest.mark.parametrize(("fault", "link", "secured"), _cells())
 def test_every_fault_on_every_link_stops_resumes_and_never_acts_on_a_bad_frame(
-    fault: MatrixFault, link: str, tmp_path: Path
+    fault: MatrixFault, link: str, secured: bool, tmp_path: Path
 ) -> None:
-    row = run_cell(fault, link, seed=1, steps=160, trace_dir=tmp_path)
+    row = run_cell(fault, link, seed=1, steps=160, trace_dir=tmp_path, secured=secured)
     assert row["result"] == "PASS", row["failures"]
+    assert row["secured"] is secured
+
+
+def test_on_a_secured_link_faults_show_as_the_secured_receiver_sees_them(tmp_path: Path) -> None:
+    by_name = {fault.name: fault for fault in FAULTS}
+    corrupt = run_cell(by_name["corrupt"], "can", 1, 160, tmp_path)
+    # the CRC-8 covers bytes 0..6: a flip in FreshnessHigh or the MAC is caught by the MAC alone
+    assert corrupt["rejected"]["mac"] > 0 and corrupt["rejected"]["checksum"] > 0
+    assert not corrupt["rejected"].get("unauthenticated")
+    for link in ("can", "serial"):
+        reboot = run_cell(by_name["reboot"], link, 1, 160, tmp_path)
+        # the node restores its freshness value ahead of what it sent: taken at once, no confirmation
+        assert reboot["ticks_to_resume"] <= 1 and not reboot["events"].get("reboot"), reboot
+        assert not reboot["rejected"].get("unauthenticated") and not reboot["rejected"].get("mac")
+        assert any(v for k, v in reboot["events"].items() if k.endswith("_jump"))
+
+
+def test_a_secured_node_that_restarts_its_freshness_value_is_locked_out(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from controller.freshness import Freshness
+
+    monkeypatch.setattr(Freshness, "after_crash", lambda self: Freshness())  # the node forgets: FV from 0
+    row = run_cell({fault.name: fault for fault in FAULTS}["reboot"], "can", 1, 160, tmp_path)
+    assert row["result"] == "FAIL" and row["ticks_to_resume"] is None  # never resyncs, by design
+    assert row["rejected"]["alive_backwards"] > 10 and not row["events"].get("reboot")
+    assert row["escapes"] == 0
 
 
 @pytest.mark.parametrize(
@@ -102,5 +137,10 @@ def test_the_matrix_cli_writes_json_and_markdown_and_fails_on_a_failing_row(
     target = tmp_path / "m.json"
     assert main(["--json", str(target), "--links", "serial", "--faults", "none", "drop", "--steps", "140"]) == 0
     assert "| drop | serial |" in target.with_suffix(".md").read_text()
+    report = json.loads(target.read_text())
+    assert report["config"]["authenticated"] and all(row["secured"] for row in report["rows"])
+    assert main(["--json", str(target), "--links", "serial", "--faults", "drop", "--steps", "140", "--insecure"]) == 0
+    assert not json.loads(target.read_text())["rows"][0]["secured"]
+    assert "plain (--insecure)" in target.with_suffix(".md").read_text()
     monkeypatch.setattr("hil.fault_matrix.STOP_WITHIN", 0)  # no controller can STOP within 0 ticks: a failing row
     assert main(["--json", str(target), "--links", "serial", "--faults", "drop", "--steps", "140"]) == 1
