@@ -15,13 +15,14 @@ reported as ``lost``. docs/HIL.md describes the targets and counters in full.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import itertools
 import random
 import select
 import socket
 import sys
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import partial
@@ -33,23 +34,34 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from controller.cli_args import HelpFormatter, bounded_int, output_file
 from controller.codecs import can_codec, serial_codec
-from controller.codecs.common import SensorBatch, crc8_sae_j1850, crc16_ccitt_false
+from controller.codecs.common import CounterCheck, SensorBatch, crc8_sae_j1850, crc16_ccitt_false
 from controller.codecs.mavlink_codec import MavlinkSensorDecoder, encode_sensor_messages
 from controller.errors import FrameError
 from controller.files import write_json_atomic
+from controller.keys import random_key
 from controller.links import open_link
 from controller.links.mavlink_framing import MavlinkFramer
+from controller.links.mavlink_signing import LINK_IDS, MavlinkSigning, frame_stream, secret_key, wall_timestamp
 from controller.messages import HeadingReading, PositionFix
-from hil.wire.units import can_foreign, foreign_mavlink, mavlink_foreign, nmea_sentence
+from controller.security import Key
+from hil.wire.units import can_foreign, can_garbage, foreign_mavlink, mavlink_foreign, nmea_sentence
 
 _SERIAL_MAX_FRAME: Final = serial_codec.HEADER_LEN + serial_codec.MAX_PAYLOAD + serial_codec.CRC_LEN
 """The longest binary serial frame: a deframer never needs to hold more."""
+_SERIAL_MAX_SECURED_FRAME: Final = serial_codec.HEADER_LEN + serial_codec.MAX_SECURED_PAYLOAD + serial_codec.CRC_LEN
 
-DECODERS: Final = ("can", "serial-binary", "serial-ascii", "mavlink")
-LINKS: Final = ("can-link", "serial-link", "mavlink-link")
+DECODERS: Final = ("can", "serial-binary", "serial-ascii", "mavlink", "can-sec", "serial-sec", "mavlink-sign")
+LINKS: Final = ("can-link", "serial-link", "mavlink-link", "can-sec-link", "serial-sec-link")
 TARGETS: Final = (*DECODERS, *LINKS)
 BATCH: Final = 64  # inputs sent to a link between two polls
 _SENSOR_IDS: Final = frozenset(can_codec.frame_id(name) for name in can_codec.SENSOR_FRAMES)
+_SECURED_LAYOUTS: Final = {
+    can_codec.frame_id(name + can_codec.SECURED_SUFFIX): can_codec.frame(name + can_codec.SECURED_SUFFIX)
+    for name in can_codec.SENSOR_FRAMES
+}
+_SECURED_IDS: Final = frozenset(_SECURED_LAYOUTS)
+_REPLAYS: Final = 64
+"""Authentic frames kept for replay: the last ones sent."""
 _DB: Final = can_codec.database()
 _MAV_PEER_MAX_CM: Final = 400  # peer ranges below, foreign ones above: a foreign reading shows in the values
 _MAV_SENSORS: Final = frozenset({"DISTANCE_SENSOR", "LOCAL_POSITION_NED", "ATTITUDE"})
@@ -194,7 +206,7 @@ def _can_values(readings: list[Any]) -> list[float]:
 
 
 def _cantools_values(frame_id: int, decoded: dict[str, Any]) -> list[float]:
-    name = _DB.get_message_by_frame_id(frame_id).name
+    name = _DB.get_message_by_frame_id(frame_id).name.removesuffix(can_codec.SECURED_SUFFIX)
     keys = {"SONAR_RANGES": ("Left", "Front", "Right"), "POSITION": ("North", "East"), "HEADING": ("Heading",)}[name]
     return [round(float(decoded[k]), 6) for k in keys]
 
@@ -456,9 +468,9 @@ def fuzz_can_link(n: int, seed: int) -> Result:
     return result
 
 
-def _reference_can(decoder: can_codec.CanSensorDecoder, msg: can.Message) -> int:
-    """Readings a correct link returns for ``msg`` (the bus filter passes only sensor ids)."""
-    if msg.is_extended_id or msg.arbitration_id not in _SENSOR_IDS:
+def _reference_can(decoder: can_codec.CanSensorDecoder, msg: can.Message, ids: frozenset[int] = _SENSOR_IDS) -> int:
+    """Readings a correct link returns for ``msg`` (the bus filter passes only sensor ids: ``ids``)."""
+    if msg.is_extended_id or msg.arbitration_id not in ids:
         return 0
     try:
         return len(decoder.decode(msg.arbitration_id, msg.data, is_remote=msg.is_remote_frame))
@@ -535,6 +547,340 @@ def _drain_udp(link: Any, fd: int, result: Result) -> int:
     return accepted
 
 
+# --- secured decoders: authentic fresh frames only ---------------------------------------------------
+#
+# An input is an authentic frame (made under the target's key, freshness value going on), a mutation of one
+# (its CRC made right again in most, so it reaches the MAC check), a replay of a recent authentic frame, a
+# plain frame, a forgery (random bytes with a valid CRC on a secured id or TYPE) or another node's traffic.
+# An escape is an accepted frame that is not byte for byte one the fuzzer made under the key, or whose
+# freshness value is not newer than the last one accepted for its id or TYPE: the fuzzer's own re-check.
+
+
+def _fuzz_key(target: str) -> Key:
+    """A key for ``target``'s run, in memory only (never written, never printed; its links keep their
+    freshness values in memory too: a key's source other than ``memory`` names a file beside it)."""
+    del target  # one new key per call: every target its own
+    return random_key()
+
+
+class _Fresh:
+    """The oracle's own freshness rule: per id, only a value above the last accepted one."""
+
+    def __init__(self) -> None:
+        self.last: dict[Any, int] = {}
+
+    def problem(self, pdu: Any, fv: int, authentic: bool, what: str) -> str | None:
+        if not authentic:
+            return f"accepted a frame not made under the key: {what}"
+        last = self.last.get(pdu)
+        if last is not None and fv <= last:
+            return f"accepted a stale frame (FV {fv} after {last}): {what}"
+        self.last[pdu] = fv
+        return None
+
+
+def can_secured_inputs(rng: random.Random, key: Key, authentic: set[tuple[int, bytes]]) -> Iterator[can.Message]:
+    """Authentic ``*_SEC`` frames, mutations of them, replays, plain frames, forgeries, foreign and garbage."""
+    encoder, plain = can_codec.CanSensorEncoder(key, rng.randrange(1 << 24)), can_codec.CanSensorEncoder()
+    pool: list[tuple[int, bytes]] = []
+    sent: deque[tuple[int, bytes]] = deque(maxlen=_REPLAYS)
+    while True:
+        if not pool:
+            pool = encoder.encode(_batch(rng))
+            authentic.update(pool)
+        pick = rng.random()
+        if pick < 0.35:
+            frame = pool.pop(0)
+            sent.append(frame)
+            yield _fd(*frame)
+        elif pick < 0.65:
+            yield _mutate_can_secured(*pool.pop(0), rng)
+        elif pick < 0.75 and sent:
+            yield _fd(*rng.choice(sent))
+        elif pick < 0.85:
+            yield _fd(*plain.encode(_batch(rng))[0])
+        elif pick < 0.95:  # a forgery: random signals, FV and MAC, a valid CRC-8
+            frame_id = rng.choice(sorted(_SECURED_IDS))
+            data = bytearray(rng.randbytes(16))
+            data[7] = _SECURED_LAYOUTS[frame_id].checksum(data)
+            yield _fd(frame_id, bytes(data))
+        else:
+            yield can_garbage(rng, secured=True) if rng.random() < 0.5 else can_foreign(rng)
+
+
+def _fd(frame_id: int, data: bytes) -> can.Message:
+    return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_fd=len(data) > 8)
+
+
+def _mutate_can_secured(frame_id: int, data: bytes, rng: random.Random) -> can.Message:
+    pick = rng.randrange(8)
+    if pick == 0:  # the secured payload under the plain id
+        return _fd(frame_id - can_codec.SECURED_ID_OFFSET, data)
+    if pick == 1:
+        return can.Message(arbitration_id=frame_id, is_remote_frame=True, dlc=8, is_extended_id=False)
+    damaged = bytearray(_mutate(data, rng)[:16])
+    if pick < 7 and len(damaged) == 16:  # past the CRC: only the MAC can tell
+        damaged[7] = _SECURED_LAYOUTS[frame_id].checksum(damaged)
+    return _fd(frame_id, bytes(damaged))
+
+
+def fuzz_can_secured(n: int, seed: int) -> Result:
+    """The secured CAN decoder (``CanSensorDecoder`` with a key)."""
+    key, authentic = _fuzz_key("can-sec"), set[tuple[int, bytes]]()
+    result, decoder, fresh = Result("can-sec"), can_codec.CanSensorDecoder(key=key), _Fresh()
+    for msg in _take(can_secured_inputs(_rng(seed, "can-sec"), key, authentic), n):
+        result.inputs += 1
+        decode = partial(decoder.decode, msg.arbitration_id, msg.data, is_extended=msg.is_extended_id,
+                         is_remote=msg.is_remote_frame, is_error=msg.is_error_frame)  # fmt: skip
+        readings = _decode_or_count(result, decode, f" on {msg}")
+        if readings is None:
+            continue
+        result.accepted += 1
+        problem = _check_can_secured(msg, readings, authentic, fresh)
+        if problem:
+            result.escape(problem)
+    return result
+
+
+def _check_can_secured(
+    msg: can.Message, readings: list[Any], authentic: set[tuple[int, bytes]], fresh: _Fresh
+) -> str | None:
+    data = bytes(msg.data)
+    if msg.is_extended_id or msg.is_remote_frame or msg.arbitration_id not in _SECURED_IDS or len(data) != 16:
+        return f"accepted a frame it must not: {msg}"
+    fv = data[6] | int.from_bytes(data[8:11], "little") << 8
+    problem = fresh.problem(msg.arbitration_id, fv, (msg.arbitration_id, data) in authentic, str(msg))
+    if problem:
+        return problem
+    decoded = _DB.decode_message(msg.arbitration_id, data, decode_choices=False)
+    if _can_values(readings) != _cantools_values(msg.arbitration_id, cast(dict[str, Any], decoded)):
+        return f"readings {readings} differ from cantools {decoded}"
+    return None
+
+
+def serial_secured_stream(rng: random.Random, key: Key, authentic: set[bytes]) -> Iterator[bytes]:
+    """Chunks (1–64 bytes) of authentic secured frames, mutations (most re-framed with a valid CRC-16),
+    replays, plain frames, forgeries, NMEA and garbage."""
+    fv = rng.randrange(1 << 24)
+    sent: deque[bytes] = deque(maxlen=_REPLAYS)
+    pending = bytearray()
+    while True:
+        while len(pending) < 64:
+            pick = rng.random()
+            frames = serial_codec.encode_sensor_frames(_batch(rng), fv, fv, key)  # secured: seq is the FV
+            fv += 1
+            authentic.update(frames)
+            if pick < 0.4:
+                pending += b"".join(frames)
+                sent.extend(frames)
+            elif pick < 0.65:
+                pending += _reframe(_mutate(rng.choice(frames)[3:-2], rng), rng)
+            elif pick < 0.72:
+                pending += _mutate(rng.choice(frames), rng)
+            elif pick < 0.82 and sent:
+                pending += rng.choice(sent)
+            elif pick < 0.9:
+                pending += serial_codec.encode_sensor_frames(_batch(rng), fv % 256, fv % 256)[0]
+            elif pick < 0.96:  # a forgery: a secured TYPE, random payload, FV and MAC, a valid CRC-16
+                frame_type = rng.choice((serial_codec.FrameType.SONAR, serial_codec.FrameType.POSE))
+                size = serial_codec.PAYLOAD_LEN[frame_type] + serial_codec.SECURED_EXTRA
+                body = bytes((frame_type | serial_codec.SECURED_FLAG, rng.randrange(256))) + rng.randbytes(size)
+                pending += _reframe(body, rng)
+            else:
+                pending += nmea_sentence(rng) if rng.random() < 0.5 else rng.randbytes(rng.randrange(1, 24))
+        size = rng.randrange(1, 65)
+        yield bytes(pending[:size])
+        del pending[:size]
+
+
+def _reframe(body: bytes, rng: random.Random) -> bytes:
+    """TYPE ‖ SEQ ‖ payload (a damaged frame's) framed again with its LEN and a valid CRC-16."""
+    if len(body) < 2 or len(body) - 2 > serial_codec.MAX_SECURED_PAYLOAD:
+        return rng.randbytes(len(body) % 24 + 1)
+    header = bytes((len(body) - 2,)) + body[:2]
+    return serial_codec.SYNC + header + body[2:] + crc16_ccitt_false(header + body[2:]).to_bytes(2, "little")
+
+
+class _SerialSecured:
+    """The controller's secured binary path: deframer, ``authenticate_frame``, decode, the FV rule."""
+
+    def __init__(self, key: Key, result: Result) -> None:
+        self.key, self.result = key, result
+        self.deframer = serial_codec.BinaryDeframer(serial_codec.MAX_SECURED_PAYLOAD)
+        self.counters: CounterCheck[int] = CounterCheck(serial_codec.FV_MODULUS, "seq", result.rejected, confirm=False)
+
+    def feed(self, chunk: bytes, authentic: set[bytes] | None, fresh: _Fresh | None) -> int:
+        """Readings accepted from ``chunk``; with ``authentic``, each accepted frame re-checked (escapes)."""
+        readings, result = 0, self.result
+        for item in self.deframer.feed(chunk):
+            if isinstance(item, FrameError):
+                result.rejected[item.reason] += 1
+                continue
+            decoded = _decode_or_count(result, partial(self._accept, item))
+            if decoded is None:
+                continue
+            result.accepted += 1
+            readings += len(decoded)
+            if authentic is not None and fresh is not None:
+                payload = bytes(item.payload)
+                header = bytes((len(payload), item.type, item.seq))
+                wire = serial_codec.SYNC + header + payload + crc16_ccitt_false(header + payload).to_bytes(2, "little")
+                fv = (
+                    item.seq
+                    | int.from_bytes(payload[-serial_codec.SECURED_EXTRA : -serial_codec.MAC_BYTES], "little") << 8
+                )
+                problem = fresh.problem(item.type, fv, wire in authentic, wire.hex())
+                if problem:
+                    result.escape(problem)
+        return readings
+
+    def _accept(self, frame: serial_codec.BinaryFrame) -> list[Any]:
+        plain, fv = serial_codec.authenticate_frame(frame, self.key)
+        readings = serial_codec.decode_sensor_frame(plain, None)
+        self.counters.check(plain.type, fv)
+        return readings
+
+
+def fuzz_serial_secured(n: int, seed: int) -> Result:
+    """The secured binary serial path: deframer, then ``authenticate_frame`` and the freshness rule."""
+    key, authentic, fresh = _fuzz_key("serial-sec"), set[bytes](), _Fresh()
+    result = Result("serial-sec")
+    path = _SerialSecured(key, result)
+    for chunk in _take(serial_secured_stream(_rng(seed, "serial-sec"), key, authentic), n):
+        result.inputs += 1
+        path.feed(chunk, authentic, fresh)
+        result.max_buffer = max(result.max_buffer, path.deframer.pending)
+        if path.deframer.pending > _SERIAL_MAX_SECURED_FRAME:
+            result.escape(f"deframer holds {path.deframer.pending} bytes")
+    return result
+
+
+def mavlink_signed_inputs(rng: random.Random, key: Key, start: int, authentic: set[bytes]) -> Iterator[bytes]:
+    """Datagrams: the peer's signed messages (timestamps going on), mutations, replays, unsigned messages,
+    messages signed under another key, another system's, and garbage."""
+    peer, stranger, unsigned = (mavlink2.MAVLink(None, srcSystem=1, srcComponent=1) for _ in range(3))
+    for mav, secret in ((peer, secret_key(key)), (stranger, hashlib.sha256(rng.randbytes(32)).digest())):
+        mav.signing.secret_key, mav.signing.link_id = secret, LINK_IDS["robot"]
+        mav.signing.sign_outgoing, mav.signing.timestamp = True, start
+    foreign = foreign_mavlink()
+    sent: deque[bytes] = deque(maxlen=_REPLAYS)
+    time_ms, pool = 0, list[Any]()
+    while True:
+        if not pool:
+            time_ms += 100
+            pool = encode_sensor_messages(_batch(rng), time_ms)
+        pick, msg = rng.random(), pool.pop(0)
+        if pick < 0.35:
+            packet = bytes(msg.pack(peer))
+            authentic.add(packet)
+            sent.append(packet)
+            yield packet
+        elif pick < 0.6:
+            packet = bytes(msg.pack(peer))
+            authentic.add(packet)  # a mutation may leave it whole (bytes added after it)
+            yield _mutate(packet, rng)
+        elif pick < 0.7 and sent:
+            yield rng.choice(sent)
+        elif pick < 0.8:
+            yield bytes(msg.pack(unsigned))
+        elif pick < 0.9:
+            yield bytes(msg.pack(stranger))
+        elif pick < 0.95:
+            yield mavlink_foreign(rng, foreign)
+        else:
+            yield (b"\xfd" if rng.random() < 0.5 else b"") + rng.randbytes(rng.randrange(1, 64))
+
+
+def fuzz_mavlink_signing(n: int, seed: int) -> Result:
+    """MAVLink 2 signing's receive check (``MavlinkSigning.check``, in the link's framer), then the decoder."""
+    now = 1_700_000_000.0  # a fixed receiver clock: the same inputs, the same verdicts
+    key, authentic, fresh = _fuzz_key("mavlink-sign"), set[bytes](), _Fresh()
+    result = Result("mavlink-sign")
+    mav = mavlink2.MAVLink(None)
+    mav.robust_parsing = True
+    framer = MavlinkFramer(mav, MavlinkSigning(key, (255, 190), clock=lambda: now))
+    decoder = MavlinkSensorDecoder(1)
+    for datagram in _take(mavlink_signed_inputs(_rng(seed, "mavlink-sign"), key, wall_timestamp(now), authentic), n):
+        result.inputs += 1
+        try:
+            messages = framer.datagram(datagram)
+        except Exception as error:  # an escape, whatever it is
+            result.escape(f"framer: {type(error).__name__}: {error}")
+            continue
+        for msg in messages:
+            if msg.get_type() == "BAD_DATA":
+                result.rejected[_signing_reason(str(getattr(msg, "reason", "")))] += 1
+                continue
+            frame = bytes(msg.get_msgbuf())
+            stream, stamp = frame_stream(frame)
+            problem = fresh.problem(stream, stamp, frame in authentic, msg.get_type())
+            if problem:
+                result.escape(problem)
+            if _decode_or_count(result, partial(decoder.decode, msg)):
+                result.accepted += 1
+    return result
+
+
+def _signing_reason(reason: str) -> str:
+    for word in ("unsigned", "signature", "reflected", "replay", "old timestamp"):
+        if word in reason:
+            return word.replace(" ", "_")
+    return "bad_data"
+
+
+def fuzz_can_secured_link(n: int, seed: int) -> Result:
+    """A second node sends the secured CAN inputs on ``virtual`` to a keyed link; polls match the decoder's."""
+    key, authentic = _fuzz_key("can-sec-link"), set[tuple[int, bytes]]()
+    result, channel = Result("can-sec-link"), f"pqlf-fuzz-sec-{seed}-{time.monotonic_ns()}"
+    link = open_link(f"can:virtual:{channel}", key=key)
+    sender = can.Bus(interface="virtual", channel=channel, fd=True)
+    reference = can_codec.CanSensorDecoder(clock=lambda: link.rx_ticks + 1, key=key)
+    ids = _SENSOR_IDS | _SECURED_IDS  # the keyed link's filter lets the plain ids in, to count them
+    try:
+        source = can_secured_inputs(_rng(seed, "can-sec-link"), key, authentic)
+        while result.inputs < n:
+            expected = 0
+            for msg in _take(source, min(BATCH, n - result.inputs)):
+                result.inputs += 1
+                sender.send(msg, timeout=0)
+                expected += _reference_can(reference, msg, ids)
+            readings = _poll_link(link, result, expected)
+            result.accepted += len(readings)
+            if _poll_link(link, result, None):
+                result.escape("frames left waiting after a poll (the queue was not drained)")
+    finally:
+        sender.shutdown()
+        link.close()
+    result.rejected.update(link.rejected)
+    return result
+
+
+def fuzz_serial_secured_link(n: int, seed: int) -> Result:
+    """The secured serial inputs written into ``loop://`` and polled by a keyed serial link."""
+    key, authentic, fresh = _fuzz_key("serial-sec-link"), set[bytes](), _Fresh()
+    result, shadow = Result("serial-sec-link"), Result("reference")
+    link = open_link("serial:loop://", key=key)
+    port = link.ports["main"]  # type: ignore[attr-defined]
+    reference = _SerialSecured(key, shadow)
+    try:
+        source = serial_secured_stream(_rng(seed, "serial-sec-link"), key, authentic)
+        while result.inputs < n:
+            data = bytearray()
+            for chunk in _take(source, min(BATCH, n - result.inputs)):
+                result.inputs += 1
+                data += chunk
+            port.write(bytes(data))
+            expected = reference.feed(bytes(data), authentic, fresh)
+            readings = _poll_link(link, result, expected)
+            result.accepted += len(readings)
+    finally:
+        link.close()
+    result.escapes += shadow.escapes
+    result.examples += shadow.examples
+    result.rejected.update(link.rejected)
+    return result
+
+
 RUNNERS: Final[dict[str, Callable[[int, int], Result]]] = {
     "can": fuzz_can,
     "serial-binary": fuzz_serial_binary,
@@ -543,6 +889,11 @@ RUNNERS: Final[dict[str, Callable[[int, int], Result]]] = {
     "can-link": fuzz_can_link,
     "serial-link": fuzz_serial_link,
     "mavlink-link": fuzz_mavlink_link,
+    "can-sec": fuzz_can_secured,
+    "serial-sec": fuzz_serial_secured,
+    "mavlink-sign": fuzz_mavlink_signing,
+    "can-sec-link": fuzz_can_secured_link,
+    "serial-sec-link": fuzz_serial_secured_link,
 }
 
 

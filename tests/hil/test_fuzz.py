@@ -1,4 +1,4 @@
-"""The slice of ``make fuzz`` in ``make test``: 15,000 inputs per target (1.5 %), 0 escapes."""
+"""The slice of ``make fuzz`` in ``make test``: 15,000 inputs per target (1.5 %), the secured ones included, 0 escapes."""
 
 from __future__ import annotations
 
@@ -40,3 +40,22 @@ def test_the_cli_prints_a_summary_and_writes_json(tmp_path: Path, capsys: pytest
     report = json.loads(target.read_text())
     assert report["escapes"] == 0 and [t["target"] for t in report["targets"]] == ["can", "serial-ascii"]
     assert "0 escapes" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("target", ["can-sec", "serial-sec", "mavlink-sign"])
+def test_the_fuzzer_catches_a_secured_decoder_that_skips_the_mac(target: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    from controller.links import mavlink_signing
+    from controller.security import Key
+
+    monkeypatch.setattr(Key, "verify", lambda self, message, tag: True)  # CAN and serial: any MAC passes
+    monkeypatch.setattr(mavlink_signing.hmac, "compare_digest", lambda a, b: True)  # MAVLink: any signature
+    result = run(target, 3000, seed=0)
+    assert result.escapes > 0 and any("not made under the key" in e for e in result.examples), result.examples
+
+
+def test_the_fuzzer_catches_a_secured_decoder_that_takes_replays(monkeypatch: pytest.MonkeyPatch) -> None:
+    from controller.codecs.common import CounterCheck
+
+    monkeypatch.setattr(CounterCheck, "check", lambda self, key, value: None)  # no freshness rule at all
+    result = run("can-sec", 3000, seed=0)
+    assert result.escapes > 0 and any("stale" in e for e in result.examples), result.examples
