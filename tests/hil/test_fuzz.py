@@ -1,4 +1,4 @@
-"""The slice of ``make fuzz`` in ``make test``: 15,000 inputs per target (1.5 %), the secured ones included, 0 escapes."""
+"""The slice of ``make fuzz`` in ``make test``: 15,000 inputs per target (1.5 %), secured ones too; 0 escapes."""
 
 from __future__ import annotations
 
