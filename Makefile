@@ -181,12 +181,15 @@ attack-matrix: setup ## every attack x secured link: frames accepted, ticks of m
 
 SIL_TICKS ?= 1000000
 
-sil-equivalence: setup ## C step vs Python Controller: 10^6 ticks each of faulty CAN and serial traffic + 30 Free-50 trials SIL and PIL (M4, M0), 0 differences
+sil-equivalence: setup ## C step vs Python Controller: 10^6 ticks each of faulty CAN and serial traffic, plain and keyed with attacks, + 30 Free-50 trials SIL and PIL (M4, M0), 0 differences
 	$(PY) -m hil.firmware.oracle --ticks $(SIL_TICKS) --trials 30 --seed $(SEED) --json $(BUILD)/firmware/sil_can.json
 	$(PY) -m hil.firmware.oracle --ticks $(SIL_TICKS) --link serial --trials 30 --trials-firmware qemu-m4 --seed $(SEED) \
 		--json $(BUILD)/firmware/sil_serial_pil.json
 	$(PY) -m hil.firmware.oracle --ticks 10000 --link serial --trials 30 --trials-firmware qemu-m0 --seed $(SEED) \
 		--json $(BUILD)/firmware/sil_serial_pil_m0.json
+	$(PY) -m hil.firmware.oracle --ticks $(SIL_TICKS) --keyed --seed $(SEED) --json $(BUILD)/firmware/sil_can_keyed.json
+	$(PY) -m hil.firmware.oracle --ticks $(SIL_TICKS) --link serial --keyed --seed $(SEED) \
+		--json $(BUILD)/firmware/sil_serial_keyed.json
 
 sil-lib: setup ## the C controller step as a shared library for `python -m controller --firmware host` (kernel of build/artifacts if exported)
 	$(PY) -m export.controller_sil --out $(BUILD)/firmware/sil $(if $(wildcard $(ARTIFACTS)/pqlf_model.h),--kernel $(ARTIFACTS))

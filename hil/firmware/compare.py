@@ -13,9 +13,10 @@ from pathlib import Path
 
 from controller.codecs import can_codec
 from controller.codecs.common import SensorBatch
-from controller.firmware import Frame
+from controller.firmware import FLAG_FD, Frame
 from controller.loop import ControllerConfig
 from controller.messages import HeadingReading, PositionFix
+from controller.security import Key
 
 
 @dataclass
@@ -71,11 +72,14 @@ def random_config(rng: random.Random) -> ControllerConfig:
 
 
 class Robot:
-    """A simulated robot's sensor frames: moving pose, ranges around the threshold, its own counters."""
+    """A simulated robot's sensor frames: moving pose, ranges around the threshold, its own counters.
 
-    def __init__(self, rng: random.Random, config: ControllerConfig) -> None:
+    With ``key`` its CAN frames are the secured ones, their freshness values counting from ``first_fv``.
+    """
+
+    def __init__(self, rng: random.Random, config: ControllerConfig, key: Key | None = None, first_fv: int = 0) -> None:
         self.rng = rng
-        self.encoder = can_codec.CanSensorEncoder()
+        self.encoder = can_codec.CanSensorEncoder(key, first_fv)
         self.goal = config.goal_ne
         self.north, self.east = self.goal[0] + rng.uniform(-3, 3), self.goal[1] + rng.uniform(-3, 3)
         self.heading = rng.uniform(-3.1, 3.1)
@@ -99,8 +103,14 @@ class Robot:
         return SensorBatch(ranges, PositionFix(self.north, self.east), HeadingReading(self.heading))
 
     def frames(self) -> list[Frame]:
-        """This cycle's CAN frames."""
-        return [Frame(i, d) for i, d in self.encoder.encode(self.batch())]
+        """This cycle's CAN frames (a secured one flagged CAN FD, as :func:`~controller.firmware.frame_of` flags it)."""
+        return [Frame(i, d, FLAG_FD if len(d) > 8 else 0) for i, d in self.encoder.encode(self.batch())]
+
+
+def first_fv(rng: random.Random) -> int:
+    """Where a run's freshness values start: 0, anywhere, just below a carry into FreshnessHigh, or the wrap."""
+    return rng.choice((0, rng.randrange(1 << 32), (1 << 8) - rng.randrange(1, 8), (1 << 24) - rng.randrange(1, 40),
+                       (1 << 32) - rng.randrange(1, 40)))  # fmt: skip
 
 
 RunFn = Callable[[random.Random, ControllerConfig, int, float, Path], "Comparison"]

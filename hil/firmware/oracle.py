@@ -28,14 +28,17 @@ import can
 from controller.codecs import can_codec
 from controller.codecs.common import SensorBatch
 from controller.files import write_json_atomic
-from controller.firmware import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE, FirmwareStep, Frame, frame_of
+from controller.firmware import FLAG_ERROR, FLAG_EXTENDED, FLAG_FD, FLAG_REMOTE, FirmwareStep, Frame, frame_of
+from controller.freshness import Freshness
+from controller.keys import random_key
 from controller.link import ControllerStatus, Link
 from controller.loop import Controller, ControllerConfig
 from controller.messages import Reading, SteeringCommand
 from controller.policies import Policy, TablePolicy
+from controller.security import Key
 from export.controller_sil import build_library
-from hil.firmware.compare import Comparison, Robot, RunFn, frames_difference, random_config
-from hil.firmware.serial_oracle import serial_run
+from hil.firmware.compare import Comparison, Robot, RunFn, first_fv, frames_difference, random_config
+from hil.firmware.serial_oracle import secured_serial_run, serial_run
 from hil.lockstep import run_lockstep
 from hil.recording import read_log, sensor_frames_by_tick
 from hil.trial import TrialSpec
@@ -49,9 +52,13 @@ class FrameLink(Link[Frame]):
 
     name = "can-memory"
 
-    def __init__(self) -> None:
+    def __init__(self, key: Key | None = None) -> None:
+        """Plain, or with ``key`` secured as :class:`~controller.links.can_link.CanLink` is: the same decoder,
+        encoders and in-memory freshness values."""
         super().__init__()
-        self._decoder = can_codec.CanSensorDecoder(self.events, clock=self.poll_count)
+        self.key = key
+        self.freshness = Freshness() if key is not None else None
+        self._decoder = can_codec.CanSensorDecoder(self.events, clock=self.poll_count, key=key)
         self.pending: list[Frame] = []
         self.sent_frames: list[tuple[int, bytes]] = []
 
@@ -70,10 +77,18 @@ class FrameLink(Link[Frame]):
         )
 
     def _encode_command(self, command: SteeringCommand) -> list[Frame]:
-        return [Frame(*can_codec.encode_command(command))]
+        if self.freshness is None:
+            return [Frame(*can_codec.encode_command(command))]
+        return [Frame(*can_codec.encode_command(command, self.key, self.freshness.take_tx()))]
 
     def _encode_status(self, status: ControllerStatus) -> list[Frame]:
-        return [Frame(*can_codec.encode_status(status))]
+        if self.freshness is None:
+            return [Frame(*can_codec.encode_status(status))]
+        return [Frame(*can_codec.encode_status(status, self.key, self.freshness.current_tx()))]
+
+    def _after_drain(self) -> None:
+        if self.freshness is not None:
+            self.freshness.note_rx(self._decoder.counters.last_accepted())
 
     def _send_raw(self, raw: Frame) -> None:
         self.sent_frames.append((raw.arbitration_id, bytes(raw.data)))
@@ -82,8 +97,8 @@ class FrameLink(Link[Frame]):
 class PythonStep:
     """The model: a :class:`Controller` over a :class:`FrameLink`, one call per tick."""
 
-    def __init__(self, config: ControllerConfig, policy: Policy | None = None) -> None:
-        self.link = FrameLink()
+    def __init__(self, config: ControllerConfig, policy: Policy | None = None, key: Key | None = None) -> None:
+        self.link = FrameLink(key)
         self.controller = Controller(self.link, policy or TablePolicy(config.threshold_cm), config)
         self._period = config.period_ns
 
@@ -94,10 +109,20 @@ class PythonStep:
 
 
 def compare(
-    ticks: Iterable[Sequence[Frame]], config: ControllerConfig, library: Path, policy: Policy | None = None
+    ticks: Iterable[Sequence[Frame]],
+    config: ControllerConfig,
+    library: Path,
+    policy: Policy | None = None,
+    key: Key | None = None,
 ) -> Comparison:
-    """Run both steps on ``ticks`` (one frame list per tick); counts the differing output bytes."""
-    model, firmware = PythonStep(config, policy), FirmwareStep(library, config, use_kernel=policy is not None)
+    """Run both steps on ``ticks`` (one frame list per tick); counts the differing output bytes.
+
+    With ``key`` both are secured under it: the Python link's decoder and encoders, and the C step
+    (``pqlf_set_key``).
+    """
+    model, firmware = PythonStep(config, policy, key), FirmwareStep(library, config, use_kernel=policy is not None)
+    if key is not None:
+        firmware.set_key(key)
     result = Comparison()
     for tick, frames in enumerate(ticks):
         expected, got = model.step(frames, tick), firmware.step(frames, tick)
@@ -190,6 +215,109 @@ def traffic(
         yield out
 
 
+# --- seeded secured traffic: a keyed robot with an attacker on the bus --------------------------------
+
+_SENSOR_SEC_IDS: Final = tuple(can_codec.frame_id(name) + can_codec.SECURED_ID_OFFSET for name in SENSOR_NAMES)
+_HISTORY: Final = 256
+"""Genuine frames kept for replays (a few seconds of a robot's traffic)."""
+
+
+def _fv_of(data: bytes) -> int:
+    return data[6] | int.from_bytes(data[8:11], "little") << 8
+
+
+def _with_fv(frame_id: int, data: bytes, fv: int, key: Key) -> bytes:
+    """``data`` (a secured frame of ``frame_id``) with freshness value ``fv``, its CRC and its MAC under ``key``."""
+    out = bytearray(data)
+    fv %= can_codec.FV_MODULUS
+    out[6], out[8:11] = fv & 0xFF, (fv >> 8).to_bytes(3, "little")
+    out[7] = can_codec.checksum(frame_id, bytes(out[:8]))
+    out[11:16] = key.tag(frame_id.to_bytes(2, "little") + bytes(out[:11]), can_codec.MAC_BYTES)
+    return bytes(out)
+
+
+def _attack(rng: random.Random, genuine: Frame, history: Sequence[Frame], other_key: Key, key: Key) -> Frame:
+    """One attacker's frame made from this tick's ``genuine`` secured frame (or from the history)."""
+    frame_id, data = genuine.arbitration_id, bytearray(genuine.data)
+    kind = rng.randrange(9)
+    if kind == 0:  # forged under another key, at a freshness value the receiver would take
+        fv = _fv_of(genuine.data) + rng.choice((0, 1, 2, 1000, 1 << 20))
+        return genuine._replace(data=_with_fv(frame_id, genuine.data, fv, other_key))
+    if kind == 1:  # a guessed MAC
+        data[11:16] = rng.randbytes(can_codec.MAC_BYTES)
+    elif kind == 2:  # a bit flipped in the signals, the FV or the MAC, and the CRC made right again
+        at = rng.choice((*range(7), *range(8, 16)))
+        data[at] ^= 1 << rng.randrange(8)
+        data[7] = can_codec.checksum(frame_id, bytes(data[:8]))
+    elif kind == 3:  # a replay of an earlier genuine frame
+        return rng.choice(history) if history else genuine
+    elif kind == 4:  # the plain frame of the same signals and counter (no MAC)
+        plain_id = frame_id - can_codec.SECURED_ID_OFFSET
+        plain = bytearray(data[:8])
+        plain[7] = can_codec.checksum(plain_id, bytes(plain))
+        return Frame(plain_id, bytes(plain))
+    elif kind == 5:  # truncated or overlong, flagged FD or not
+        data = data[: rng.randrange(16)] if rng.random() < 0.8 else data + rng.randbytes(rng.randrange(1, 4))
+        return Frame(frame_id, bytes(data), rng.choice((0, FLAG_FD)))
+    elif kind == 6:  # garbage under a secured id
+        return Frame(rng.choice(_SENSOR_SEC_IDS), rng.randbytes(16), FLAG_FD)
+    elif kind == 7:  # the controller's own secured frames reflected back (authentic, but not a sensor's)
+        name = rng.choice(can_codec.CONTROLLER_FRAMES)
+        spec = can_codec.frame(name + can_codec.SECURED_SUFFIX)
+        mode = rng.choice((0, 1, 2, 3))
+        body = crafted(name, {"Mode": mode}).data[:6]
+        sec_id = spec.frame_id
+        return Frame(sec_id, _with_fv(sec_id, body + bytes(10), _fv_of(genuine.data) + 1, key), FLAG_FD)
+    else:  # another sensor's genuine frame moved under this id (the MAC covers the id)
+        other_id = rng.choice([i for i in _SENSOR_SEC_IDS if i != frame_id])
+        data[7] = can_codec.checksum(other_id, bytes(data[:8]))
+        return Frame(other_id, bytes(data), FLAG_FD)
+    return genuine._replace(data=bytes(data))
+
+
+def secured_traffic(
+    rng: random.Random, config: ControllerConfig, ticks: int, key: Key, other_key: Key, fault_rate: float = 0.15
+) -> Iterator[list[Frame]]:
+    """``ticks`` ticks of a keyed robot's secured frames (:func:`first_fv` on) with the faults of :func:`traffic`
+    and an attacker's frames (:func:`_attack`: forgeries under ``other_key``, guessed MACs, bit flips with the
+    CRC fixed, replays, plain frames, truncated, garbage, reflections) mixed in."""
+    robot, held, history, silent = Robot(rng, config, key, first_fv(rng)), list[Frame](), list[Frame](), 0
+    for _ in range(ticks):
+        frames = robot.frames()
+        if silent or rng.random() < 0.01:
+            silent = rng.randint(1, 8) if not silent else silent - 1
+            frames = [f for f in frames if rng.random() < 0.3]
+        out: list[Frame] = []
+        for frame in frames:
+            roll = rng.random()
+            if roll >= fault_rate:
+                out.append(frame)
+            elif roll < fault_rate * 0.15:
+                continue  # dropped
+            elif roll < fault_rate * 0.3:
+                out += [frame, frame]
+            elif roll < fault_rate * 0.45:
+                held.append(frame)
+            elif roll < fault_rate * 0.55:
+                out.append(frame)
+                robot.encoder.encode(SensorBatch((None, None, None), None, None))  # the FV jumps
+            elif roll < fault_rate * 0.8:  # the attacker's frame before the genuine one (or instead of it)
+                out.append(_attack(rng, frame, history, other_key, key))
+                if rng.random() < 0.7:
+                    out.append(frame)
+            else:  # and after it
+                out += [frame, _attack(rng, frame, history, other_key, key)]
+        history += frames
+        del history[:-_HISTORY]
+        if held and rng.random() < 0.3:
+            out.insert(rng.randrange(len(out) + 1), held.pop(rng.randrange(len(held))))
+        if rng.random() < fault_rate * 0.3:
+            out.insert(rng.randrange(len(out) + 1), _garbage(rng))
+        if len(out) > 1 and rng.random() < fault_rate * 0.2:
+            out.reverse()
+        yield out
+
+
 def recorded_ticks(path: Path, period_ns: int) -> tuple[list[list[Frame]], list[tuple[int, bytes]]]:
     """A bench recording (``python -m hil --record``): each tick's sensor frames as they were on the wire,
     and the controller's frames in order (without the final shutdown STOP and its status)."""
@@ -218,6 +346,12 @@ def replay_recording(path: Path, config: ControllerConfig, library: Path) -> tup
 
 def _can_run(rng: random.Random, config: ControllerConfig, ticks: int, rate: float, library: Path) -> Comparison:
     return compare(traffic(rng, config, ticks, rate), config, library)
+
+
+def secured_can_run(rng: random.Random, config: ControllerConfig, ticks: int, rate: float, library: Path) -> Comparison:
+    """One keyed run: a new key (in memory only) for both sides, and another one for the attacker."""
+    key, other_key = random_key("oracle"), random_key("attacker")
+    return compare(secured_traffic(rng, config, ticks, key, other_key, rate), config, library, key=key)
 
 
 def run_oracle(
@@ -262,27 +396,34 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="write the result as JSON")
     parser.add_argument("--trials", type=int, default=0, help="also N Free-50 bench trials, C vs Python (default 0)")
     parser.add_argument("--link", choices=("can", "serial"), default="can", help="the protocol (default can)")
+    parser.add_argument("--keyed", action="store_true",
+                        help="secured links (a new in-memory key per run) with attacks mixed in")  # fmt: skip
     parser.add_argument("--trials-firmware", choices=("host", "qemu-m4", "qemu-m0"), default="host",
                         help="the trials' C step: host (SIL), qemu-m4 or qemu-m0 (PIL; default host)")  # fmt: skip
     args = parser.parse_args(argv)
-    run: RunFn = _can_run
-    if args.link == "serial":
-        run = serial_run
+    runs: dict[tuple[str, bool], RunFn] = {
+        ("can", False): _can_run,
+        ("serial", False): serial_run,
+        ("can", True): secured_can_run,
+        ("serial", True): secured_serial_run,
+    }
+    run = runs[args.link, args.keyed]
+    name = f"{args.link}-keyed" if args.keyed else args.link
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="pqlf-oracle-") as folder:
         library = build_library(Path(folder), sanitize=args.sanitize)
-        result = run_oracle(args.ticks, args.seed, library, run=run, name=args.link)
+        result = run_oracle(args.ticks, args.seed, library, run=run, name=name)
     trials = compare_trials(args.trials, args.link, args.trials_firmware) if args.trials > 0 else (0, 0, 0)
     seconds = time.perf_counter() - started
     if args.trials > 0:
         print(f"bench trials (free50, lockstep, {args.link}, {args.trials_firmware}): {trials[0]} run, "
               f"{trials[2]} ticks, {trials[1]} differing")  # fmt: skip
-    print(f"C step vs Python Controller ({args.link}): {result.ticks} ticks, {result.frames} frames out, "
+    print(f"C step vs Python Controller ({name}): {result.ticks} ticks, {result.frames} frames out, "
           f"{result.differing_bytes} differing bytes ({seconds:.0f} s); rejected {result.rejected}")  # fmt: skip
     if result.first_difference:
         print(f"first difference: {result.first_difference}", file=sys.stderr)
     if args.json is not None:
-        extra = {"seconds": round(seconds, 1), "trials": trials[0], "trials_differing": trials[1]}
+        extra = {"seconds": round(seconds, 1), "trials": trials[0], "trials_differing": trials[1], "keyed": args.keyed}
         write_json_atomic(args.json, result.to_dict() | extra)
     return 1 if result.differing_bytes or trials[1] else 0
 
