@@ -172,8 +172,8 @@ fuzz: setup ## fuzz every decoder and link receive path, 10^6 inputs each, 0 esc
 fault-matrix: setup ## every fault kind x link in lockstep: ticks to STOP/resume, escapes -> build/hil/
 	$(PY) -m hil.fault_matrix --json $(BUILD)/hil/fault_matrix.json
 
-attack-matrix: setup ## every attack x secured link: frames accepted, ticks of motion, STOP/resume -> build/hil/
-	$(PY) -m hil.attacks --out $(BUILD)/hil/attack_matrix.json
+attack-matrix: setup ## every attack x secured link, Python and C step (host): frames accepted, ticks of motion, STOP/resume -> build/hil/
+	$(PY) -m hil.attacks --firmware python host --out $(BUILD)/hil/attack_matrix.json
 
 # --- the controller step in C (SIL) ---------------------------------------------------------------
 

@@ -171,6 +171,7 @@ class State(ctypes.Structure):
         ("long_loops", _U32),
         ("status_long_loops", _U32),
         ("stop_ticks", _U32),
+        ("accepted", _U32),
         ("range_cm", _U16 * 3),
         ("range_ok", _U8 * 3),
         ("position_known", _U8),
@@ -406,6 +407,11 @@ class FirmwareStep:
     def rejected(self) -> dict[str, int]:
         """Frames rejected so far, by reason (only the reasons that occurred)."""
         return {name: int(n) for name, n in zip(REJECT_REASONS, self.state.rejected, strict=True) if n}
+
+    @property
+    def accepted(self) -> int:
+        """Frames taken so far (``pqlf_state.accepted``): every check passed, the reading used."""
+        return int(self.state.accepted)
 
 
 class FirmwareController(Controller):

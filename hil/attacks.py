@@ -340,8 +340,7 @@ def run_row(kind: str, attack: Attack, key: Key, firmware: str = "python", model
 
         for _ in range(WARMUP_TICKS):
             step()
-        accepted_before = sum(medium.controller.accepted.values())
-        real_per_tick = len(group_readings(READINGS).ranges_cm) + 2  # three ranges, a fix and a heading
+        accepted_before, real_per_tick = _accepted(controller, kind)
         stopped_at = None
         for attack_tick in range(ATTACK_TICKS):
             before, after = attack.before(medium, attack_tick), attack.after(medium, attack_tick)
@@ -351,7 +350,7 @@ def run_row(kind: str, attack: Attack, key: Key, firmware: str = "python", model
             if command.mode is Mode.STOP and stopped_at is None:
                 stopped_at = attack_tick + 1
         real = 0 if attack.jam else ATTACK_TICKS * real_per_tick
-        row.accepted = sum(medium.controller.accepted.values()) - accepted_before - real
+        row.accepted = _accepted(controller, kind)[0] - accepted_before - real
         row.ticks_to_stop = stopped_at
         for after_tick in range(AFTER_TICKS):
             command = step()
@@ -362,6 +361,19 @@ def run_row(kind: str, attack: Attack, key: Key, firmware: str = "python", model
     finally:
         medium.close()
     return row
+
+
+def _accepted(controller: Controller, kind: str) -> tuple[int, int]:
+    """What the controller has taken so far, and how much of it the robot's genuine traffic is per tick.
+
+    The Python model counts readings (three ranges, a fix and a heading per tick); the C step, whose link
+    layer is in C, counts frames (``pqlf_state.accepted``: SONAR_RANGES, POSITION and HEADING on CAN;
+    SONAR and POSE on serial).
+    """
+    step = getattr(controller, "firmware", None)
+    if step is None:
+        return sum(controller.link.accepted.values()), len(group_readings(READINGS).ranges_cm) + 2
+    return int(step.accepted), 3 if kind == "can" else 2
 
 
 def _settle() -> None:

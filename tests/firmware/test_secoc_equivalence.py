@@ -65,3 +65,15 @@ def test_the_keyed_oracle_notices_a_step_under_another_key(library: Path) -> Non
     assert differing > 0
     assert firmware.rejected["mac"] > 100
     assert "mac" not in model.link.rejected or model.link.rejected["mac"] < firmware.rejected["mac"]
+
+
+def test_the_step_counts_every_frame_taken_or_rejected(library: Path) -> None:
+    """``pqlf_state.accepted`` (the attack matrix's count for the C step): every CAN frame is taken or rejected."""
+    rng, key, attacker = random.Random(11), random_key("test"), random_key("attacker")
+    config = random_config(rng)
+    firmware, offered = FirmwareStep(library, config), 0
+    firmware.set_key(key)
+    for tick, frames in enumerate(secured_traffic(rng, config, 1000, key, attacker)):
+        firmware.step(frames, tick)
+        offered += len(frames)
+    assert firmware.accepted > 1000 and firmware.accepted + sum(firmware.rejected.values()) == offered

@@ -895,6 +895,8 @@ uint8_t pqlf_step(pqlf_state *s, const pqlf_can_frame *frames_in, uint32_t n, in
         pqlf_reject reason = take_frame(s, &frames_in[i], now_tick);
         if (reason != PQLF_REJECT_NONE) {
             pqlf_i_reject(s, reason);
+        } else {
+            s->accepted += 1;
         }
     }
     pqlf_i_decide(s, now_tick, d);

@@ -179,6 +179,7 @@ typedef struct {
     uint32_t long_loops;                  /**< long loops so far: set by the caller, reported in the status */
     uint32_t status_long_loops;           /**< long_loops at the last status frame */
     uint32_t stop_ticks;                  /**< ticks decided in STOP for a fault */
+    uint32_t accepted;                    /**< frames taken so far: every check passed, the reading used */
     uint16_t range_cm[PQLF_N_RANGES];     /**< the last ranges, cm (0xFFFF: no measurement) */
     bool range_ok[PQLF_N_RANGES];         /**< each last range was plausible */
     bool position_known;                  /**< a fix within the wire's range was received */

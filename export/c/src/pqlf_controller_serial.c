@@ -291,7 +291,9 @@ static bool deframe_step(pqlf_state *s, stream *b, int64_t tick)
         return resync_on_complete(s, b);
     }
     if (crc_ok(b, 0, total)) {
-        count(s, take_serial_frame(s, b, length, tick));
+        pqlf_reject reason = take_serial_frame(s, b, length, tick);
+        count(s, reason);
+        s->accepted += reason == PQLF_REJECT_NONE;
         b->pos += total;
         return true;
     }
