@@ -25,14 +25,14 @@ def test_keyed_can_traffic_with_attacks_is_byte_identical(library: Path) -> None
     result = run_oracle(4000, seed=3, library=library, run=secured_can_run, name="can-keyed")
     assert result.differing_bytes == 0, result.first_difference
     assert result.ticks == 4000 and result.frames > 4000
-    assert ATTACKS_CAN <= set(result.rejected)  # every attack reached its check in both
+    assert set(result.rejected) >= ATTACKS_CAN  # every attack reached its check in both
 
 
 def test_keyed_serial_traffic_with_attacks_is_byte_identical(library: Path) -> None:
     result = run_oracle(4000, seed=3, library=library, run=secured_serial_run, name="serial-keyed")
     assert result.differing_bytes == 0, result.first_difference
     assert result.ticks == 4000 and result.frames >= 4000
-    assert ATTACKS_SERIAL <= set(result.rejected)
+    assert set(result.rejected) >= ATTACKS_SERIAL
 
 
 def test_the_genuine_secured_frames_drive_the_robot() -> None:
