@@ -13,8 +13,8 @@ from pathlib import Path
 
 from controller.firmware import FirmwareStep
 from controller.keys import random_key
-from hil.firmware.compare import random_config
-from hil.firmware.oracle import PythonStep, frames_difference, run_oracle, secured_can_run, secured_traffic
+from hil.firmware.compare import frames_difference, random_config
+from hil.firmware.oracle import PythonStep, run_oracle, secured_can_run, secured_traffic
 from hil.firmware.serial_oracle import PythonSerialStep, secured_serial_run, secured_serial_traffic
 
 ATTACKS_CAN = {"mac", "unauthenticated", "alive_repeat", "alive_backwards", "unexpected_type", "dlc", "checksum"}
