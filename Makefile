@@ -172,8 +172,8 @@ fuzz: setup ## fuzz every decoder and link receive path, 10^6 inputs each, 0 esc
 fault-matrix: setup ## every fault kind x link in lockstep: ticks to STOP/resume, escapes -> build/hil/
 	$(PY) -m hil.fault_matrix --json $(BUILD)/hil/fault_matrix.json
 
-attack-matrix: setup ## every attack x secured link: frames accepted, ticks of motion, STOP/resume -> build/hil/
-	$(PY) -m hil.attacks --out $(BUILD)/hil/attack_matrix.json
+attack-matrix: setup ## every attack x secured link, Python and C step (host): frames accepted, ticks of motion, STOP/resume -> build/hil/
+	$(PY) -m hil.attacks --firmware python host --out $(BUILD)/hil/attack_matrix.json
 
 # --- the controller step in C (SIL) ---------------------------------------------------------------
 
@@ -181,12 +181,15 @@ attack-matrix: setup ## every attack x secured link: frames accepted, ticks of m
 
 SIL_TICKS ?= 1000000
 
-sil-equivalence: setup ## C step vs Python Controller: 10^6 ticks each of faulty CAN and serial traffic + 30 Free-50 trials SIL and PIL (M4, M0), 0 differences
+sil-equivalence: setup ## C step vs Python Controller: 10^6 ticks each of faulty CAN and serial traffic, plain and keyed with attacks, + 30 Free-50 trials SIL and PIL (M4, M0), 0 differences
 	$(PY) -m hil.firmware.oracle --ticks $(SIL_TICKS) --trials 30 --seed $(SEED) --json $(BUILD)/firmware/sil_can.json
 	$(PY) -m hil.firmware.oracle --ticks $(SIL_TICKS) --link serial --trials 30 --trials-firmware qemu-m4 --seed $(SEED) \
 		--json $(BUILD)/firmware/sil_serial_pil.json
 	$(PY) -m hil.firmware.oracle --ticks 10000 --link serial --trials 30 --trials-firmware qemu-m0 --seed $(SEED) \
 		--json $(BUILD)/firmware/sil_serial_pil_m0.json
+	$(PY) -m hil.firmware.oracle --ticks $(SIL_TICKS) --keyed --seed $(SEED) --json $(BUILD)/firmware/sil_can_keyed.json
+	$(PY) -m hil.firmware.oracle --ticks $(SIL_TICKS) --link serial --keyed --seed $(SEED) \
+		--json $(BUILD)/firmware/sil_serial_keyed.json
 
 sil-lib: setup ## the C controller step as a shared library for `python -m controller --firmware host` (kernel of build/artifacts if exported)
 	$(PY) -m export.controller_sil --out $(BUILD)/firmware/sil $(if $(wildcard $(ARTIFACTS)/pqlf_model.h),--kernel $(ARTIFACTS))
