@@ -50,7 +50,7 @@ def test_the_secured_pqlf_ticks_and_ram_meet_their_budgets(figures: dict[str, An
 
 
 @pytest.mark.xfail(
-    strict=True, reason="the secured PQLF image measured 8,628 B of M4 flash at f176d54 (8,192 B budget)"
+    strict=True, reason="the secured PQLF image measures 8,432 B of M4 flash (8,192 B budget): 240 B to find"
 )
 def test_the_secured_pqlf_image_fits_the_m4_flash_budget(figures: dict[str, Any]) -> None:
     assert figures["cortex"]["cortex-m4"]["flash_bytes"] <= BUDGETS["cortex-m4"]["flash_bytes"]

@@ -139,14 +139,22 @@ static uint32_t isqrt64(uint64_t v)
 #ifndef PQLF_CONTROLLER_NO_CAN
 /* --- frames --------------------------------------------------------------------------------- */
 
+/* One byte into the CRC-8 register, a nibble at a time: a 16-byte table instead of 256 (flash). */
+static uint8_t crc8_byte(uint8_t crc, uint8_t byte)
+{
+    crc = (uint8_t)(crc ^ byte);
+    crc = (uint8_t)((uint8_t)(crc << 4) ^ pqlf_crc8_nibble[crc >> 4]);
+    return (uint8_t)((uint8_t)(crc << 4) ^ pqlf_crc8_nibble[crc >> 4]);
+}
+
 static uint8_t crc8(uint32_t frame_id, const uint8_t *data)
 {
     uint8_t crc = 0xFFu;
     uint32_t i;
-    crc = pqlf_crc8_table[crc ^ (uint8_t)(frame_id & 0xFFu)];
-    crc = pqlf_crc8_table[crc ^ (uint8_t)(frame_id >> 8)];
+    crc = crc8_byte(crc, (uint8_t)(frame_id & 0xFFu));
+    crc = crc8_byte(crc, (uint8_t)(frame_id >> 8));
     for (i = 0; i < CRC_BYTE; ++i) {
-        crc = pqlf_crc8_table[crc ^ data[i]];
+        crc = crc8_byte(crc, data[i]);
     }
     return (uint8_t)(crc ^ 0xFFu);
 }
