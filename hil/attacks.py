@@ -1,4 +1,4 @@
-"""The attack matrix: an attacker without the key on the secured CAN bus and serial line, tick by tick.
+"""The attack matrix: an attacker without the key on the secured CAN bus, serial line and MAVLink, tick by tick.
 
 ``make attack-matrix`` (``python -m hil.attacks``) writes ``build/hil/attack_matrix.json`` (one object per row)
 and ``attack_matrix.md``. Every row is one attack against a real controller (the Python model, or the C step
@@ -455,8 +455,20 @@ def run_matrix(firmwares: tuple[str, ...] = ("python",), model_dir: Path | None 
                 rows.append(run_row(kind, attack, key, firmware, model_dir))
     for kind in ("can", "serial"):
         rows.extend(robot_rows(kind, key))
+    rows.extend(mavlink_rows(key, foreign))
     rows.append(maxbotix_row(key))
     return rows
+
+
+def mavlink_rows(key: Key, foreign: Key) -> list[Row]:
+    """The signed MAVLink link's rows (``hil.attacks_mavlink``: UDP on 127.0.0.1, the Python controller)."""
+    from hil.attacks_mavlink import run_attacks  # opens UDP sockets: only when the matrix runs
+
+    fields = ("injected", "accepted", "motion_ticks", "ticks_to_stop", "ticks_to_resume", "rejected")
+    return [
+        Row("mavlink", result["attack"], **{name: result[name] for name in fields})
+        for result in run_attacks(key, foreign)
+    ]
 
 
 def maxbotix_row(key: Key) -> Row:
