@@ -423,13 +423,8 @@ def _checked(spec: FrameLayout, raw: Mapping[str, int], name: str) -> int:
     return value
 
 
-class CanSensorDecoder:
-    """Controller side: SONAR_RANGES, POSITION and HEADING frames to readings.
-
-    ``clock`` gives the receiver's tick (the link's poll count); without it frames are only
-    ordered by their counters, not dated (see :class:`~controller.codecs.common.CounterCheck`).
-    With ``key`` only the secured frames are taken (:func:`authenticate`).
-    """
+class _Receiver:
+    """What both ends' decoders share: the counters, the key, and the frame checks up to authenticity."""
 
     def __init__(
         self, events: Counter[str] | None = None, clock: Callable[[], int] | None = None, key: Key | None = None
@@ -437,6 +432,23 @@ class CanSensorDecoder:
         self.events: Counter[str] = events if events is not None else Counter()
         self.key = key
         self.counters: CounterCheck[int] = freshness_check(self.events, clock, key)
+
+    def _authentic(
+        self, arbitration_id: int, data: bytes | bytearray, **flags: bool
+    ) -> tuple[FrameLayout, dict[str, int], int]:
+        """The layout, raw values and counter of a frame that passes :func:`check_frame` and
+        :func:`authenticate`; raises :class:`FrameError`."""
+        spec, raw = check_frame(arbitration_id, data, keyed=self.key is not None, **flags)
+        return spec, raw, authenticate(spec, data, raw, self.key)
+
+
+class CanSensorDecoder(_Receiver):
+    """Controller side: SONAR_RANGES, POSITION and HEADING frames to readings.
+
+    ``clock`` gives the receiver's tick (the link's poll count); without it frames are only
+    ordered by their counters, not dated (see :class:`~controller.codecs.common.CounterCheck`).
+    With ``key`` only the secured frames are taken (:func:`authenticate`).
+    """
 
     def decode(
         self,
@@ -448,15 +460,9 @@ class CanSensorDecoder:
         is_error: bool = False,
     ) -> list[Reading]:
         """The readings of one frame; raises :class:`FrameError` (reasons: above :func:`check_frame`)."""
-        spec, raw = check_frame(
-            arbitration_id,
-            data,
-            is_extended=is_extended,
-            is_remote=is_remote,
-            is_error=is_error,
-            keyed=self.key is not None,
+        spec, raw, counter = self._authentic(
+            arbitration_id, data, is_extended=is_extended, is_remote=is_remote, is_error=is_error
         )
-        counter = authenticate(spec, data, raw, self.key)
         name = spec.plain_name
         readings: list[Reading]
         if name == SONAR_RANGES:
@@ -475,16 +481,9 @@ class CanSensorDecoder:
         return readings
 
 
-class CanCommandDecoder:
+class CanCommandDecoder(_Receiver):
     """Robot side: STEERING_CMD and CONTROLLER_STATUS frames (tick = the alive counter, mod 256, or with
     ``key`` the secured frame's freshness value: the controller's cycle counter)."""
-
-    def __init__(
-        self, events: Counter[str] | None = None, clock: Callable[[], int] | None = None, key: Key | None = None
-    ) -> None:
-        self.events: Counter[str] = events if events is not None else Counter()
-        self.key = key
-        self.counters: CounterCheck[int] = freshness_check(self.events, clock, key)
 
     def decode(
         self,
@@ -496,15 +495,9 @@ class CanCommandDecoder:
         is_error: bool = False,
     ) -> SteeringCommand | ControllerStatus:
         """The command or status of one frame; raises :class:`FrameError` (reasons: above :func:`check_frame`)."""
-        spec, raw = check_frame(
-            arbitration_id,
-            data,
-            is_extended=is_extended,
-            is_remote=is_remote,
-            is_error=is_error,
-            keyed=self.key is not None,
+        spec, raw, counter = self._authentic(
+            arbitration_id, data, is_extended=is_extended, is_remote=is_remote, is_error=is_error
         )
-        counter = authenticate(spec, data, raw, self.key)
         name = spec.plain_name
         if name not in CONTROLLER_FRAMES:
             raise FrameError("unexpected_type", f"{name} sent to the robot")
