@@ -180,6 +180,14 @@ def _mutate(rng: random.Random, frame: Frame) -> Frame:
     return frame._replace(data=bytes(data))
 
 
+def _silence(rng: random.Random, frames: list[Frame], silent: int) -> tuple[list[Frame], int]:
+    """A silence window of several ticks (1 % of ticks start one) in which 30 % of the frames get through."""
+    if silent or rng.random() < 0.01:
+        silent = rng.randint(1, 8) if not silent else silent - 1
+        frames = [f for f in frames if rng.random() < 0.3]
+    return frames, silent
+
+
 def traffic(
     rng: random.Random, config: ControllerConfig, ticks: int, fault_rate: float = 0.15
 ) -> Iterator[list[Frame]]:
@@ -187,9 +195,7 @@ def traffic(
     robot, held, silent = Robot(rng, config), list[Frame](), 0
     for _ in range(ticks):
         frames = robot.frames()
-        if silent or rng.random() < 0.01:  # silence: a window of several ticks
-            silent = rng.randint(1, 8) if not silent else silent - 1
-            frames = [f for f in frames if rng.random() < 0.3]
+        frames, silent = _silence(rng, frames, silent)
         out: list[Frame] = []
         for frame in frames:
             roll = rng.random()
@@ -284,9 +290,7 @@ def secured_traffic(
     robot, held, history, silent = Robot(rng, config, key, first_fv(rng)), list[Frame](), list[Frame](), 0
     for _ in range(ticks):
         frames = robot.frames()
-        if silent or rng.random() < 0.01:
-            silent = rng.randint(1, 8) if not silent else silent - 1
-            frames = [f for f in frames if rng.random() < 0.3]
+        frames, silent = _silence(rng, frames, silent)
         out: list[Frame] = []
         for frame in frames:
             roll = rng.random()
